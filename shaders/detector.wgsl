@@ -1,0 +1,173 @@
+// detector.wgsl: the detector pass, v1. Expected electrons -> digital numbers (ADU).
+// CPU twin: src/model/detector.rs. Pipeline: gpu::DetectorPipeline, label "starplate.detector".
+// Prepended at load time: common/rng.wgsl (Philox4x32-10).
+//
+// Per pixel: lambda = signal + uniform background (e-); n ~ Poisson(lambda) (exact inversion for
+// lambda < 10, exact transformed rejection PTRS above, Hoermann 1993); n = min(n, full well);
+// e = n + read_noise * N(0,1); adu = clamp(round(e / gain + bias), 0, 2^bits - 1).
+// Work: one invocation per pixel *pair* (global pixels 2p and 2p+1), so that two u16 codes pack
+// into one u32 and readback moves 2 bytes a pixel. Random draws are keyed by (seed; pair, frame,
+// purpose, draw), independent of how the frame is split into bands.
+// Bindings: 0 params (uniform), 1 expected_e (band, f32), 2 frame_adu (band, packed u16 pairs).
+
+struct DetectorParams {
+    band_pixel0: u32,
+    band_pixels: u32,
+    seed_lo: u32,
+    seed_hi: u32,
+    frame: u32,
+    flags: u32,
+    _pad0: u32,
+    _pad1: u32,
+    background_e: f32,
+    gain_e_per_adu: f32,
+    bias_adu: f32,
+    read_noise_e: f32,
+    full_well_e: f32,
+    adc_max_adu: f32,
+    _pad2: f32,
+    _pad3: f32,
+}
+
+@group(0) @binding(0) var<uniform> params: DetectorParams;
+@group(0) @binding(1) var<storage, read> expected_e: array<f32>;
+@group(0) @binding(2) var<storage, read_write> frame_adu: array<u32>;
+
+const PURPOSE_SHOT: u32 = 1u;
+const PURPOSE_SHOT_RETRY0: u32 = 2u;
+const PURPOSE_READ: u32 = 4u;
+const FLAG_SHOT_NOISE: u32 = 1u;
+const FLAG_READ_NOISE: u32 = 2u;
+// Below this mean the Poisson count is drawn by inversion, above it by PTRS (valid for >= 10).
+const PTRS_MIN_MEAN_E: f32 = 10.0;
+// PTRS accepts about 9 attempts in 10; 32 rejections in a row have probability below 1e-30.
+const PTRS_MAX_ATTEMPTS: u32 = 32u;
+const TWO_PI: f32 = 6.283185307179586;
+
+fn key() -> vec2<u32> {
+    return vec2<u32>(params.seed_lo, params.seed_hi);
+}
+
+// Inversion by sequential search from k = 0; for lambda < 10 it ends within lambda + a few steps.
+fn poisson_inversion(lambda: f32, u: f32) -> f32 {
+    var k = 0.0;
+    var p = exp(-lambda);
+    var cdf = p;
+    while (u > cdf && k < 100.0) {
+        k = k + 1.0;
+        p = p * lambda / k;
+        cdf = cdf + p;
+    }
+    return k;
+}
+
+// d - (1 + d) ln(1 + d), by its Taylor series near 0 (no cancellation), else directly.
+fn stirling_g(d: f32) -> f32 {
+    if (abs(d) < 0.25) {
+        return d * d * (-1.0 / 2.0 + d * (1.0 / 6.0 + d * (-1.0 / 12.0 + d * (1.0 / 20.0 +
+            d * (-1.0 / 30.0 + d * (1.0 / 42.0 + d * (-1.0 / 56.0 + d * (1.0 / 72.0 - d / 90.0))))))));
+    }
+    return d - (1.0 + d) * log(1.0 + d);
+}
+
+// ln P(k; lambda) = -lambda + k ln(lambda) - ln(k!), written for f32: for k >= 10 Stirling's
+// series is expanded around lambda so the large terms cancel analytically, not numerically.
+fn log_poisson_pmf(k: f32, lambda: f32) -> f32 {
+    if (k < 10.0) {
+        var ln_fact = array<f32, 10>(0.0, 0.0, 0.6931471806, 1.7917594692, 3.1780538303,
+            4.7874917428, 6.5792512120, 8.5251613611, 10.6046029027, 12.8018274801);
+        return -lambda + k * log(lambda) - ln_fact[u32(k)];
+    }
+    let d = (k - lambda) / lambda;
+    return lambda * stirling_g(d) - 0.5 * log(TWO_PI * k) - 1.0 / (12.0 * k) + 1.0 / (360.0 * k * k * k);
+}
+
+// Hoermann's PTRS ("The transformed rejection method for generating Poisson random variables",
+// Insurance: Mathematics and Economics 12, 1993), exact for lambda >= 10.
+fn poisson_ptrs(lambda: f32, first: vec2<u32>, pair: u32, which: u32) -> f32 {
+    let b = 0.931 + 2.53 * sqrt(lambda);
+    let a = -0.059 + 0.02483 * b;
+    let inv_alpha = 1.1239 + 1.1328 / (b - 3.4);
+    let v_r = 0.9277 - 3.6224 / (b - 2.0);
+    var retry = vec4<u32>(0u);
+    for (var attempt = 0u; attempt < PTRS_MAX_ATTEMPTS; attempt = attempt + 1u) {
+        var w = first;
+        if (attempt > 0u) {
+            let j = attempt - 1u;
+            if (j % 2u == 0u) {
+                retry = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_SHOT_RETRY0 + which, j / 2u), key());
+                w = retry.xy;
+            } else {
+                w = retry.zw;
+            }
+        }
+        let u = uniform_open01(w.x) - 0.5;
+        let v = uniform_open01(w.y);
+        let us = 0.5 - abs(u);
+        let k = floor((2.0 * a / us + b) * u + lambda + 0.43);
+        if (us >= 0.07 && v <= v_r) {
+            return k;
+        }
+        if (k < 0.0 || (us < 0.013 && v > us)) {
+            continue;
+        }
+        if (log(v) + log(inv_alpha) - log(a / (us * us) + b) <= log_poisson_pmf(k, lambda)) {
+            return k;
+        }
+    }
+    return floor(lambda + 0.5);
+}
+
+fn shot_noise(lambda: f32, first: vec2<u32>, pair: u32, which: u32) -> f32 {
+    if (lambda <= 0.0) {
+        return 0.0;
+    }
+    if (lambda < PTRS_MIN_MEAN_E) {
+        return poisson_inversion(lambda, uniform_open01(first.x));
+    }
+    return poisson_ptrs(lambda, first, pair, which);
+}
+
+fn digitise(signal_e: f32, first: vec2<u32>, pair: u32, which: u32, z: f32) -> u32 {
+    let lambda = max(signal_e, 0.0) + params.background_e;
+    var n = lambda;
+    if ((params.flags & FLAG_SHOT_NOISE) != 0u) {
+        n = shot_noise(lambda, first, pair, which);
+    }
+    n = min(n, params.full_well_e);
+    var e = n;
+    if ((params.flags & FLAG_READ_NOISE) != 0u) {
+        e = e + params.read_noise_e * z;
+    }
+    let adu = clamp(floor(e / params.gain_e_per_adu + params.bias_adu + 0.5), 0.0, params.adc_max_adu);
+    return u32(adu);
+}
+
+@compute @workgroup_size(256, 1, 1)
+fn main(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let local_pair = (wg.y * nwg.x + wg.x) * 256u + li;
+    let n_pairs = (params.band_pixels + 1u) / 2u;
+    if (local_pair >= n_pairs) {
+        return;
+    }
+    let pair = params.band_pixel0 / 2u + local_pair;
+    let first = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_SHOT, 0u), key());
+    var z = vec2<f32>(0.0);
+    if ((params.flags & FLAG_READ_NOISE) != 0u) {
+        let w = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_READ, 0u), key());
+        let r = sqrt(-2.0 * log(uniform_open01(w.x)));
+        let theta = TWO_PI * uniform_open01(w.y);
+        z = vec2<f32>(r * cos(theta), r * sin(theta));
+    }
+    let p0 = 2u * local_pair;
+    let adu0 = digitise(expected_e[p0], first.xy, pair, 0u, z.x);
+    var adu1 = 0u;
+    if (p0 + 1u < params.band_pixels) {
+        adu1 = digitise(expected_e[p0 + 1u], first.zw, pair, 1u, z.y);
+    }
+    frame_adu[local_pair] = adu0 | (adu1 << 16u);
+}

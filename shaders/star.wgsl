@@ -1,0 +1,129 @@
+// star.wgsl: the star pass. Expected electrons per pixel from a list of stars with a circular
+// Gaussian PSF, integrated exactly over each pixel's area (products of erf differences).
+// CPU twin: src/model/star.rs. Pipeline: gpu::StarPipeline, label "starplate.star".
+//
+// Units: pixels (0-based, pixel i covers [i-1/2, i+1/2), DESIGN.md section 4) and electrons.
+// Work: one 16x16 workgroup per 16x16 tile of the frame, gathering the stars binned to that
+// tile (CSR lists built on the CPU in star order). Each workgroup writes only its own tile, so
+// no atomics are needed and each pixel sums its stars in star order, as the CPU twin does.
+// Bindings: 0 params (uniform), 1 stars, 2 tile_offsets, 3 tile_stars, 4 expected_e (band).
+
+struct StarParams {
+    width_px: u32,
+    height_px: u32,
+    band_row0: u32,
+    band_rows: u32,
+    tiles_x: u32,
+    accumulate: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+struct Star {
+    box_x0: i32,
+    box_y0: i32,
+    box_x1: i32,
+    box_y1: i32,
+    dx_px: f32,
+    dy_px: f32,
+    electrons_e: f32,
+    inv_sigma_sqrt2_per_px: f32,
+}
+
+@group(0) @binding(0) var<uniform> params: StarParams;
+@group(0) @binding(1) var<storage, read> stars: array<Star>;
+@group(0) @binding(2) var<storage, read> tile_offsets: array<u32>;
+@group(0) @binding(3) var<storage, read> tile_stars: array<u32>;
+@group(0) @binding(4) var<storage, read_write> expected_e: array<f32>;
+
+const TILE: u32 = 16u;
+const BATCH: u32 = 8u;
+
+// 16 column factors then 16 row factors (the row ones carry the star's electrons), per star.
+var<workgroup> factors: array<f32, 256>;
+var<workgroup> tile_range: vec2<u32>;
+
+// erfc(x) for x >= 0 with fractional error < 1.2e-7 (Numerical Recipes, Press et al., 2nd ed.,
+// section 6.2, Chebyshev fit "erfcc"). Relative accuracy in the tail keeps faint wings exact.
+fn erfc_pos(x: f32) -> f32 {
+    let t = 1.0 / (1.0 + 0.5 * x);
+    let poly = -1.26551223 + t * (1.00002368 + t * (0.37409196 + t * (0.09678418 +
+        t * (-0.18628806 + t * (0.27886807 + t * (-1.13520398 + t * (1.48851587 +
+        t * (-0.82215223 + t * 0.17087277))))))));
+    return t * exp(-x * x + poly);
+}
+
+// (erf(b) - erf(a)) / 2 for a <= b, written with erfc of non-negative arguments only, so that
+// neither tail loses its digits to cancellation.
+fn half_erf_diff(a: f32, b: f32) -> f32 {
+    if (a >= 0.0) {
+        return 0.5 * (erfc_pos(a) - erfc_pos(b));
+    }
+    if (b <= 0.0) {
+        return 0.5 * (erfc_pos(-b) - erfc_pos(-a));
+    }
+    return 0.5 * (2.0 - erfc_pos(-a) - erfc_pos(b));
+}
+
+// Fraction of a unit 1-D Gaussian centred at `d` (px from the box origin) falling in the pixel
+// whose index, relative to the box origin, is `i`.
+fn pixel_fraction(i: i32, d: f32, inv_s: f32) -> f32 {
+    let lo = (f32(i) - 0.5 - d) * inv_s;
+    let hi = (f32(i) + 0.5 - d) * inv_s;
+    return half_erf_diff(lo, hi);
+}
+
+@compute @workgroup_size(16, 16, 1)
+fn main(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) li: u32,
+) {
+    let tile_row = params.band_row0 / TILE + wg.y;
+    let tile = tile_row * params.tiles_x + wg.x;
+    if (li == 0u) {
+        tile_range = vec2<u32>(tile_offsets[tile], tile_offsets[tile + 1u]);
+    }
+    let range = workgroupUniformLoad(&tile_range);
+
+    let col = wg.x * TILE + lid.x;
+    let row = tile_row * TILE + lid.y;
+    let slot = li / 32u;
+    let lane = li % 32u;
+    var acc = 0.0;
+    for (var base = range.x; base < range.y; base = base + BATCH) {
+        // Each group of 32 invocations evaluates one star's 16 column and 16 row factors.
+        var f = 0.0;
+        let entry = base + slot;
+        if (entry < range.y) {
+            let s = stars[tile_stars[entry]];
+            if (lane < TILE) {
+                let c = i32(wg.x * TILE + lane);
+                if (c >= s.box_x0 && c <= s.box_x1) {
+                    f = pixel_fraction(c - s.box_x0, s.dx_px, s.inv_sigma_sqrt2_per_px);
+                }
+            } else {
+                let r = i32(tile_row * TILE + lane - TILE);
+                if (r >= s.box_y0 && r <= s.box_y1) {
+                    f = s.electrons_e * pixel_fraction(r - s.box_y0, s.dy_px, s.inv_sigma_sqrt2_per_px);
+                }
+            }
+        }
+        factors[li] = f;
+        workgroupBarrier();
+        let n = min(BATCH, range.y - base);
+        for (var k = 0u; k < n; k = k + 1u) {
+            acc = acc + factors[k * 32u + lid.x] * factors[k * 32u + TILE + lid.y];
+        }
+        workgroupBarrier();
+    }
+
+    if (col < params.width_px && row < params.band_row0 + params.band_rows && row < params.height_px) {
+        let idx = (row - params.band_row0) * params.width_px + col;
+        if (params.accumulate != 0u) {
+            expected_e[idx] = expected_e[idx] + acc;
+        } else {
+            expected_e[idx] = acc;
+        }
+    }
+}

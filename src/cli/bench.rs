@@ -1,0 +1,122 @@
+//! `starplate bench render`: per-stage median timings of frames on one backend.
+
+use anyhow::{Context, Result};
+use clap::{Args, Subcommand};
+use serde::Serialize;
+use starplate::config::Config;
+use starplate::frame::{FrameSpec, RenderOptions, StageTimings};
+use starplate::render::{BackendChoice, Renderer};
+use starplate::scene;
+
+/// Benchmarks.
+#[derive(Subcommand, Debug)]
+pub enum BenchCommand {
+    /// Star pass, detector pass and readback of a random scene.
+    Render(BenchRenderArgs),
+}
+
+/// Arguments of `bench render`.
+#[derive(Args, Debug)]
+pub struct BenchRenderArgs {
+    /// Frame width, px.
+    #[arg(long, default_value_t = 2048)]
+    pub width: u32,
+    /// Frame height, px.
+    #[arg(long, default_value_t = 2048)]
+    pub height: u32,
+    /// Stars (uniform positions, V 2–8.5 power law, σ = 1 px).
+    #[arg(long, default_value_t = 1000)]
+    pub stars: usize,
+    /// Measured frames (after one warm-up frame).
+    #[arg(long, default_value_t = 20)]
+    pub frames: u32,
+    /// auto | vulkan | gl | cpu.
+    #[arg(long, env = "STARPLATE_BACKEND", default_value = "auto", value_parser = super::parse_backend)]
+    pub backend: BackendChoice,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// The JSON report (keys are a contract: scripts read them).
+#[derive(Serialize)]
+struct Report {
+    adapter: String,
+    backend: String,
+    width: u32,
+    height: u32,
+    stars: usize,
+    frames: u32,
+    star_pass_ms: f64,
+    detector_pass_ms: f64,
+    readback_ms: f64,
+    total_ms: f64,
+    mpix_per_s: f64,
+    min_total_ms: f64,
+    max_total_ms: f64,
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+}
+
+/// Runs `bench render`.
+pub fn run(args: &BenchRenderArgs) -> Result<()> {
+    let mut cfg = Config::default();
+    cfg.frame.width_px = args.width;
+    cfg.frame.height_px = args.height;
+    cfg.scene.star_count = args.stars;
+    cfg.render.frames = args.frames.max(1);
+    cfg.validate()?;
+    let stars: Vec<_> = scene::build(&cfg).iter().map(|s| s.on_detector()).collect();
+    let (mut renderer, warning) = Renderer::open(args.backend)?;
+    if let Some(w) = warning {
+        eprintln!("{w}");
+    }
+    let mut timings: Vec<StageTimings> = Vec::new();
+    for frame in 0..=cfg.render.frames {
+        let spec = FrameSpec {
+            width_px: args.width,
+            height_px: args.height,
+            stars: &stars,
+            detector: cfg.detector(),
+            seed: cfg.render.seed,
+            frame,
+        };
+        let out = renderer.render(&spec, &RenderOptions::default()).with_context(|| format!("frame {frame}"))?;
+        if frame > 0 {
+            timings.push(out.timings);
+        }
+    }
+    let col = |f: fn(&StageTimings) -> f64| median(timings.iter().map(f).collect());
+    let totals: Vec<f64> = timings.iter().map(StageTimings::total_ms).collect();
+    let total_ms = median(totals.clone());
+    let r = Report {
+        adapter: renderer.adapter(),
+        backend: renderer.backend_name(),
+        width: args.width,
+        height: args.height,
+        stars: args.stars,
+        frames: cfg.render.frames,
+        star_pass_ms: col(|t| t.star_pass_ms),
+        detector_pass_ms: col(|t| t.detector_pass_ms),
+        readback_ms: col(|t| t.readback_ms),
+        total_ms,
+        mpix_per_s: f64::from(args.width) * f64::from(args.height) / 1e6 / (total_ms / 1e3),
+        min_total_ms: totals.iter().copied().fold(f64::INFINITY, f64::min),
+        max_total_ms: totals.iter().copied().fold(0.0, f64::max),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!("adapter   {} [{}]", r.adapter, r.backend);
+        println!("frame     {}x{} px, {} stars, {} frames (median)", r.width, r.height, r.stars, r.frames);
+        println!("star      {:9.2} ms", r.star_pass_ms);
+        println!("detector  {:9.2} ms", r.detector_pass_ms);
+        println!("readback  {:9.2} ms", r.readback_ms);
+        println!("total     {:9.2} ms  ({:.1} Mpix/s)", r.total_ms, r.mpix_per_s);
+    }
+    Ok(())
+}

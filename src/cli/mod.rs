@@ -1,0 +1,30 @@
+//! Command-line interface: `starplate render` and `starplate bench render`.
+
+pub mod bench;
+pub mod render;
+
+use clap::{Parser, Subcommand};
+
+/// starplate: synthetic star-sensor frames of a thermal-drift calibration rig, on the GPU.
+#[derive(Parser, Debug)]
+#[command(name = "starplate", version, about)]
+pub struct Cli {
+    /// What to do.
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+/// Subcommands.
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Render frames (the embedded default scene unless --config is given).
+    Render(render::RenderArgs),
+    /// Benchmarks.
+    #[command(subcommand)]
+    Bench(bench::BenchCommand),
+}
+
+/// Parses a `--backend` value.
+pub fn parse_backend(s: &str) -> Result<starplate::render::BackendChoice, String> {
+    s.parse().map_err(|e: starplate::Error| e.to_string())
+}

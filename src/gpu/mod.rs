@@ -1,0 +1,12 @@
+//! The only code that uses wgpu: device creation, one struct per pipeline, buffers, readback.
+//! Each pipeline has a CPU twin in [`crate::model`] with the same inputs.
+
+pub mod context;
+pub mod detector;
+pub mod pipeline;
+pub mod renderer;
+pub mod shaders;
+pub mod star;
+
+pub use context::{GpuBackend, GpuContext};
+pub use renderer::GpuRenderer;

@@ -1,0 +1,171 @@
+//! Shared construction of compute pipelines: bind-group layouts from a list of binding kinds,
+//! the shader compiled inside a validation error scope, bind groups in binding order.
+
+use crate::error::{Error, Result};
+use crate::gpu::context::GpuContext;
+use crate::gpu::shaders::ShaderSource;
+
+/// What a binding is, in binding order.
+#[derive(Clone, Copy, Debug)]
+pub enum Binding {
+    /// `var<uniform>`.
+    Uniform,
+    /// `var<storage, read>`.
+    StorageRead,
+    /// `var<storage, read_write>`.
+    StorageReadWrite,
+}
+
+/// A compiled compute stage and its bind-group layout.
+pub struct Stage {
+    /// The pipeline.
+    pub pipeline: wgpu::ComputePipeline,
+    /// Layout of bind group 0.
+    pub layout: wgpu::BindGroupLayout,
+    /// The stage's label.
+    pub label: &'static str,
+}
+
+impl Stage {
+    /// Compiles `src` (entry point `main`) with bind group 0 laid out as `bindings`.
+    pub fn new(ctx: &GpuContext, src: &ShaderSource, bindings: &[Binding]) -> Result<Self> {
+        let device = &ctx.device;
+        let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupLayoutEntry {
+                binding: i as u32,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: match b {
+                        Binding::Uniform => wgpu::BufferBindingType::Uniform,
+                        Binding::StorageRead => wgpu::BufferBindingType::Storage { read_only: true },
+                        Binding::StorageReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
+                    },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            })
+            .collect();
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(src.label),
+            entries: &entries,
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(src.label),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(src.label),
+            source: wgpu::ShaderSource::Wgsl(src.source.as_str().into()),
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(src.label),
+            layout: Some(&pipeline_layout),
+            module: &module,
+            entry_point: Some("main"),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(Error::Shader { name: src.label.to_owned(), message: e.to_string() });
+        }
+        Ok(Self { pipeline, layout, label: src.label })
+    }
+
+    /// A bind group of `buffers`, whole, in binding order.
+    pub fn bind(&self, ctx: &GpuContext, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+        let entries: Vec<wgpu::BindGroupEntry> = buffers
+            .iter()
+            .enumerate()
+            .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
+            .collect();
+        ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: Some(self.label),
+            layout: &self.layout,
+            entries: &entries,
+        })
+    }
+
+    /// Records one dispatch of `groups` workgroups with `bind_group`.
+    pub fn dispatch(&self, encoder: &mut wgpu::CommandEncoder, bind_group: &wgpu::BindGroup, groups: [u32; 3]) {
+        let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
+            label: Some(self.label),
+            timestamp_writes: None,
+        });
+        pass.set_pipeline(&self.pipeline);
+        pass.set_bind_group(0, bind_group, &[]);
+        pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
+    }
+}
+
+/// A GPU buffer that grows on demand and is otherwise reused across frames.
+pub struct GrowBuffer {
+    label: &'static str,
+    usage: wgpu::BufferUsages,
+    buffer: Option<wgpu::Buffer>,
+}
+
+impl GrowBuffer {
+    /// An empty buffer slot.
+    pub fn new(label: &'static str, usage: wgpu::BufferUsages) -> Self {
+        Self { label, usage, buffer: None }
+    }
+
+    /// A buffer of at least `size` bytes (at least 16, rounded up to 4).
+    pub fn get(&mut self, ctx: &GpuContext, size: u64) -> &wgpu::Buffer {
+        let size = size.max(16).next_multiple_of(4);
+        if self.buffer.as_ref().is_none_or(|b| b.size() < size) {
+            self.buffer = Some(ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(self.label),
+                size,
+                usage: self.usage,
+                mapped_at_creation: false,
+            }));
+        }
+        self.buffer.as_ref().expect("allocated above")
+    }
+}
+
+/// A uniform buffer holding `value`.
+pub fn uniform<T: bytemuck::Pod>(ctx: &GpuContext, label: &str, value: &T) -> wgpu::Buffer {
+    use wgpu::util::DeviceExt;
+    ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
+        label: Some(label),
+        contents: bytemuck::bytes_of(value),
+        usage: wgpu::BufferUsages::UNIFORM,
+    })
+}
+
+/// Workgroup counts for `n` one-dimensional workgroups, folded into x·y so that neither exceeds
+/// `max_per_dim` (the shader recovers the linear index from `num_workgroups`).
+pub fn fold_groups(n: u32, max_per_dim: u32) -> [u32; 3] {
+    if n == 0 {
+        return [0, 1, 1];
+    }
+    let x = n.min(max_per_dim);
+    [x, n.div_ceil(x), 1]
+}
+
+/// Copies a mapped-readable buffer's first `bytes` bytes to the host.
+pub fn read_back(ctx: &GpuContext, buffer: &wgpu::Buffer, bytes: u64, out: &mut [u8]) -> Result<()> {
+    let slice = buffer.slice(..bytes);
+    let (tx, rx) = std::sync::mpsc::channel();
+    slice.map_async(wgpu::MapMode::Read, move |r| {
+        let _ = tx.send(r);
+    });
+    ctx.wait()?;
+    let gpu_err = |message: String| Error::Gpu { frame: 0, message };
+    rx.recv()
+        .map_err(|e| gpu_err(e.to_string()))?
+        .map_err(|e| gpu_err(format!("map failed: {e}")))?;
+    {
+        let view = slice.get_mapped_range().map_err(|e| gpu_err(e.to_string()))?;
+        out.copy_from_slice(&view[..out.len()]);
+    }
+    buffer.unmap();
+    Ok(())
+}

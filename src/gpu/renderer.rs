@@ -1,0 +1,220 @@
+//! `GpuRenderer`: a frame through the star and detector passes, band by band.
+//!
+//! A frame taller than one storage binding allows is cut into bands of whole tile rows; each
+//! band runs star pass → detector pass → readback into its slice of the host frame. Pipelines
+//! are built once and buffers reused across frames of one size.
+
+use std::time::Instant;
+
+use crate::error::{Error, Result};
+use crate::frame::{FrameSpec, RenderOptions, RenderedFrame, StageTimings};
+use crate::gpu::context::GpuContext;
+use crate::gpu::detector::DetectorPipeline;
+use crate::gpu::pipeline::{read_back, GrowBuffer};
+use crate::gpu::star::{StarBuffers, StarPipeline};
+use crate::model::star::to_gpu;
+use crate::tiling::{bin_stars, chunk_stars, TileBins};
+use crate::types::{DetectorParams, GpuStar, StarParams, TILE_PX};
+
+/// Renders frames on one GPU device.
+pub struct GpuRenderer {
+    /// The device.
+    pub ctx: GpuContext,
+    star: StarPipeline,
+    detector: DetectorPipeline,
+    stars: GrowBuffer,
+    tile_offsets: GrowBuffer,
+    tile_stars: GrowBuffer,
+    expected: GrowBuffer,
+    frame: GrowBuffer,
+    readback_frame: GrowBuffer,
+    readback_expected: GrowBuffer,
+    max_band_bytes: u64,
+}
+
+fn ms_since(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+impl GpuRenderer {
+    /// Builds the pipelines on `ctx`.
+    pub fn new(ctx: GpuContext) -> Result<Self> {
+        use wgpu::BufferUsages as U;
+        let star = StarPipeline::new(&ctx)?;
+        let detector = DetectorPipeline::new(&ctx)?;
+        let max_band_bytes = ctx.limits.max_storage_buffer_binding_size.min(ctx.limits.max_buffer_size);
+        Ok(Self {
+            ctx,
+            star,
+            detector,
+            stars: GrowBuffer::new("starplate.star.stars", U::STORAGE | U::COPY_DST),
+            tile_offsets: GrowBuffer::new("starplate.star.tile_offsets", U::STORAGE | U::COPY_DST),
+            tile_stars: GrowBuffer::new("starplate.star.tile_stars", U::STORAGE | U::COPY_DST),
+            expected: GrowBuffer::new("starplate.expected_e", U::STORAGE | U::COPY_SRC | U::COPY_DST),
+            frame: GrowBuffer::new("starplate.frame_adu", U::STORAGE | U::COPY_SRC | U::COPY_DST),
+            readback_frame: GrowBuffer::new("starplate.readback.frame", U::MAP_READ | U::COPY_DST),
+            readback_expected: GrowBuffer::new("starplate.readback.expected", U::MAP_READ | U::COPY_DST),
+            max_band_bytes,
+        })
+    }
+
+    /// Caps the bytes of one band's f32 image below the device limit (tests use this to force
+    /// band and chunk splitting on small frames). Returns the effective cap.
+    pub fn set_max_band_bytes(&mut self, bytes: u64) -> u64 {
+        let device_max = self.ctx.limits.max_storage_buffer_binding_size.min(self.ctx.limits.max_buffer_size);
+        self.max_band_bytes = bytes.clamp(1024, device_max);
+        self.max_band_bytes
+    }
+
+    /// Rows per band for a frame of `width` × `height`: whole tile rows whose f32 image fits
+    /// one binding and whose tile rows fit one dispatch dimension.
+    pub fn band_rows(&self, width: u32, height: u32) -> u32 {
+        let by_bytes = (self.max_band_bytes / (4 * u64::from(width))) as u32;
+        let by_dispatch = self.ctx.limits.max_compute_workgroups_per_dimension.saturating_mul(TILE_PX);
+        let rows = (by_bytes.min(by_dispatch) / TILE_PX * TILE_PX).max(TILE_PX);
+        rows.min(height.next_multiple_of(TILE_PX))
+    }
+
+    /// Entries of one tile-list chunk that fit a binding.
+    fn max_entries(&self) -> u64 {
+        self.max_band_bytes / 4
+    }
+
+    fn upload_chunk(&mut self, stars: &[GpuStar], bins: &TileBins) {
+        let q = &self.ctx.queue;
+        let b = self.stars.get(&self.ctx, std::mem::size_of_val(stars) as u64);
+        q.write_buffer(b, 0, bytemuck::cast_slice(stars));
+        let b = self.tile_offsets.get(&self.ctx, (bins.offsets.len() * 4) as u64);
+        q.write_buffer(b, 0, bytemuck::cast_slice(&bins.offsets));
+        let b = self.tile_stars.get(&self.ctx, (bins.entries.len() * 4) as u64);
+        q.write_buffer(b, 0, bytemuck::cast_slice(&bins.entries));
+    }
+
+    fn submit_wait(&self, encoder: wgpu::CommandEncoder) -> Result<()> {
+        self.ctx.queue.submit([encoder.finish()]);
+        self.ctx.wait()
+    }
+
+    fn encoder(&self, label: &str) -> wgpu::CommandEncoder {
+        self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) })
+    }
+
+    /// Renders one frame.
+    pub fn render(&mut self, spec: &FrameSpec, opts: &RenderOptions) -> Result<RenderedFrame> {
+        let scope_oom = self.ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let scope_val = self.ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let result = self.render_inner(spec, opts);
+        let val = pollster::block_on(scope_val.pop());
+        let oom = pollster::block_on(scope_oom.pop());
+        if let Some(e) = val.or(oom) {
+            return Err(Error::Gpu { frame: spec.frame, message: e.to_string() });
+        }
+        result.map_err(|e| match e {
+            Error::Gpu { message, .. } => Error::Gpu { frame: spec.frame, message },
+            other => other,
+        })
+    }
+
+    fn render_inner(&mut self, spec: &FrameSpec, opts: &RenderOptions) -> Result<RenderedFrame> {
+        let (w, h) = (spec.width_px, spec.height_px);
+        let mut t = StageTimings::default();
+        let t0 = Instant::now();
+        let gstars: Vec<GpuStar> = spec.stars.iter().filter_map(|s| to_gpu(s, w, h)).collect();
+        let chunks = chunk_stars(&gstars, self.max_entries());
+        let bins: Vec<TileBins> = chunks.iter().map(|c| bin_stars(&gstars[c.clone()], w, h)).collect();
+        if chunks.len() == 1 {
+            self.upload_chunk(&gstars[chunks[0].clone()], &bins[0]);
+        }
+        t.star_pass_ms += ms_since(t0);
+
+        let rows_per_band = self.band_rows(w, h);
+        let n_pixels = w as usize * h as usize;
+        let mut adu = vec![0u16; n_pixels];
+        let mut expected = opts.want_expected.then(|| vec![0f32; n_pixels]);
+        let mut row0 = 0;
+        while row0 < h {
+            let rows = rows_per_band.min(h - row0);
+            let band_pixels = rows * w;
+            let px0 = (row0 * w) as usize;
+            let exp_bytes = u64::from(band_pixels) * 4;
+            let pairs_bytes = u64::from(band_pixels.div_ceil(2)) * 4;
+            self.expected.get(&self.ctx, exp_bytes);
+            self.frame.get(&self.ctx, pairs_bytes);
+            if opts.poison {
+                self.poison(exp_bytes, pairs_bytes);
+            }
+
+            // Star pass: each chunk of stars in turn, the later ones accumulating.
+            let ts = Instant::now();
+            for (ci, (chunk, bin)) in chunks.iter().zip(&bins).enumerate() {
+                if chunks.len() > 1 {
+                    self.upload_chunk(&gstars[chunk.clone()], bin);
+                }
+                let params = StarParams {
+                    width_px: w,
+                    height_px: h,
+                    band_row0: row0,
+                    band_rows: rows,
+                    tiles_x: bin.tiles_x,
+                    accumulate: u32::from(ci > 0),
+                    _pad: [0; 2],
+                };
+                let mut enc = self.encoder("starplate.star");
+                let buffers = StarBuffers {
+                    stars: self.stars.get(&self.ctx, 0),
+                    tile_offsets: self.tile_offsets.get(&self.ctx, 0),
+                    tile_stars: self.tile_stars.get(&self.ctx, 0),
+                    expected_e: self.expected.get(&self.ctx, 0),
+                };
+                self.star.encode(&self.ctx, &mut enc, &params, &buffers);
+                self.submit_wait(enc)?;
+            }
+            t.star_pass_ms += ms_since(ts);
+
+            // Detector pass.
+            let td = Instant::now();
+            let params: DetectorParams = spec.detector.params(spec.seed, spec.frame, row0 * w, band_pixels);
+            let mut enc = self.encoder("starplate.detector");
+            self.detector.encode(&self.ctx, &mut enc, &params, self.expected.get(&self.ctx, 0), self.frame.get(&self.ctx, 0));
+            self.submit_wait(enc)?;
+            t.detector_pass_ms += ms_since(td);
+
+            // Readback.
+            let tr = Instant::now();
+            let out = &mut adu[px0..px0 + band_pixels as usize];
+            self.read_band(pairs_bytes, exp_bytes, out, expected.as_mut().map(|e| &mut e[px0..px0 + band_pixels as usize]))?;
+            t.readback_ms += ms_since(tr);
+            row0 += rows;
+        }
+        Ok(RenderedFrame { width_px: w, height_px: h, adu, expected_e: expected, timings: t })
+    }
+
+    fn poison(&mut self, exp_bytes: u64, pairs_bytes: u64) {
+        let nan = vec![f32::NAN; (exp_bytes / 4) as usize];
+        self.ctx.queue.write_buffer(self.expected.get(&self.ctx, 0), 0, bytemuck::cast_slice(&nan));
+        let ones = vec![u32::MAX; (pairs_bytes / 4) as usize];
+        self.ctx.queue.write_buffer(self.frame.get(&self.ctx, 0), 0, bytemuck::cast_slice(&ones));
+    }
+
+    fn read_band(&mut self, pairs_bytes: u64, exp_bytes: u64, adu: &mut [u16], expected: Option<&mut [f32]>) -> Result<()> {
+        let mut enc = self.encoder("starplate.readback");
+        let src = self.frame.get(&self.ctx, 0).clone();
+        let dst = self.readback_frame.get(&self.ctx, pairs_bytes).clone();
+        enc.copy_buffer_to_buffer(&src, 0, &dst, 0, pairs_bytes);
+        let dst_exp = match expected {
+            Some(_) => {
+                let src = self.expected.get(&self.ctx, 0).clone();
+                let d = self.readback_expected.get(&self.ctx, exp_bytes).clone();
+                enc.copy_buffer_to_buffer(&src, 0, &d, 0, exp_bytes);
+                Some(d)
+            }
+            None => None,
+        };
+        self.ctx.queue.submit([enc.finish()]);
+        read_back(&self.ctx, &dst, pairs_bytes, bytemuck::cast_slice_mut(adu))?;
+        if let (Some(d), Some(e)) = (dst_exp, expected) {
+            read_back(&self.ctx, &d, exp_bytes, bytemuck::cast_slice_mut(e))?;
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,61 @@
+//! Writers of a frame's files: FITS, 16-bit PNG, EXR and truth (CSV, JSON), each atomic.
+//! No wgpu here.
+
+pub mod atomic;
+pub mod exr;
+pub mod fits;
+pub mod png;
+pub mod truth;
+
+use std::path::{Path, PathBuf};
+
+use crate::error::{Error, Result};
+use crate::frame::RenderedFrame;
+use crate::io::fits::FitsMeta;
+use crate::scene::TruthStar;
+
+/// Files of one frame.
+#[derive(Clone, Debug)]
+pub struct FramePaths {
+    /// `frame_NNNN.fits`.
+    pub fits: PathBuf,
+    /// `frame_NNNN.png`.
+    pub png: PathBuf,
+    /// `frame_NNNN_expected.exr`.
+    pub exr: PathBuf,
+    /// `frame_NNNN_truth.csv`.
+    pub truth_csv: PathBuf,
+    /// `frame_NNNN_truth.json`.
+    pub truth_json: PathBuf,
+}
+
+impl FramePaths {
+    /// The paths of frame `frame` under `dir`.
+    pub fn new(dir: &Path, frame: u32) -> Self {
+        let p = |suffix: &str| dir.join(format!("frame_{frame:04}{suffix}"));
+        Self {
+            fits: p(".fits"),
+            png: p(".png"),
+            exr: p("_expected.exr"),
+            truth_csv: p("_truth.csv"),
+            truth_json: p("_truth.json"),
+        }
+    }
+}
+
+/// Writes every file of a rendered frame.
+pub fn write_frame(dir: &Path, out: &RenderedFrame, stars: &[TruthStar], meta: &FitsMeta) -> Result<FramePaths> {
+    let paths = FramePaths::new(dir, meta.frame);
+    let (w, h) = (out.width_px, out.height_px);
+    fits::write_fits(&paths.fits, w, h, &out.adu, meta)?;
+    png::write_png16(&paths.png, w, h, &out.adu)?;
+    let expected = out.expected_e.as_ref().ok_or_else(|| Error::Invalid {
+        key: "expected_e".into(),
+        message: "the frame was rendered without its expected image".into(),
+    })?;
+    exr::write_exr(&paths.exr, w, h, expected)?;
+    let rows = truth::truth_rows(stars, w, h);
+    truth::write_truth_csv(&paths.truth_csv, &rows)?;
+    truth::write_truth_json(&paths.truth_json, &rows, meta.frame, meta.seed, w, h)?;
+    Ok(paths)
+}

@@ -1,0 +1,35 @@
+//! # starplate
+//!
+//! Synthetic star-sensor CCD frames for the ground rig that calibrates a star sensor's thermal
+//! drift (Gao et al., Chinese Journal of Lasers 46(10) 1004004, 2019), rendered on the GPU with
+//! wgpu + WGSL compute and checked against an f64 CPU reference.
+//!
+//! ## The pipeline
+//! scene (stars on the detector) → **star pass** (Gaussian PSF integrated exactly over each
+//! pixel, tile-binned gather: `shaders/star.wgsl` ↔ [`model::star`]) → **detector pass**
+//! (background, Poisson shot noise, full well, read noise, gain, bias, ADC:
+//! `shaders/detector.wgsl` ↔ [`model::detector`]) → readback → writers ([`io`]: FITS, PNG16, EXR,
+//! truth CSV/JSON). Data flows one way; [`render::Renderer`] picks the GPU or the CPU reference.
+//!
+//! ## Conventions (DESIGN.md §4, tested in `tests/conventions.rs`)
+//! | what | convention |
+//! |---|---|
+//! | pixel coordinates | 0-based; pixel (i, j) covers [i−½, i+½) × [j−½, j+½); x = column, y = row |
+//! | FITS | 1-based: FITS pixel = starplate pixel + 1 (written as `PIXOFFS` in the header) |
+//! | angles | radians in code, arcseconds in reports |
+//! | units | in field names: `exposure_s`, `gain_e_per_adu`, `read_noise_e`, `sigma_px` |
+//! | random draws | Philox4x32-10 keyed by the seed, counter (element, frame, purpose, draw) |
+//! | image layout | row-major, row 0 first (FITS and PNG rows are written in that order) |
+
+pub mod config;
+pub mod error;
+pub mod frame;
+pub mod gpu;
+pub mod io;
+pub mod model;
+pub mod render;
+pub mod scene;
+pub mod tiling;
+pub mod types;
+
+pub use error::{Error, Result};

@@ -1,0 +1,20 @@
+//! The `starplate` binary.
+
+mod cli;
+
+use clap::Parser;
+
+fn main() -> std::process::ExitCode {
+    let args = cli::Cli::parse();
+    let result = match &args.command {
+        cli::Command::Render(a) => cli::render::run(a),
+        cli::Command::Bench(cli::bench::BenchCommand::Render(a)) => cli::bench::run(a),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

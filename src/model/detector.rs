@@ -1,0 +1,217 @@
+//! Detector pass v1, CPU twin of `shaders/detector.wgsl`, in f64.
+//!
+//! Per pixel: λ = signal + background (e⁻); n ~ Poisson(λ); n ← min(n, full well);
+//! e = n + σ_read·N(0, 1); ADU = clamp(round(e / gain + bias), 0, 2^bits − 1).
+//!
+//! Poisson sampling is exact in both regimes: inversion by sequential search for λ < 10, and
+//! Hörmann's transformed rejection with squeeze (PTRS; W. Hörmann, "The transformed rejection
+//! method for generating Poisson random variables", Insurance: Mathematics and Economics 12,
+//! 1993) for λ ≥ 10. Draws are keyed by pixel pair (see [`crate::model::rng::Purpose`]) with
+//! the same words as the GPU, so the two agree pixel for pixel except where f32 and f64 round
+//! a comparison differently (rare; the tests bound how rare).
+
+use rayon::prelude::*;
+
+use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+use crate::types::{DetectorParams, FLAG_READ_NOISE, FLAG_SHOT_NOISE};
+
+/// Mean below which the Poisson count is drawn by inversion; PTRS is valid from 10 up.
+pub const PTRS_MIN_MEAN_E: f64 = 10.0;
+/// PTRS attempts before giving up (never reached in practice: P < 1e-30).
+pub const PTRS_MAX_ATTEMPTS: u32 = 32;
+
+/// The detector's settings, in physical units. [`Detector::params`] turns them into the GPU's
+/// uniform block for one band.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Detector {
+    /// Uniform background, e⁻ per pixel per exposure.
+    pub background_e: f64,
+    /// Conversion gain, e⁻/ADU.
+    pub gain_e_per_adu: f64,
+    /// Bias, ADU.
+    pub bias_adu: f64,
+    /// Read noise σ, e⁻.
+    pub read_noise_e: f64,
+    /// Full-well capacity, e⁻.
+    pub full_well_e: f64,
+    /// ADC bits (1–16).
+    pub bit_depth: u32,
+    /// Poisson shot noise on.
+    pub shot_noise: bool,
+    /// Gaussian read noise on.
+    pub read_noise: bool,
+}
+
+impl Detector {
+    /// The uniform block of a band starting at global pixel `band_pixel0` (even).
+    pub fn params(&self, seed: u64, frame: u32, band_pixel0: u32, band_pixels: u32) -> DetectorParams {
+        let mut flags = 0;
+        if self.shot_noise {
+            flags |= FLAG_SHOT_NOISE;
+        }
+        if self.read_noise {
+            flags |= FLAG_READ_NOISE;
+        }
+        DetectorParams {
+            band_pixel0,
+            band_pixels,
+            seed_lo: seed as u32,
+            seed_hi: (seed >> 32) as u32,
+            frame,
+            flags,
+            background_e: self.background_e as f32,
+            gain_e_per_adu: self.gain_e_per_adu as f32,
+            bias_adu: self.bias_adu as f32,
+            read_noise_e: self.read_noise_e as f32,
+            full_well_e: self.full_well_e as f32,
+            adc_max_adu: ((1u32 << self.bit_depth) - 1) as f32,
+            ..Default::default()
+        }
+    }
+}
+
+fn seed_of(p: &DetectorParams) -> u64 {
+    u64::from(p.seed_lo) | (u64::from(p.seed_hi) << 32)
+}
+
+/// Poisson(λ) by inversion (sequential search from 0), for λ < 10.
+pub fn poisson_inversion(lambda: f64, u: f64) -> f64 {
+    let (mut k, mut p) = (0.0, (-lambda).exp());
+    let mut cdf = p;
+    while u > cdf && k < 100.0 {
+        k += 1.0;
+        p *= lambda / k;
+        cdf += p;
+    }
+    k
+}
+
+/// Poisson(λ) by PTRS for λ ≥ 10; `uv` yields one (U, V) word pair per attempt.
+pub fn poisson_ptrs(lambda: f64, mut uv: impl FnMut(u32) -> (u32, u32)) -> f64 {
+    let b = 0.931 + 2.53 * lambda.sqrt();
+    let a = -0.059 + 0.02483 * b;
+    let inv_alpha = 1.1239 + 1.1328 / (b - 3.4);
+    let v_r = 0.9277 - 3.6224 / (b - 2.0);
+    for attempt in 0..PTRS_MAX_ATTEMPTS {
+        let (wu, wv) = uv(attempt);
+        let u = uniform_open01(wu) - 0.5;
+        let v = uniform_open01(wv);
+        let us = 0.5 - u.abs();
+        let k = ((2.0 * a / us + b) * u + lambda + 0.43).floor();
+        if us >= 0.07 && v <= v_r {
+            return k;
+        }
+        if k < 0.0 || (us < 0.013 && v > us) {
+            continue;
+        }
+        let log_pmf = -lambda + k * lambda.ln() - libm::lgamma(k + 1.0);
+        if v.ln() + inv_alpha.ln() - (a / (us * us) + b).ln() <= log_pmf {
+            return k;
+        }
+    }
+    (lambda + 0.5).floor()
+}
+
+/// Shot noise of the `which`-th pixel (0 or 1) of global pair `pair`.
+fn shot_noise(p: &DetectorParams, lambda: f64, first: (u32, u32), pair: u32, which: u32) -> f64 {
+    if lambda <= 0.0 {
+        return 0.0;
+    }
+    if lambda < PTRS_MIN_MEAN_E {
+        return poisson_inversion(lambda, uniform_open01(first.0));
+    }
+    let seed = seed_of(p);
+    let retry_purpose = if which == 0 { Purpose::ShotRetry0 } else { Purpose::ShotRetry1 };
+    let mut retry = [0u32; 4];
+    poisson_ptrs(lambda, |attempt| {
+        if attempt == 0 {
+            return first;
+        }
+        let j = attempt - 1;
+        if j % 2 == 0 {
+            retry = draw(seed, Counter { index: pair, frame: p.frame, purpose: retry_purpose, draw: j / 2 });
+            (retry[0], retry[1])
+        } else {
+            (retry[2], retry[3])
+        }
+    })
+}
+
+fn digitise_pixel(p: &DetectorParams, signal_e: f64, first: (u32, u32), pair: u32, which: u32, z: f64) -> u16 {
+    let lambda = signal_e.max(0.0) + f64::from(p.background_e);
+    let mut n = lambda;
+    if p.flags & FLAG_SHOT_NOISE != 0 {
+        n = shot_noise(p, lambda, first, pair, which);
+    }
+    n = n.min(f64::from(p.full_well_e));
+    let mut e = n;
+    if p.flags & FLAG_READ_NOISE != 0 {
+        e += f64::from(p.read_noise_e) * z;
+    }
+    let adu = (e / f64::from(p.gain_e_per_adu) + f64::from(p.bias_adu) + 0.5).floor();
+    adu.clamp(0.0, f64::from(p.adc_max_adu)) as u16
+}
+
+/// Digitises a band: `expected_e` holds the band's pixels (`p.band_pixels` of them, starting at
+/// global pixel `p.band_pixel0`); returns one ADU code per pixel.
+pub fn digitise(p: &DetectorParams, expected_e: &[f64]) -> Vec<u16> {
+    assert_eq!(expected_e.len(), p.band_pixels as usize, "band size mismatch");
+    assert!(p.band_pixel0 % 2 == 0, "bands start on a pixel pair");
+    let seed = seed_of(p);
+    let mut out = vec![0u16; expected_e.len()];
+    out.par_chunks_mut(2).zip(expected_e.par_chunks(2)).enumerate().for_each(|(local, (o, e))| {
+        let pair = p.band_pixel0 / 2 + local as u32;
+        let first = draw(seed, Counter { index: pair, frame: p.frame, purpose: Purpose::Shot, draw: 0 });
+        let mut z = (0.0, 0.0);
+        if p.flags & FLAG_READ_NOISE != 0 {
+            let w = draw(seed, Counter { index: pair, frame: p.frame, purpose: Purpose::Read, draw: 0 });
+            let r = (-2.0 * uniform_open01(w[0]).ln()).sqrt();
+            let theta = std::f64::consts::TAU * uniform_open01(w[1]);
+            z = (r * theta.cos(), r * theta.sin());
+        }
+        o[0] = digitise_pixel(p, e[0], (first[0], first[1]), pair, 0, z.0);
+        if e.len() > 1 {
+            o[1] = digitise_pixel(p, e[1], (first[2], first[3]), pair, 1, z.1);
+        }
+    });
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn quiet() -> Detector {
+        Detector {
+            background_e: 0.0,
+            gain_e_per_adu: 2.0,
+            bias_adu: 100.0,
+            read_noise_e: 0.0,
+            full_well_e: 1000.0,
+            bit_depth: 12,
+            shot_noise: false,
+            read_noise: false,
+        }
+    }
+
+    #[test]
+    fn noiseless_transfer_rounds_clips_and_saturates() {
+        let d = quiet();
+        let p = d.params(1, 0, 0, 5);
+        // 10 e⁻ / 2 + 100 = 105; 3 e⁻ → 101.5 rounds up to 102; full well clips 5000 e⁻ to 1000
+        // e⁻ → 600; negative signal counts as none → bias.
+        let out = digitise(&p, &[10.0, 3.0, 5000.0, -7.0, 0.0]);
+        assert_eq!(out, vec![105, 102, 600, 100, 100]);
+        let hot = Detector { full_well_e: 1e6, bit_depth: 8, ..d };
+        assert_eq!(digitise(&hot.params(1, 0, 0, 1), &[1e5]), vec![255], "ADC saturates at 2^8 − 1");
+    }
+
+    #[test]
+    fn inversion_matches_the_cdf() {
+        // u just below P(K ≤ 2) for λ = 1.5 gives 2, just above gives 3.
+        let l: f64 = 1.5;
+        let cdf2 = (-l).exp() * (1.0 + l + l * l / 2.0);
+        assert_eq!(poisson_inversion(l, cdf2 - 1e-9), 2.0);
+        assert_eq!(poisson_inversion(l, cdf2 + 1e-9), 3.0);
+    }
+}

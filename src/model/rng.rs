@@ -1,0 +1,113 @@
+//! Philox4x32-10, the counter-based generator of every random draw (CPU twin of
+//! `shaders/common/rng.wgsl`, bit-identical).
+//!
+//! Source: Salmon, Moraes, Dror, Shaw, "Parallel random numbers: as easy as 1, 2, 3", SC'11.
+//! A draw is a pure function of `(seed, index, frame, purpose, draw)`, so any frame, pixel or star
+//! can be reproduced on its own (DESIGN.md §4), whatever else was rendered before it.
+
+const M0: u32 = 0xD251_1F53;
+const M1: u32 = 0xCD9E_8D57;
+const W0: u32 = 0x9E37_79B9;
+const W1: u32 = 0xBB67_AE85;
+
+/// What a draw is for: the third counter word, so that streams never overlap.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[repr(u32)]
+pub enum Purpose {
+    /// First shot-noise attempt of both pixels of a pair (words 0–1: pixel 0, 2–3: pixel 1).
+    Shot = 1,
+    /// Further shot-noise attempts of the pair's first pixel (two attempts per draw).
+    ShotRetry0 = 2,
+    /// Further shot-noise attempts of the pair's second pixel.
+    ShotRetry1 = 3,
+    /// Read noise of both pixels of a pair (one Box–Muller pair).
+    Read = 4,
+    /// Synthetic scene generation, indexed by star.
+    Scene = 16,
+}
+
+/// The 128-bit counter of one Philox call.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Counter {
+    /// Pixel pair, star or other element index.
+    pub index: u32,
+    /// Frame index within a run.
+    pub frame: u32,
+    /// What the draw is for.
+    pub purpose: Purpose,
+    /// Draw number within (index, frame, purpose).
+    pub draw: u32,
+}
+
+fn round(c: [u32; 4], k: [u32; 2]) -> [u32; 4] {
+    let p0 = u64::from(M0) * u64::from(c[0]);
+    let p1 = u64::from(M1) * u64::from(c[2]);
+    let (hi0, lo0) = ((p0 >> 32) as u32, p0 as u32);
+    let (hi1, lo1) = ((p1 >> 32) as u32, p1 as u32);
+    [hi1 ^ c[1] ^ k[0], lo1, hi0 ^ c[3] ^ k[1], lo0]
+}
+
+/// Raw Philox4x32-10 on a counter and key.
+pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
+    let mut c = counter;
+    let mut k = key;
+    for _ in 0..9 {
+        c = round(c, k);
+        k = [k[0].wrapping_add(W0), k[1].wrapping_add(W1)];
+    }
+    round(c, k)
+}
+
+/// The Philox key of a 64-bit seed: (low word, high word).
+pub fn key_of_seed(seed: u64) -> [u32; 2] {
+    [seed as u32, (seed >> 32) as u32]
+}
+
+/// Four random words for `counter` under `seed`.
+pub fn draw(seed: u64, counter: Counter) -> [u32; 4] {
+    philox4x32_10(
+        [counter.index, counter.frame, counter.purpose as u32, counter.draw],
+        key_of_seed(seed),
+    )
+}
+
+/// u32 → uniform on the open interval (0, 1): the top 24 bits plus half a step. Exact in f32,
+/// so the GPU's `uniform_open01` yields the very same number.
+pub fn uniform_open01(x: u32) -> f64 {
+    (f64::from(x >> 8) + 0.5) * (1.0 / 16_777_216.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Known-answer vectors of Philox4x32-10 from Random123's `kat_vectors`.
+    #[test]
+    fn philox_known_answers() {
+        assert_eq!(
+            philox4x32_10([0, 0, 0, 0], [0, 0]),
+            [0x6627_e8d5, 0xe169_c58d, 0xbc57_ac4c, 0x9b00_dbd8]
+        );
+        assert_eq!(
+            philox4x32_10([u32::MAX; 4], [u32::MAX; 2]),
+            [0x408f_276d, 0x41c8_3b0e, 0xa20b_c7c6, 0x6d54_51fd]
+        );
+        assert_eq!(
+            philox4x32_10(
+                [0x243f_6a88, 0x85a3_08d3, 0x1319_8a2e, 0x0370_7344],
+                [0xa409_3822, 0x299f_31d0]
+            ),
+            [0xd16c_fe09, 0x94fd_cceb, 0x5001_e420, 0x2412_6ea1]
+        );
+    }
+
+    #[test]
+    fn uniform_is_open_and_exact_in_f32() {
+        assert!(uniform_open01(0) > 0.0);
+        assert!(uniform_open01(u32::MAX) < 1.0);
+        for x in [0u32, 1 << 8, 12_345_678, u32::MAX] {
+            let u = uniform_open01(x);
+            assert_eq!(f64::from(u as f32), u, "uniform of {x} not exact in f32");
+        }
+    }
+}

@@ -1,0 +1,106 @@
+//! Backend choice and the one `render` entry point: the GPU passes or the f64 CPU reference.
+
+use std::str::FromStr;
+use std::time::Instant;
+
+use crate::error::{Error, Result};
+use crate::frame::{FrameSpec, RenderOptions, RenderedFrame, StageTimings};
+use crate::gpu::{GpuBackend, GpuContext, GpuRenderer};
+use crate::model;
+
+/// What `--backend` / `STARPLATE_BACKEND` asks for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BackendChoice {
+    /// A GPU if there is one (Vulkan, then GL), else the CPU reference with a warning.
+    Auto,
+    /// Vulkan only.
+    Vulkan,
+    /// OpenGL only.
+    Gl,
+    /// The f64 CPU reference.
+    Cpu,
+}
+
+impl FromStr for BackendChoice {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s.to_ascii_lowercase().as_str() {
+            "auto" => Ok(Self::Auto),
+            "vulkan" => Ok(Self::Vulkan),
+            "gl" => Ok(Self::Gl),
+            "cpu" => Ok(Self::Cpu),
+            _ => Err(Error::Invalid { key: "backend".into(), message: format!("`{s}` is not one of auto, vulkan, gl, cpu") }),
+        }
+    }
+}
+
+/// A frame renderer on one backend.
+pub enum Renderer {
+    /// The CPU reference.
+    Cpu,
+    /// A GPU device.
+    Gpu(Box<GpuRenderer>),
+}
+
+impl Renderer {
+    /// Opens `choice`. `Auto` without any adapter falls back to the CPU and returns the
+    /// warning to print; an explicit GPU backend without an adapter is an error.
+    pub fn open(choice: BackendChoice) -> Result<(Self, Option<String>)> {
+        let gpu = |b| -> Result<Self> { Ok(Self::Gpu(Box::new(GpuRenderer::new(GpuContext::new(b)?)?))) };
+        match choice {
+            BackendChoice::Cpu => Ok((Self::Cpu, None)),
+            BackendChoice::Vulkan => Ok((gpu(GpuBackend::Vulkan)?, None)),
+            BackendChoice::Gl => Ok((gpu(GpuBackend::Gl)?, None)),
+            BackendChoice::Auto => match gpu(GpuBackend::Auto) {
+                Ok(r) => Ok((r, None)),
+                Err(Error::NoAdapter { message, .. }) => Ok((
+                    Self::Cpu,
+                    Some(format!("warning: no GPU adapter ({message}); using the CPU reference backend")),
+                )),
+                Err(e) => Err(e),
+            },
+        }
+    }
+
+    /// Backend name: `cpu`, or wgpu's backend (`vulkan`, `gl`).
+    pub fn backend_name(&self) -> String {
+        match self {
+            Self::Cpu => "cpu".into(),
+            Self::Gpu(g) => format!("{:?}", g.ctx.info.backend).to_lowercase(),
+        }
+    }
+
+    /// The adapter, as "name (driver, backend)", or the CPU reference's description.
+    pub fn adapter(&self) -> String {
+        match self {
+            Self::Cpu => format!("starplate CPU reference (f64, {} rayon threads)", rayon::current_num_threads()),
+            Self::Gpu(g) => g.ctx.describe(),
+        }
+    }
+
+    /// Renders one frame.
+    pub fn render(&mut self, spec: &FrameSpec, opts: &RenderOptions) -> Result<RenderedFrame> {
+        match self {
+            Self::Cpu => Ok(render_cpu(spec, opts)),
+            Self::Gpu(g) => g.render(spec, opts),
+        }
+    }
+}
+
+/// The CPU reference of a whole frame (star pass and detector pass in f64).
+pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
+    let t0 = Instant::now();
+    let expected = model::star::render_expected(spec.width_px, spec.height_px, spec.stars);
+    let star_pass_ms = t0.elapsed().as_secs_f64() * 1e3;
+    let t1 = Instant::now();
+    let n = expected.len() as u32;
+    let adu = model::detector::digitise(&spec.detector.params(spec.seed, spec.frame, 0, n), &expected);
+    let detector_pass_ms = t1.elapsed().as_secs_f64() * 1e3;
+    RenderedFrame {
+        width_px: spec.width_px,
+        height_px: spec.height_px,
+        adu,
+        expected_e: opts.want_expected.then(|| expected.iter().map(|&e| e as f32).collect()),
+        timings: StageTimings { star_pass_ms, detector_pass_ms, readback_ms: 0.0 },
+    }
+}

@@ -1,0 +1,119 @@
+//! Binning stars into the star pass's 16×16-pixel tiles (CPU side of `gpu::StarPipeline`).
+//!
+//! Each tile gets the list of stars whose footprint touches it, in star order, stored as CSR
+//! (`offsets[t]..offsets[t + 1]` index into `entries`). The work of the star pass is then
+//! proportional to Σ over stars of the tiles they touch, not to pixels × stars. When the lists
+//! would exceed what one storage binding may hold, the stars are cut into consecutive chunks,
+//! rendered one after another with accumulation, so the summation order stays star order.
+
+use crate::types::{GpuStar, TILE_PX};
+
+/// Tile lists for one chunk of stars.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct TileBins {
+    /// Tiles per row.
+    pub tiles_x: u32,
+    /// Tile rows.
+    pub tiles_y: u32,
+    /// CSR offsets, `tiles_x * tiles_y + 1` of them.
+    pub offsets: Vec<u32>,
+    /// Star indices (into the chunk's star slice), tile after tile.
+    pub entries: Vec<u32>,
+}
+
+/// Tile-index range `[t0, t1]` covered by pixel range `[p0, p1]`.
+fn tile_span(p0: i32, p1: i32) -> (u32, u32) {
+    (p0 as u32 / TILE_PX, p1 as u32 / TILE_PX)
+}
+
+/// Tiles a (frame-clipped) star touches.
+pub fn tiles_touched(s: &GpuStar) -> u64 {
+    let (tx0, tx1) = tile_span(s.box_x0, s.box_x1);
+    let (ty0, ty1) = tile_span(s.box_y0, s.box_y1);
+    u64::from(tx1 - tx0 + 1) * u64::from(ty1 - ty0 + 1)
+}
+
+/// Bins `stars` (already clipped to a `width` × `height` frame) into tiles.
+pub fn bin_stars(stars: &[GpuStar], width: u32, height: u32) -> TileBins {
+    let tiles_x = width.div_ceil(TILE_PX);
+    let tiles_y = height.div_ceil(TILE_PX);
+    let n_tiles = (tiles_x * tiles_y) as usize;
+    let mut counts = vec![0u32; n_tiles + 1];
+    let for_each_tile = |s: &GpuStar, f: &mut dyn FnMut(usize)| {
+        let (tx0, tx1) = tile_span(s.box_x0, s.box_x1);
+        let (ty0, ty1) = tile_span(s.box_y0, s.box_y1);
+        for ty in ty0..=ty1 {
+            for tx in tx0..=tx1 {
+                f((ty * tiles_x + tx) as usize);
+            }
+        }
+    };
+    for s in stars {
+        for_each_tile(s, &mut |t| counts[t + 1] += 1);
+    }
+    for t in 0..n_tiles {
+        counts[t + 1] += counts[t];
+    }
+    let offsets = counts;
+    let mut cursor = offsets.clone();
+    let mut entries = vec![0u32; offsets[n_tiles] as usize];
+    for (i, s) in stars.iter().enumerate() {
+        for_each_tile(s, &mut |t| {
+            entries[cursor[t] as usize] = i as u32;
+            cursor[t] += 1;
+        });
+    }
+    TileBins { tiles_x, tiles_y, offsets, entries }
+}
+
+/// Cuts `stars` into consecutive chunks whose tile lists hold at most `max_entries` entries
+/// each (a single star over the limit gets a chunk of its own; its footprint is bounded by the
+/// validated maximum σ, so its list always fits a binding).
+pub fn chunk_stars(stars: &[GpuStar], max_entries: u64) -> Vec<std::ops::Range<usize>> {
+    let mut chunks = Vec::new();
+    let (mut start, mut load) = (0, 0u64);
+    for (i, s) in stars.iter().enumerate() {
+        let n = tiles_touched(s);
+        if load + n > max_entries && i > start {
+            chunks.push(start..i);
+            (start, load) = (i, 0);
+        }
+        load += n;
+    }
+    if start < stars.len() || chunks.is_empty() {
+        chunks.push(start..stars.len());
+    }
+    chunks
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn star(x0: i32, y0: i32, x1: i32, y1: i32) -> GpuStar {
+        GpuStar { box_x0: x0, box_y0: y0, box_x1: x1, box_y1: y1, ..Default::default() }
+    }
+
+    #[test]
+    fn bins_in_star_order_across_tile_borders() {
+        // 40×20 frame: 3×2 tiles. Star 0 spans tiles (0,0),(1,0); star 1 sits in tile (1,0) and
+        // (1,1); star 2 only in (2,1).
+        let stars = [star(10, 2, 20, 8), star(17, 10, 18, 17), star(35, 18, 39, 19)];
+        let b = bin_stars(&stars, 40, 20);
+        assert_eq!((b.tiles_x, b.tiles_y), (3, 2));
+        let list = |t: usize| &b.entries[b.offsets[t] as usize..b.offsets[t + 1] as usize];
+        assert_eq!(list(0), &[0]);
+        assert_eq!(list(1), &[0, 1]);
+        assert_eq!(list(2), &[] as &[u32]);
+        assert_eq!(list(4), &[1]);
+        assert_eq!(list(5), &[2]);
+    }
+
+    #[test]
+    fn chunks_respect_the_entry_limit_and_cover_all_stars() {
+        let stars = vec![star(0, 0, 40, 40); 10]; // 9 tiles each
+        let chunks = chunk_stars(&stars, 20);
+        assert_eq!(chunks, vec![0..2, 2..4, 4..6, 6..8, 8..10]);
+        assert_eq!(chunk_stars(&[], 20), vec![0..0]);
+    }
+}

@@ -1,0 +1,96 @@
+//! Plain-old-data structs shared with WGSL, byte for byte (explicit padding, no `vec3` in
+//! storage). Each mirrors a struct of the same name in a shader; `tests/shaders.rs` checks the
+//! sizes against naga's layout.
+
+use bytemuck::{Pod, Zeroable};
+
+/// Width and height of a star-pass tile in pixels (one 16×16 workgroup per tile).
+pub const TILE_PX: u32 = 16;
+
+/// Stars whose factors a star-pass workgroup holds at once in workgroup memory.
+pub const STARS_PER_BATCH: u32 = 8;
+
+/// One star as the star pass sees it (`Star` in `shaders/star.wgsl`).
+///
+/// The footprint box is in 0-based pixel indices (DESIGN.md §4), already clipped to the frame;
+/// the position is given relative to the box origin so that f32 keeps ~1e-6 px of it even on a
+/// 16384-pixel frame.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct GpuStar {
+    /// First column of the footprint (inclusive).
+    pub box_x0: i32,
+    /// First row of the footprint (inclusive).
+    pub box_y0: i32,
+    /// Last column of the footprint (inclusive).
+    pub box_x1: i32,
+    /// Last row of the footprint (inclusive).
+    pub box_y1: i32,
+    /// Star x minus `box_x0`, px.
+    pub dx_px: f32,
+    /// Star y minus `box_y0`, px.
+    pub dy_px: f32,
+    /// Expected electrons of the whole (untruncated) star.
+    pub electrons_e: f32,
+    /// 1 / (σ·√2), 1/px: the erf argument scale of the Gaussian PSF.
+    pub inv_sigma_sqrt2_per_px: f32,
+}
+
+/// Uniform parameters of one star-pass dispatch (`StarParams` in `shaders/star.wgsl`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct StarParams {
+    /// Frame width, px.
+    pub width_px: u32,
+    /// Frame height, px.
+    pub height_px: u32,
+    /// First frame row of this band (a multiple of `TILE_PX`).
+    pub band_row0: u32,
+    /// Rows in this band.
+    pub band_rows: u32,
+    /// Tiles per frame row.
+    pub tiles_x: u32,
+    /// 1: add to the band's existing values (second and later star chunks); 0: overwrite.
+    pub accumulate: u32,
+    /// Padding to 16 bytes.
+    pub _pad: [u32; 2],
+}
+
+/// Uniform parameters of one detector-pass dispatch (`DetectorParams` in `shaders/detector.wgsl`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct DetectorParams {
+    /// Global index of the band's first pixel (even: bands start on a pixel pair).
+    pub band_pixel0: u32,
+    /// Pixels in this band.
+    pub band_pixels: u32,
+    /// Low word of the noise seed.
+    pub seed_lo: u32,
+    /// High word of the noise seed.
+    pub seed_hi: u32,
+    /// Frame index (second counter word).
+    pub frame: u32,
+    /// Bit 0: shot noise on; bit 1: read noise on.
+    pub flags: u32,
+    /// Padding.
+    pub _pad: [u32; 2],
+    /// Uniform background, e⁻ per pixel per exposure.
+    pub background_e: f32,
+    /// Conversion gain, e⁻/ADU.
+    pub gain_e_per_adu: f32,
+    /// Bias, ADU.
+    pub bias_adu: f32,
+    /// Read noise σ, e⁻.
+    pub read_noise_e: f32,
+    /// Full-well capacity, e⁻ (collected charge is clipped here).
+    pub full_well_e: f32,
+    /// Largest ADC code, 2^bits − 1.
+    pub adc_max_adu: f32,
+    /// Padding to a multiple of 16 bytes.
+    pub _pad2: [f32; 2],
+}
+
+/// `DetectorParams::flags` bit: Poisson shot noise on signal + background.
+pub const FLAG_SHOT_NOISE: u32 = 1;
+/// `DetectorParams::flags` bit: Gaussian read noise.
+pub const FLAG_READ_NOISE: u32 = 2;
