@@ -155,7 +155,10 @@ fn main(
         return;
     }
     let pair = params.band_pixel0 / 2u + local_pair;
-    let first = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_SHOT, 0u), key());
+    var first = vec4<u32>(0u);
+    if ((params.flags & FLAG_SHOT_NOISE) != 0u) {
+        first = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_SHOT, 0u), key());
+    }
     var z = vec2<f32>(0.0);
     if ((params.flags & FLAG_READ_NOISE) != 0u) {
         let w = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_READ, 0u), key());

@@ -6,6 +6,8 @@
 // Work: one 16x16 workgroup per 16x16 tile of the frame, gathering the stars binned to that
 // tile (CSR lists built on the CPU in star order). Each workgroup writes only its own tile, so
 // no atomics are needed and each pixel sums its stars in star order, as the CPU twin does.
+// Each invocation evaluates its own column and row factors: sharing them through workgroup
+// memory needs barriers, which cost lavapipe ~12x the whole pass (measured, BENCHMARKS.md).
 // Bindings: 0 params (uniform), 1 stars, 2 tile_offsets, 3 tile_stars, 4 expected_e (band).
 
 struct StarParams {
@@ -37,12 +39,6 @@ struct Star {
 @group(0) @binding(4) var<storage, read_write> expected_e: array<f32>;
 
 const TILE: u32 = 16u;
-const BATCH: u32 = 8u;
-
-// 16 column factors then 16 row factors (the row ones carry the star's electrons), per star.
-var<workgroup> factors: array<f32, 256>;
-var<workgroup> tile_range: vec2<u32>;
-
 // erfc(x) for x >= 0 with fractional error < 1.2e-7 (Numerical Recipes, Press et al., 2nd ed.,
 // section 6.2, Chebyshev fit "erfcc"). Relative accuracy in the tail keeps faint wings exact.
 fn erfc_pos(x: f32) -> f32 {
@@ -77,45 +73,22 @@ fn pixel_fraction(i: i32, d: f32, inv_s: f32) -> f32 {
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
-    @builtin(local_invocation_index) li: u32,
 ) {
     let tile_row = params.band_row0 / TILE + wg.y;
     let tile = tile_row * params.tiles_x + wg.x;
-    if (li == 0u) {
-        tile_range = vec2<u32>(tile_offsets[tile], tile_offsets[tile + 1u]);
-    }
-    let range = workgroupUniformLoad(&tile_range);
-
     let col = wg.x * TILE + lid.x;
     let row = tile_row * TILE + lid.y;
-    let slot = li / 32u;
-    let lane = li % 32u;
+    let c = i32(col);
+    let r = i32(row);
     var acc = 0.0;
-    for (var base = range.x; base < range.y; base = base + BATCH) {
-        // Each group of 32 invocations evaluates one star's 16 column and 16 row factors.
-        var f = 0.0;
-        let entry = base + slot;
-        if (entry < range.y) {
-            let s = stars[tile_stars[entry]];
-            if (lane < TILE) {
-                let c = i32(wg.x * TILE + lane);
-                if (c >= s.box_x0 && c <= s.box_x1) {
-                    f = pixel_fraction(c - s.box_x0, s.dx_px, s.inv_sigma_sqrt2_per_px);
-                }
-            } else {
-                let r = i32(tile_row * TILE + lane - TILE);
-                if (r >= s.box_y0 && r <= s.box_y1) {
-                    f = s.electrons_e * pixel_fraction(r - s.box_y0, s.dy_px, s.inv_sigma_sqrt2_per_px);
-                }
-            }
+    let end = tile_offsets[tile + 1u];
+    for (var entry = tile_offsets[tile]; entry < end; entry = entry + 1u) {
+        let s = stars[tile_stars[entry]];
+        if (c >= s.box_x0 && c <= s.box_x1 && r >= s.box_y0 && r <= s.box_y1) {
+            let fx = pixel_fraction(c - s.box_x0, s.dx_px, s.inv_sigma_sqrt2_per_px);
+            let fy = pixel_fraction(r - s.box_y0, s.dy_px, s.inv_sigma_sqrt2_per_px);
+            acc = acc + s.electrons_e * fx * fy;
         }
-        factors[li] = f;
-        workgroupBarrier();
-        let n = min(BATCH, range.y - base);
-        for (var k = 0u; k < n; k = k + 1u) {
-            acc = acc + factors[k * 32u + lid.x] * factors[k * 32u + TILE + lid.y];
-        }
-        workgroupBarrier();
     }
 
     if (col < params.width_px && row < params.band_row0 + params.band_rows && row < params.height_px) {

@@ -7,9 +7,6 @@ use bytemuck::{Pod, Zeroable};
 /// Width and height of a star-pass tile in pixels (one 16×16 workgroup per tile).
 pub const TILE_PX: u32 = 16;
 
-/// Stars whose factors a star-pass workgroup holds at once in workgroup memory.
-pub const STARS_PER_BATCH: u32 = 8;
-
 /// One star as the star pass sees it (`Star` in `shaders/star.wgsl`).
 ///
 /// The footprint box is in 0-based pixel indices (DESIGN.md §4), already clipped to the frame;

@@ -33,6 +33,10 @@ pub struct BenchRenderArgs {
     /// auto | vulkan | gl | cpu.
     #[arg(long, env = "STARPLATE_BACKEND", default_value = "auto", value_parser = super::parse_backend)]
     pub backend: BackendChoice,
+    /// Detector (and PSF) settings from this TOML file instead of the defaults; the frame size
+    /// and star count still come from the flags.
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -64,7 +68,11 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 /// Runs `bench render`.
 pub fn run(args: &BenchRenderArgs) -> Result<()> {
-    let mut cfg = Config::default();
+    let mut cfg = match &args.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    cfg.scene = Config::default().scene;
     cfg.frame.width_px = args.width;
     cfg.frame.height_px = args.height;
     cfg.scene.star_count = args.stars;

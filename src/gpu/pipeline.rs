@@ -115,9 +115,9 @@ impl GrowBuffer {
         Self { label, usage, buffer: None }
     }
 
-    /// A buffer of at least `size` bytes (at least 16, rounded up to 4).
+    /// A buffer of at least `size` bytes (at least 256, so that a binding always holds one struct; rounded up to 4).
     pub fn get(&mut self, ctx: &GpuContext, size: u64) -> &wgpu::Buffer {
-        let size = size.max(16).next_multiple_of(4);
+        let size = size.max(256).next_multiple_of(4);
         if self.buffer.as_ref().is_none_or(|b| b.size() < size) {
             self.buffer = Some(ctx.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(self.label),
