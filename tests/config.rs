@@ -1,0 +1,69 @@
+//! Config errors name the file, line, column and key, or the key and its valid range.
+
+use std::path::Path;
+
+use starplate::config::Config;
+use starplate::Error;
+
+fn err(toml: &str) -> String {
+    Config::from_toml(toml, Path::new("scene.toml")).unwrap_err().to_string()
+}
+
+#[test]
+fn syntax_and_type_errors_name_file_line_column_and_key() {
+    let e = err("[frame]\nwidth_px = \"wide\"\n");
+    assert!(e.starts_with("scene.toml:2:12: key `frame.width_px`:"), "{e}");
+    let e = err("[detector]\ngain_e_per_adu = 2.0\nexposure_s = = 1\n");
+    assert!(e.starts_with("scene.toml:3:"), "{e}");
+    let e = err("[frame]\nwidht_px = 10\n");
+    assert!(e.contains("scene.toml:2:") && e.contains("unknown field `widht_px`"), "{e}");
+    let e = err("[frame]\nwidth_px = -5\n");
+    assert!(e.starts_with("scene.toml:2:12: key `frame.width_px`:"), "{e}");
+}
+
+#[test]
+fn out_of_range_values_name_the_key_and_the_range() {
+    let cases = [
+        ("[detector]\nexposure_s = -1.0", "`detector.exposure_s` = -1 is out of range: valid values are [0.000001, 3600]"),
+        ("[detector]\nexposure_s = nan", "`detector.exposure_s` = NaN is out of range"),
+        ("[frame]\nwidth_px = 0", "`frame.width_px` = 0 is out of range: valid values are [1, 16384]"),
+        ("[frame]\nheight_px = 20000", "`frame.height_px` = 20000 is out of range"),
+        ("[optics]\npsf_sigma_px = 0.0", "`optics.psf_sigma_px` = 0 is out of range: valid values are (0, 64]"),
+        ("[optics]\npsf_sigma_px = -1.0", "`optics.psf_sigma_px` = -1 is out of range"),
+        ("[detector]\ngain_e_per_adu = 0.0", "`detector.gain_e_per_adu` = 0 is out of range: valid values are (0, 10000]"),
+        ("[detector]\nbit_depth = 17", "`detector.bit_depth` = 17 is out of range: valid values are [1, 16]"),
+        ("[detector]\nread_noise_e = inf", "`detector.read_noise_e` = inf is out of range"),
+        ("[scene]\nstar_count = 200001", "`scene.star_count` = 200001 is out of range"),
+        ("[scene]\nmag_min = 5.0\nmag_max = 4.0", "`scene.mag_max` = 4 is out of range: valid values are [5, 30]"),
+        ("[render]\nframes = 0", "`render.frames` = 0 is out of range"),
+        ("[scene]\nkind = \"list\"\n[[scene.stars]]\nx_px = nan\ny_px = 1.0\nmag = 3.0", "`scene.stars[0].x_px` = NaN is out of range"),
+        ("[scene]\nkind = \"list\"\n[[scene.stars]]\nx_px = 1.0\ny_px = 1.0\nmag = 3.0\nelectrons_e = 5.0", "`scene.stars[0]`: give exactly one of `mag` and `electrons_e`"),
+        ("[scene]\nkind = \"list\"\n[[scene.stars]]\nx_px = 1.0\ny_px = 1.0\nelectrons_e = 5.0\nsigma_px = 0.0", "`scene.stars[0].sigma_px` = 0 is out of range"),
+    ];
+    for (toml, want) in cases {
+        let e = err(toml);
+        assert!(e.starts_with(want), "input:\n{toml}\ngave: {e}\nwant: {want}");
+    }
+}
+
+#[test]
+fn missing_file_names_the_path() {
+    let e = Config::load(Path::new("/nonexistent/x.toml")).unwrap_err();
+    assert!(matches!(e, Error::Io { .. }));
+    assert!(e.to_string().starts_with("/nonexistent/x.toml:"), "{e}");
+}
+
+#[test]
+fn a_list_scene_round_trips() {
+    let c = Config::from_toml(
+        "[scene]\nkind = \"list\"\n[[scene.stars]]\nx_px = 3.0\ny_px = 4.5\nmag = 5.0\n[[scene.stars]]\nx_px = 10.0\ny_px = 2.0\nelectrons_e = 1234.0\nsigma_px = 2.0\n",
+        Path::new("s.toml"),
+    )
+    .unwrap();
+    let stars = starplate::scene::build(&c);
+    assert_eq!(stars.len(), 2);
+    assert_eq!((stars[0].x_px, stars[0].y_px, stars[0].sigma_px), (3.0, 4.5, 1.0));
+    let want = 1.2e8 * 10f64.powf(-2.0) * 0.1;
+    assert!((stars[0].electrons_e - want).abs() < 1e-9 * want);
+    assert_eq!((stars[1].electrons_e, stars[1].sigma_px), (1234.0, 2.0));
+}

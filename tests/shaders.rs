@@ -1,0 +1,40 @@
+//! Static shader checks: every WGSL stage parses and validates with naga, and every struct
+//! shared with Rust has the same size on both sides.
+
+use starplate::gpu::shaders;
+use starplate::types::{DetectorParams, GpuStar, StarParams};
+
+fn struct_size(module: &naga::Module, name: &str) -> u32 {
+    let mut layouter = naga::proc::Layouter::default();
+    layouter.update(module.to_ctx()).expect("layout");
+    let (handle, _) = module
+        .types
+        .iter()
+        .find(|(_, t)| t.name.as_deref() == Some(name))
+        .unwrap_or_else(|| panic!("struct {name} not in shader"));
+    layouter[handle].size
+}
+
+#[test]
+fn every_shader_validates() {
+    let all = shaders::all();
+    assert_eq!(all.len(), 2);
+    for s in &all {
+        shaders::validate(s).unwrap_or_else(|e| panic!("{}: {e}", s.label));
+    }
+}
+
+#[test]
+fn validator_rejects_a_broken_shader() {
+    let bad = shaders::ShaderSource { label: "starplate.broken", source: "fn main() { let x: u32 = 1.5; }".into() };
+    assert!(shaders::validate(&bad).is_err());
+}
+
+#[test]
+fn pod_sizes_match_naga_layout() {
+    let star = shaders::validate(&shaders::star()).unwrap();
+    assert_eq!(struct_size(&star, "Star") as usize, std::mem::size_of::<GpuStar>());
+    assert_eq!(struct_size(&star, "StarParams") as usize, std::mem::size_of::<StarParams>());
+    let det = shaders::validate(&shaders::detector()).unwrap();
+    assert_eq!(struct_size(&det, "DetectorParams") as usize, std::mem::size_of::<DetectorParams>());
+}
