@@ -18,15 +18,27 @@ pub struct Range {
 impl Range {
     /// [min, max].
     pub const fn closed(min: f64, max: f64) -> Self {
-        Self { min, min_inclusive: true, max }
+        Self {
+            min,
+            min_inclusive: true,
+            max,
+        }
     }
     /// (min, max].
     pub const fn open_min(min: f64, max: f64) -> Self {
-        Self { min, min_inclusive: false, max }
+        Self {
+            min,
+            min_inclusive: false,
+            max,
+        }
     }
     /// Whether `v` lies in the range (NaN never does).
     pub fn contains(&self, v: f64) -> bool {
-        let above = if self.min_inclusive { v >= self.min } else { v > self.min };
+        let above = if self.min_inclusive {
+            v >= self.min
+        } else {
+            v > self.min
+        };
         above && v <= self.max
     }
 }
@@ -124,7 +136,11 @@ pub fn check_range(key: &str, value: f64, range: Range) -> Result<()> {
     if range.contains(value) {
         Ok(())
     } else {
-        Err(Error::OutOfRange { key: key.to_owned(), value, range })
+        Err(Error::OutOfRange {
+            key: key.to_owned(),
+            value,
+            range,
+        })
     }
 }
 

@@ -29,7 +29,10 @@ impl FromStr for BackendChoice {
             "vulkan" => Ok(Self::Vulkan),
             "gl" => Ok(Self::Gl),
             "cpu" => Ok(Self::Cpu),
-            _ => Err(Error::Invalid { key: "backend".into(), message: format!("`{s}` is not one of auto, vulkan, gl, cpu") }),
+            _ => Err(Error::Invalid {
+                key: "backend".into(),
+                message: format!("`{s}` is not one of auto, vulkan, gl, cpu"),
+            }),
         }
     }
 }
@@ -46,7 +49,8 @@ impl Renderer {
     /// Opens `choice`. `Auto` without any adapter falls back to the CPU and returns the
     /// warning to print; an explicit GPU backend without an adapter is an error.
     pub fn open(choice: BackendChoice) -> Result<(Self, Option<String>)> {
-        let gpu = |b| -> Result<Self> { Ok(Self::Gpu(Box::new(GpuRenderer::new(GpuContext::new(b)?)?))) };
+        let gpu =
+            |b| -> Result<Self> { Ok(Self::Gpu(Box::new(GpuRenderer::new(GpuContext::new(b)?)?))) };
         match choice {
             BackendChoice::Cpu => Ok((Self::Cpu, None)),
             BackendChoice::Vulkan => Ok((gpu(GpuBackend::Vulkan)?, None)),
@@ -55,7 +59,9 @@ impl Renderer {
                 Ok(r) => Ok((r, None)),
                 Err(Error::NoAdapter { message, .. }) => Ok((
                     Self::Cpu,
-                    Some(format!("warning: no GPU adapter ({message}); using the CPU reference backend")),
+                    Some(format!(
+                        "warning: no GPU adapter ({message}); using the CPU reference backend"
+                    )),
                 )),
                 Err(e) => Err(e),
             },
@@ -73,7 +79,10 @@ impl Renderer {
     /// The adapter, as "name (driver, backend)", or the CPU reference's description.
     pub fn adapter(&self) -> String {
         match self {
-            Self::Cpu => format!("starplate CPU reference (f64, {} rayon threads)", rayon::current_num_threads()),
+            Self::Cpu => format!(
+                "starplate CPU reference (f64, {} rayon threads)",
+                rayon::current_num_threads()
+            ),
             Self::Gpu(g) => g.ctx.describe(),
         }
     }
@@ -94,13 +103,22 @@ pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
     let star_pass_ms = t0.elapsed().as_secs_f64() * 1e3;
     let t1 = Instant::now();
     let n = expected.len() as u32;
-    let adu = model::detector::digitise(&spec.detector.params(spec.seed, spec.frame, 0, n), &expected);
+    let adu = model::detector::digitise(
+        &spec.detector.params(spec.seed, spec.frame, 0, n),
+        &expected,
+    );
     let detector_pass_ms = t1.elapsed().as_secs_f64() * 1e3;
     RenderedFrame {
         width_px: spec.width_px,
         height_px: spec.height_px,
         adu,
-        expected_e: opts.want_expected.then(|| expected.iter().map(|&e| e as f32).collect()),
-        timings: StageTimings { star_pass_ms, detector_pass_ms, readback_ms: 0.0 },
+        expected_e: opts
+            .want_expected
+            .then(|| expected.iter().map(|&e| e as f32).collect()),
+        timings: StageTimings {
+            star_pass_ms,
+            detector_pass_ms,
+            readback_ms: 0.0,
+        },
     }
 }

@@ -27,7 +27,12 @@ pub struct TruthStar {
 impl TruthStar {
     /// The star-pass input.
     pub fn on_detector(&self) -> StarOnDetector {
-        StarOnDetector { x_px: self.x_px, y_px: self.y_px, electrons_e: self.electrons_e, sigma_px: self.sigma_px }
+        StarOnDetector {
+            x_px: self.x_px,
+            y_px: self.y_px,
+            electrons_e: self.electrons_e,
+            sigma_px: self.sigma_px,
+        }
     }
 }
 
@@ -73,12 +78,32 @@ pub fn build(cfg: &Config) -> Vec<TruthStar> {
     match s.kind {
         SceneKind::Random => (0..s.star_count as u32)
             .map(|i| {
-                let w = draw(s.seed, Counter { index: i, frame: 0, purpose: Purpose::Scene, draw: 0 });
+                let w = draw(
+                    s.seed,
+                    Counter {
+                        index: i,
+                        frame: 0,
+                        purpose: Purpose::Scene,
+                        draw: 0,
+                    },
+                );
                 // Uniform over the frame's area [−½, W − ½) × [−½, H − ½).
                 let x = uniform_open01(w[0]) * f64::from(cfg.frame.width_px) - 0.5;
                 let y = uniform_open01(w[1]) * f64::from(cfg.frame.height_px) - 0.5;
-                let mag = power_law_mag(uniform_open01(w[2]), s.mag_min, s.mag_max, s.log_count_slope_per_mag);
-                TruthStar { id: i + 1, x_px: x, y_px: y, mag: Some(mag), electrons_e: electrons_of_mag(cfg, mag), sigma_px: sigma }
+                let mag = power_law_mag(
+                    uniform_open01(w[2]),
+                    s.mag_min,
+                    s.mag_max,
+                    s.log_count_slope_per_mag,
+                );
+                TruthStar {
+                    id: i + 1,
+                    x_px: x,
+                    y_px: y,
+                    mag: Some(mag),
+                    electrons_e: electrons_of_mag(cfg, mag),
+                    sigma_px: sigma,
+                }
             })
             .collect(),
         SceneKind::List => s
@@ -90,7 +115,9 @@ pub fn build(cfg: &Config) -> Vec<TruthStar> {
                 x_px: e.x_px,
                 y_px: e.y_px,
                 mag: e.mag,
-                electrons_e: e.electrons_e.unwrap_or_else(|| electrons_of_mag(cfg, e.mag.unwrap_or(0.0))),
+                electrons_e: e
+                    .electrons_e
+                    .unwrap_or_else(|| electrons_of_mag(cfg, e.mag.unwrap_or(0.0))),
                 sigma_px: e.sigma_px.unwrap_or(sigma),
             })
             .collect(),

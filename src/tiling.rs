@@ -63,7 +63,12 @@ pub fn bin_stars(stars: &[GpuStar], width: u32, height: u32) -> TileBins {
             cursor[t] += 1;
         });
     }
-    TileBins { tiles_x, tiles_y, offsets, entries }
+    TileBins {
+        tiles_x,
+        tiles_y,
+        offsets,
+        entries,
+    }
 }
 
 /// Cuts `stars` into consecutive chunks whose tile lists hold at most `max_entries` entries
@@ -91,14 +96,24 @@ mod tests {
     use super::*;
 
     fn star(x0: i32, y0: i32, x1: i32, y1: i32) -> GpuStar {
-        GpuStar { box_x0: x0, box_y0: y0, box_x1: x1, box_y1: y1, ..Default::default() }
+        GpuStar {
+            box_x0: x0,
+            box_y0: y0,
+            box_x1: x1,
+            box_y1: y1,
+            ..Default::default()
+        }
     }
 
     #[test]
     fn bins_in_star_order_across_tile_borders() {
         // 40×20 frame: 3×2 tiles. Star 0 spans tiles (0,0),(1,0); star 1 sits in tile (1,0) and
         // (1,1); star 2 only in (2,1).
-        let stars = [star(10, 2, 20, 8), star(17, 10, 18, 17), star(35, 18, 39, 19)];
+        let stars = [
+            star(10, 2, 20, 8),
+            star(17, 10, 18, 17),
+            star(35, 18, 39, 19),
+        ];
         let b = bin_stars(&stars, 40, 20);
         assert_eq!((b.tiles_x, b.tiles_y), (3, 2));
         let list = |t: usize| &b.entries[b.offsets[t] as usize..b.offsets[t + 1] as usize];

@@ -7,12 +7,18 @@ use std::process::Command;
 fn starplate() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_starplate"));
     // The CLI tests check files and messages; the GPU path has its own tests.
-    c.env("STARPLATE_BACKEND", std::env::var("STARPLATE_CLI_BACKEND").unwrap_or_else(|_| "cpu".into()));
+    c.env(
+        "STARPLATE_BACKEND",
+        std::env::var("STARPLATE_CLI_BACKEND").unwrap_or_else(|_| "cpu".into()),
+    );
     c
 }
 
 fn files_in(dir: &Path) -> Vec<String> {
-    let mut v: Vec<String> = std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     v.sort();
     v
 }
@@ -21,13 +27,23 @@ fn files_in(dir: &Path) -> Vec<String> {
 fn default_render_writes_every_file_readable() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("out");
-    let r = starplate().args(["render", "--frames", "2", "--seed", "7", "--out"]).arg(&out).output().unwrap();
+    let r = starplate()
+        .args(["render", "--frames", "2", "--seed", "7", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let stdout = String::from_utf8_lossy(&r.stdout);
-    assert!(stdout.contains("rendered 2 frame(s)") && stdout.contains(&*out.to_string_lossy()), "{stdout}");
+    assert!(
+        stdout.contains("rendered 2 frame(s)") && stdout.contains(&*out.to_string_lossy()),
+        "{stdout}"
+    );
     let names = files_in(&out);
     assert_eq!(names.len(), 10, "{names:?}");
-    assert!(names.iter().all(|n| !n.contains(".tmp-")), "temporary file left: {names:?}");
+    assert!(
+        names.iter().all(|n| !n.contains(".tmp-")),
+        "temporary file left: {names:?}"
+    );
 
     // FITS via cfitsio: size, header, and the same pixels as the PNG.
     let mut f = fitsio::FitsFile::open(out.join("frame_0001.fits")).unwrap();
@@ -42,7 +58,9 @@ fn default_render_writes_every_file_readable() {
     assert_eq!(frame, 1);
     let offs: f64 = hdu.read_key(&mut f, "PIXOFFS").unwrap();
     assert_eq!(offs, 1.0);
-    let png = image::open(out.join("frame_0001.png")).unwrap().into_luma16();
+    let png = image::open(out.join("frame_0001.png"))
+        .unwrap()
+        .into_luma16();
     assert_eq!(png.dimensions(), (2048, 2048));
     assert_eq!(png.as_raw(), &data, "FITS and PNG must hold the same frame");
     let other: Vec<u16> = {
@@ -57,13 +75,21 @@ fn default_render_writes_every_file_readable() {
     let truth = std::fs::read_to_string(out.join("frame_0001_truth.csv")).unwrap();
     let mut rdr = csv::Reader::from_reader(truth.as_bytes());
     let headers = rdr.headers().unwrap().clone();
-    let col = headers.iter().position(|h| h == "electrons_in_frame_e").unwrap();
+    let col = headers
+        .iter()
+        .position(|h| h == "electrons_in_frame_e")
+        .unwrap();
     let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
     assert_eq!(rows.len(), 300);
     let in_frame: f64 = rows.iter().map(|r| r[col].parse::<f64>().unwrap()).sum();
     let total: f64 = exp.iter().map(|&v| f64::from(v)).sum();
-    assert!((total - in_frame).abs() < 1e-6 * in_frame, "EXR {total} vs truth {in_frame}");
-    let json: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(out.join("frame_0001_truth.json")).unwrap()).unwrap();
+    assert!(
+        (total - in_frame).abs() < 1e-6 * in_frame,
+        "EXR {total} vs truth {in_frame}"
+    );
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("frame_0001_truth.json")).unwrap())
+            .unwrap();
     assert_eq!(json["stars"].as_array().unwrap().len(), 300);
     assert_eq!(json["frame"], 1);
 }
@@ -89,25 +115,68 @@ fn fails_and_writes_nothing(args: &[&str], config: Option<&str>, want: &[&str]) 
 
 #[test]
 fn bad_input_fails_cleanly() {
-    fails_and_writes_nothing(&["render"], Some("[frame]\nwidth_px = \"x\"\n"), &["bad.toml:2:12", "frame.width_px"]);
-    fails_and_writes_nothing(&["render"], Some("[detector]\nexposure_s = -0.5\n"), &["detector.exposure_s", "-0.5", "[0.000001, 3600]"]);
-    fails_and_writes_nothing(&["render"], Some("[optics]\npsf_sigma_px = 0\n"), &["optics.psf_sigma_px"]);
+    fails_and_writes_nothing(
+        &["render"],
+        Some("[frame]\nwidth_px = \"x\"\n"),
+        &["bad.toml:2:12", "frame.width_px"],
+    );
+    fails_and_writes_nothing(
+        &["render"],
+        Some("[detector]\nexposure_s = -0.5\n"),
+        &["detector.exposure_s", "-0.5", "[0.000001, 3600]"],
+    );
+    fails_and_writes_nothing(
+        &["render"],
+        Some("[optics]\npsf_sigma_px = 0\n"),
+        &["optics.psf_sigma_px"],
+    );
     fails_and_writes_nothing(&["render", "--frames", "0"], None, &["render.frames"]);
-    fails_and_writes_nothing(&["render", "--backend", "metal"], None, &["metal", "auto, vulkan, gl, cpu"]);
-    fails_and_writes_nothing(&["render", "--config", "/nonexistent.toml"], None, &["/nonexistent.toml"]);
+    fails_and_writes_nothing(
+        &["render", "--backend", "metal"],
+        None,
+        &["metal", "auto, vulkan, gl, cpu"],
+    );
+    fails_and_writes_nothing(
+        &["render", "--config", "/nonexistent.toml"],
+        None,
+        &["/nonexistent.toml"],
+    );
 }
 
 #[test]
 fn bench_json_keeps_its_contract() {
     let r = starplate()
-        .args(["bench", "render", "--width", "256", "--height", "128", "--stars", "50", "--frames", "3", "--json"])
+        .args([
+            "bench", "render", "--width", "256", "--height", "128", "--stars", "50", "--frames",
+            "3", "--json",
+        ])
         .output()
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
     let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
-    for k in ["adapter", "backend", "width", "height", "stars", "frames", "star_pass_ms", "detector_pass_ms", "readback_ms", "total_ms", "mpix_per_s"] {
+    for k in [
+        "adapter",
+        "backend",
+        "width",
+        "height",
+        "stars",
+        "frames",
+        "star_pass_ms",
+        "detector_pass_ms",
+        "readback_ms",
+        "total_ms",
+        "mpix_per_s",
+    ] {
         assert!(v.get(k).is_some(), "missing key {k} in {v}");
     }
-    assert_eq!((v["width"].as_u64(), v["height"].as_u64(), v["stars"].as_u64(), v["frames"].as_u64()), (Some(256), Some(128), Some(50), Some(3)));
+    assert_eq!(
+        (
+            v["width"].as_u64(),
+            v["height"].as_u64(),
+            v["stars"].as_u64(),
+            v["frames"].as_u64()
+        ),
+        (Some(256), Some(128), Some(50), Some(3))
+    );
     assert!(v["total_ms"].as_f64().unwrap() > 0.0);
 }

@@ -6,19 +6,30 @@ use starplate::config::Config;
 use starplate::Error;
 
 fn err(toml: &str) -> String {
-    Config::from_toml(toml, Path::new("scene.toml")).unwrap_err().to_string()
+    Config::from_toml(toml, Path::new("scene.toml"))
+        .unwrap_err()
+        .to_string()
 }
 
 #[test]
 fn syntax_and_type_errors_name_file_line_column_and_key() {
     let e = err("[frame]\nwidth_px = \"wide\"\n");
-    assert!(e.starts_with("scene.toml:2:12: key `frame.width_px`:"), "{e}");
+    assert!(
+        e.starts_with("scene.toml:2:12: key `frame.width_px`:"),
+        "{e}"
+    );
     let e = err("[detector]\ngain_e_per_adu = 2.0\nexposure_s = = 1\n");
     assert!(e.starts_with("scene.toml:3:"), "{e}");
     let e = err("[frame]\nwidht_px = 10\n");
-    assert!(e.contains("scene.toml:2:") && e.contains("unknown field `widht_px`"), "{e}");
+    assert!(
+        e.contains("scene.toml:2:") && e.contains("unknown field `widht_px`"),
+        "{e}"
+    );
     let e = err("[frame]\nwidth_px = -5\n");
-    assert!(e.starts_with("scene.toml:2:12: key `frame.width_px`:"), "{e}");
+    assert!(
+        e.starts_with("scene.toml:2:12: key `frame.width_px`:"),
+        "{e}"
+    );
 }
 
 #[test]
@@ -42,7 +53,10 @@ fn out_of_range_values_name_the_key_and_the_range() {
     ];
     for (toml, want) in cases {
         let e = err(toml);
-        assert!(e.starts_with(want), "input:\n{toml}\ngave: {e}\nwant: {want}");
+        assert!(
+            e.starts_with(want),
+            "input:\n{toml}\ngave: {e}\nwant: {want}"
+        );
     }
 }
 
@@ -62,7 +76,10 @@ fn a_list_scene_round_trips() {
     .unwrap();
     let stars = starplate::scene::build(&c);
     assert_eq!(stars.len(), 2);
-    assert_eq!((stars[0].x_px, stars[0].y_px, stars[0].sigma_px), (3.0, 4.5, 1.0));
+    assert_eq!(
+        (stars[0].x_px, stars[0].y_px, stars[0].sigma_px),
+        (3.0, 4.5, 1.0)
+    );
     let want = 1.2e8 * 10f64.powf(-2.0) * 0.1;
     assert!((stars[0].electrons_e - want).abs() < 1e-9 * want);
     assert_eq!((stars[1].electrons_e, stars[1].sigma_px), (1234.0, 2.0));

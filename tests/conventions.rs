@@ -27,7 +27,11 @@ fn pixel_convention_survives_render_and_fits() {
     let hdu = f.primary_hdu().unwrap();
     let data: Vec<u16> = hdu.read_image(&mut f).unwrap();
     let (imax, _) = data.iter().enumerate().max_by_key(|(_, &v)| v).unwrap();
-    assert_eq!((imax % 16, imax / 16), (3, 5), "brightest pixel (column, row)");
+    assert_eq!(
+        (imax % 16, imax / 16),
+        (3, 5),
+        "brightest pixel (column, row)"
+    );
     // cfitsio's own addressing: fitsio passes NAXIS1 (x) first and turns the 0-based range
     // 3..4 into cfitsio's 1-based fpixel 4; FITS pixel (4, 6) is starplate's (3, 5).
     let px: Vec<u16> = hdu.read_region(&mut f, &[&(3..4), &(5..6)]).unwrap();

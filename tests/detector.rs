@@ -10,10 +10,20 @@ use starplate::model::detector::Detector;
 use starplate::model::star::StarOnDetector;
 use starplate::render::render_cpu;
 
-const POISONED: RenderOptions = RenderOptions { want_expected: false, poison: true };
+const POISONED: RenderOptions = RenderOptions {
+    want_expected: false,
+    poison: true,
+};
 
 fn flat(w: u32, h: u32, det: Detector, seed: u64, frame: u32) -> FrameSpec<'static> {
-    FrameSpec { width_px: w, height_px: h, stars: &[], detector: det, seed, frame }
+    FrameSpec {
+        width_px: w,
+        height_px: h,
+        stars: &[],
+        detector: det,
+        seed,
+        frame,
+    }
 }
 
 /// Mean, variance and the standard errors of both, from the sample itself
@@ -87,7 +97,9 @@ fn chi_square(samples: &[u16], lambda: f64) -> (f64, f64) {
     for &s in samples {
         hist[(s as usize).min(kmax)] += 1.0;
     }
-    let mut expect: Vec<f64> = (0..=kmax as u32).map(|k| n * ln_pmf(k, lambda).exp()).collect();
+    let mut expect: Vec<f64> = (0..=kmax as u32)
+        .map(|k| n * ln_pmf(k, lambda).exp())
+        .collect();
     let tail: f64 = n - expect[..kmax].iter().sum::<f64>();
     expect[kmax] = tail.max(0.0);
     let (mut chi2, mut bins, mut acc_o, mut acc_e) = (0.0, 0.0, 0.0, 0.0);
@@ -114,7 +126,11 @@ fn chi2_critical(dof: f64) -> f64 {
 }
 
 fn shot_only(lambda: f64) -> Detector {
-    Detector { background_e: lambda, shot_noise: true, ..noiseless_detector() }
+    Detector {
+        background_e: lambda,
+        shot_noise: true,
+        ..noiseless_detector()
+    }
 }
 
 fn check_poisson_shape(mut render: impl FnMut(&FrameSpec) -> Vec<u16>, label: &str) {
@@ -122,11 +138,17 @@ fn check_poisson_shape(mut render: impl FnMut(&FrameSpec) -> Vec<u16>, label: &s
     for lambda in [3.0, 9.5, 10.0, 25.0, 400.0] {
         let adu = render(&flat(512, 512, shot_only(lambda), 7, 3));
         let (chi2, dof) = chi_square(&adu, lambda);
-        assert!(chi2 <= chi2_critical(dof), "{label} λ={lambda}: χ² = {chi2:.1} with {dof} dof");
+        assert!(
+            chi2 <= chi2_critical(dof),
+            "{label} λ={lambda}: χ² = {chi2:.1} with {dof} dof"
+        );
         // Self-test: the same samples must fail against a 3 % different mean, or the check
         // has no power.
         let (wrong, wdof) = chi_square(&adu, lambda * 1.03);
-        assert!(wrong > chi2_critical(wdof), "{label} λ={lambda}: χ² test cannot tell λ from 1.03 λ ({wrong:.1})");
+        assert!(
+            wrong > chi2_critical(wdof),
+            "{label} λ={lambda}: χ² test cannot tell λ from 1.03 λ ({wrong:.1})"
+        );
     }
 }
 
@@ -143,7 +165,14 @@ fn gpu_shot_noise_is_poisson_shaped() {
 
 fn scene_spec(stars: &[StarOnDetector], seed: u64, frame: u32) -> FrameSpec<'_> {
     let det = starplate::config::Config::default().detector();
-    FrameSpec { width_px: 96, height_px: 80, stars, detector: det, seed, frame }
+    FrameSpec {
+        width_px: 96,
+        height_px: 80,
+        stars,
+        detector: det,
+        seed,
+        frame,
+    }
 }
 
 #[test]
@@ -158,13 +187,25 @@ fn frames_are_deterministic_and_independent_of_history() {
     assert_eq!(a, b, "frame 4 changed after rendering other frames");
     let mut fresh: GpuRenderer = gpu().unwrap();
     fresh.set_max_band_bytes(16 * 4 * 96);
-    let c = fresh.render(&scene_spec(&stars, 5, 4), &POISONED).unwrap().adu;
-    assert_eq!(a, c, "a fresh device with 16-row bands must give the same bytes");
+    let c = fresh
+        .render(&scene_spec(&stars, 5, 4), &POISONED)
+        .unwrap()
+        .adu;
+    assert_eq!(
+        a, c,
+        "a fresh device with 16-row bands must give the same bytes"
+    );
     let d = g.render(&scene_spec(&stars, 6, 4), &POISONED).unwrap().adu;
     let e = g.render(&scene_spec(&stars, 5, 5), &POISONED).unwrap().adu;
-    assert!(a != d && a != e, "seed and frame index must change the noise");
+    assert!(
+        a != d && a != e,
+        "seed and frame index must change the noise"
+    );
     let cpu1 = render_cpu(&scene_spec(&stars, 5, 4), &RenderOptions::default()).adu;
-    assert_eq!(cpu1, render_cpu(&scene_spec(&stars, 5, 4), &RenderOptions::default()).adu);
+    assert_eq!(
+        cpu1,
+        render_cpu(&scene_spec(&stars, 5, 4), &RenderOptions::default()).adu
+    );
 }
 
 #[test]
@@ -174,7 +215,11 @@ fn gpu_and_cpu_draw_the_same_noise() {
     // at most a few counts.
     let Some(mut g) = gpu() else { return };
     let stars = random_stars(8, 400, 256, 256);
-    let spec = FrameSpec { width_px: 256, height_px: 256, ..scene_spec(&stars, 11, 2) };
+    let spec = FrameSpec {
+        width_px: 256,
+        height_px: 256,
+        ..scene_spec(&stars, 11, 2)
+    };
     let gpu_adu = g.render(&spec, &POISONED).unwrap().adu;
     let cpu_adu = render_cpu(&spec, &RenderOptions::default()).adu;
     let differ = gpu_adu.iter().zip(&cpu_adu).filter(|(a, b)| a != b).count();
@@ -182,7 +227,14 @@ fn gpu_and_cpu_draw_the_same_noise() {
     eprintln!("GPU vs CPU: {differ} of {} pixels differ", gpu_adu.len());
     assert!(frac <= 1e-3, "{differ} pixels differ ({frac:.2e})");
     // And a different seed on one side must disagree nearly everywhere (self-test).
-    let other = render_cpu(&FrameSpec { seed: 12, ..spec.clone() }, &RenderOptions::default()).adu;
+    let other = render_cpu(
+        &FrameSpec {
+            seed: 12,
+            ..spec.clone()
+        },
+        &RenderOptions::default(),
+    )
+    .adu;
     let differ_other = gpu_adu.iter().zip(&other).filter(|(a, b)| a != b).count();
     assert!(differ_other as f64 > 0.5 * gpu_adu.len() as f64);
 }
@@ -190,15 +242,31 @@ fn gpu_and_cpu_draw_the_same_noise() {
 #[test]
 fn full_well_clips_and_adc_saturates_on_the_gpu() {
     let Some(mut g) = gpu() else { return };
-    let d = Detector { background_e: 2e5, full_well_e: 1e5, gain_e_per_adu: 4.0, bias_adu: 10.0, ..noiseless_detector() };
+    let d = Detector {
+        background_e: 2e5,
+        full_well_e: 1e5,
+        gain_e_per_adu: 4.0,
+        bias_adu: 10.0,
+        ..noiseless_detector()
+    };
     let adu = g.render(&flat(33, 7, d, 1, 0), &POISONED).unwrap().adu;
-    assert!(adu.iter().all(|&a| a == 25_010), "full well: {:?}", &adu[..4]);
+    assert!(
+        adu.iter().all(|&a| a == 25_010),
+        "full well: {:?}",
+        &adu[..4]
+    );
     let d8 = Detector { bit_depth: 8, ..d };
     let adu = g.render(&flat(33, 7, d8, 1, 0), &POISONED).unwrap().adu;
-    assert!(adu.iter().all(|&a| a == 255), "8-bit ADC must saturate at 255");
+    assert!(
+        adu.iter().all(|&a| a == 255),
+        "8-bit ADC must saturate at 255"
+    );
     // Rounding: 10.5 e⁻ at gain 1 → 11 (half up), 10.49 → 10.
     for (bg, want) in [(10.5, 11u16), (10.49, 10)] {
-        let d = Detector { background_e: bg, ..noiseless_detector() };
+        let d = Detector {
+            background_e: bg,
+            ..noiseless_detector()
+        };
         let adu = g.render(&flat(5, 3, d, 1, 0), &POISONED).unwrap().adu;
         assert!(adu.iter().all(|&a| a == want), "{bg} e⁻ gave {:?}", adu);
     }

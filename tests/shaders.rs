@@ -26,15 +26,27 @@ fn every_shader_validates() {
 
 #[test]
 fn validator_rejects_a_broken_shader() {
-    let bad = shaders::ShaderSource { label: "starplate.broken", source: "fn main() { let x: u32 = 1.5; }".into() };
+    let bad = shaders::ShaderSource {
+        label: "starplate.broken",
+        source: "fn main() { let x: u32 = 1.5; }".into(),
+    };
     assert!(shaders::validate(&bad).is_err());
 }
 
 #[test]
 fn pod_sizes_match_naga_layout() {
     let star = shaders::validate(&shaders::star()).unwrap();
-    assert_eq!(struct_size(&star, "Star") as usize, std::mem::size_of::<GpuStar>());
-    assert_eq!(struct_size(&star, "StarParams") as usize, std::mem::size_of::<StarParams>());
+    assert_eq!(
+        struct_size(&star, "Star") as usize,
+        std::mem::size_of::<GpuStar>()
+    );
+    assert_eq!(
+        struct_size(&star, "StarParams") as usize,
+        std::mem::size_of::<StarParams>()
+    );
     let det = shaders::validate(&shaders::detector()).unwrap();
-    assert_eq!(struct_size(&det, "DetectorParams") as usize, std::mem::size_of::<DetectorParams>());
+    assert_eq!(
+        struct_size(&det, "DetectorParams") as usize,
+        std::mem::size_of::<DetectorParams>()
+    );
 }

@@ -7,10 +7,20 @@ use starplate::frame::{FrameSpec, RenderOptions};
 use starplate::model::star::{render_expected, StarOnDetector};
 
 fn spec<'a>(w: u32, h: u32, stars: &'a [StarOnDetector]) -> FrameSpec<'a> {
-    FrameSpec { width_px: w, height_px: h, stars, detector: noiseless_detector(), seed: 1, frame: 0 }
+    FrameSpec {
+        width_px: w,
+        height_px: h,
+        stars,
+        detector: noiseless_detector(),
+        seed: 1,
+        frame: 0,
+    }
 }
 
-const POISONED: RenderOptions = RenderOptions { want_expected: true, poison: true };
+const POISONED: RenderOptions = RenderOptions {
+    want_expected: true,
+    poison: true,
+};
 
 /// Tolerance of GPU vs CPU: 1e-4 of the peak (the bound). What sets the real error:
 /// f32 rounding of erfc (rel. 1.2e-7 by the Numerical Recipes fit) and of its arguments
@@ -22,16 +32,28 @@ const TOL_OF_PEAK: f64 = 1e-4;
 #[test]
 fn gpu_matches_cpu_on_random_scenes() {
     let Some(mut g) = gpu() else { return };
-    for (seed, n, w, h) in [(1u64, 300u32, 256u32, 192u32), (2, 2000, 300, 317), (3, 50, 33, 17), (4, 1, 16, 16)] {
+    for (seed, n, w, h) in [
+        (1u64, 300u32, 256u32, 192u32),
+        (2, 2000, 300, 317),
+        (3, 50, 33, 17),
+        (4, 1, 16, 16),
+    ] {
         let stars = random_stars(seed, n, w, h);
         let cpu = render_expected(w, h, &stars);
         let out = g.render(&spec(w, h, &stars), &POISONED).unwrap();
         let gpu_img = out.expected_e.unwrap();
-        let rel = compare_images(w as usize, &cpu, &gpu_img, TOL_OF_PEAK)
-            .unwrap_or_else(|m| panic!("seed {seed}, frame 0, {w}x{h}, {n} stars: worst pixel {m:?}"));
-        let (sc, sg): (f64, f64) = (cpu.iter().sum(), gpu_img.iter().map(|&v| f64::from(v)).sum());
+        let rel = compare_images(w as usize, &cpu, &gpu_img, TOL_OF_PEAK).unwrap_or_else(|m| {
+            panic!("seed {seed}, frame 0, {w}x{h}, {n} stars: worst pixel {m:?}")
+        });
+        let (sc, sg): (f64, f64) = (
+            cpu.iter().sum(),
+            gpu_img.iter().map(|&v| f64::from(v)).sum(),
+        );
         // Flux: f32 accumulation of ≤ 1e5 pixels with pairwise-independent rounding, ≲ 1e-6.
-        assert!(((sg - sc) / sc).abs() <= 1e-5, "seed {seed}: total flux {sg} vs {sc}");
+        assert!(
+            ((sg - sc) / sc).abs() <= 1e-5,
+            "seed {seed}: total flux {sg} vs {sc}"
+        );
         eprintln!("seed {seed}: max |GPU − CPU| = {rel:.2e} of peak");
     }
 }
@@ -45,7 +67,10 @@ fn comparator_self_test_catches_a_perturbed_pixel_and_nan() {
     let m = compare_images(2, &cpu, &img, TOL_OF_PEAK).unwrap_err();
     assert_eq!((m.x, m.y), (0, 1));
     img[2] = f32::NAN;
-    assert!(compare_images(2, &cpu, &img, TOL_OF_PEAK).is_err(), "NaN must fail");
+    assert!(
+        compare_images(2, &cpu, &img, TOL_OF_PEAK).is_err(),
+        "NaN must fail"
+    );
 }
 
 #[test]
@@ -53,10 +78,18 @@ fn result_is_independent_of_star_order_and_band_splitting() {
     let Some(mut g) = gpu() else { return };
     let (w, h) = (200u32, 150u32);
     let stars = random_stars(9, 500, w, h);
-    let base = g.render(&spec(w, h, &stars), &POISONED).unwrap().expected_e.unwrap();
+    let base = g
+        .render(&spec(w, h, &stars), &POISONED)
+        .unwrap()
+        .expected_e
+        .unwrap();
     let mut reversed = stars.clone();
     reversed.reverse();
-    let rev = g.render(&spec(w, h, &reversed), &POISONED).unwrap().expected_e.unwrap();
+    let rev = g
+        .render(&spec(w, h, &reversed), &POISONED)
+        .unwrap()
+        .expected_e
+        .unwrap();
     let peak = base.iter().fold(0f32, |m, &v| m.max(v));
     for (a, b) in base.iter().zip(&rev) {
         // Reordering changes only the f32 summation order: ≤ (stars per pixel) ulp of the peak.
@@ -64,12 +97,23 @@ fn result_is_independent_of_star_order_and_band_splitting() {
     }
     // Force 16-row bands and tiny star chunks: identical to the unsplit frame (same order).
     let cap = g.set_max_band_bytes(16 * 4 * u64::from(w));
-    assert!(g.band_rows(w, h) == 16, "cap {cap} gave {} rows", g.band_rows(w, h));
-    let split = g.render(&spec(w, h, &stars), &POISONED).unwrap().expected_e.unwrap();
+    assert!(
+        g.band_rows(w, h) == 16,
+        "cap {cap} gave {} rows",
+        g.band_rows(w, h)
+    );
+    let split = g
+        .render(&spec(w, h, &stars), &POISONED)
+        .unwrap()
+        .expected_e
+        .unwrap();
     let rows = g.band_rows(w, h);
     assert_eq!(rows, 16);
     for (i, (a, b)) in base.iter().zip(&split).enumerate() {
-        assert!((a - b).abs() <= 1e-5 * peak, "band split differs at pixel {i}: {a} vs {b}");
+        assert!(
+            (a - b).abs() <= 1e-5 * peak,
+            "band split differs at pixel {i}: {a} vs {b}"
+        );
     }
 }
 
@@ -81,20 +125,42 @@ fn many_star_chunks_accumulate_in_order() {
     let cpu = render_expected(w, h, &stars);
     // 1 KiB bindings hold 256 tile entries: the 400 stars need several chunks.
     g.set_max_band_bytes(1024);
-    let out = g.render(&spec(w, h, &stars), &POISONED).unwrap().expected_e.unwrap();
-    compare_images(w as usize, &cpu, &out, TOL_OF_PEAK).unwrap_or_else(|m| panic!("chunked: {m:?}"));
+    let out = g
+        .render(&spec(w, h, &stars), &POISONED)
+        .unwrap()
+        .expected_e
+        .unwrap();
+    compare_images(w as usize, &cpu, &out, TOL_OF_PEAK)
+        .unwrap_or_else(|m| panic!("chunked: {m:?}"));
 }
 
 #[test]
 fn zero_stars_and_stars_wholly_outside_give_a_zero_frame() {
     let Some(mut g) = gpu() else { return };
     let outside = [
-        StarOnDetector { x_px: -50.0, y_px: 10.0, electrons_e: 1e6, sigma_px: 1.0 },
-        StarOnDetector { x_px: 10.0, y_px: 1e5, electrons_e: 1e6, sigma_px: 2.0 },
+        StarOnDetector {
+            x_px: -50.0,
+            y_px: 10.0,
+            electrons_e: 1e6,
+            sigma_px: 1.0,
+        },
+        StarOnDetector {
+            x_px: 10.0,
+            y_px: 1e5,
+            electrons_e: 1e6,
+            sigma_px: 2.0,
+        },
     ];
     for stars in [&[][..], &outside[..]] {
-        let out = g.render(&spec(40, 30, stars), &POISONED).unwrap().expected_e.unwrap();
-        assert!(out.iter().all(|&v| v == 0.0), "poisoned or non-zero pixel left");
+        let out = g
+            .render(&spec(40, 30, stars), &POISONED)
+            .unwrap()
+            .expected_e
+            .unwrap();
+        assert!(
+            out.iter().all(|&v| v == 0.0),
+            "poisoned or non-zero pixel left"
+        );
     }
 }
 
@@ -103,15 +169,37 @@ fn stars_on_the_edges_lose_exactly_their_outside_flux() {
     let Some(mut g) = gpu() else { return };
     let (w, h) = (50u32, 40u32);
     let stars = [
-        StarOnDetector { x_px: -0.5, y_px: 20.0, electrons_e: 1e5, sigma_px: 1.3 }, // half off the left edge
-        StarOnDetector { x_px: 49.5, y_px: 39.5, electrons_e: 1e5, sigma_px: 1.0 }, // quarter on, corner
-        StarOnDetector { x_px: 25.0, y_px: -3.0, electrons_e: 1e5, sigma_px: 1.0 }, // mostly off the top
+        StarOnDetector {
+            x_px: -0.5,
+            y_px: 20.0,
+            electrons_e: 1e5,
+            sigma_px: 1.3,
+        }, // half off the left edge
+        StarOnDetector {
+            x_px: 49.5,
+            y_px: 39.5,
+            electrons_e: 1e5,
+            sigma_px: 1.0,
+        }, // quarter on, corner
+        StarOnDetector {
+            x_px: 25.0,
+            y_px: -3.0,
+            electrons_e: 1e5,
+            sigma_px: 1.0,
+        }, // mostly off the top
     ];
     for s in &stars {
-        let out = g.render(&spec(w, h, std::slice::from_ref(s)), &POISONED).unwrap().expected_e.unwrap();
+        let out = g
+            .render(&spec(w, h, std::slice::from_ref(s)), &POISONED)
+            .unwrap()
+            .expected_e
+            .unwrap();
         let total: f64 = out.iter().map(|&v| f64::from(v)).sum();
         let want = starplate::scene::electrons_in_frame(s, w, h);
-        assert!((total - want).abs() <= 1e-5 * s.electrons_e, "star {s:?}: {total} on frame, want {want}");
+        assert!(
+            (total - want).abs() <= 1e-5 * s.electrons_e,
+            "star {s:?}: {total} on frame, want {want}"
+        );
     }
 }
 
@@ -119,16 +207,32 @@ fn stars_on_the_edges_lose_exactly_their_outside_flux() {
 fn flux_is_conserved_for_stars_inside_the_frame() {
     // CPU model: Σ pixels = electrons within the 6σ truncation (3.9e-9).
     // σ ≤ 2.5 px keeps the ±6σ box (15 px) inside a 64-px frame for centres in [20, 44].
-    for s in random_stars(11, 50, 64, 64).iter().map(|s| StarOnDetector { x_px: 20.0 + s.x_px.rem_euclid(24.0), y_px: 20.0 + s.y_px.rem_euclid(24.0), sigma_px: s.sigma_px.min(2.5), ..*s }) {
+    for s in random_stars(11, 50, 64, 64).iter().map(|s| StarOnDetector {
+        x_px: 20.0 + s.x_px.rem_euclid(24.0),
+        y_px: 20.0 + s.y_px.rem_euclid(24.0),
+        sigma_px: s.sigma_px.min(2.5),
+        ..*s
+    }) {
         let img = render_expected(64, 64, std::slice::from_ref(&s));
         let total: f64 = img.iter().sum();
         assert!((total / s.electrons_e - 1.0).abs() < 1e-8, "{s:?}: {total}");
     }
     // GPU: within f32 accumulation, 1e-5.
     let Some(mut g) = gpu() else { return };
-    let stars: Vec<_> = (0..20).map(|i| StarOnDetector { x_px: 30.0 + f64::from(i) * 0.37, y_px: 25.0 + f64::from(i) * 0.11, electrons_e: 5e4, sigma_px: 0.5 + 0.1 * f64::from(i) }).collect();
+    let stars: Vec<_> = (0..20)
+        .map(|i| StarOnDetector {
+            x_px: 30.0 + f64::from(i) * 0.37,
+            y_px: 25.0 + f64::from(i) * 0.11,
+            electrons_e: 5e4,
+            sigma_px: 0.5 + 0.1 * f64::from(i),
+        })
+        .collect();
     for s in &stars {
-        let out = g.render(&spec(64, 64, std::slice::from_ref(s)), &POISONED).unwrap().expected_e.unwrap();
+        let out = g
+            .render(&spec(64, 64, std::slice::from_ref(s)), &POISONED)
+            .unwrap()
+            .expected_e
+            .unwrap();
         let total: f64 = out.iter().map(|&v| f64::from(v)).sum();
         assert!((total / s.electrons_e - 1.0).abs() < 1e-5, "{s:?}: {total}");
     }
@@ -155,15 +259,41 @@ fn noiseless_centroid_equals_truth_at_random_subpixel_phases() {
     let mut g = g;
     let (w, h) = (48u32, 48u32);
     for k in 0..40u32 {
-        let r = starplate::model::rng::draw(77, starplate::model::rng::Counter { index: k, frame: 0, purpose: starplate::model::rng::Purpose::Scene, draw: 1 });
+        let r = starplate::model::rng::draw(
+            77,
+            starplate::model::rng::Counter {
+                index: k,
+                frame: 0,
+                purpose: starplate::model::rng::Purpose::Scene,
+                draw: 1,
+            },
+        );
         let u = |i: usize| starplate::model::rng::uniform_open01(r[i]);
-        let s = StarOnDetector { x_px: 20.0 + u(0) * 8.0, y_px: 20.0 + u(1) * 8.0, electrons_e: 1e4, sigma_px: 0.6 + 1.4 * u(2) };
+        let s = StarOnDetector {
+            x_px: 20.0 + u(0) * 8.0,
+            y_px: 20.0 + u(1) * 8.0,
+            electrons_e: 1e4,
+            sigma_px: 0.6 + 1.4 * u(2),
+        };
         let (cx, cy) = centroid(w as usize, &render_expected(w, h, &[s]));
-        assert!((cx - s.x_px).abs() < 1e-3 && (cy - s.y_px).abs() < 1e-3, "CPU {s:?}: ({cx}, {cy})");
+        assert!(
+            (cx - s.x_px).abs() < 1e-3 && (cy - s.y_px).abs() < 1e-3,
+            "CPU {s:?}: ({cx}, {cy})"
+        );
         if let Some(g) = g.as_mut() {
-            let img: Vec<f64> = g.render(&spec(w, h, &[s]), &POISONED).unwrap().expected_e.unwrap().iter().map(|&v| f64::from(v)).collect();
+            let img: Vec<f64> = g
+                .render(&spec(w, h, &[s]), &POISONED)
+                .unwrap()
+                .expected_e
+                .unwrap()
+                .iter()
+                .map(|&v| f64::from(v))
+                .collect();
             let (gx, gy) = centroid(w as usize, &img);
-            assert!((gx - s.x_px).abs() < 1e-3 && (gy - s.y_px).abs() < 1e-3, "GPU {s:?}: ({gx}, {gy})");
+            assert!(
+                (gx - s.x_px).abs() < 1e-3 && (gy - s.y_px).abs() < 1e-3,
+                "GPU {s:?}: ({gx}, {gy})"
+            );
         }
     }
 }
@@ -175,7 +305,8 @@ fn scurve_bias(x: f64, sigma: f64) -> f64 {
         .map(|k| {
             let k = f64::from(k);
             let sign = if k as i32 % 2 == 1 { 1.0 } else { -1.0 };
-            sign * (2.0 * PI * k * x).sin() * (-2.0 * PI * PI * k * k * sigma * sigma).exp() / (PI * k)
+            sign * (2.0 * PI * k * x).sin() * (-2.0 * PI * PI * k * k * sigma * sigma).exp()
+                / (PI * k)
         })
         .sum::<f64>()
 }
@@ -188,11 +319,29 @@ fn undersampled_centroid_bias_follows_the_analytic_s_curve() {
     let mut peak: f64 = 0.0;
     for i in 0..16 {
         let x = 20.0 + f64::from(i) / 16.0;
-        let img = render_expected(48, 48, &[StarOnDetector { x_px: x, y_px: 24.0, electrons_e: 1.0, sigma_px: sigma }]);
+        let img = render_expected(
+            48,
+            48,
+            &[StarOnDetector {
+                x_px: x,
+                y_px: 24.0,
+                electrons_e: 1.0,
+                sigma_px: sigma,
+            }],
+        );
         let (cx, _) = centroid(48, &img);
         let want = scurve_bias(x, sigma);
-        assert!(((cx - x) - want).abs() < 1e-8, "phase {}: bias {} vs analytic {}", i, cx - x, want);
+        assert!(
+            ((cx - x) - want).abs() < 1e-8,
+            "phase {}: bias {} vs analytic {}",
+            i,
+            cx - x,
+            want
+        );
         peak = peak.max((cx - x).abs());
     }
-    assert!(peak > 0.02, "the S-curve must be visible at σ = 0.35 px (peak {peak})");
+    assert!(
+        peak > 0.02,
+        "the S-curve must be visible at σ = 0.35 px (peak {peak})"
+    );
 }

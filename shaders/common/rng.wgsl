@@ -41,7 +41,8 @@ fn philox4x32_10(counter: vec4<u32>, key: vec2<u32>) -> vec4<u32> {
     return philox_round(c, k);
 }
 
-// u32 -> f32 uniform on the open interval (0, 1): the top 24 bits plus half a step, exact in f32.
+// u32 -> f32 uniform on the open interval (0, 1): the top 23 bits plus half a step, which
+// needs 24 significant bits and so is exact in f32 (never 0, never 1).
 fn uniform_open01(x: u32) -> f32 {
-    return (f32(x >> 8u) + 0.5) * (1.0 / 16777216.0);
+    return (f32(x >> 9u) + 0.5) * (1.0 / 8388608.0);
 }

@@ -63,7 +63,11 @@ struct Report {
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
-    if n % 2 == 1 { v[n / 2] } else { 0.5 * (v[n / 2 - 1] + v[n / 2]) }
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
 }
 
 /// Runs `bench render`.
@@ -93,7 +97,9 @@ pub fn run(args: &BenchRenderArgs) -> Result<()> {
             seed: cfg.render.seed,
             frame,
         };
-        let out = renderer.render(&spec, &RenderOptions::default()).with_context(|| format!("frame {frame}"))?;
+        let out = renderer
+            .render(&spec, &RenderOptions::default())
+            .with_context(|| format!("frame {frame}"))?;
         if frame > 0 {
             timings.push(out.timings);
         }
@@ -120,11 +126,17 @@ pub fn run(args: &BenchRenderArgs) -> Result<()> {
         println!("{}", serde_json::to_string(&r)?);
     } else {
         println!("adapter   {} [{}]", r.adapter, r.backend);
-        println!("frame     {}x{} px, {} stars, {} frames (median)", r.width, r.height, r.stars, r.frames);
+        println!(
+            "frame     {}x{} px, {} stars, {} frames (median)",
+            r.width, r.height, r.stars, r.frames
+        );
         println!("star      {:9.2} ms", r.star_pass_ms);
         println!("detector  {:9.2} ms", r.detector_pass_ms);
         println!("readback  {:9.2} ms", r.readback_ms);
-        println!("total     {:9.2} ms  ({:.1} Mpix/s)", r.total_ms, r.mpix_per_s);
+        println!(
+            "total     {:9.2} ms  ({:.1} Mpix/s)",
+            r.total_ms, r.mpix_per_s
+        );
     }
     Ok(())
 }

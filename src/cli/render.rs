@@ -49,8 +49,13 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     if let Some(w) = warning {
         eprintln!("{w}");
     }
-    eprintln!("adapter: {} [backend {}]", renderer.adapter(), renderer.backend_name());
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating output folder {}", args.out.display()))?;
+    eprintln!(
+        "adapter: {} [backend {}]",
+        renderer.adapter(),
+        renderer.backend_name()
+    );
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating output folder {}", args.out.display()))?;
     let detector = cfg.detector();
     for frame in 0..cfg.render.frames {
         let spec = FrameSpec {
@@ -62,7 +67,13 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             frame,
         };
         let out = renderer
-            .render(&spec, &RenderOptions { want_expected: true, poison: false })
+            .render(
+                &spec,
+                &RenderOptions {
+                    want_expected: true,
+                    poison: false,
+                },
+            )
             .with_context(|| format!("rendering frame {frame}"))?;
         let meta = FitsMeta {
             exposure_s: cfg.detector.exposure_s,
@@ -74,7 +85,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             backend: renderer.backend_name(),
             adapter: renderer.adapter(),
         };
-        starplate::io::write_frame(&args.out, &out, &stars, &meta).with_context(|| format!("writing frame {frame}"))?;
+        starplate::io::write_frame(&args.out, &out, &stars, &meta)
+            .with_context(|| format!("writing frame {frame}"))?;
     }
     println!(
         "rendered {} frame(s) of {}x{} px with {} stars into {}",

@@ -48,7 +48,10 @@ pub struct FrameConfig {
 
 impl Default for FrameConfig {
     fn default() -> Self {
-        Self { width_px: 2048, height_px: 2048 }
+        Self {
+            width_px: 2048,
+            height_px: 2048,
+        }
     }
 }
 
@@ -122,7 +125,9 @@ pub struct PhotometryConfig {
 
 impl Default for PhotometryConfig {
     fn default() -> Self {
-        Self { zero_point_e_per_s: 1.2e8 }
+        Self {
+            zero_point_e_per_s: 1.2e8,
+        }
     }
 }
 
@@ -200,7 +205,10 @@ pub struct RenderConfig {
 
 impl Default for RenderConfig {
     fn default() -> Self {
-        Self { seed: 42, frames: 1 }
+        Self {
+            seed: 42,
+            frames: 1,
+        }
     }
 }
 
@@ -208,7 +216,10 @@ impl Default for RenderConfig {
 fn line_column(text: &str, offset: usize) -> (usize, usize) {
     let before = &text[..offset.min(text.len())];
     let line = before.matches('\n').count() + 1;
-    let column = before.rfind('\n').map_or(before.len(), |i| before.len() - i - 1) + 1;
+    let column = before
+        .rfind('\n')
+        .map_or(before.len(), |i| before.len() - i - 1)
+        + 1;
     (line, column)
 }
 
@@ -234,7 +245,10 @@ impl Config {
 
     /// Reads and validates a TOML file.
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path).map_err(|source| Error::Io { path: path.to_owned(), source })?;
+        let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+            path: path.to_owned(),
+            source,
+        })?;
         Self::from_toml(&text, path)
     }
 
@@ -250,27 +264,79 @@ impl Config {
         check_range("frame.width_px", f64::from(self.frame.width_px), side)?;
         check_range("frame.height_px", f64::from(self.frame.height_px), side)?;
         let d = &self.detector;
-        check_range("detector.exposure_s", d.exposure_s, Range::closed(1e-6, 3600.0))?;
-        check_range("detector.gain_e_per_adu", d.gain_e_per_adu, Range::open_min(0.0, 1e4))?;
-        check_range("detector.read_noise_e", d.read_noise_e, Range::closed(0.0, 1e4))?;
+        check_range(
+            "detector.exposure_s",
+            d.exposure_s,
+            Range::closed(1e-6, 3600.0),
+        )?;
+        check_range(
+            "detector.gain_e_per_adu",
+            d.gain_e_per_adu,
+            Range::open_min(0.0, 1e4),
+        )?;
+        check_range(
+            "detector.read_noise_e",
+            d.read_noise_e,
+            Range::closed(0.0, 1e4),
+        )?;
         check_range("detector.bias_adu", d.bias_adu, Range::closed(0.0, 65535.0))?;
-        check_range("detector.bit_depth", f64::from(d.bit_depth), Range::closed(1.0, 16.0))?;
+        check_range(
+            "detector.bit_depth",
+            f64::from(d.bit_depth),
+            Range::closed(1.0, 16.0),
+        )?;
         // f32 holds integers exactly up to 2^24; a full well below that keeps counts exact.
-        check_range("detector.full_well_e", d.full_well_e, Range::open_min(0.0, 1.6e7))?;
-        check_range("detector.background_e_per_s", d.background_e_per_s, Range::closed(0.0, 1e9))?;
-        check_range("detector.background_e", d.background_e_per_s * d.exposure_s, Range::closed(0.0, 1.6e7))?;
-        check_range("optics.psf_sigma_px", self.optics.psf_sigma_px, Range::open_min(0.0, MAX_SIGMA_PX))?;
-        check_range("photometry.zero_point_e_per_s", self.photometry.zero_point_e_per_s, Range::open_min(0.0, 1e15))?;
+        check_range(
+            "detector.full_well_e",
+            d.full_well_e,
+            Range::open_min(0.0, 1.6e7),
+        )?;
+        check_range(
+            "detector.background_e_per_s",
+            d.background_e_per_s,
+            Range::closed(0.0, 1e9),
+        )?;
+        check_range(
+            "detector.background_e",
+            d.background_e_per_s * d.exposure_s,
+            Range::closed(0.0, 1.6e7),
+        )?;
+        check_range(
+            "optics.psf_sigma_px",
+            self.optics.psf_sigma_px,
+            Range::open_min(0.0, MAX_SIGMA_PX),
+        )?;
+        check_range(
+            "photometry.zero_point_e_per_s",
+            self.photometry.zero_point_e_per_s,
+            Range::open_min(0.0, 1e15),
+        )?;
         let s = &self.scene;
-        check_range("scene.star_count", s.star_count as f64, Range::closed(0.0, MAX_STARS as f64))?;
+        check_range(
+            "scene.star_count",
+            s.star_count as f64,
+            Range::closed(0.0, MAX_STARS as f64),
+        )?;
         check_range("scene.mag_min", s.mag_min, Range::closed(-2.0, 30.0))?;
         check_range("scene.mag_max", s.mag_max, Range::closed(s.mag_min, 30.0))?;
-        check_range("scene.log_count_slope_per_mag", s.log_count_slope_per_mag, Range::closed(-2.0, 2.0))?;
-        check_range("scene.stars", s.stars.len() as f64, Range::closed(0.0, MAX_STARS as f64))?;
+        check_range(
+            "scene.log_count_slope_per_mag",
+            s.log_count_slope_per_mag,
+            Range::closed(-2.0, 2.0),
+        )?;
+        check_range(
+            "scene.stars",
+            s.stars.len() as f64,
+            Range::closed(0.0, MAX_STARS as f64),
+        )?;
         for (i, star) in s.stars.iter().enumerate() {
             self.validate_star(i, star)?;
         }
-        check_range("render.frames", f64::from(self.render.frames), Range::closed(1.0, 1e7))?;
+        check_range(
+            "render.frames",
+            f64::from(self.render.frames),
+            Range::closed(1.0, 1e7),
+        )?;
         Ok(())
     }
 

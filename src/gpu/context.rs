@@ -53,7 +53,10 @@ impl GpuContext {
         let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
         desc.backends = backends;
         let instance = wgpu::Instance::new(desc);
-        let no_adapter = |message: String| Error::NoAdapter { backend: backend.to_string(), message };
+        let no_adapter = |message: String| Error::NoAdapter {
+            backend: backend.to_string(),
+            message,
+        };
         let adapter = instance
             .request_adapter(&wgpu::RequestAdapterOptions {
                 power_preference: wgpu::PowerPreference::HighPerformance,
@@ -65,8 +68,15 @@ impl GpuContext {
             .map_err(|e| no_adapter(e.to_string()))?;
         let info = adapter.get_info();
         let have = adapter.limits();
-        if !adapter.get_downlevel_capabilities().flags.contains(wgpu::DownlevelFlags::COMPUTE_SHADERS) {
-            return Err(no_adapter(format!("adapter `{}` has no compute shaders", info.name)));
+        if !adapter
+            .get_downlevel_capabilities()
+            .flags
+            .contains(wgpu::DownlevelFlags::COMPUTE_SHADERS)
+        {
+            return Err(no_adapter(format!(
+                "adapter `{}` has no compute shaders",
+                info.name
+            )));
         }
         // Only what the passes use: 3–4 storage buffers, 256-wide workgroups, ~1 KiB of
         // workgroup memory, and as much buffer size as the adapter allows (frames are split
@@ -87,7 +97,12 @@ impl GpuContext {
             })
             .await
             .map_err(|e| no_adapter(format!("device request failed: {e}")))?;
-        Ok(Self { device, queue, info, limits })
+        Ok(Self {
+            device,
+            queue,
+            info,
+            limits,
+        })
     }
 
     /// "name (driver driver_info, backend)", for logs and headers.
@@ -103,6 +118,9 @@ impl GpuContext {
         self.device
             .poll(wgpu::PollType::wait_indefinitely())
             .map(|_| ())
-            .map_err(|e| Error::Gpu { frame: 0, message: e.to_string() })
+            .map_err(|e| Error::Gpu {
+                frame: 0,
+                message: e.to_string(),
+            })
     }
 }

@@ -19,7 +19,11 @@ impl DetectorPipeline {
     /// Compiles the stage.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         use Binding::*;
-        let stage = Stage::new(ctx, &shaders::detector(), &[Uniform, StorageRead, StorageReadWrite])?;
+        let stage = Stage::new(
+            ctx,
+            &shaders::detector(),
+            &[Uniform, StorageRead, StorageReadWrite],
+        )?;
         Ok(Self { stage })
     }
 
@@ -35,7 +39,10 @@ impl DetectorPipeline {
         let u = uniform(ctx, "starplate.detector.params", params);
         let bg = self.stage.bind(ctx, &[&u, expected_e, frame_adu]);
         let pairs = params.band_pixels.div_ceil(2);
-        let groups = fold_groups(pairs.div_ceil(WORKGROUP), ctx.limits.max_compute_workgroups_per_dimension);
+        let groups = fold_groups(
+            pairs.div_ceil(WORKGROUP),
+            ctx.limits.max_compute_workgroups_per_dimension,
+        );
         self.stage.dispatch(encoder, &bg, groups);
     }
 }

@@ -40,8 +40,12 @@ impl Stage {
                 ty: wgpu::BindingType::Buffer {
                     ty: match b {
                         Binding::Uniform => wgpu::BufferBindingType::Uniform,
-                        Binding::StorageRead => wgpu::BufferBindingType::Storage { read_only: true },
-                        Binding::StorageReadWrite => wgpu::BufferBindingType::Storage { read_only: false },
+                        Binding::StorageRead => {
+                            wgpu::BufferBindingType::Storage { read_only: true }
+                        }
+                        Binding::StorageReadWrite => {
+                            wgpu::BufferBindingType::Storage { read_only: false }
+                        }
                     },
                     has_dynamic_offset: false,
                     min_binding_size: None,
@@ -71,9 +75,16 @@ impl Stage {
             cache: None,
         });
         if let Some(e) = pollster::block_on(scope.pop()) {
-            return Err(Error::Shader { name: src.label.to_owned(), message: e.to_string() });
+            return Err(Error::Shader {
+                name: src.label.to_owned(),
+                message: e.to_string(),
+            });
         }
-        Ok(Self { pipeline, layout, label: src.label })
+        Ok(Self {
+            pipeline,
+            layout,
+            label: src.label,
+        })
     }
 
     /// A bind group of `buffers`, whole, in binding order.
@@ -81,7 +92,10 @@ impl Stage {
         let entries: Vec<wgpu::BindGroupEntry> = buffers
             .iter()
             .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry { binding: i as u32, resource: b.as_entire_binding() })
+            .map(|(i, b)| wgpu::BindGroupEntry {
+                binding: i as u32,
+                resource: b.as_entire_binding(),
+            })
             .collect();
         ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(self.label),
@@ -91,7 +105,12 @@ impl Stage {
     }
 
     /// Records one dispatch of `groups` workgroups with `bind_group`.
-    pub fn dispatch(&self, encoder: &mut wgpu::CommandEncoder, bind_group: &wgpu::BindGroup, groups: [u32; 3]) {
+    pub fn dispatch(
+        &self,
+        encoder: &mut wgpu::CommandEncoder,
+        bind_group: &wgpu::BindGroup,
+        groups: [u32; 3],
+    ) {
         let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
             label: Some(self.label),
             timestamp_writes: None,
@@ -112,7 +131,11 @@ pub struct GrowBuffer {
 impl GrowBuffer {
     /// An empty buffer slot.
     pub fn new(label: &'static str, usage: wgpu::BufferUsages) -> Self {
-        Self { label, usage, buffer: None }
+        Self {
+            label,
+            usage,
+            buffer: None,
+        }
     }
 
     /// A buffer of at least `size` bytes (at least 256, so that a binding always holds one struct; rounded up to 4).
@@ -133,11 +156,12 @@ impl GrowBuffer {
 /// A uniform buffer holding `value`.
 pub fn uniform<T: bytemuck::Pod>(ctx: &GpuContext, label: &str, value: &T) -> wgpu::Buffer {
     use wgpu::util::DeviceExt;
-    ctx.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-        label: Some(label),
-        contents: bytemuck::bytes_of(value),
-        usage: wgpu::BufferUsages::UNIFORM,
-    })
+    ctx.device
+        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: bytemuck::bytes_of(value),
+            usage: wgpu::BufferUsages::UNIFORM,
+        })
 }
 
 /// Workgroup counts for `n` one-dimensional workgroups, folded into x·y so that neither exceeds
@@ -151,7 +175,12 @@ pub fn fold_groups(n: u32, max_per_dim: u32) -> [u32; 3] {
 }
 
 /// Copies a mapped-readable buffer's first `bytes` bytes to the host.
-pub fn read_back(ctx: &GpuContext, buffer: &wgpu::Buffer, bytes: u64, out: &mut [u8]) -> Result<()> {
+pub fn read_back(
+    ctx: &GpuContext,
+    buffer: &wgpu::Buffer,
+    bytes: u64,
+    out: &mut [u8],
+) -> Result<()> {
     let slice = buffer.slice(..bytes);
     let (tx, rx) = std::sync::mpsc::channel();
     slice.map_async(wgpu::MapMode::Read, move |r| {
@@ -163,7 +192,9 @@ pub fn read_back(ctx: &GpuContext, buffer: &wgpu::Buffer, bytes: u64, out: &mut 
         .map_err(|e| gpu_err(e.to_string()))?
         .map_err(|e| gpu_err(format!("map failed: {e}")))?;
     {
-        let view = slice.get_mapped_range().map_err(|e| gpu_err(e.to_string()))?;
+        let view = slice
+            .get_mapped_range()
+            .map_err(|e| gpu_err(e.to_string()))?;
         out.copy_from_slice(&view[..out.len()]);
     }
     buffer.unmap();

@@ -42,7 +42,10 @@ impl GpuRenderer {
         use wgpu::BufferUsages as U;
         let star = StarPipeline::new(&ctx)?;
         let detector = DetectorPipeline::new(&ctx)?;
-        let max_band_bytes = ctx.limits.max_storage_buffer_binding_size.min(ctx.limits.max_buffer_size);
+        let max_band_bytes = ctx
+            .limits
+            .max_storage_buffer_binding_size
+            .min(ctx.limits.max_buffer_size);
         Ok(Self {
             ctx,
             star,
@@ -50,10 +53,19 @@ impl GpuRenderer {
             stars: GrowBuffer::new("starplate.star.stars", U::STORAGE | U::COPY_DST),
             tile_offsets: GrowBuffer::new("starplate.star.tile_offsets", U::STORAGE | U::COPY_DST),
             tile_stars: GrowBuffer::new("starplate.star.tile_stars", U::STORAGE | U::COPY_DST),
-            expected: GrowBuffer::new("starplate.expected_e", U::STORAGE | U::COPY_SRC | U::COPY_DST),
-            frame: GrowBuffer::new("starplate.frame_adu", U::STORAGE | U::COPY_SRC | U::COPY_DST),
+            expected: GrowBuffer::new(
+                "starplate.expected_e",
+                U::STORAGE | U::COPY_SRC | U::COPY_DST,
+            ),
+            frame: GrowBuffer::new(
+                "starplate.frame_adu",
+                U::STORAGE | U::COPY_SRC | U::COPY_DST,
+            ),
             readback_frame: GrowBuffer::new("starplate.readback.frame", U::MAP_READ | U::COPY_DST),
-            readback_expected: GrowBuffer::new("starplate.readback.expected", U::MAP_READ | U::COPY_DST),
+            readback_expected: GrowBuffer::new(
+                "starplate.readback.expected",
+                U::MAP_READ | U::COPY_DST,
+            ),
             max_band_bytes,
         })
     }
@@ -61,7 +73,11 @@ impl GpuRenderer {
     /// Caps the bytes of one band's f32 image below the device limit (tests use this to force
     /// band and chunk splitting on small frames). Returns the effective cap.
     pub fn set_max_band_bytes(&mut self, bytes: u64) -> u64 {
-        let device_max = self.ctx.limits.max_storage_buffer_binding_size.min(self.ctx.limits.max_buffer_size);
+        let device_max = self
+            .ctx
+            .limits
+            .max_storage_buffer_binding_size
+            .min(self.ctx.limits.max_buffer_size);
         self.max_band_bytes = bytes.clamp(1024, device_max);
         self.max_band_bytes
     }
@@ -70,7 +86,11 @@ impl GpuRenderer {
     /// one binding and whose tile rows fit one dispatch dimension.
     pub fn band_rows(&self, width: u32, height: u32) -> u32 {
         let by_bytes = (self.max_band_bytes / (4 * u64::from(width))) as u32;
-        let by_dispatch = self.ctx.limits.max_compute_workgroups_per_dimension.saturating_mul(TILE_PX);
+        let by_dispatch = self
+            .ctx
+            .limits
+            .max_compute_workgroups_per_dimension
+            .saturating_mul(TILE_PX);
         let rows = (by_bytes.min(by_dispatch) / TILE_PX * TILE_PX).max(TILE_PX);
         rows.min(height.next_multiple_of(TILE_PX))
     }
@@ -82,11 +102,17 @@ impl GpuRenderer {
 
     fn upload_chunk(&mut self, stars: &[GpuStar], bins: &TileBins) {
         let q = &self.ctx.queue;
-        let b = self.stars.get(&self.ctx, std::mem::size_of_val(stars) as u64);
+        let b = self
+            .stars
+            .get(&self.ctx, std::mem::size_of_val(stars) as u64);
         q.write_buffer(b, 0, bytemuck::cast_slice(stars));
-        let b = self.tile_offsets.get(&self.ctx, (bins.offsets.len() * 4) as u64);
+        let b = self
+            .tile_offsets
+            .get(&self.ctx, (bins.offsets.len() * 4) as u64);
         q.write_buffer(b, 0, bytemuck::cast_slice(&bins.offsets));
-        let b = self.tile_stars.get(&self.ctx, (bins.entries.len() * 4) as u64);
+        let b = self
+            .tile_stars
+            .get(&self.ctx, (bins.entries.len() * 4) as u64);
         q.write_buffer(b, 0, bytemuck::cast_slice(&bins.entries));
     }
 
@@ -96,21 +122,35 @@ impl GpuRenderer {
     }
 
     fn encoder(&self, label: &str) -> wgpu::CommandEncoder {
-        self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) })
+        self.ctx
+            .device
+            .create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(label) })
     }
 
     /// Renders one frame.
     pub fn render(&mut self, spec: &FrameSpec, opts: &RenderOptions) -> Result<RenderedFrame> {
-        let scope_oom = self.ctx.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
-        let scope_val = self.ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        let scope_oom = self
+            .ctx
+            .device
+            .push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let scope_val = self
+            .ctx
+            .device
+            .push_error_scope(wgpu::ErrorFilter::Validation);
         let result = self.render_inner(spec, opts);
         let val = pollster::block_on(scope_val.pop());
         let oom = pollster::block_on(scope_oom.pop());
         if let Some(e) = val.or(oom) {
-            return Err(Error::Gpu { frame: spec.frame, message: e.to_string() });
+            return Err(Error::Gpu {
+                frame: spec.frame,
+                message: e.to_string(),
+            });
         }
         result.map_err(|e| match e {
-            Error::Gpu { message, .. } => Error::Gpu { frame: spec.frame, message },
+            Error::Gpu { message, .. } => Error::Gpu {
+                frame: spec.frame,
+                message,
+            },
             other => other,
         })
     }
@@ -121,7 +161,10 @@ impl GpuRenderer {
         let t0 = Instant::now();
         let gstars: Vec<GpuStar> = spec.stars.iter().filter_map(|s| to_gpu(s, w, h)).collect();
         let chunks = chunk_stars(&gstars, self.max_entries());
-        let bins: Vec<TileBins> = chunks.iter().map(|c| bin_stars(&gstars[c.clone()], w, h)).collect();
+        let bins: Vec<TileBins> = chunks
+            .iter()
+            .map(|c| bin_stars(&gstars[c.clone()], w, h))
+            .collect();
         if chunks.len() == 1 {
             self.upload_chunk(&gstars[chunks[0].clone()], &bins[0]);
         }
@@ -173,30 +216,63 @@ impl GpuRenderer {
 
             // Detector pass.
             let td = Instant::now();
-            let params: DetectorParams = spec.detector.params(spec.seed, spec.frame, row0 * w, band_pixels);
+            let params: DetectorParams =
+                spec.detector
+                    .params(spec.seed, spec.frame, row0 * w, band_pixels);
             let mut enc = self.encoder("starplate.detector");
-            self.detector.encode(&self.ctx, &mut enc, &params, self.expected.get(&self.ctx, 0), self.frame.get(&self.ctx, 0));
+            self.detector.encode(
+                &self.ctx,
+                &mut enc,
+                &params,
+                self.expected.get(&self.ctx, 0),
+                self.frame.get(&self.ctx, 0),
+            );
             self.submit_wait(enc)?;
             t.detector_pass_ms += ms_since(td);
 
             // Readback.
             let tr = Instant::now();
             let out = &mut adu[px0..px0 + band_pixels as usize];
-            self.read_band(pairs_bytes, exp_bytes, out, expected.as_mut().map(|e| &mut e[px0..px0 + band_pixels as usize]))?;
+            self.read_band(
+                pairs_bytes,
+                exp_bytes,
+                out,
+                expected
+                    .as_mut()
+                    .map(|e| &mut e[px0..px0 + band_pixels as usize]),
+            )?;
             t.readback_ms += ms_since(tr);
             row0 += rows;
         }
-        Ok(RenderedFrame { width_px: w, height_px: h, adu, expected_e: expected, timings: t })
+        Ok(RenderedFrame {
+            width_px: w,
+            height_px: h,
+            adu,
+            expected_e: expected,
+            timings: t,
+        })
     }
 
     fn poison(&mut self, exp_bytes: u64, pairs_bytes: u64) {
         let nan = vec![f32::NAN; (exp_bytes / 4) as usize];
-        self.ctx.queue.write_buffer(self.expected.get(&self.ctx, 0), 0, bytemuck::cast_slice(&nan));
+        self.ctx.queue.write_buffer(
+            self.expected.get(&self.ctx, 0),
+            0,
+            bytemuck::cast_slice(&nan),
+        );
         let ones = vec![u32::MAX; (pairs_bytes / 4) as usize];
-        self.ctx.queue.write_buffer(self.frame.get(&self.ctx, 0), 0, bytemuck::cast_slice(&ones));
+        self.ctx
+            .queue
+            .write_buffer(self.frame.get(&self.ctx, 0), 0, bytemuck::cast_slice(&ones));
     }
 
-    fn read_band(&mut self, pairs_bytes: u64, exp_bytes: u64, adu: &mut [u16], expected: Option<&mut [f32]>) -> Result<()> {
+    fn read_band(
+        &mut self,
+        pairs_bytes: u64,
+        exp_bytes: u64,
+        adu: &mut [u16],
+        expected: Option<&mut [f32]>,
+    ) -> Result<()> {
         let mut enc = self.encoder("starplate.readback");
         let src = self.frame.get(&self.ctx, 0).clone();
         let dst = self.readback_frame.get(&self.ctx, pairs_bytes).clone();

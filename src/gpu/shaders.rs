@@ -15,12 +15,18 @@ const DETECTOR: &str = include_str!("../../shaders/detector.wgsl");
 
 /// `shaders/star.wgsl`.
 pub fn star() -> ShaderSource {
-    ShaderSource { label: "starplate.star", source: STAR.to_owned() }
+    ShaderSource {
+        label: "starplate.star",
+        source: STAR.to_owned(),
+    }
 }
 
 /// `shaders/detector.wgsl` with `common/rng.wgsl`.
 pub fn detector() -> ShaderSource {
-    ShaderSource { label: "starplate.detector", source: format!("{RNG}\n{DETECTOR}") }
+    ShaderSource {
+        label: "starplate.detector",
+        source: format!("{RNG}\n{DETECTOR}"),
+    }
 }
 
 /// Every stage.
@@ -30,10 +36,13 @@ pub fn all() -> Vec<ShaderSource> {
 
 /// Parses and validates `src` with naga, as wgpu would with the capabilities starplate uses.
 pub fn validate(src: &ShaderSource) -> Result<naga::Module, String> {
-    let module = naga::front::wgsl::parse_str(&src.source)
-        .map_err(|e| e.emit_to_string(&src.source))?;
-    naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::empty())
-        .validate(&module)
-        .map_err(|e| e.emit_to_string(&src.source))?;
+    let module =
+        naga::front::wgsl::parse_str(&src.source).map_err(|e| e.emit_to_string(&src.source))?;
+    naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::empty(),
+    )
+    .validate(&module)
+    .map_err(|e| e.emit_to_string(&src.source))?;
     Ok(module)
 }

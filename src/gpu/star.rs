@@ -27,15 +27,35 @@ impl StarPipeline {
     /// Compiles the stage.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         use Binding::*;
-        let stage = Stage::new(ctx, &shaders::star(), &[Uniform, StorageRead, StorageRead, StorageRead, StorageReadWrite])?;
+        let stage = Stage::new(
+            ctx,
+            &shaders::star(),
+            &[
+                Uniform,
+                StorageRead,
+                StorageRead,
+                StorageRead,
+                StorageReadWrite,
+            ],
+        )?;
         Ok(Self { stage })
     }
 
     /// Records the pass over one band: one workgroup per tile of the band.
-    pub fn encode(&self, ctx: &GpuContext, encoder: &mut wgpu::CommandEncoder, params: &StarParams, b: &StarBuffers) {
+    pub fn encode(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        params: &StarParams,
+        b: &StarBuffers,
+    ) {
         let u = uniform(ctx, "starplate.star.params", params);
-        let bg = self.stage.bind(ctx, &[&u, b.stars, b.tile_offsets, b.tile_stars, b.expected_e]);
+        let bg = self.stage.bind(
+            ctx,
+            &[&u, b.stars, b.tile_offsets, b.tile_stars, b.expected_e],
+        );
         let tile_rows = params.band_rows.div_ceil(crate::types::TILE_PX);
-        self.stage.dispatch(encoder, &bg, [params.tiles_x, tile_rows, 1]);
+        self.stage
+            .dispatch(encoder, &bg, [params.tiles_x, tile_rows, 1]);
     }
 }

@@ -20,17 +20,28 @@ pub fn write_exr(path: &Path, width: u32, height: u32, values: &[f32]) -> Result
         Image::from_layer(layer)
             .write()
             .to_file(tmp)
-            .map_err(|e| Error::Format { path: path.to_owned(), message: e.to_string() })
+            .map_err(|e| Error::Format {
+                path: path.to_owned(),
+                message: e.to_string(),
+            })
     })
 }
 
 /// Reads the `Y` channel of an EXR written by [`write_exr`]: (width, height, values).
 pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<f32>)> {
-    let err = |m: String| Error::Format { path: path.to_owned(), message: m };
+    let err = |m: String| Error::Format {
+        path: path.to_owned(),
+        message: m,
+    };
     let image = read_first_flat_layer_from_file(path).map_err(|e| err(e.to_string()))?;
     let layer = image.layer_data;
     let size = layer.size;
-    let ch = layer.channel_data.list.iter().find(|c| c.name == Text::from("Y")).ok_or_else(|| err("no Y channel".into()))?;
+    let ch = layer
+        .channel_data
+        .list
+        .iter()
+        .find(|c| c.name.eq("Y"))
+        .ok_or_else(|| err("no Y channel".into()))?;
     let values = ch.sample_data.values_as_f32().collect();
     Ok((size.0 as u32, size.1 as u32, values))
 }

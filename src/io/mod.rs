@@ -44,7 +44,12 @@ impl FramePaths {
 }
 
 /// Writes every file of a rendered frame.
-pub fn write_frame(dir: &Path, out: &RenderedFrame, stars: &[TruthStar], meta: &FitsMeta) -> Result<FramePaths> {
+pub fn write_frame(
+    dir: &Path,
+    out: &RenderedFrame,
+    stars: &[TruthStar],
+    meta: &FitsMeta,
+) -> Result<FramePaths> {
     let paths = FramePaths::new(dir, meta.frame);
     let (w, h) = (out.width_px, out.height_px);
     fits::write_fits(&paths.fits, w, h, &out.adu, meta)?;

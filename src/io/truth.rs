@@ -69,15 +69,38 @@ pub const PIXEL_CONVENTION: &str =
 pub fn write_truth_csv(path: &Path, rows: &[TruthRow]) -> Result<()> {
     let mut w = csv::Writer::from_writer(Vec::new());
     for r in rows {
-        w.serialize(r).map_err(|e| Error::Format { path: path.to_owned(), message: e.to_string() })?;
+        w.serialize(r).map_err(|e| Error::Format {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
     }
-    let bytes = w.into_inner().map_err(|e| Error::Format { path: path.to_owned(), message: e.to_string() })?;
+    let bytes = w.into_inner().map_err(|e| Error::Format {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
     write_bytes_atomic(path, &bytes)
 }
 
 /// Writes `rows` as JSON to `path`, atomically.
-pub fn write_truth_json(path: &Path, rows: &[TruthRow], frame: u32, seed: u64, width: u32, height: u32) -> Result<()> {
-    let doc = TruthDoc { frame, seed, width_px: width, height_px: height, pixel_convention: PIXEL_CONVENTION, stars: rows };
-    let bytes = serde_json::to_vec_pretty(&doc).map_err(|e| Error::Format { path: path.to_owned(), message: e.to_string() })?;
+pub fn write_truth_json(
+    path: &Path,
+    rows: &[TruthRow],
+    frame: u32,
+    seed: u64,
+    width: u32,
+    height: u32,
+) -> Result<()> {
+    let doc = TruthDoc {
+        frame,
+        seed,
+        width_px: width,
+        height_px: height,
+        pixel_convention: PIXEL_CONVENTION,
+        stars: rows,
+    };
+    let bytes = serde_json::to_vec_pretty(&doc).map_err(|e| Error::Format {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
     write_bytes_atomic(path, &bytes)
 }

@@ -44,7 +44,13 @@ pub struct Detector {
 
 impl Detector {
     /// The uniform block of a band starting at global pixel `band_pixel0` (even).
-    pub fn params(&self, seed: u64, frame: u32, band_pixel0: u32, band_pixels: u32) -> DetectorParams {
+    pub fn params(
+        &self,
+        seed: u64,
+        frame: u32,
+        band_pixel0: u32,
+        band_pixels: u32,
+    ) -> DetectorParams {
         let mut flags = 0;
         if self.shot_noise {
             flags |= FLAG_SHOT_NOISE;
@@ -121,7 +127,11 @@ fn shot_noise(p: &DetectorParams, lambda: f64, first: (u32, u32), pair: u32, whi
         return poisson_inversion(lambda, uniform_open01(first.0));
     }
     let seed = seed_of(p);
-    let retry_purpose = if which == 0 { Purpose::ShotRetry0 } else { Purpose::ShotRetry1 };
+    let retry_purpose = if which == 0 {
+        Purpose::ShotRetry0
+    } else {
+        Purpose::ShotRetry1
+    };
     let mut retry = [0u32; 4];
     poisson_ptrs(lambda, |attempt| {
         if attempt == 0 {
@@ -129,7 +139,15 @@ fn shot_noise(p: &DetectorParams, lambda: f64, first: (u32, u32), pair: u32, whi
         }
         let j = attempt - 1;
         if j % 2 == 0 {
-            retry = draw(seed, Counter { index: pair, frame: p.frame, purpose: retry_purpose, draw: j / 2 });
+            retry = draw(
+                seed,
+                Counter {
+                    index: pair,
+                    frame: p.frame,
+                    purpose: retry_purpose,
+                    draw: j / 2,
+                },
+            );
             (retry[0], retry[1])
         } else {
             (retry[2], retry[3])
@@ -137,7 +155,14 @@ fn shot_noise(p: &DetectorParams, lambda: f64, first: (u32, u32), pair: u32, whi
     })
 }
 
-fn digitise_pixel(p: &DetectorParams, signal_e: f64, first: (u32, u32), pair: u32, which: u32, z: f64) -> u16 {
+fn digitise_pixel(
+    p: &DetectorParams,
+    signal_e: f64,
+    first: (u32, u32),
+    pair: u32,
+    which: u32,
+    z: f64,
+) -> u16 {
     let lambda = signal_e.max(0.0) + f64::from(p.background_e);
     let mut n = lambda;
     if p.flags & FLAG_SHOT_NOISE != 0 {
@@ -155,25 +180,51 @@ fn digitise_pixel(p: &DetectorParams, signal_e: f64, first: (u32, u32), pair: u3
 /// Digitises a band: `expected_e` holds the band's pixels (`p.band_pixels` of them, starting at
 /// global pixel `p.band_pixel0`); returns one ADU code per pixel.
 pub fn digitise(p: &DetectorParams, expected_e: &[f64]) -> Vec<u16> {
-    assert_eq!(expected_e.len(), p.band_pixels as usize, "band size mismatch");
-    assert!(p.band_pixel0 % 2 == 0, "bands start on a pixel pair");
+    assert_eq!(
+        expected_e.len(),
+        p.band_pixels as usize,
+        "band size mismatch"
+    );
+    assert!(
+        p.band_pixel0.is_multiple_of(2),
+        "bands start on a pixel pair"
+    );
     let seed = seed_of(p);
     let mut out = vec![0u16; expected_e.len()];
-    out.par_chunks_mut(2).zip(expected_e.par_chunks(2)).enumerate().for_each(|(local, (o, e))| {
-        let pair = p.band_pixel0 / 2 + local as u32;
-        let first = draw(seed, Counter { index: pair, frame: p.frame, purpose: Purpose::Shot, draw: 0 });
-        let mut z = (0.0, 0.0);
-        if p.flags & FLAG_READ_NOISE != 0 {
-            let w = draw(seed, Counter { index: pair, frame: p.frame, purpose: Purpose::Read, draw: 0 });
-            let r = (-2.0 * uniform_open01(w[0]).ln()).sqrt();
-            let theta = std::f64::consts::TAU * uniform_open01(w[1]);
-            z = (r * theta.cos(), r * theta.sin());
-        }
-        o[0] = digitise_pixel(p, e[0], (first[0], first[1]), pair, 0, z.0);
-        if e.len() > 1 {
-            o[1] = digitise_pixel(p, e[1], (first[2], first[3]), pair, 1, z.1);
-        }
-    });
+    out.par_chunks_mut(2)
+        .zip(expected_e.par_chunks(2))
+        .enumerate()
+        .for_each(|(local, (o, e))| {
+            let pair = p.band_pixel0 / 2 + local as u32;
+            let first = draw(
+                seed,
+                Counter {
+                    index: pair,
+                    frame: p.frame,
+                    purpose: Purpose::Shot,
+                    draw: 0,
+                },
+            );
+            let mut z = (0.0, 0.0);
+            if p.flags & FLAG_READ_NOISE != 0 {
+                let w = draw(
+                    seed,
+                    Counter {
+                        index: pair,
+                        frame: p.frame,
+                        purpose: Purpose::Read,
+                        draw: 0,
+                    },
+                );
+                let r = (-2.0 * uniform_open01(w[0]).ln()).sqrt();
+                let theta = std::f64::consts::TAU * uniform_open01(w[1]);
+                z = (r * theta.cos(), r * theta.sin());
+            }
+            o[0] = digitise_pixel(p, e[0], (first[0], first[1]), pair, 0, z.0);
+            if e.len() > 1 {
+                o[1] = digitise_pixel(p, e[1], (first[2], first[3]), pair, 1, z.1);
+            }
+        });
     out
 }
 
@@ -202,8 +253,16 @@ mod tests {
         // e⁻ → 600; negative signal counts as none → bias.
         let out = digitise(&p, &[10.0, 3.0, 5000.0, -7.0, 0.0]);
         assert_eq!(out, vec![105, 102, 600, 100, 100]);
-        let hot = Detector { full_well_e: 1e6, bit_depth: 8, ..d };
-        assert_eq!(digitise(&hot.params(1, 0, 0, 1), &[1e5]), vec![255], "ADC saturates at 2^8 − 1");
+        let hot = Detector {
+            full_well_e: 1e6,
+            bit_depth: 8,
+            ..d
+        };
+        assert_eq!(
+            digitise(&hot.params(1, 0, 0, 1), &[1e5]),
+            vec![255],
+            "ADC saturates at 2^8 − 1"
+        );
     }
 
     #[test]

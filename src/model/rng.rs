@@ -66,15 +66,21 @@ pub fn key_of_seed(seed: u64) -> [u32; 2] {
 /// Four random words for `counter` under `seed`.
 pub fn draw(seed: u64, counter: Counter) -> [u32; 4] {
     philox4x32_10(
-        [counter.index, counter.frame, counter.purpose as u32, counter.draw],
+        [
+            counter.index,
+            counter.frame,
+            counter.purpose as u32,
+            counter.draw,
+        ],
         key_of_seed(seed),
     )
 }
 
-/// u32 → uniform on the open interval (0, 1): the top 24 bits plus half a step. Exact in f32,
-/// so the GPU's `uniform_open01` yields the very same number.
+/// u32 → uniform on the open interval (0, 1): the top 23 bits plus half a step. That needs 24
+/// significant bits, so it is exact in f32 and the GPU's `uniform_open01` yields the very same
+/// number, never 0 and never 1.
 pub fn uniform_open01(x: u32) -> f64 {
-    (f64::from(x >> 8) + 0.5) * (1.0 / 16_777_216.0)
+    (f64::from(x >> 9) + 0.5) * (1.0 / 8_388_608.0)
 }
 
 #[cfg(test)]
@@ -105,7 +111,11 @@ mod tests {
     fn uniform_is_open_and_exact_in_f32() {
         assert!(uniform_open01(0) > 0.0);
         assert!(uniform_open01(u32::MAX) < 1.0);
-        for x in [0u32, 1 << 8, 12_345_678, u32::MAX] {
+        assert!(
+            (uniform_open01(u32::MAX) as f32) < 1.0,
+            "must stay below 1 in f32 too"
+        );
+        for x in [0u32, 1 << 9, 12_345_678, u32::MAX - 1, u32::MAX] {
             let u = uniform_open01(x);
             assert_eq!(f64::from(u as f32), u, "uniform of {x} not exact in f32");
         }

@@ -89,8 +89,14 @@ pub fn pixel_fraction(i: i64, c: f64, sigma: f64) -> f64 {
 /// Share of the star's (untruncated) flux that lands inside the frame.
 pub fn fraction_in_frame(star: &StarOnDetector, width: u32, height: u32) -> f64 {
     let s = 1.0 / (star.sigma_px * std::f64::consts::SQRT_2);
-    let fx = half_erf_diff((-0.5 - star.x_px) * s, (f64::from(width) - 0.5 - star.x_px) * s);
-    let fy = half_erf_diff((-0.5 - star.y_px) * s, (f64::from(height) - 0.5 - star.y_px) * s);
+    let fx = half_erf_diff(
+        (-0.5 - star.x_px) * s,
+        (f64::from(width) - 0.5 - star.x_px) * s,
+    );
+    let fy = half_erf_diff(
+        (-0.5 - star.y_px) * s,
+        (f64::from(height) - 0.5 - star.y_px) * s,
+    );
     fx * fy
 }
 
@@ -116,27 +122,32 @@ const ROWS_PER_TASK: usize = 32;
 /// in star order, as the GPU does.
 pub fn render_expected(width: u32, height: u32, stars: &[StarOnDetector]) -> Vec<f64> {
     let w = width as usize;
-    let prints: Vec<Option<Footprint>> = stars.iter().map(|s| footprint(s, width, height)).collect();
+    let prints: Vec<Option<Footprint>> =
+        stars.iter().map(|s| footprint(s, width, height)).collect();
     let mut image = vec![0.0; w * height as usize];
-    image.par_chunks_mut(w * ROWS_PER_TASK).enumerate().for_each(|(task, chunk)| {
-        let row0 = (task * ROWS_PER_TASK) as i64;
-        let row1 = row0 + (chunk.len() / w) as i64 - 1;
-        for (star, fp) in stars.iter().zip(&prints) {
-            let Some(fp) = fp else { continue };
-            if fp.y1 < row0 || fp.y0 > row1 {
-                continue;
-            }
-            let cols: Vec<f64> =
-                (fp.x0..=fp.x1).map(|i| pixel_fraction(i, star.x_px, star.sigma_px)).collect();
-            for j in fp.y0.max(row0)..=fp.y1.min(row1) {
-                let fy = star.electrons_e * pixel_fraction(j, star.y_px, star.sigma_px);
-                let line = &mut chunk[(j - row0) as usize * w..][..w];
-                for (i, fx) in (fp.x0..=fp.x1).zip(&cols) {
-                    line[i as usize] += fx * fy;
+    image
+        .par_chunks_mut(w * ROWS_PER_TASK)
+        .enumerate()
+        .for_each(|(task, chunk)| {
+            let row0 = (task * ROWS_PER_TASK) as i64;
+            let row1 = row0 + (chunk.len() / w) as i64 - 1;
+            for (star, fp) in stars.iter().zip(&prints) {
+                let Some(fp) = fp else { continue };
+                if fp.y1 < row0 || fp.y0 > row1 {
+                    continue;
+                }
+                let cols: Vec<f64> = (fp.x0..=fp.x1)
+                    .map(|i| pixel_fraction(i, star.x_px, star.sigma_px))
+                    .collect();
+                for j in fp.y0.max(row0)..=fp.y1.min(row1) {
+                    let fy = star.electrons_e * pixel_fraction(j, star.y_px, star.sigma_px);
+                    let line = &mut chunk[(j - row0) as usize * w..][..w];
+                    for (i, fx) in (fp.x0..=fp.x1).zip(&cols) {
+                        line[i as usize] += fx * fy;
+                    }
                 }
             }
-        }
-    });
+        });
     image
 }
 
@@ -146,7 +157,8 @@ mod tests {
 
     #[test]
     fn pixel_fractions_sum_to_one_and_centre_on_the_star() {
-        let (c, s) = (3.3, 0.7);
+        // σ = 1.5 px: the pixelised mean's S-curve bias, e^(−2π²σ²)/π ≈ 1e-20 px, vanishes.
+        let (c, s) = (3.3, 1.5);
         let total: f64 = (-20..30).map(|i| pixel_fraction(i, c, s)).sum();
         assert!((total - 1.0).abs() < 1e-14, "sum {total}");
         let mean: f64 = (-20..30).map(|i| i as f64 * pixel_fraction(i, c, s)).sum();
@@ -163,7 +175,12 @@ mod tests {
 
     #[test]
     fn footprint_clips_and_rejects() {
-        let s = StarOnDetector { x_px: -0.4, y_px: 5.0, electrons_e: 1.0, sigma_px: 1.0 };
+        let s = StarOnDetector {
+            x_px: -0.4,
+            y_px: 5.0,
+            electrons_e: 1.0,
+            sigma_px: 1.0,
+        };
         let f = footprint(&s, 10, 10).unwrap();
         assert_eq!((f.x0, f.x1, f.y0, f.y1), (0, 6, 0, 9));
         let far = StarOnDetector { x_px: -7.0, ..s };
@@ -172,7 +189,12 @@ mod tests {
 
     #[test]
     fn fraction_in_frame_is_half_for_a_star_on_the_edge() {
-        let s = StarOnDetector { x_px: -0.5, y_px: 50.0, electrons_e: 1.0, sigma_px: 1.5 };
+        let s = StarOnDetector {
+            x_px: -0.5,
+            y_px: 50.0,
+            electrons_e: 1.0,
+            sigma_px: 1.5,
+        };
         assert!((fraction_in_frame(&s, 100, 100) - 0.5).abs() < 1e-12);
     }
 }

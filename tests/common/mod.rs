@@ -49,7 +49,15 @@ pub fn noiseless_detector() -> Detector {
 pub fn random_stars(seed: u64, n: u32, w: u32, h: u32) -> Vec<StarOnDetector> {
     (0..n)
         .map(|i| {
-            let r = draw(seed, Counter { index: i, frame: 0, purpose: Purpose::Scene, draw: 7 });
+            let r = draw(
+                seed,
+                Counter {
+                    index: i,
+                    frame: 0,
+                    purpose: Purpose::Scene,
+                    draw: 7,
+                },
+            );
             let u = |k: usize| uniform_open01(r[k]);
             StarOnDetector {
                 x_px: u(0) * (f64::from(w) + 20.0) - 10.5,
@@ -74,7 +82,12 @@ pub struct Mismatch {
 
 /// Max |actual − expected| ≤ `tol_of_peak` × peak(expected), and no NaN. Returns the worst
 /// pixel on failure.
-pub fn compare_images(width: usize, expected: &[f64], actual: &[f32], tol_of_peak: f64) -> Result<f64, Mismatch> {
+pub fn compare_images(
+    width: usize,
+    expected: &[f64],
+    actual: &[f32],
+    tol_of_peak: f64,
+) -> Result<f64, Mismatch> {
     assert_eq!(expected.len(), actual.len(), "image sizes differ");
     let peak = expected.iter().fold(0f64, |m, &v| m.max(v.abs()));
     let limit = tol_of_peak * peak.max(f64::MIN_POSITIVE);
@@ -87,7 +100,14 @@ pub fn compare_images(width: usize, expected: &[f64], actual: &[f32], tol_of_pea
     }
     if worst.1 > limit {
         let i = worst.0;
-        return Err(Mismatch { index: i, x: i % width, y: i / width, expected: expected[i], actual: f64::from(actual[i]), limit });
+        return Err(Mismatch {
+            index: i,
+            x: i % width,
+            y: i / width,
+            expected: expected[i],
+            actual: f64::from(actual[i]),
+            limit,
+        });
     }
     Ok(worst.1 / peak.max(f64::MIN_POSITIVE))
 }

@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# Runs every starplate test, the GPU ones on Mesa lavapipe (Vulkan), installing it if missing.
+# Usage: bash scripts/test.sh   (as root or with sudo, on Debian/Ubuntu with Rust installed)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+ICD=/usr/share/vulkan/icd.d/lvp_icd.x86_64.json
+if [ ! -f "$ICD" ] || ! ldconfig -p | grep -q libvulkan.so.1; then
+  echo "== installing Mesa lavapipe (mesa-vulkan-drivers, libvulkan1)"
+  SUDO=""
+  if [ "$(id -u)" -ne 0 ]; then SUDO=sudo; fi
+  $SUDO apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq mesa-vulkan-drivers libvulkan1 >/dev/null
+fi
+
+# Pin the Vulkan loader to lavapipe so every machine tests the same driver, and make the CLI
+# tests render through the GPU path too. With CI=true a missing adapter fails the GPU tests.
+export VK_ICD_FILENAMES="$ICD"
+export STARPLATE_TEST_BACKEND=vulkan
+export STARPLATE_CLI_BACKEND=vulkan
+
+echo "== cargo fmt --check"
+cargo fmt --all -- --check
+echo "== cargo test --release"
+log=$(mktemp)
+set +e
+cargo test --release --lib --bins --tests --no-fail-fast 2>&1 | tee "$log"
+status=${PIPESTATUS[0]}
+set -e
+echo "== benches compile"
+cargo build --release --benches
+passed=$(grep -Eo '^test result: [a-zA-Z]+\. [0-9]+ passed' "$log" | awk '{s+=$4} END {print s+0}')
+failed=$(grep -Eo '[0-9]+ failed' "$log" | awk '{s+=$1} END {print s+0}')
+rm -f "$log"
+echo "tests: ${passed} passed, ${failed} failed"
+exit "$status"
