@@ -6,8 +6,9 @@
 // Work: one 16x16 workgroup per 16x16 tile of the frame, gathering the stars binned to that
 // tile (CSR lists built on the CPU in star order). Each workgroup writes only its own tile, so
 // no atomics are needed and each pixel sums its stars in star order, as the CPU twin does.
-// Each invocation evaluates its own column and row factors: sharing them through workgroup
-// memory needs barriers, which cost lavapipe ~12x the whole pass (measured, BENCHMARKS.md).
+// Each invocation renders a 4x4 pixel block from 4 column and 4 row factors (separability),
+// computed from 5 shared pixel edges each. Sharing factors across invocations through
+// workgroup memory needs barriers, which cost lavapipe ~12x the whole pass (BENCHMARKS.md).
 // Bindings: 0 params (uniform), 1 stars, 2 tile_offsets, 3 tile_stars, 4 expected_e (band).
 
 struct StarParams {
@@ -49,54 +50,74 @@ fn erfc_pos(x: f32) -> f32 {
     return t * exp(-x * x + poly);
 }
 
-// (erf(b) - erf(a)) / 2 for a <= b, written with erfc of non-negative arguments only, so that
-// neither tail loses its digits to cancellation.
-fn half_erf_diff(a: f32, b: f32) -> f32 {
+// (erf(b) - erf(a)) / 2 for a <= b, given ea = erfc(|a|) and eb = erfc(|b|): erfc of
+// non-negative arguments only, so that neither tail loses its digits to cancellation.
+fn half_erf_diff(a: f32, b: f32, ea: f32, eb: f32) -> f32 {
     if (a >= 0.0) {
-        return 0.5 * (erfc_pos(a) - erfc_pos(b));
+        return 0.5 * (ea - eb);
     }
     if (b <= 0.0) {
-        return 0.5 * (erfc_pos(-b) - erfc_pos(-a));
+        return 0.5 * (eb - ea);
     }
-    return 0.5 * (2.0 - erfc_pos(-a) - erfc_pos(b));
+    return 0.5 * (2.0 - ea - eb);
 }
 
-// Fraction of a unit 1-D Gaussian centred at `d` (px from the box origin) falling in the pixel
-// whose index, relative to the box origin, is `i`.
-fn pixel_fraction(i: i32, d: f32, inv_s: f32) -> f32 {
-    let lo = (f32(i) - 0.5 - d) * inv_s;
-    let hi = (f32(i) + 0.5 - d) * inv_s;
-    return half_erf_diff(lo, hi);
+// Shares of a unit 1-D Gaussian centred at `d` (px from the box origin) in the four pixels
+// i0 .. i0 + 3 (indices relative to the box origin), zero for pixels outside [0, last]. The
+// five pixel edges are shared, so five erfc evaluations serve four pixels.
+fn pixel_fractions4(i0: i32, last: i32, d: f32, inv_s: f32) -> vec4<f32> {
+    var t: array<f32, 5>;
+    var e: array<f32, 5>;
+    for (var k = 0; k < 5; k = k + 1) {
+        t[k] = (f32(i0 + k) - 0.5 - d) * inv_s;
+        e[k] = erfc_pos(abs(t[k]));
+    }
+    var f = vec4<f32>(0.0);
+    for (var k = 0; k < 4; k = k + 1) {
+        let i = i0 + k;
+        if (i >= 0 && i <= last) {
+            f[k] = half_erf_diff(t[k], t[k + 1], e[k], e[k + 1]);
+        }
+    }
+    return f;
 }
 
-@compute @workgroup_size(16, 16, 1)
+// Each invocation renders a 4x4 block of its tile: a 16x16 tile is a 4x4 workgroup.
+const BLOCK: u32 = 4u;
+
+@compute @workgroup_size(4, 4, 1)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
 ) {
     let tile_row = params.band_row0 / TILE + wg.y;
     let tile = tile_row * params.tiles_x + wg.x;
-    let col = wg.x * TILE + lid.x;
-    let row = tile_row * TILE + lid.y;
-    let c = i32(col);
-    let r = i32(row);
-    var acc = 0.0;
+    let col0 = wg.x * TILE + lid.x * BLOCK;
+    let row0 = tile_row * TILE + lid.y * BLOCK;
+    var acc: array<vec4<f32>, 4>;
     let end = tile_offsets[tile + 1u];
     for (var entry = tile_offsets[tile]; entry < end; entry = entry + 1u) {
         let s = stars[tile_stars[entry]];
-        if (c >= s.box_x0 && c <= s.box_x1 && r >= s.box_y0 && r <= s.box_y1) {
-            let fx = pixel_fraction(c - s.box_x0, s.dx_px, s.inv_sigma_sqrt2_per_px);
-            let fy = pixel_fraction(r - s.box_y0, s.dy_px, s.inv_sigma_sqrt2_per_px);
-            acc = acc + s.electrons_e * fx * fy;
+        let fx = pixel_fractions4(i32(col0) - s.box_x0, s.box_x1 - s.box_x0, s.dx_px, s.inv_sigma_sqrt2_per_px);
+        let fy = s.electrons_e * pixel_fractions4(i32(row0) - s.box_y0, s.box_y1 - s.box_y0, s.dy_px, s.inv_sigma_sqrt2_per_px);
+        for (var r = 0; r < 4; r = r + 1) {
+            acc[r] = acc[r] + fy[r] * fx;
         }
     }
 
-    if (col < params.width_px && row < params.band_row0 + params.band_rows && row < params.height_px) {
-        let idx = (row - params.band_row0) * params.width_px + col;
-        if (params.accumulate != 0u) {
-            expected_e[idx] = expected_e[idx] + acc;
-        } else {
-            expected_e[idx] = acc;
+    let band_end = min(params.band_row0 + params.band_rows, params.height_px);
+    for (var r = 0u; r < BLOCK; r = r + 1u) {
+        let row = row0 + r;
+        for (var c = 0u; c < BLOCK; c = c + 1u) {
+            let col = col0 + c;
+            if (col < params.width_px && row < band_end) {
+                let idx = (row - params.band_row0) * params.width_px + col;
+                if (params.accumulate != 0u) {
+                    expected_e[idx] = expected_e[idx] + acc[r][c];
+                } else {
+                    expected_e[idx] = acc[r][c];
+                }
+            }
         }
     }
 }
