@@ -3,7 +3,7 @@
 // Prepended at load time: common/rng.wgsl (Philox4x32-10).
 //
 // Per pixel: lambda = signal + uniform background (e-); n ~ Poisson(lambda) (exact inversion for
-// lambda < 10, exact transformed rejection PTRS above, Hoermann 1993); n = min(n, full well);
+// lambda < 30, exact transformed rejection PTRS above, Hoermann 1993); n = min(n, full well);
 // e = n + read_noise * N(0,1); adu = clamp(round(e / gain + bias), 0, 2^bits - 1).
 // Work: one invocation per pixel *pair* (global pixels 2p and 2p+1), so that two u16 codes pack
 // into one u32 and readback moves 2 bytes a pixel. Random draws are keyed by (seed; pair, frame,
@@ -33,13 +33,12 @@ struct DetectorParams {
 @group(0) @binding(1) var<storage, read> expected_e: array<f32>;
 @group(0) @binding(2) var<storage, read_write> frame_adu: array<u32>;
 
-const PURPOSE_SHOT: u32 = 1u;
-const PURPOSE_SHOT_RETRY0: u32 = 2u;
-const PURPOSE_READ: u32 = 4u;
+const PURPOSE_PIXEL_PAIR: u32 = 1u;
+const PURPOSE_PTRS0: u32 = 2u;
 const FLAG_SHOT_NOISE: u32 = 1u;
 const FLAG_READ_NOISE: u32 = 2u;
 // Below this mean the Poisson count is drawn by inversion, above it by PTRS (valid for >= 10).
-const PTRS_MIN_MEAN_E: f32 = 10.0;
+const PTRS_MIN_MEAN_E: f32 = 30.0;
 // PTRS accepts about 9 attempts in 10; 32 rejections in a row have probability below 1e-30.
 const PTRS_MAX_ATTEMPTS: u32 = 32u;
 const TWO_PI: f32 = 6.283185307179586;
@@ -48,12 +47,13 @@ fn key() -> vec2<u32> {
     return vec2<u32>(params.seed_lo, params.seed_hi);
 }
 
-// Inversion by sequential search from k = 0; for lambda < 10 it ends within lambda + a few steps.
+// Inversion by sequential search from k = 0; for lambda < 30 it ends within lambda + a few
+// steps. The f32 CDF accumulates at most ~4e-6 of rounding over its <= 100 terms.
 fn poisson_inversion(lambda: f32, u: f32) -> f32 {
     var k = 0.0;
     var p = exp(-lambda);
     var cdf = p;
-    while (u > cdf && k < 100.0) {
+    while (u > cdf && k < 200.0) {
         k = k + 1.0;
         p = p * lambda / k;
         cdf = cdf + p;
@@ -84,22 +84,17 @@ fn log_poisson_pmf(k: f32, lambda: f32) -> f32 {
 
 // Hoermann's PTRS ("The transformed rejection method for generating Poisson random variables",
 // Insurance: Mathematics and Economics 12, 1993), exact for lambda >= 10.
-fn poisson_ptrs(lambda: f32, first: vec2<u32>, pair: u32, which: u32) -> f32 {
+fn poisson_ptrs(lambda: f32, pair: u32, which: u32) -> f32 {
     let b = 0.931 + 2.53 * sqrt(lambda);
     let a = -0.059 + 0.02483 * b;
     let inv_alpha = 1.1239 + 1.1328 / (b - 3.4);
     let v_r = 0.9277 - 3.6224 / (b - 2.0);
     var retry = vec4<u32>(0u);
     for (var attempt = 0u; attempt < PTRS_MAX_ATTEMPTS; attempt = attempt + 1u) {
-        var w = first;
-        if (attempt > 0u) {
-            let j = attempt - 1u;
-            if (j % 2u == 0u) {
-                retry = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_SHOT_RETRY0 + which, j / 2u), key());
-                w = retry.xy;
-            } else {
-                w = retry.zw;
-            }
+        var w = retry.zw;
+        if (attempt % 2u == 0u) {
+            retry = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_PTRS0 + which, attempt / 2u), key());
+            w = retry.xy;
         }
         let u = uniform_open01(w.x) - 0.5;
         let v = uniform_open01(w.y);
@@ -118,21 +113,21 @@ fn poisson_ptrs(lambda: f32, first: vec2<u32>, pair: u32, which: u32) -> f32 {
     return floor(lambda + 0.5);
 }
 
-fn shot_noise(lambda: f32, first: vec2<u32>, pair: u32, which: u32) -> f32 {
+fn shot_noise(lambda: f32, u_inversion: u32, pair: u32, which: u32) -> f32 {
     if (lambda <= 0.0) {
         return 0.0;
     }
     if (lambda < PTRS_MIN_MEAN_E) {
-        return poisson_inversion(lambda, uniform_open01(first.x));
+        return poisson_inversion(lambda, uniform_open01(u_inversion));
     }
-    return poisson_ptrs(lambda, first, pair, which);
+    return poisson_ptrs(lambda, pair, which);
 }
 
-fn digitise(signal_e: f32, first: vec2<u32>, pair: u32, which: u32, z: f32) -> u32 {
+fn digitise(signal_e: f32, u_inversion: u32, pair: u32, which: u32, z: f32) -> u32 {
     let lambda = max(signal_e, 0.0) + params.background_e;
     var n = lambda;
     if ((params.flags & FLAG_SHOT_NOISE) != 0u) {
-        n = shot_noise(lambda, first, pair, which);
+        n = shot_noise(lambda, u_inversion, pair, which);
     }
     n = min(n, params.full_well_e);
     var e = n;
@@ -143,34 +138,35 @@ fn digitise(signal_e: f32, first: vec2<u32>, pair: u32, which: u32, z: f32) -> u
     return u32(adu);
 }
 
-@compute @workgroup_size(256, 1, 1)
+@compute @workgroup_size(64, 1, 1)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) li: u32,
 ) {
-    let local_pair = (wg.y * nwg.x + wg.x) * 256u + li;
+    let local_pair = (wg.y * nwg.x + wg.x) * 64u + li;
     let n_pairs = (params.band_pixels + 1u) / 2u;
     if (local_pair >= n_pairs) {
         return;
     }
     let pair = params.band_pixel0 / 2u + local_pair;
-    var first = vec4<u32>(0u);
-    if ((params.flags & FLAG_SHOT_NOISE) != 0u) {
-        first = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_SHOT, 0u), key());
+    // One draw serves the pair: words 0 and 1 are the inversion uniforms of its two pixels,
+    // words 2 and 3 one Box-Muller pair for their read noise. PTRS draws from its own streams.
+    var w = vec4<u32>(0u);
+    if (params.flags != 0u) {
+        w = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_PIXEL_PAIR, 0u), key());
     }
     var z = vec2<f32>(0.0);
     if ((params.flags & FLAG_READ_NOISE) != 0u) {
-        let w = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_READ, 0u), key());
-        let r = sqrt(-2.0 * log(uniform_open01(w.x)));
-        let theta = TWO_PI * uniform_open01(w.y);
+        let r = sqrt(-2.0 * log(uniform_open01(w.z)));
+        let theta = TWO_PI * uniform_open01(w.w);
         z = vec2<f32>(r * cos(theta), r * sin(theta));
     }
     let p0 = 2u * local_pair;
-    let adu0 = digitise(expected_e[p0], first.xy, pair, 0u, z.x);
+    let adu0 = digitise(expected_e[p0], w.x, pair, 0u, z.x);
     var adu1 = 0u;
     if (p0 + 1u < params.band_pixels) {
-        adu1 = digitise(expected_e[p0 + 1u], first.zw, pair, 1u, z.y);
+        adu1 = digitise(expected_e[p0 + 1u], w.y, pair, 1u, z.y);
     }
     frame_adu[local_pair] = adu0 | (adu1 << 16u);
 }

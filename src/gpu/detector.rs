@@ -8,7 +8,7 @@ use crate::gpu::shaders;
 use crate::types::DetectorParams;
 
 /// Invocations per detector workgroup (one pixel pair each).
-const WORKGROUP: u32 = 256;
+const WORKGROUP: u32 = 64;
 
 /// The detector pass.
 pub struct DetectorPipeline {

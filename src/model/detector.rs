@@ -3,7 +3,7 @@
 //! Per pixel: λ = signal + background (e⁻); n ~ Poisson(λ); n ← min(n, full well);
 //! e = n + σ_read·N(0, 1); ADU = clamp(round(e / gain + bias), 0, 2^bits − 1).
 //!
-//! Poisson sampling is exact in both regimes: inversion by sequential search for λ < 10, and
+//! Poisson sampling is exact in both regimes: inversion by sequential search for λ < 30, and
 //! Hörmann's transformed rejection with squeeze (PTRS; W. Hörmann, "The transformed rejection
 //! method for generating Poisson random variables", Insurance: Mathematics and Economics 12,
 //! 1993) for λ ≥ 10. Draws are keyed by pixel pair (see [`crate::model::rng::Purpose`]) with
@@ -15,8 +15,10 @@ use rayon::prelude::*;
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
 use crate::types::{DetectorParams, FLAG_READ_NOISE, FLAG_SHOT_NOISE};
 
-/// Mean below which the Poisson count is drawn by inversion; PTRS is valid from 10 up.
-pub const PTRS_MIN_MEAN_E: f64 = 10.0;
+/// Mean below which the Poisson count is drawn by inversion (one uniform, ~λ steps); PTRS is
+/// valid from 10 up and takes over at 30, where inversion's ~λ steps would cost more than
+/// PTRS's extra draw (BENCHMARKS.md).
+pub const PTRS_MIN_MEAN_E: f64 = 30.0;
 /// PTRS attempts before giving up (never reached in practice: P < 1e-30).
 pub const PTRS_MAX_ATTEMPTS: u32 = 32;
 
@@ -80,11 +82,11 @@ fn seed_of(p: &DetectorParams) -> u64 {
     u64::from(p.seed_lo) | (u64::from(p.seed_hi) << 32)
 }
 
-/// Poisson(λ) by inversion (sequential search from 0), for λ < 10.
+/// Poisson(λ) by inversion (sequential search from 0), for λ < 30.
 pub fn poisson_inversion(lambda: f64, u: f64) -> f64 {
     let (mut k, mut p) = (0.0, (-lambda).exp());
     let mut cdf = p;
-    while u > cdf && k < 100.0 {
+    while u > cdf && k < 200.0 {
         k += 1.0;
         p *= lambda / k;
         cdf += p;
@@ -119,59 +121,53 @@ pub fn poisson_ptrs(lambda: f64, mut uv: impl FnMut(u32) -> (u32, u32)) -> f64 {
 }
 
 /// Shot noise of the `which`-th pixel (0 or 1) of global pair `pair`.
-fn shot_noise(p: &DetectorParams, lambda: f64, first: (u32, u32), pair: u32, which: u32) -> f64 {
+fn shot_noise(p: &DetectorParams, lambda: f64, u_inversion: u32, pair: u32, which: u32) -> f64 {
     if lambda <= 0.0 {
         return 0.0;
     }
     if lambda < PTRS_MIN_MEAN_E {
-        return poisson_inversion(lambda, uniform_open01(first.0));
+        return poisson_inversion(lambda, uniform_open01(u_inversion));
     }
     let seed = seed_of(p);
-    let retry_purpose = if which == 0 {
-        Purpose::ShotRetry0
+    let purpose = if which == 0 {
+        Purpose::Ptrs0
     } else {
-        Purpose::ShotRetry1
+        Purpose::Ptrs1
     };
-    let mut retry = [0u32; 4];
+    let mut words = [0u32; 4];
     poisson_ptrs(lambda, |attempt| {
-        if attempt == 0 {
-            return first;
-        }
-        let j = attempt - 1;
-        if j % 2 == 0 {
-            retry = draw(
-                seed,
-                Counter {
-                    index: pair,
-                    frame: p.frame,
-                    purpose: retry_purpose,
-                    draw: j / 2,
-                },
-            );
-            (retry[0], retry[1])
+        if attempt % 2 == 0 {
+            let counter = Counter {
+                index: pair,
+                frame: p.frame,
+                purpose,
+                draw: attempt / 2,
+            };
+            words = draw(seed, counter);
+            (words[0], words[1])
         } else {
-            (retry[2], retry[3])
+            (words[2], words[3])
         }
     })
 }
 
-fn digitise_pixel(
-    p: &DetectorParams,
+/// One pixel: its signal, its inversion uniform word, its read-noise deviate.
+struct PixelDraw {
     signal_e: f64,
-    first: (u32, u32),
-    pair: u32,
-    which: u32,
+    u_inversion: u32,
     z: f64,
-) -> u16 {
-    let lambda = signal_e.max(0.0) + f64::from(p.background_e);
+}
+
+fn digitise_pixel(p: &DetectorParams, px: PixelDraw, pair: u32, which: u32) -> u16 {
+    let lambda = px.signal_e.max(0.0) + f64::from(p.background_e);
     let mut n = lambda;
     if p.flags & FLAG_SHOT_NOISE != 0 {
-        n = shot_noise(p, lambda, first, pair, which);
+        n = shot_noise(p, lambda, px.u_inversion, pair, which);
     }
     n = n.min(f64::from(p.full_well_e));
     let mut e = n;
     if p.flags & FLAG_READ_NOISE != 0 {
-        e += f64::from(p.read_noise_e) * z;
+        e += f64::from(p.read_noise_e) * px.z;
     }
     let adu = (e / f64::from(p.gain_e_per_adu) + f64::from(p.bias_adu) + 0.5).floor();
     adu.clamp(0.0, f64::from(p.adc_max_adu)) as u16
@@ -196,33 +192,41 @@ pub fn digitise(p: &DetectorParams, expected_e: &[f64]) -> Vec<u16> {
         .enumerate()
         .for_each(|(local, (o, e))| {
             let pair = p.band_pixel0 / 2 + local as u32;
-            let first = draw(
-                seed,
-                Counter {
-                    index: pair,
-                    frame: p.frame,
-                    purpose: Purpose::Shot,
-                    draw: 0,
-                },
-            );
+            // One draw serves the pair: words 0–1 the inversion uniforms, 2–3 one Box–Muller pair.
+            let counter = Counter {
+                index: pair,
+                frame: p.frame,
+                purpose: Purpose::PixelPair,
+                draw: 0,
+            };
+            let w = draw(seed, counter);
             let mut z = (0.0, 0.0);
             if p.flags & FLAG_READ_NOISE != 0 {
-                let w = draw(
-                    seed,
-                    Counter {
-                        index: pair,
-                        frame: p.frame,
-                        purpose: Purpose::Read,
-                        draw: 0,
-                    },
-                );
-                let r = (-2.0 * uniform_open01(w[0]).ln()).sqrt();
-                let theta = std::f64::consts::TAU * uniform_open01(w[1]);
+                let r = (-2.0 * uniform_open01(w[2]).ln()).sqrt();
+                let theta = std::f64::consts::TAU * uniform_open01(w[3]);
                 z = (r * theta.cos(), r * theta.sin());
             }
-            o[0] = digitise_pixel(p, e[0], (first[0], first[1]), pair, 0, z.0);
+            o[0] = digitise_pixel(
+                p,
+                PixelDraw {
+                    signal_e: e[0],
+                    u_inversion: w[0],
+                    z: z.0,
+                },
+                pair,
+                0,
+            );
             if e.len() > 1 {
-                o[1] = digitise_pixel(p, e[1], (first[2], first[3]), pair, 1, z.1);
+                o[1] = digitise_pixel(
+                    p,
+                    PixelDraw {
+                        signal_e: e[1],
+                        u_inversion: w[1],
+                        z: z.1,
+                    },
+                    pair,
+                    1,
+                );
             }
         });
     out

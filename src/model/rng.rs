@@ -14,14 +14,13 @@ const W1: u32 = 0xBB67_AE85;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u32)]
 pub enum Purpose {
-    /// First shot-noise attempt of both pixels of a pair (words 0–1: pixel 0, 2–3: pixel 1).
-    Shot = 1,
-    /// Further shot-noise attempts of the pair's first pixel (two attempts per draw).
-    ShotRetry0 = 2,
-    /// Further shot-noise attempts of the pair's second pixel.
-    ShotRetry1 = 3,
-    /// Read noise of both pixels of a pair (one Box–Muller pair).
-    Read = 4,
+    /// One draw per pixel pair: words 0 and 1 are the shot-noise inversion uniforms of its two
+    /// pixels, words 2 and 3 one Box–Muller pair for their read noise.
+    PixelPair = 1,
+    /// PTRS attempts of the pair's first pixel (two attempts, four words, per draw).
+    Ptrs0 = 2,
+    /// PTRS attempts of the pair's second pixel.
+    Ptrs1 = 3,
     /// Synthetic scene generation, indexed by star.
     Scene = 16,
 }
