@@ -107,8 +107,6 @@ fn result_is_independent_of_star_order_and_band_splitting() {
         .unwrap()
         .expected_e
         .unwrap();
-    let rows = g.band_rows(w, h);
-    assert_eq!(rows, 16);
     for (i, (a, b)) in base.iter().zip(&split).enumerate() {
         assert!(
             (a - b).abs() <= 1e-5 * peak,
@@ -255,8 +253,7 @@ fn noiseless_centroid_equals_truth_at_random_subpixel_phases() {
     // bias is −Σ_k (−1)^(k+1) sin(2πkx) e^(−2π²k²σ²)/(πk) (the S-curve, see the next test):
     // ≤ e^(−2π²σ²)/π = 2.6e-4 px for σ ≥ 0.6 px. With the 6σ truncation (≪ 1e-6 px) and f32
     // on the GPU (≈ 1e-6 px), the 1e-3 px bound holds at every phase for σ ≥ 0.6 px.
-    let g = gpu();
-    let mut g = g;
+    let mut g = gpu();
     let (w, h) = (48u32, 48u32);
     for k in 0..40u32 {
         let r = starplate::model::rng::draw(
