@@ -70,7 +70,7 @@ pub fn footprint(star: &StarOnDetector, width: u32, height: u32) -> Option<Footp
 }
 
 /// (erf(b) − erf(a))/2 for a ≤ b, through erfc of non-negative arguments (no tail cancellation).
-fn half_erf_diff(a: f64, b: f64) -> f64 {
+pub(crate) fn half_erf_diff(a: f64, b: f64) -> f64 {
     if a >= 0.0 {
         0.5 * (libm::erfc(a) - libm::erfc(b))
     } else if b <= 0.0 {

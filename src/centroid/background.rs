@@ -1,0 +1,457 @@
+//! Background and noise maps: the frame is cut into square tiles; in each tile a κ-σ-clipped
+//! median gives the level and 1.4826·MAD the noise σ (the MAD of a Gaussian is 0.6745σ); the
+//! maps are interpolated bilinearly between tile centres (as SExtractor does, Bertin & Arnouts
+//! 1996, A&AS 117, 393, without its mode estimator: a median is unbiased for the symmetric
+//! read-noise-dominated skies of star sensors).
+//!
+//! The clipped statistics come from a histogram, not a sort: a 63-pixel subsample gives a rough
+//! median m₀ and σ₀, then every pixel of the tile falls into one of [`HISTOGRAM_BINS`] bins
+//! spanning m₀ ± 16σ₀ (bins of whole ADU for integer data, so the median interpolated inside its
+//! bin is not rounded to an integer). Clipping, the median and the MAD then cost O(bins) each.
+//! One pass over the pixels, no allocation per pixel.
+
+use rayon::prelude::*;
+
+use crate::centroid::image::{Image, Pixel};
+use crate::error::{Error, Result};
+
+/// Bins of a tile's histogram.
+pub const HISTOGRAM_BINS: usize = 1024;
+/// σ per MAD for Gaussian noise: 1/Φ⁻¹(3/4).
+pub const SIGMA_PER_MAD: f64 = 1.482_602_218_505_602;
+
+/// How the background is estimated.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BackgroundParams {
+    /// Tile side, px. Large against a star's footprint, small against the background's scale.
+    pub tile_px: usize,
+    /// Clipping half-width κ in σ.
+    pub clip_sigma: f64,
+    /// Clipping passes at most.
+    pub max_iterations: u32,
+}
+
+impl Default for BackgroundParams {
+    fn default() -> Self {
+        Self {
+            tile_px: 64,
+            clip_sigma: 3.0,
+            max_iterations: 10,
+        }
+    }
+}
+
+/// Background level and noise σ over the frame, ADU (or the frame's own unit).
+#[derive(Clone, Debug)]
+pub struct BackgroundMap {
+    width: usize,
+    height: usize,
+    tiles_x: usize,
+    tiles_y: usize,
+    /// Tile-centre coordinate of each tile column / row, px.
+    centre_x: Vec<f64>,
+    centre_y: Vec<f64>,
+    level: Vec<f32>,
+    noise: Vec<f32>,
+}
+
+/// Clipped median and σ of one tile.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TileStats {
+    /// Median, ADU.
+    pub level: f64,
+    /// 1.4826·MAD, ADU.
+    pub noise: f64,
+}
+
+impl BackgroundMap {
+    /// A known, uniform background (for frames whose sky is known, e.g. noiseless renders).
+    pub fn uniform(width: usize, height: usize, level: f64, noise: f64) -> Self {
+        Self {
+            width,
+            height,
+            tiles_x: 1,
+            tiles_y: 1,
+            centre_x: vec![0.0],
+            centre_y: vec![0.0],
+            level: vec![level as f32],
+            noise: vec![noise as f32],
+        }
+    }
+
+    /// Estimates the maps of `img`. A frame without any finite pixel is an error.
+    pub fn estimate<T: Pixel>(img: &Image<T>, p: &BackgroundParams) -> Result<Self> {
+        let (w, h) = (img.width(), img.height());
+        let tile = p.tile_px.max(8);
+        let (tx, ty) = (w.div_ceil(tile), h.div_ceil(tile));
+        let stats: Vec<Option<TileStats>> = (0..tx * ty)
+            .into_par_iter()
+            .map_init(TileScratch::default, |s, t| {
+                let (i, j) = (t % tx, t / tx);
+                let (x0, y0) = (i * tile, j * tile);
+                let (x1, y1) = ((x0 + tile).min(w), (y0 + tile).min(h));
+                tile_stats(img, (x0, x1, y0, y1), p, s)
+            })
+            .collect();
+        let valid: Vec<TileStats> = stats.iter().flatten().copied().collect();
+        if valid.is_empty() {
+            return Err(Error::Invalid {
+                key: "frame".into(),
+                message: format!("no finite pixel in the {w} x {h} frame"),
+            });
+        }
+        // Tiles without finite pixels take the median of the valid tiles.
+        let fill = |f: fn(&TileStats) -> f64| {
+            let mut v: Vec<f64> = valid.iter().map(f).collect();
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        };
+        let (fill_level, fill_noise) = (fill(|s| s.level), fill(|s| s.noise));
+        let centre = |k: usize, n: usize| {
+            let a = k * tile;
+            (a + (a + tile).min(n) - 1) as f64 / 2.0
+        };
+        Ok(Self {
+            width: w,
+            height: h,
+            tiles_x: tx,
+            tiles_y: ty,
+            centre_x: (0..tx).map(|k| centre(k, w)).collect(),
+            centre_y: (0..ty).map(|k| centre(k, h)).collect(),
+            level: stats
+                .iter()
+                .map(|s| s.map_or(fill_level, |s| s.level) as f32)
+                .collect(),
+            noise: stats
+                .iter()
+                .map(|s| s.map_or(fill_noise, |s| s.noise) as f32)
+                .collect(),
+        })
+    }
+
+    /// Frame width, px.
+    pub fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Frame height, px.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Interpolated (level, noise σ) at pixel coordinates (x, y).
+    pub fn at(&self, x: f64, y: f64) -> (f64, f64) {
+        let (i0, fx) = locate(&self.centre_x, x);
+        let (j0, fy) = locate(&self.centre_y, y);
+        let (i1, j1) = ((i0 + 1).min(self.tiles_x - 1), (j0 + 1).min(self.tiles_y - 1));
+        let bilerp = |m: &[f32]| {
+            let g = |i: usize, j: usize| f64::from(m[j * self.tiles_x + i]);
+            (1.0 - fy) * ((1.0 - fx) * g(i0, j0) + fx * g(i1, j0))
+                + fy * ((1.0 - fx) * g(i0, j1) + fx * g(i1, j1))
+        };
+        (bilerp(&self.level), bilerp(&self.noise))
+    }
+
+    /// Fills `level` and `noise` (each `width` long) with row `y` of the maps.
+    pub fn row_into(&self, y: usize, level: &mut [f32], noise: &mut [f32]) {
+        let (j0, fy) = locate(&self.centre_y, y as f64);
+        let j1 = (j0 + 1).min(self.tiles_y - 1);
+        let fy = fy as f32;
+        let tile_row = |m: &[f32], i: usize| {
+            (1.0 - fy) * m[j0 * self.tiles_x + i] + fy * m[j1 * self.tiles_x + i]
+        };
+        for x in 0..self.width {
+            let (i0, fx) = locate(&self.centre_x, x as f64);
+            let i1 = (i0 + 1).min(self.tiles_x - 1);
+            let fx = fx as f32;
+            level[x] = (1.0 - fx) * tile_row(&self.level, i0) + fx * tile_row(&self.level, i1);
+            noise[x] = (1.0 - fx) * tile_row(&self.noise, i0) + fx * tile_row(&self.noise, i1);
+        }
+    }
+
+    /// Median of the tiles' noise σ, ADU.
+    pub fn median_noise(&self) -> f64 {
+        let mut v: Vec<f32> = self.noise.clone();
+        v.sort_by(f32::total_cmp);
+        f64::from(v[v.len() / 2])
+    }
+
+    /// Median of the tiles' level, ADU.
+    pub fn median_level(&self) -> f64 {
+        let mut v: Vec<f32> = self.level.clone();
+        v.sort_by(f32::total_cmp);
+        f64::from(v[v.len() / 2])
+    }
+}
+
+/// Index of the tile centre at or below `x` and the fraction towards the next (clamped at the
+/// outer centres: the maps are flat beyond them).
+fn locate(centres: &[f64], x: f64) -> (usize, f64) {
+    let n = centres.len();
+    if n == 1 || x <= centres[0] {
+        return (0, 0.0);
+    }
+    if x >= centres[n - 1] {
+        return (n - 1, 0.0);
+    }
+    let i = centres.partition_point(|&c| c <= x) - 1;
+    (i, (x - centres[i]) / (centres[i + 1] - centres[i]))
+}
+
+/// Per-thread buffers of the tile statistics.
+#[derive(Default)]
+struct TileScratch {
+    rough: Vec<f32>,
+    hist: Vec<u32>,
+    cum: Vec<f64>,
+}
+
+/// Clipped median and σ of the pixels of the box (x0..x1, y0..y1), `None` if none is finite.
+fn tile_stats<T: Pixel>(
+    img: &Image<T>,
+    (x0, x1, y0, y1): (usize, usize, usize, usize),
+    p: &BackgroundParams,
+    s: &mut TileScratch,
+) -> Option<TileStats> {
+    // Rough median and MAD from a subsample of up to 63 pixels spread over the tile.
+    let (w, n) = (x1 - x0, (x1 - x0) * (y1 - y0));
+    let step = (n / 63).max(1);
+    s.rough.clear();
+    s.rough.extend(
+        (0..n)
+            .step_by(step)
+            .map(|k| img.get(x0 + k % w, y0 + k / w))
+            .filter(|v| v.is_finite()),
+    );
+    if s.rough.is_empty() {
+        // The subsample may have missed the few finite pixels of a mostly-NaN tile.
+        s.rough.extend(
+            (y0..y1)
+                .flat_map(|y| img.row(y)[x0..x1].iter().map(|v| v.value()))
+                .filter(|v| v.is_finite())
+                .take(63),
+        );
+        if s.rough.is_empty() {
+            return None;
+        }
+    }
+    s.rough.sort_by(f32::total_cmp);
+    let m0 = f64::from(s.rough[s.rough.len() / 2]);
+    let mut dev: Vec<f64> = s.rough.iter().map(|&v| (f64::from(v) - m0).abs()).collect();
+    dev.sort_by(f64::total_cmp);
+    let sigma0 = SIGMA_PER_MAD * dev[dev.len() / 2];
+
+    // Bins spanning m0 ± 16σ0; whole multiples of the quantum for integer data.
+    let half = (HISTOGRAM_BINS / 2) as f64;
+    let mut delta = (16.0 * sigma0 / half).max(m0.abs() * 1e-6).max(1e-30);
+    let origin = if T::QUANTUM > 0.0 {
+        delta = T::QUANTUM * (delta / T::QUANTUM).ceil();
+        (m0 / delta).round() * delta - half * delta - 0.5 * T::QUANTUM
+    } else {
+        m0 - half * delta
+    };
+    s.hist.clear();
+    s.hist.resize(HISTOGRAM_BINS, 0);
+    let (mut below, mut above) = (0u32, 0u32);
+    let inv = 1.0 / delta;
+    for y in y0..y1 {
+        for v in &img.row(y)[x0..x1] {
+            let v = f64::from(v.value());
+            if !v.is_finite() {
+                continue;
+            }
+            let t = (v - origin) * inv;
+            if t < 0.0 {
+                below += 1;
+            } else if t >= HISTOGRAM_BINS as f64 {
+                above += 1;
+            } else {
+                s.hist[t as usize] += 1;
+            }
+        }
+    }
+    let total = f64::from(below + above) + s.hist.iter().map(|&c| f64::from(c)).sum::<f64>();
+    // cum[k] = number of values below bin edge k (values below the range sit below edge 0).
+    s.cum.clear();
+    s.cum.push(f64::from(below));
+    for &c in &s.hist {
+        let last = *s.cum.last().unwrap_or(&0.0);
+        s.cum.push(last + f64::from(c));
+    }
+    let hist = Histogram {
+        origin,
+        delta,
+        cum: &s.cum,
+        total,
+    };
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    let mut stats = TileStats {
+        level: m0,
+        noise: sigma0,
+    };
+    for _ in 0..p.max_iterations.max(1) {
+        let (f_lo, f_hi) = (hist.cdf(lo), hist.cdf(hi));
+        let count = f_hi - f_lo;
+        if count <= 0.0 {
+            break;
+        }
+        let m = hist.quantile(f_lo + 0.5 * count);
+        // MAD: the radius r holding half of the clipped values around m (bisection).
+        let within = |r: f64| hist.cdf((m + r).min(hi)) - hist.cdf((m - r).max(lo));
+        let (mut a, mut b) = (0.0, half * delta * 2.0);
+        for _ in 0..60 {
+            let c = 0.5 * (a + b);
+            if within(c) < 0.5 * count {
+                a = c;
+            } else {
+                b = c;
+            }
+        }
+        let next = TileStats {
+            level: m,
+            noise: SIGMA_PER_MAD * 0.5 * (a + b),
+        };
+        let converged = (next.level - stats.level).abs() <= 1e-4 * delta
+            && (next.noise - stats.noise).abs() <= 1e-4 * delta;
+        stats = next;
+        if converged {
+            break;
+        }
+        lo = stats.level - p.clip_sigma * stats.noise;
+        hi = stats.level + p.clip_sigma * stats.noise;
+    }
+    Some(stats)
+}
+
+/// A tile's histogram with values spread uniformly inside each bin.
+struct Histogram<'a> {
+    origin: f64,
+    delta: f64,
+    cum: &'a [f64],
+    total: f64,
+}
+
+impl Histogram<'_> {
+    /// Number of values below `v`.
+    fn cdf(&self, v: f64) -> f64 {
+        if v == f64::INFINITY {
+            return self.total;
+        }
+        let t = (v - self.origin) / self.delta;
+        if t < 0.0 {
+            return 0.0;
+        }
+        let nb = self.cum.len() - 1;
+        if t >= nb as f64 {
+            return self.cum[nb];
+        }
+        let k = t as usize;
+        self.cum[k] + (t - k as f64) * (self.cum[k + 1] - self.cum[k])
+    }
+
+    /// The value below which `c` values lie.
+    fn quantile(&self, c: f64) -> f64 {
+        let nb = self.cum.len() - 1;
+        let k = self.cum.partition_point(|&x| x <= c).clamp(1, nb) - 1;
+        let in_bin = self.cum[k + 1] - self.cum[k];
+        let frac = if in_bin > 0.0 {
+            ((c - self.cum[k]) / in_bin).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        self.origin + (k as f64 + frac) * self.delta
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+
+    /// Gaussian noise of σ around `level`, keyed by pixel (Box–Muller on Philox words).
+    fn gaussian_frame(w: usize, h: usize, level: f64, sigma: f64, seed: u64) -> Vec<f32> {
+        (0..w * h)
+            .map(|i| {
+                let r = draw(
+                    seed,
+                    Counter {
+                        index: i as u32,
+                        frame: 0,
+                        purpose: Purpose::Scene,
+                        draw: 7,
+                    },
+                );
+                let (u1, u2) = (uniform_open01(r[0]), uniform_open01(r[1]));
+                let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+                (level + sigma * z) as f32
+            })
+            .collect()
+    }
+
+    #[test]
+    fn gaussian_sky_gives_its_level_and_sigma() {
+        let (w, h) = (256, 256);
+        let data = gaussian_frame(w, h, 200.0, 3.0, 1);
+        let img = Image::new(w, h, &data).unwrap();
+        let map = BackgroundMap::estimate(&img, &BackgroundParams::default()).unwrap();
+        // 4096 pixels a tile: the median's standard error is 1.2533σ/√4096 = 0.059 ADU and
+        // the MAD-σ's about 1.65σ/√(2·4096)… ≈ 0.055 ADU; 5 standard errors bound each tile.
+        for j in 0..4 {
+            for i in 0..4 {
+                let (l, s) = map.at(32.0 + 64.0 * i as f64, 32.0 + 64.0 * j as f64);
+                assert!((l - 200.0).abs() < 0.3, "tile ({i},{j}) level {l}");
+                assert!((s - 3.0).abs() < 0.3, "tile ({i},{j}) sigma {s}");
+            }
+        }
+    }
+
+    #[test]
+    fn stars_and_nan_do_not_bias_the_level() {
+        let (w, h) = (64, 64);
+        let mut data = gaussian_frame(w, h, 100.0, 2.0, 2);
+        // 5 % of the tile covered by bright pixels, 5 % NaN.
+        for k in 0..205 {
+            data[k * 19 % 4096] = 5000.0;
+            data[(k * 19 + 7) % 4096] = f32::NAN;
+        }
+        let img = Image::new(w, h, &data).unwrap();
+        let map = BackgroundMap::estimate(&img, &BackgroundParams::default()).unwrap();
+        let (l, s) = map.at(10.0, 10.0);
+        // The clipped median moves by about σ·Φ⁻¹-shift of 5 % contamination ≈ 0.07σ.
+        assert!((l - 100.0).abs() < 0.4, "level {l}");
+        assert!((s - 2.0).abs() < 0.3, "sigma {s}");
+    }
+
+    #[test]
+    fn integer_data_median_is_interpolated_not_rounded() {
+        // Half the pixels 10, half 11: a sorted median says 10 or 11; the histogram's
+        // interpolated median is the boundary 10.5.
+        let data: Vec<u16> = (0..4096).map(|i| 10 + (i % 2) as u16).collect();
+        let img = Image::new(64, 64, &data).unwrap();
+        let map = BackgroundMap::estimate(&img, &BackgroundParams::default()).unwrap();
+        let (l, _) = map.at(0.0, 0.0);
+        assert!((l - 10.5).abs() < 1e-9, "level {l}");
+    }
+
+    #[test]
+    fn maps_interpolate_between_tile_centres_and_reject_all_nan() {
+        let mut data = vec![0.0f32; 128 * 64];
+        for y in 0..64 {
+            for x in 64..128 {
+                data[y * 128 + x] = 10.0;
+            }
+        }
+        let img = Image::new(128, 64, &data).unwrap();
+        let map = BackgroundMap::estimate(&img, &BackgroundParams::default()).unwrap();
+        // Tile centres at x = 31.5 and 95.5: halfway between is 63.5. A constant tile's
+        // median sits mid-bin: bins are 1e-6 of the level wide (1e-5 ADU here).
+        assert!((map.at(63.5, 30.0).0 - 5.0).abs() < 1e-4);
+        assert!((map.at(0.0, 30.0).0).abs() < 1e-4);
+        let (mut l, mut s) = (vec![0.0; 128], vec![0.0; 128]);
+        map.row_into(5, &mut l, &mut s);
+        assert!((l[95] - 9.921875).abs() < 1e-4, "{}", l[95]);
+        let nan = vec![f32::NAN; 16];
+        let e = BackgroundMap::estimate(&Image::new(4, 4, &nan).unwrap(), &Default::default());
+        assert!(e.unwrap_err().to_string().contains("no finite pixel"));
+    }
+}

@@ -1,0 +1,444 @@
+//! # The centroider (CPU)
+//!
+//! A frame (u16 ADU or f32, [`image::Image`]) goes through four steps, each in its own module:
+//!
+//! 1. [`background`]: tiled κ-σ-clipped median and MAD maps of the sky, interpolated between
+//!    tile centres;
+//! 2. [`detect`]: pixels above `level + k·σ`, 8-connected components of a minimum area, split
+//!    at significant saddles into sources, flagged for the frame edge, saturation and blending;
+//! 3. a position per source by one of four [`Method`]s: thresholded centre of gravity and the
+//!    iterative Gaussian-windowed centroid ([`moments`]), or a Levenberg–Marquardt fit of the
+//!    pixel-integrated 2-D Gaussian or of a given PSF ([`fit`]), jointly over the sources of a
+//!    blended component;
+//! 4. truth matching and statistics ([`matching`]) and the Cramér–Rao bound ([`crlb`]).
+//!
+//! Positions follow DESIGN.md §4: 0-based, pixel (i, j) covers [i − ½, i + ½) × [j − ½, j + ½),
+//! x is the column. Fluxes are in the frame's unit (ADU) above the background. Nothing here
+//! uses the GPU; sources are measured in parallel (rayon).
+
+pub mod background;
+pub mod crlb;
+pub mod detect;
+pub mod fit;
+pub mod image;
+pub mod linalg;
+pub mod matching;
+pub mod moments;
+
+use std::str::FromStr;
+use std::time::Instant;
+
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::error::{Error, Result};
+use background::{BackgroundMap, BackgroundParams};
+use detect::{DetectParams, Source, FLAG_FIT_FAILED, FLAG_NOT_CONVERGED};
+use fit::{FitData, FitModel, GaussianPsf, PsfModel};
+use image::{Image, Pixel};
+use moments::{cog, iwc, IwcParams, MomentEstimate};
+
+/// FWHM per σ of a Gaussian: 2√(2 ln 2).
+pub const FWHM_PER_SIGMA: f64 = 2.354_820_045_030_949;
+
+/// A centroid method.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Method {
+    /// Thresholded centre of gravity.
+    Cog,
+    /// Iterative Gaussian-windowed intensity-weighted centroid.
+    Iwc,
+    /// Levenberg–Marquardt fit of a pixel-integrated 2-D Gaussian (free width).
+    Gauss,
+    /// Fit of the given PSF model (fixed shape).
+    Psf,
+}
+
+impl Method {
+    /// All methods, in the order reports list them.
+    pub const ALL: [Method; 4] = [Method::Cog, Method::Iwc, Method::Gauss, Method::Psf];
+
+    /// The method's name as the CLI spells it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Cog => "cog",
+            Self::Iwc => "iwc",
+            Self::Gauss => "gauss",
+            Self::Psf => "psf",
+        }
+    }
+}
+
+impl FromStr for Method {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Self::ALL
+            .into_iter()
+            .find(|m| m.name() == s)
+            .ok_or_else(|| Error::Invalid {
+                key: "method".into(),
+                message: format!("unknown centroid method `{s}` (cog, iwc, gauss, psf)"),
+            })
+    }
+}
+
+/// Everything the centroider is told.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CentroidParams {
+    /// The method.
+    pub method: Method,
+    /// Background estimation.
+    pub background: BackgroundParams,
+    /// Detection (threshold, area, deblending, saturation, gain).
+    pub detect: DetectParams,
+    /// The PSF's σ, px, when known: the IWC window, the Gaussian fit's start and the PSF
+    /// fit's model. Estimated per source when `None`.
+    pub psf_sigma_px: Option<f64>,
+    /// A known uniform sky (level, noise σ), ADU, instead of the estimated maps.
+    pub known_background: Option<(f64, f64)>,
+}
+
+impl Default for CentroidParams {
+    fn default() -> Self {
+        Self {
+            method: Method::Iwc,
+            background: BackgroundParams::default(),
+            detect: DetectParams::default(),
+            psf_sigma_px: None,
+            known_background: None,
+        }
+    }
+}
+
+/// One measured star.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Centroid {
+    /// Column, px (DESIGN.md §4).
+    pub x: f64,
+    /// Row, px.
+    pub y: f64,
+    /// Flux above the local background, ADU.
+    pub flux: f64,
+    /// Local background, ADU.
+    pub background: f64,
+    /// Signal-to-noise ratio of the flux.
+    pub snr: f64,
+    /// Full width at half maximum, px (pixel width removed).
+    pub fwhm_px: f64,
+    /// Estimated 1σ uncertainty of x, px.
+    pub sigma_x_px: f64,
+    /// Estimated 1σ uncertainty of y, px.
+    pub sigma_y_px: f64,
+    /// Above-threshold pixels.
+    pub area_px: usize,
+    /// Height of the highest pixel above the background, ADU.
+    pub peak: f64,
+    /// `detect::FLAG_*` bits.
+    pub flags: u32,
+}
+
+/// Wall time of each step, ms.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize)]
+pub struct CentroidTimings {
+    /// Background maps.
+    pub background_ms: f64,
+    /// Thresholding, components, deblending.
+    pub detect_ms: f64,
+    /// Centroids.
+    pub measure_ms: f64,
+}
+
+impl CentroidTimings {
+    /// Sum of the steps.
+    pub fn total_ms(&self) -> f64 {
+        self.background_ms + self.detect_ms + self.measure_ms
+    }
+}
+
+/// The centroider's output for one frame.
+#[derive(Clone, Debug)]
+pub struct CentroidReport {
+    /// Stars, in detection order (by component, then peak row and column).
+    pub stars: Vec<Centroid>,
+    /// Median background level, ADU.
+    pub background_adu: f64,
+    /// Median background noise σ, ADU.
+    pub noise_adu: f64,
+    /// Step timings.
+    pub timings: CentroidTimings,
+}
+
+/// Detects and measures the stars of `img`. `psf` is the model of [`Method::Psf`] (a Gaussian
+/// of `psf_sigma_px` when `None`).
+pub fn centroid_frame<T: Pixel>(
+    img: &Image<T>,
+    p: &CentroidParams,
+    psf: Option<&dyn PsfModel>,
+) -> Result<CentroidReport> {
+    if let Some(s) = p.psf_sigma_px {
+        crate::error::check_range("psf_sigma_px", s, crate::error::Range::closed(0.1, 64.0))?;
+    }
+    let gauss_psf = p.psf_sigma_px.map(|s| GaussianPsf { sigma_px: s });
+    let psf: Option<&dyn PsfModel> = psf.or(gauss_psf.as_ref().map(|g| g as &dyn PsfModel));
+    if p.method == Method::Psf && psf.is_none() {
+        return Err(Error::Invalid {
+            key: "method".into(),
+            message: "`psf` needs a PSF model: give the PSF σ (--psf-sigma)".into(),
+        });
+    }
+    let t0 = Instant::now();
+    let bg = match p.known_background {
+        Some((level, noise)) => BackgroundMap::uniform(img.width(), img.height(), level, noise),
+        None => BackgroundMap::estimate(img, &p.background)?,
+    };
+    let t1 = Instant::now();
+    let sources = detect::detect(img, &bg, &p.detect);
+    let t2 = Instant::now();
+    let stars = measure(img, &bg, &sources, p, psf);
+    let t3 = Instant::now();
+    let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
+    Ok(CentroidReport {
+        stars,
+        background_adu: bg.median_level(),
+        noise_adu: bg.median_noise(),
+        timings: CentroidTimings {
+            background_ms: ms(t0, t1),
+            detect_ms: ms(t1, t2),
+            measure_ms: ms(t2, t3),
+        },
+    })
+}
+
+/// The window σ for a source: the given PSF σ, else the moment width of a first IWC pass
+/// started with a window estimated from peak and flux (σ² ≈ S/(2πP) for a Gaussian).
+fn window_sigma(src: &Source, c: &MomentEstimate, p: &CentroidParams) -> f64 {
+    p.psf_sigma_px.unwrap_or_else(|| {
+        (c.sum_adu / (std::f64::consts::TAU * src.peak_adu.max(1e-30)))
+            .sqrt()
+            .clamp(0.4, 16.0)
+    })
+}
+
+fn iwc_of<T: Pixel>(
+    img: &Image<T>,
+    bg: &BackgroundMap,
+    src: &Source,
+    c: &MomentEstimate,
+    p: &CentroidParams,
+    exclude: &[u32],
+) -> MomentEstimate {
+    let gain = p.detect.gain_e_per_adu;
+    let s0 = window_sigma(src, c, p);
+    let params = |s: f64| IwcParams {
+        window_sigma_px: s,
+        psf_sigma_px: s,
+        tolerance_px: 1e-6,
+        max_iterations: 60,
+    };
+    let first = iwc(img, bg, (c.x_px, c.y_px), &params(s0), gain, exclude);
+    if p.psf_sigma_px.is_some() || !first.width_px.is_finite() {
+        return first;
+    }
+    let s1 = first.width_px.clamp(0.4, 16.0);
+    iwc(img, bg, (first.x_px, first.y_px), &params(s1), gain, exclude)
+}
+
+fn moment_centroid(
+    src: &Source,
+    e: &MomentEstimate,
+    bg: &BackgroundMap,
+    gain: Option<f64>,
+) -> Centroid {
+    let (level, noise) = bg.at(e.x_px, e.y_px);
+    let var = e.sum_adu.max(0.0) / gain.unwrap_or(f64::INFINITY) + e.pixels as f64 * noise * noise;
+    Centroid {
+        x: e.x_px,
+        y: e.y_px,
+        flux: e.sum_adu,
+        background: level,
+        snr: e.sum_adu / var.sqrt(),
+        fwhm_px: FWHM_PER_SIGMA * e.width_px,
+        sigma_x_px: e.sigma_x_px,
+        sigma_y_px: e.sigma_y_px,
+        area_px: src.pixels.len(),
+        peak: src.peak_adu,
+        flags: src.flags | e.flags,
+    }
+}
+
+fn measure<T: Pixel>(
+    img: &Image<T>,
+    bg: &BackgroundMap,
+    sources: &[Source],
+    p: &CentroidParams,
+    psf: Option<&dyn PsfModel>,
+) -> Vec<Centroid> {
+    let gain = p.detect.gain_e_per_adu;
+    let cogs: Vec<MomentEstimate> = sources.par_iter().map(|s| cog(img, bg, s, gain)).collect();
+    // The sources of each component (consecutive in detection order).
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    for (i, s) in sources.iter().enumerate() {
+        if i > 0 && sources[i - 1].component == s.component {
+            groups.last_mut().expect("a group exists").push(i);
+        } else {
+            groups.push(vec![i]);
+        }
+    }
+    let mut group_of = vec![0; sources.len()];
+    for (g, members) in groups.iter().enumerate() {
+        members.iter().for_each(|&i| group_of[i] = g);
+    }
+    // A blended source's IWC leaves out the pixels of its neighbours.
+    let exclusion = |i: usize| -> Vec<u32> {
+        let g = &groups[group_of[i]];
+        if g.len() == 1 {
+            return Vec::new();
+        }
+        let mut v: Vec<u32> = g
+            .iter()
+            .filter(|&&j| j != i)
+            .flat_map(|&j| sources[j].pixels.iter().copied())
+            .collect();
+        v.sort_unstable();
+        v
+    };
+    let iwcs = || -> Vec<Centroid> {
+        (0..sources.len())
+            .into_par_iter()
+            .map(|i| {
+                let e = iwc_of(img, bg, &sources[i], &cogs[i], p, &exclusion(i));
+                moment_centroid(&sources[i], &e, bg, gain)
+            })
+            .collect()
+    };
+    match p.method {
+        Method::Cog => sources
+            .iter()
+            .zip(&cogs)
+            .map(|(s, c)| moment_centroid(s, c, bg, gain))
+            .collect(),
+        Method::Iwc => iwcs(),
+        Method::Gauss | Method::Psf => {
+            let starts = iwcs();
+            let model = match (p.method, psf) {
+                (Method::Psf, Some(m)) => FitModel::Psf(m),
+                _ => FitModel::Gaussian,
+            };
+            let fitted: Vec<Vec<Centroid>> = groups
+                .par_iter()
+                .map(|g| fit_group(img, bg, g, &starts, p, &model))
+                .collect();
+            fitted.into_iter().flatten().collect()
+        }
+    }
+}
+
+/// Joint fit of the sources `group` (indices into `starts`), one centroid each.
+fn fit_group<T: Pixel>(
+    img: &Image<T>,
+    bg: &BackgroundMap,
+    group: &[usize],
+    starts: &[Centroid],
+    p: &CentroidParams,
+    model: &FitModel,
+) -> Vec<Centroid> {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let gain = p.detect.gain_e_per_adu;
+    let sigma0 = match model {
+        FitModel::Psf(m) => m.sigma_px(),
+        FitModel::Gaussian => p.psf_sigma_px.unwrap_or_else(|| {
+            let s = starts[group[0]].fwhm_px / FWHM_PER_SIGMA;
+            if s.is_finite() {
+                s.clamp(0.4, 16.0)
+            } else {
+                1.0
+            }
+        }),
+    };
+    let r = (3.0 * sigma0 + 1.5).ceil() as i64;
+    let (mut x0, mut x1, mut y0, mut y1) = (i64::MAX, i64::MIN, i64::MAX, i64::MIN);
+    for &i in group {
+        let (cx, cy) = (starts[i].x.round() as i64, starts[i].y.round() as i64);
+        x0 = x0.min(cx - r);
+        x1 = x1.max(cx + r);
+        y0 = y0.min(cy - r);
+        y1 = y1.max(cy + r);
+    }
+    let clipped = x0 < 0 || y0 < 0 || x1 >= w || y1 >= h;
+    let (x0, x1, y0, y1) = (x0.max(0), x1.min(w - 1), y0.max(0), y1.min(h - 1));
+    let fail = |flag: u32| -> Vec<Centroid> {
+        group
+            .iter()
+            .map(|&i| Centroid {
+                flags: starts[i].flags | flag,
+                ..starts[i]
+            })
+            .collect()
+    };
+    if x0 > x1 || y0 > y1 {
+        return fail(FLAG_FIT_FAILED);
+    }
+    // Pixels of the union of the boxes around each source (box membership by distance).
+    let mut data = FitData::default();
+    for y in y0..=y1 {
+        for x in x0..=x1 {
+            let near = group.iter().any(|&i| {
+                (x - starts[i].x.round() as i64).abs() <= r
+                    && (y - starts[i].y.round() as i64).abs() <= r
+            });
+            let v = f64::from(img.get(x as usize, y as usize));
+            let saturated = p.detect.saturation_adu.is_some_and(|s| v >= s);
+            if near && v.is_finite() && !saturated {
+                data.x.push(x as f64);
+                data.y.push(y as f64);
+                data.value.push(v);
+                data.noise.push(bg.at(x as f64, y as f64).1);
+            }
+        }
+    }
+    let b0 = starts[group[0]].background;
+    let mut p0 = vec![b0];
+    if let FitModel::Gaussian = model {
+        p0.push(sigma0);
+    }
+    for &i in group {
+        p0.extend([starts[i].x, starts[i].y, starts[i].flux.max(1e-3) * 1.1]);
+    }
+    let bounds = (x0 as f64 - 2.0, x1 as f64 + 2.0, y0 as f64 - 2.0, y1 as f64 + 2.0);
+    let Some(res) = fit::fit(model, &data, &p0, gain, bounds) else {
+        return fail(FLAG_FIT_FAILED);
+    };
+    let n = res.params.len();
+    let s0 = model.star0();
+    let edge = if clipped { detect::FLAG_EDGE } else { 0 };
+    let conv = if res.converged { 0 } else { FLAG_NOT_CONVERGED };
+    let sigma = match model {
+        FitModel::Gaussian => res.params[1],
+        FitModel::Psf(m) => m.sigma_px(),
+    };
+    group
+        .iter()
+        .enumerate()
+        .map(|(k, &i)| {
+            let j = s0 + 3 * k;
+            let var = |a: usize| res.covariance[a * n + a];
+            let flux = res.params[j + 2];
+            Centroid {
+                x: res.params[j],
+                y: res.params[j + 1],
+                flux,
+                background: res.params[0],
+                snr: flux / var(j + 2).sqrt(),
+                fwhm_px: FWHM_PER_SIGMA * sigma,
+                sigma_x_px: var(j).sqrt(),
+                sigma_y_px: var(j + 1).sqrt(),
+                flags: (starts[i].flags & !FLAG_NOT_CONVERGED) | edge | conv,
+                ..starts[i]
+            }
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,197 @@
+//! The moment-based centroids: thresholded centre of gravity (CoG) and the iterative
+//! intensity-weighted centroid (IWC), with their propagated position uncertainties.
+//!
+//! **CoG** weights each of the source's above-threshold pixels by its height above the local
+//! background: x̂ = Σ wᵢxᵢ / Σ wᵢ. Its uncertainty propagates each pixel's variance vᵢ:
+//! Var x̂ = Σ (xᵢ − x̂)² vᵢ / (Σ wᵢ)².
+//!
+//! **IWC** weights every pixel of a box around the current centre c by a Gaussian window
+//! g(r) = exp(−|r − c|²/2σ_w²) times its height above the background, and moves c to
+//! c + k·(m − c), where m is the weighted mean. For a Gaussian PSF of width σ_p the weighted
+//! mean of a window centred at c is (σ_w²·x₀ + σ_p²·c)/(σ_w² + σ_p²), so k = (σ_w² + σ_p²)/σ_w²
+//! makes the step exact; k changes only the speed, not the fixed point, which is the point
+//! where the windowed mean is the window's centre (the star's centre for a symmetric PSF,
+//! up to pixelisation: the S-curve). σ_p² = σ² + 1/12 includes the pixel's own width.
+//! This is SExtractor's windowed position (Bertin, SExtractor manual v2.13, §"Windowed
+//! positional parameters", factor 2 for a matched window) with the factor generalised.
+
+use crate::centroid::background::BackgroundMap;
+use crate::centroid::detect::{Source, FLAG_EDGE, FLAG_NOT_CONVERGED};
+use crate::centroid::image::{Image, Pixel};
+
+/// A moment-based position with its uncertainty.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MomentEstimate {
+    /// Column, px.
+    pub x_px: f64,
+    /// Row, px.
+    pub y_px: f64,
+    /// Σ of heights above the background used, ADU.
+    pub sum_adu: f64,
+    /// Pixels used.
+    pub pixels: usize,
+    /// Propagated σ of x, px.
+    pub sigma_x_px: f64,
+    /// Propagated σ of y, px.
+    pub sigma_y_px: f64,
+    /// RMS width from the second moments (pixel width removed), px.
+    pub width_px: f64,
+    /// `FLAG_*` bits this step adds.
+    pub flags: u32,
+}
+
+/// Variance of a pixel of height `s` above a background of noise σ `noise`, ADU².
+#[inline]
+pub fn pixel_variance(s: f64, noise: f64, gain: Option<f64>) -> f64 {
+    noise * noise + gain.map_or(0.0, |g| s.max(0.0) / g)
+}
+
+/// Thresholded centre of gravity of `src`.
+pub fn cog<T: Pixel>(
+    img: &Image<T>,
+    bg: &BackgroundMap,
+    src: &Source,
+    gain: Option<f64>,
+) -> MomentEstimate {
+    let w = img.width();
+    let (mut s0, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    for &i in &src.pixels {
+        let (x, y) = ((i as usize % w) as f64, (i as usize / w) as f64);
+        let s = f64::from(img.get(i as usize % w, i as usize / w)) - bg.at(x, y).0;
+        s0 += s;
+        sx += s * x;
+        sy += s * y;
+    }
+    let (cx, cy) = (sx / s0, sy / s0);
+    let (mut vx, mut vy, mut mxx, mut myy) = (0.0, 0.0, 0.0, 0.0);
+    for &i in &src.pixels {
+        let (x, y) = ((i as usize % w) as f64, (i as usize / w) as f64);
+        let (level, noise) = bg.at(x, y);
+        let s = f64::from(img.get(i as usize % w, i as usize / w)) - level;
+        let v = pixel_variance(s, noise, gain);
+        vx += (x - cx).powi(2) * v;
+        vy += (y - cy).powi(2) * v;
+        mxx += s * (x - cx).powi(2);
+        myy += s * (y - cy).powi(2);
+    }
+    let var = ((mxx + myy) / (2.0 * s0) - 1.0 / 12.0).max(0.0);
+    MomentEstimate {
+        x_px: cx,
+        y_px: cy,
+        sum_adu: s0,
+        pixels: src.pixels.len(),
+        sigma_x_px: vx.sqrt() / s0,
+        sigma_y_px: vy.sqrt() / s0,
+        width_px: var.sqrt(),
+        flags: 0,
+    }
+}
+
+/// How the IWC iterates.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct IwcParams {
+    /// Window σ, px (matched to the PSF for the best precision).
+    pub window_sigma_px: f64,
+    /// PSF σ assumed for the step factor, px.
+    pub psf_sigma_px: f64,
+    /// Stop when a step moves less than this, px.
+    pub tolerance_px: f64,
+    /// Iterations at most.
+    pub max_iterations: u32,
+}
+
+/// Iterative intensity-weighted centroid starting from (x, y). `exclude` (sorted flat pixel
+/// indices) are the pixels of the other sources of a blend, left out of the window.
+pub fn iwc<T: Pixel>(
+    img: &Image<T>,
+    bg: &BackgroundMap,
+    start: (f64, f64),
+    p: &IwcParams,
+    gain: Option<f64>,
+    exclude: &[u32],
+) -> MomentEstimate {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let sw2 = p.window_sigma_px * p.window_sigma_px;
+    let sp2 = p.psf_sigma_px * p.psf_sigma_px + 1.0 / 12.0;
+    let k = (sw2 + sp2) / sw2;
+    let r = (4.0 * p.window_sigma_px).ceil().max(2.0) as i64;
+    let (mut cx, mut cy) = start;
+    let mut flags = FLAG_NOT_CONVERGED;
+    let mut est = MomentEstimate {
+        x_px: cx,
+        y_px: cy,
+        sum_adu: 0.0,
+        pixels: 0,
+        sigma_x_px: f64::NAN,
+        sigma_y_px: f64::NAN,
+        width_px: f64::NAN,
+        flags: 0,
+    };
+    for _ in 0..p.max_iterations {
+        let (ix, iy) = (cx.round() as i64, cy.round() as i64);
+        let (x0, x1, y0, y1) = ((ix - r).max(0), (ix + r).min(w - 1), (iy - r).max(0), (iy + r).min(h - 1));
+        if x0 > x1 || y0 > y1 {
+            break;
+        }
+        if ix - r < 0 || iy - r < 0 || ix + r >= w || iy + r >= h {
+            flags |= FLAG_EDGE;
+        }
+        let (mut s0, mut sx, mut sy, mut sum, mut n) = (0.0, 0.0, 0.0, 0.0, 0usize);
+        let (mut vx, mut vy, mut m2) = (0.0, 0.0, 0.0);
+        for y in y0..=y1 {
+            for x in x0..=x1 {
+                let raw = f64::from(img.get(x as usize, y as usize));
+                let flat = (y * w + x) as u32;
+                if !raw.is_finite() || (!exclude.is_empty() && exclude.binary_search(&flat).is_ok()) {
+                    continue;
+                }
+                let (xf, yf) = (x as f64, y as f64);
+                let (level, noise) = bg.at(xf, yf);
+                let s = raw - level;
+                let (dx, dy) = (xf - cx, yf - cy);
+                let g = (-(dx * dx + dy * dy) / (2.0 * sw2)).exp();
+                s0 += g * s;
+                sx += g * s * dx;
+                sy += g * s * dy;
+                sum += s;
+                n += 1;
+                let v = pixel_variance(s, noise, gain) * g * g;
+                vx += v * dx * dx;
+                vy += v * dy * dy;
+                m2 += g * s * (dx * dx + dy * dy);
+            }
+        }
+        if !(s0 > 0.0) {
+            break;
+        }
+        let (mx, my) = (sx / s0, sy / s0);
+        // The step's derivative with respect to each pixel value is k·g·(x − c)/Σgs.
+        est = MomentEstimate {
+            x_px: cx + k * mx,
+            y_px: cy + k * my,
+            sum_adu: sum,
+            pixels: n,
+            sigma_x_px: k * vx.sqrt() / s0,
+            sigma_y_px: k * vy.sqrt() / s0,
+            // Windowed second moment: σ_m² = σ_w²σ_p²/(σ_w² + σ_p²) → σ_p² = σ_w²σ_m²/(σ_w² − σ_m²).
+            width_px: {
+                let sm2 = m2 / (2.0 * s0);
+                if sm2 < sw2 {
+                    (sw2 * sm2 / (sw2 - sm2) - 1.0 / 12.0).max(0.0).sqrt()
+                } else {
+                    f64::NAN
+                }
+            },
+            flags: 0,
+        };
+        let step = (k * mx).hypot(k * my);
+        cx = est.x_px;
+        cy = est.y_px;
+        if step < p.tolerance_px {
+            flags &= !FLAG_NOT_CONVERGED;
+            break;
+        }
+    }
+    est.flags = flags;
+    est
+}
