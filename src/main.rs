@@ -8,6 +8,7 @@ fn main() -> std::process::ExitCode {
     let args = cli::Cli::parse();
     let result = match &args.command {
         cli::Command::Render(a) => cli::render::run(a),
+        cli::Command::Centroid(a) => cli::centroid::run(a),
         cli::Command::Bench(cli::bench::BenchCommand::Render(a)) => cli::bench::run(a),
     };
     match result {

@@ -1,7 +1,7 @@
 //! The scene: which stars fall where on the detector, with how many electrons. v1 works in
 //! detector pixels (the geometry of the collimator and the catalogue come with later stages).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::config::{Config, SceneKind};
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
@@ -37,7 +37,7 @@ impl TruthStar {
 }
 
 /// Where a star lies relative to the frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Placement {
     /// Its whole ±6σ footprint is on the frame.

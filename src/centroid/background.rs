@@ -6,7 +6,7 @@
 //!
 //! The clipped statistics come from a histogram, not a sort: a 63-pixel subsample gives a rough
 //! median m₀ and σ₀, then every pixel of the tile falls into one of [`HISTOGRAM_BINS`] bins
-//! spanning m₀ ± 16σ₀ (bins of whole ADU for integer data, so the median interpolated inside its
+//! spanning m₀ ± 8σ₀ (bins of whole ADU for integer data, so the median interpolated inside its
 //! bin is not rounded to an integer). Clipping, the median and the MAD then cost O(bins) each.
 //! One pass over the pixels, no allocation per pixel.
 
@@ -16,7 +16,7 @@ use crate::centroid::image::{Image, Pixel};
 use crate::error::{Error, Result};
 
 /// Bins of a tile's histogram.
-pub const HISTOGRAM_BINS: usize = 1024;
+pub const HISTOGRAM_BINS: usize = 256;
 /// σ per MAD for Gaussian noise: 1/Φ⁻¹(3/4).
 pub const SIGMA_PER_MAD: f64 = 1.482_602_218_505_602;
 
@@ -53,6 +53,8 @@ pub struct BackgroundMap {
     centre_y: Vec<f64>,
     level: Vec<f32>,
     noise: Vec<f32>,
+    /// Per column: the tile column at or left of it and the weight of the next one.
+    column_tile: Vec<(u32, f32)>,
 }
 
 /// Clipped median and σ of one tile.
@@ -67,7 +69,7 @@ pub struct TileStats {
 impl BackgroundMap {
     /// A known, uniform background (for frames whose sky is known, e.g. noiseless renders).
     pub fn uniform(width: usize, height: usize, level: f64, noise: f64) -> Self {
-        Self {
+        Self::with_columns(Self {
             width,
             height,
             tiles_x: 1,
@@ -76,7 +78,18 @@ impl BackgroundMap {
             centre_y: vec![0.0],
             level: vec![level as f32],
             noise: vec![noise as f32],
-        }
+            column_tile: Vec::new(),
+        })
+    }
+
+    fn with_columns(mut self) -> Self {
+        self.column_tile = (0..self.width)
+            .map(|x| {
+                let (i, f) = locate(&self.centre_x, x as f64);
+                (i as u32, f as f32)
+            })
+            .collect();
+        self
     }
 
     /// Estimates the maps of `img`. A frame without any finite pixel is an error.
@@ -111,7 +124,7 @@ impl BackgroundMap {
             let a = k * tile;
             (a + (a + tile).min(n) - 1) as f64 / 2.0
         };
-        Ok(Self {
+        Ok(Self::with_columns(Self {
             width: w,
             height: h,
             tiles_x: tx,
@@ -126,7 +139,8 @@ impl BackgroundMap {
                 .iter()
                 .map(|s| s.map_or(fill_noise, |s| s.noise) as f32)
                 .collect(),
-        })
+            column_tile: Vec::new(),
+        }))
     }
 
     /// Frame width, px.
@@ -143,7 +157,10 @@ impl BackgroundMap {
     pub fn at(&self, x: f64, y: f64) -> (f64, f64) {
         let (i0, fx) = locate(&self.centre_x, x);
         let (j0, fy) = locate(&self.centre_y, y);
-        let (i1, j1) = ((i0 + 1).min(self.tiles_x - 1), (j0 + 1).min(self.tiles_y - 1));
+        let (i1, j1) = (
+            (i0 + 1).min(self.tiles_x - 1),
+            (j0 + 1).min(self.tiles_y - 1),
+        );
         let bilerp = |m: &[f32]| {
             let g = |i: usize, j: usize| f64::from(m[j * self.tiles_x + i]);
             (1.0 - fy) * ((1.0 - fx) * g(i0, j0) + fx * g(i1, j0))
@@ -157,16 +174,58 @@ impl BackgroundMap {
         let (j0, fy) = locate(&self.centre_y, y as f64);
         let j1 = (j0 + 1).min(self.tiles_y - 1);
         let fy = fy as f32;
-        let tile_row = |m: &[f32], i: usize| {
-            (1.0 - fy) * m[j0 * self.tiles_x + i] + fy * m[j1 * self.tiles_x + i]
+        let tx = self.tiles_x;
+        // The row through the tile grid (one value per tile column, plus the last repeated).
+        let blend = |m: &[f32]| -> Vec<f32> {
+            (0..=tx)
+                .map(|i| {
+                    let i = i.min(tx - 1);
+                    (1.0 - fy) * m[j0 * tx + i] + fy * m[j1 * tx + i]
+                })
+                .collect()
         };
-        for x in 0..self.width {
-            let (i0, fx) = locate(&self.centre_x, x as f64);
-            let i1 = (i0 + 1).min(self.tiles_x - 1);
-            let fx = fx as f32;
-            level[x] = (1.0 - fx) * tile_row(&self.level, i0) + fx * tile_row(&self.level, i1);
-            noise[x] = (1.0 - fx) * tile_row(&self.noise, i0) + fx * tile_row(&self.noise, i1);
+        let (lr, nr) = (blend(&self.level), blend(&self.noise));
+        for (x, &(i0, fx)) in self.column_tile.iter().enumerate() {
+            let i0 = i0 as usize;
+            level[x] = lr[i0] + fx * (lr[i0 + 1] - lr[i0]);
+            noise[x] = nr[i0] + fx * (nr[i0 + 1] - nr[i0]);
         }
+    }
+
+    /// Row `y` of `level + k·noise` at the tile columns, into `cols` (tiles_x + 1 values, the
+    /// last repeated): the threshold of any pixel of the row is a convex combination of two
+    /// neighbouring entries, so their minimum bounds it from below.
+    pub fn threshold_columns(&self, y: usize, k: f64, cols: &mut Vec<f32>) {
+        let (j0, fy) = locate(&self.centre_y, y as f64);
+        let j1 = (j0 + 1).min(self.tiles_y - 1);
+        let (fy, k, tx) = (fy as f32, k as f32, self.tiles_x);
+        cols.clear();
+        cols.extend((0..=tx).map(|i| {
+            let i = i.min(tx - 1);
+            let at = |j: usize| self.level[j * tx + i] + k * self.noise[j * tx + i];
+            (1.0 - fy) * at(j0) + fy * at(j1)
+        }));
+    }
+
+    /// The threshold of column `x` from [`Self::threshold_columns`].
+    #[inline]
+    pub fn threshold_at(&self, cols: &[f32], x: usize) -> f32 {
+        let (i0, fx) = self.column_tile[x];
+        let i0 = i0 as usize;
+        cols[i0] + fx * (cols[i0 + 1] - cols[i0])
+    }
+
+    /// A lower bound of the threshold over columns `x0..x1` from [`Self::threshold_columns`].
+    #[inline]
+    pub fn threshold_floor(&self, cols: &[f32], x0: usize, x1: usize) -> f32 {
+        let (a, b) = (
+            self.column_tile[x0].0 as usize,
+            self.column_tile[x1 - 1].0 as usize,
+        );
+        cols[a..=b + 1]
+            .iter()
+            .copied()
+            .fold(f32::INFINITY, f32::min)
     }
 
     /// Median of the tiles' noise σ, ADU.
@@ -203,6 +262,7 @@ fn locate(centres: &[f64], x: f64) -> (usize, f64) {
 struct TileScratch {
     rough: Vec<f32>,
     hist: Vec<u32>,
+    hist4: Vec<u32>,
     cum: Vec<f64>,
 }
 
@@ -235,15 +295,17 @@ fn tile_stats<T: Pixel>(
             return None;
         }
     }
-    s.rough.sort_by(f32::total_cmp);
-    let m0 = f64::from(s.rough[s.rough.len() / 2]);
-    let mut dev: Vec<f64> = s.rough.iter().map(|&v| (f64::from(v) - m0).abs()).collect();
-    dev.sort_by(f64::total_cmp);
-    let sigma0 = SIGMA_PER_MAD * dev[dev.len() / 2];
+    let mid = s.rough.len() / 2;
+    let m0 = f64::from(*s.rough.select_nth_unstable_by(mid, f32::total_cmp).1);
+    s.rough
+        .iter_mut()
+        .for_each(|v| *v = (f64::from(*v) - m0).abs() as f32);
+    let dev = f64::from(*s.rough.select_nth_unstable_by(mid, f32::total_cmp).1);
+    let sigma0 = SIGMA_PER_MAD * dev;
 
-    // Bins spanning m0 ± 16σ0; whole multiples of the quantum for integer data.
+    // Bins spanning m0 ± 8σ0 (σ0/16 wide); whole multiples of the quantum for integer data.
     let half = (HISTOGRAM_BINS / 2) as f64;
-    let mut delta = (16.0 * sigma0 / half).max(m0.abs() * 1e-6).max(1e-30);
+    let mut delta = (8.0 * sigma0 / half).max(m0.abs() * 1e-6).max(1e-30);
     let origin = if T::QUANTUM > 0.0 {
         delta = T::QUANTUM * (delta / T::QUANTUM).ceil();
         (m0 / delta).round() * delta - half * delta - 0.5 * T::QUANTUM
@@ -252,24 +314,26 @@ fn tile_stats<T: Pixel>(
     };
     s.hist.clear();
     s.hist.resize(HISTOGRAM_BINS, 0);
-    let (mut below, mut above) = (0u32, 0u32);
-    let inv = 1.0 / delta;
-    for y in y0..y1 {
-        for v in &img.row(y)[x0..x1] {
-            let v = f64::from(v.value());
-            if !v.is_finite() {
-                continue;
-            }
-            let t = (v - origin) * inv;
-            if t < 0.0 {
-                below += 1;
-            } else if t >= HISTOGRAM_BINS as f64 {
-                above += 1;
-            } else {
-                s.hist[t as usize] += 1;
-            }
-        }
+    // Every other row: 2048 samples of a 64-px tile put the median's standard error at
+    // 1.25σ/√2048 = 0.03σ, and halve the cost.
+    s.hist4.clear();
+    s.hist4.resize(4 * HISTOGRAM_BINS, 0);
+    let mut out = [0u32; 2];
+    let row_step = if y1 - y0 >= 16 { 2 } else { 1 };
+    for y in (y0..y1).step_by(row_step) {
+        T::histogram(
+            &img.row(y)[x0..x1],
+            HISTOGRAM_BINS,
+            origin,
+            delta,
+            &mut s.hist4,
+            &mut out,
+        );
     }
+    for k in 0..HISTOGRAM_BINS {
+        s.hist[k] = (0..4).map(|j| s.hist4[j * HISTOGRAM_BINS + k]).sum();
+    }
+    let [below, above] = out;
     let total = f64::from(below + above) + s.hist.iter().map(|&c| f64::from(c)).sum::<f64>();
     // cum[k] = number of values below bin edge k (values below the range sit below edge 0).
     s.cum.clear();
@@ -299,7 +363,7 @@ fn tile_stats<T: Pixel>(
         // MAD: the radius r holding half of the clipped values around m (bisection).
         let within = |r: f64| hist.cdf((m + r).min(hi)) - hist.cdf((m - r).max(lo));
         let (mut a, mut b) = (0.0, half * delta * 2.0);
-        for _ in 0..60 {
+        for _ in 0..24 {
             let c = 0.5 * (a + b);
             if within(c) < 0.5 * count {
                 a = c;
@@ -311,8 +375,8 @@ fn tile_stats<T: Pixel>(
             level: m,
             noise: SIGMA_PER_MAD * 0.5 * (a + b),
         };
-        let converged = (next.level - stats.level).abs() <= 1e-4 * delta
-            && (next.noise - stats.noise).abs() <= 1e-4 * delta;
+        let converged = (next.level - stats.level).abs() <= 1e-3 * delta
+            && (next.noise - stats.noise).abs() <= 1e-3 * delta;
         stats = next;
         if converged {
             break;

@@ -89,7 +89,9 @@ pub fn detect<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, p: &DetectParams) ->
     let mut out: Vec<Source> = components
         .par_iter()
         .enumerate()
-        .filter(|(_, c)| c.iter().map(|&r| runs[r].x1 - runs[r].x0 + 1).sum::<u32>() as usize >= p.min_area_px)
+        .filter(|(_, c)| {
+            c.iter().map(|&r| runs[r].x1 - runs[r].x0 + 1).sum::<u32>() as usize >= p.min_area_px
+        })
         .flat_map_iter(|(ci, c)| split(img, bg, p, &runs, c, ci))
         .collect();
     // Deterministic order: by component (row-major first pixel), then peak.
@@ -104,15 +106,27 @@ fn threshold_runs<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64) -> Vec<R
     let bands: Vec<Vec<Run>> = (0..h.div_ceil(BAND))
         .into_par_iter()
         .map(|b| {
-            let (mut level, mut noise) = (vec![0f32; w], vec![0f32; w]);
+            let mut cols = Vec::new();
             let mut runs = Vec::new();
             for y in b * BAND..((b + 1) * BAND).min(h) {
-                bg.row_into(y, &mut level, &mut noise);
+                bg.threshold_columns(y, k, &mut cols);
                 let row = img.row(y);
                 let mut start: Option<usize> = None;
-                for x in 0..w {
+                let mut x = 0;
+                while x < w {
+                    // Skip 32-px blocks whose brightest pixel is below the block's lowest
+                    // threshold (most of a star field): one vectorised max per block.
+                    if start.is_none() && x + 32 <= w {
+                        let max = row[x..x + 32]
+                            .iter()
+                            .fold(f32::NEG_INFINITY, |a, v| a.max(v.value()));
+                        if !(max > bg.threshold_floor(&cols, x, x + 32)) {
+                            x += 32;
+                            continue;
+                        }
+                    }
                     // NaN compares false: missing pixels are never above threshold.
-                    let above = row[x].value() > level[x] + k as f32 * noise[x];
+                    let above = row[x].value() > bg.threshold_at(&cols, x);
                     match (above, start) {
                         (true, None) => start = Some(x),
                         (false, Some(s)) => {
@@ -125,6 +139,7 @@ fn threshold_runs<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64) -> Vec<R
                         }
                         _ => {}
                     }
+                    x += 1;
                 }
                 if let Some(s) = start {
                     runs.push(Run {
@@ -351,7 +366,11 @@ fn merge_basins(
         }
     }
     let mut order: Vec<usize> = (0..k).collect();
-    order.sort_by(|&a, &b| v[peaks[a]].total_cmp(&v[peaks[b]]).then(peaks[a].cmp(&peaks[b])));
+    order.sort_by(|&a, &b| {
+        v[peaks[a]]
+            .total_cmp(&v[peaks[b]])
+            .then(peaks[a].cmp(&peaks[b]))
+    });
     let rank: Vec<usize> = {
         let mut r = vec![0; k];
         for (i, &b) in order.iter().enumerate() {
@@ -411,7 +430,14 @@ mod tests {
         let d = frame(
             10,
             10,
-            &[(1, 1, 9.0), (2, 2, 9.0), (6, 1, 9.0), (5, 6, 9.0), (5, 7, 9.0), (6, 7, 9.0)],
+            &[
+                (1, 1, 9.0),
+                (2, 2, 9.0),
+                (6, 1, 9.0),
+                (5, 6, 9.0),
+                (5, 7, 9.0),
+                (6, 7, 9.0),
+            ],
         );
         let img = Image::new(10, 10, &d).unwrap();
         let bg = BackgroundMap::uniform(10, 10, 0.0, 1.0);
@@ -429,7 +455,11 @@ mod tests {
 
     #[test]
     fn edge_and_saturation_flags() {
-        let d = frame(8, 8, &[(0, 3, 9.0), (0, 4, 9.0), (4, 4, 100.0), (4, 5, 50.0)]);
+        let d = frame(
+            8,
+            8,
+            &[(0, 3, 9.0), (0, 4, 9.0), (4, 4, 100.0), (4, 5, 50.0)],
+        );
         let img = Image::new(8, 8, &d).unwrap();
         let bg = BackgroundMap::uniform(8, 8, 0.0, 1.0);
         let p = DetectParams {
@@ -446,8 +476,11 @@ mod tests {
     fn a_saddle_splits_two_peaks_but_a_ripple_does_not() {
         // Row profile 50 30 10 30 50: two peaks 40 above the saddle → two sources.
         let row = [50.0, 30.0, 10.0, 30.0, 50.0];
-        let spots: Vec<(usize, usize, f32)> =
-            row.iter().enumerate().map(|(i, &v)| (i + 2, 3, v)).collect();
+        let spots: Vec<(usize, usize, f32)> = row
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| (i + 2, 3, v))
+            .collect();
         let d = frame(10, 7, &spots);
         let img = Image::new(10, 7, &d).unwrap();
         let bg = BackgroundMap::uniform(10, 7, 0.0, 1.0);
@@ -456,8 +489,11 @@ mod tests {
         assert!(s.iter().all(|s| s.flags & FLAG_BLENDED != 0));
         // 50 48 49 47 45: the 49 peak stands 1 (< 5σ) above its saddle → one source.
         let row = [50.0, 48.0, 49.0, 47.0, 45.0];
-        let spots: Vec<(usize, usize, f32)> =
-            row.iter().enumerate().map(|(i, &v)| (i + 2, 3, v)).collect();
+        let spots: Vec<(usize, usize, f32)> = row
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| (i + 2, 3, v))
+            .collect();
         let d = frame(10, 7, &spots);
         let img = Image::new(10, 7, &d).unwrap();
         let s = detect(&img, &bg, &DetectParams::default());

@@ -232,9 +232,14 @@ pub fn fit(
                 break;
             };
             let s0 = model.star0();
-            let small = step[s0..].chunks(3).zip(trial[s0..].chunks(3)).all(|(d, t)| {
-                d[0].abs() < 1e-7 && d[1].abs() < 1e-7 && d[2].abs() < 1e-9 * t[2].abs().max(1.0)
-            });
+            let small = step[s0..]
+                .chunks(3)
+                .zip(trial[s0..].chunks(3))
+                .all(|(d, t)| {
+                    d[0].abs() < 1e-7
+                        && d[1].abs() < 1e-7
+                        && d[2].abs() < 1e-9 * t[2].abs().max(1.0)
+                });
             p = trial;
             let dc = c - ct;
             c = ct;
@@ -302,7 +307,10 @@ mod tests {
         )
         .unwrap();
         let p = &r.params;
-        assert!((p[2] - cx).abs() < 1e-6 && (p[3] - cy).abs() < 1e-6, "{p:?}");
+        assert!(
+            (p[2] - cx).abs() < 1e-6 && (p[3] - cy).abs() < 1e-6,
+            "{p:?}"
+        );
         assert!((p[1] - s).abs() < 1e-6 && (p[4] - f).abs() < 1e-4 && (p[0] - b).abs() < 1e-5);
         assert!(r.chi2 < 1e-10, "chi2 {}", r.chi2);
     }

@@ -14,6 +14,31 @@ pub trait Pixel: Copy + Send + Sync + 'static {
     const QUANTUM: f64;
     /// The value as f32.
     fn value(self) -> f32;
+
+    /// Adds `row` to four interleaved histograms of `bins` bins each (`hist` holds 4·bins),
+    /// bin = ⌊(v − origin)/delta⌋, and counts the values below and above the range. Four
+    /// histograms break the store-to-load chain of consecutive pixels landing in one bin
+    /// (the sky's few central bins), which otherwise costs ~5× (BENCHMARKS.md).
+    fn histogram(
+        row: &[Self],
+        bins: usize,
+        origin: f64,
+        delta: f64,
+        hist: &mut [u32],
+        out: &mut [u32; 2],
+    ) {
+        let (org, inv) = (origin as f32, (1.0 / delta) as f32);
+        for (j, v) in row.iter().enumerate() {
+            let t = (v.value() - org) * inv;
+            if t >= 0.0 && t < bins as f32 {
+                hist[(j & 3) * bins + t as usize] += 1;
+            } else if t < 0.0 {
+                out[0] += 1;
+            } else if t >= bins as f32 {
+                out[1] += 1;
+            }
+        }
+    }
 }
 
 impl Pixel for u16 {
@@ -21,6 +46,43 @@ impl Pixel for u16 {
     #[inline]
     fn value(self) -> f32 {
         f32::from(self)
+    }
+
+    fn histogram(
+        row: &[Self],
+        bins: usize,
+        origin: f64,
+        delta: f64,
+        hist: &mut [u32],
+        out: &mut [u32; 2],
+    ) {
+        // Whole-ADU bins whose edges sit at half-integers: the bin is an integer difference.
+        let first = origin + 0.5;
+        if delta != 1.0 || first.fract() != 0.0 || first.abs() > 1e9 {
+            let (org, inv) = (origin as f32, (1.0 / delta) as f32);
+            for (j, v) in row.iter().enumerate() {
+                let t = (v.value() - org) * inv;
+                if t >= 0.0 && t < bins as f32 {
+                    hist[(j & 3) * bins + t as usize] += 1;
+                } else if t < 0.0 {
+                    out[0] += 1;
+                } else {
+                    out[1] += 1;
+                }
+            }
+            return;
+        }
+        let first = first as i64;
+        for (j, &v) in row.iter().enumerate() {
+            let k = i64::from(v) - first;
+            if (k as u64) < bins as u64 {
+                hist[(j & 3) * bins + k as usize] += 1;
+            } else if k < 0 {
+                out[0] += 1;
+            } else {
+                out[1] += 1;
+            }
+        }
     }
 }
 
@@ -105,7 +167,9 @@ mod tests {
         assert!(e.contains("empty frame (0 x 5 px)"), "{e}");
         let e = Image::new(2, 2, &[1u16, 2, 3]).unwrap_err().to_string();
         assert!(e.contains("3 pixels given for a 2 x 2 frame"), "{e}");
-        let e = Image::<f32>::new(1 << 20, 1 << 11, &[]).unwrap_err().to_string();
+        let e = Image::<f32>::new(1 << 20, 1 << 11, &[])
+            .unwrap_err()
+            .to_string();
         assert!(e.contains("exceeds the limit"), "{e}");
         let img = Image::new(2, 1, &[1.0f32, 2.0]).unwrap();
         assert_eq!(img.get(1, 0), 2.0);

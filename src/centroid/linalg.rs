@@ -70,7 +70,10 @@ mod tests {
         for (a, b) in inv.iter().zip(want) {
             assert!((a - b).abs() < 1e-15, "{inv:?}");
         }
-        assert!(spd_inverse(&[1.0, 2.0, 2.0, 1.0], 2).is_none(), "indefinite");
+        assert!(
+            spd_inverse(&[1.0, 2.0, 2.0, 1.0], 2).is_none(),
+            "indefinite"
+        );
         assert!(spd_inverse(&[f64::NAN, 0.0, 0.0, 1.0], 2).is_none(), "NaN");
     }
 }

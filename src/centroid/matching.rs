@@ -143,9 +143,21 @@ mod tests {
     #[test]
     fn nearest_pairs_win_and_far_ones_are_false_positives() {
         let truth = [
-            TruthPoint { id: 1, x_px: 10.0, y_px: 10.0 },
-            TruthPoint { id: 2, x_px: 11.5, y_px: 10.0 },
-            TruthPoint { id: 3, x_px: 50.0, y_px: 50.0 },
+            TruthPoint {
+                id: 1,
+                x_px: 10.0,
+                y_px: 10.0,
+            },
+            TruthPoint {
+                id: 2,
+                x_px: 11.5,
+                y_px: 10.0,
+            },
+            TruthPoint {
+                id: 3,
+                x_px: 50.0,
+                y_px: 50.0,
+            },
         ];
         // d0 is nearer truth 1 than d1 is; d1 then takes truth 0; d2 is far from everything.
         let d = [det(11.4, 10.0), det(10.3, 10.0), det(30.0, 30.0)];

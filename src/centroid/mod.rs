@@ -241,7 +241,14 @@ fn iwc_of<T: Pixel>(
         return first;
     }
     let s1 = first.width_px.clamp(0.4, 16.0);
-    iwc(img, bg, (first.x_px, first.y_px), &params(s1), gain, exclude)
+    iwc(
+        img,
+        bg,
+        (first.x_px, first.y_px),
+        &params(s1),
+        gain,
+        exclude,
+    )
 }
 
 fn moment_centroid(
@@ -405,7 +412,12 @@ fn fit_group<T: Pixel>(
     for &i in group {
         p0.extend([starts[i].x, starts[i].y, starts[i].flux.max(1e-3) * 1.1]);
     }
-    let bounds = (x0 as f64 - 2.0, x1 as f64 + 2.0, y0 as f64 - 2.0, y1 as f64 + 2.0);
+    let bounds = (
+        x0 as f64 - 2.0,
+        x1 as f64 + 2.0,
+        y0 as f64 - 2.0,
+        y1 as f64 + 2.0,
+    );
     let Some(res) = fit::fit(model, &data, &p0, gain, bounds) else {
         return fail(FLAG_FIT_FAILED);
     };

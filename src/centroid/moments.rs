@@ -54,10 +54,12 @@ pub fn cog<T: Pixel>(
     gain: Option<f64>,
 ) -> MomentEstimate {
     let w = img.width();
+    // The maps vary over tiles (tens of px): their value at the peak serves the whole source.
+    let (level, noise) = bg.at(src.peak_x as f64, src.peak_y as f64);
     let (mut s0, mut sx, mut sy) = (0.0, 0.0, 0.0);
     for &i in &src.pixels {
         let (x, y) = ((i as usize % w) as f64, (i as usize / w) as f64);
-        let s = f64::from(img.get(i as usize % w, i as usize / w)) - bg.at(x, y).0;
+        let s = f64::from(img.get(i as usize % w, i as usize / w)) - level;
         s0 += s;
         sx += s * x;
         sy += s * y;
@@ -66,7 +68,6 @@ pub fn cog<T: Pixel>(
     let (mut vx, mut vy, mut mxx, mut myy) = (0.0, 0.0, 0.0, 0.0);
     for &i in &src.pixels {
         let (x, y) = ((i as usize % w) as f64, (i as usize / w) as f64);
-        let (level, noise) = bg.at(x, y);
         let s = f64::from(img.get(i as usize % w, i as usize / w)) - level;
         let v = pixel_variance(s, noise, gain);
         vx += (x - cx).powi(2) * v;
@@ -116,7 +117,10 @@ pub fn iwc<T: Pixel>(
     let k = (sw2 + sp2) / sw2;
     let r = (4.0 * p.window_sigma_px).ceil().max(2.0) as i64;
     let (mut cx, mut cy) = start;
+    // One background value for the window (the maps vary over tens of px).
+    let (level, noise) = bg.at(cx, cy);
     let mut flags = FLAG_NOT_CONVERGED;
+    let mut gx: Vec<f64> = Vec::with_capacity(2 * r as usize + 1);
     let mut est = MomentEstimate {
         x_px: cx,
         y_px: cy,
@@ -129,7 +133,12 @@ pub fn iwc<T: Pixel>(
     };
     for _ in 0..p.max_iterations {
         let (ix, iy) = (cx.round() as i64, cy.round() as i64);
-        let (x0, x1, y0, y1) = ((ix - r).max(0), (ix + r).min(w - 1), (iy - r).max(0), (iy + r).min(h - 1));
+        let (x0, x1, y0, y1) = (
+            (ix - r).max(0),
+            (ix + r).min(w - 1),
+            (iy - r).max(0),
+            (iy + r).min(h - 1),
+        );
         if x0 > x1 || y0 > y1 {
             break;
         }
@@ -138,18 +147,24 @@ pub fn iwc<T: Pixel>(
         }
         let (mut s0, mut sx, mut sy, mut sum, mut n) = (0.0, 0.0, 0.0, 0.0, 0usize);
         let (mut vx, mut vy, mut m2) = (0.0, 0.0, 0.0);
+        // The window is separable: one exp per column and per row.
+        gx.clear();
+        gx.extend((x0..=x1).map(|x| (-(x as f64 - cx).powi(2) / (2.0 * sw2)).exp()));
         for y in y0..=y1 {
-            for x in x0..=x1 {
-                let raw = f64::from(img.get(x as usize, y as usize));
-                let flat = (y * w + x) as u32;
-                if !raw.is_finite() || (!exclude.is_empty() && exclude.binary_search(&flat).is_ok()) {
+            let dy = y as f64 - cy;
+            let gy = (-(dy * dy) / (2.0 * sw2)).exp();
+            let row = &img.row(y as usize)[x0 as usize..=x1 as usize];
+            for (i, v) in row.iter().enumerate() {
+                let raw = f64::from(v.value());
+                let x = x0 + i as i64;
+                if !raw.is_finite()
+                    || (!exclude.is_empty() && exclude.binary_search(&((y * w + x) as u32)).is_ok())
+                {
                     continue;
                 }
-                let (xf, yf) = (x as f64, y as f64);
-                let (level, noise) = bg.at(xf, yf);
                 let s = raw - level;
-                let (dx, dy) = (xf - cx, yf - cy);
-                let g = (-(dx * dx + dy * dy) / (2.0 * sw2)).exp();
+                let dx = x as f64 - cx;
+                let g = gx[i] * gy;
                 s0 += g * s;
                 sx += g * s * dx;
                 sy += g * s * dy;

@@ -58,7 +58,11 @@ fn grid(n: usize, flux: f64, sigma: f64, seed: u64) -> Vec<StarOnDetector> {
 fn nearest<'a>(stars: &'a [Centroid], x: f64, y: f64) -> &'a Centroid {
     stars
         .iter()
-        .min_by(|a, b| (a.x - x).hypot(a.y - y).total_cmp(&(b.x - x).hypot(b.y - y)))
+        .min_by(|a, b| {
+            (a.x - x)
+                .hypot(a.y - y)
+                .total_cmp(&(b.x - x).hypot(b.y - y))
+        })
         .expect("a star")
 }
 
@@ -67,7 +71,11 @@ fn fits_recover_noiseless_stars_at_random_phases() {
     let truth = grid(5, 2e4, 1.0, 11);
     let d = frame(120, 120, &truth, 100.0);
     let img = Image::new(120, 120, &d).unwrap();
-    for (method, sigma) in [(Method::Gauss, None), (Method::Gauss, Some(1.0)), (Method::Psf, Some(1.0))] {
+    for (method, sigma) in [
+        (Method::Gauss, None),
+        (Method::Gauss, Some(1.0)),
+        (Method::Psf, Some(1.0)),
+    ] {
         let r = centroid_frame(&img, &noiseless(method, sigma), None).unwrap();
         assert_eq!(r.stars.len(), truth.len(), "{method:?}");
         for t in &truth {
@@ -81,7 +89,11 @@ fn fits_recover_noiseless_stars_at_random_phases() {
                 c.x,
                 c.y
             );
-            assert!((c.flux / t.electrons_e - 1.0).abs() < 1e-4, "flux {}", c.flux);
+            assert!(
+                (c.flux / t.electrons_e - 1.0).abs() < 1e-4,
+                "flux {}",
+                c.flux
+            );
             assert_eq!(c.flags, 0);
         }
     }
@@ -143,34 +155,57 @@ fn edge_and_saturated_stars_are_flagged() {
     assert!(e.flags & detect::FLAG_EDGE != 0, "{e:?}");
     assert!(s.flags & detect::FLAG_SATURATED != 0, "{s:?}");
     // The fit leaves the clipped core out and still finds the centre from the wings.
-    assert!((s.x - 20.0).abs() < 1e-3 && (s.y - 15.0).abs() < 1e-3, "{s:?}");
+    assert!(
+        (s.x - 20.0).abs() < 1e-3 && (s.y - 15.0).abs() < 1e-3,
+        "{s:?}"
+    );
 }
 
 #[test]
 fn degenerate_frames_give_errors_or_nothing() {
     // 1×1 and constant frames: no pixel stands above the sky.
     let one = [7u16];
-    let r = centroid_frame(&Image::new(1, 1, &one).unwrap(), &CentroidParams::default(), None);
+    let r = centroid_frame(
+        &Image::new(1, 1, &one).unwrap(),
+        &CentroidParams::default(),
+        None,
+    );
     assert!(r.unwrap().stars.is_empty());
     let flat = vec![500u16; 64 * 64];
-    let r = centroid_frame(&Image::new(64, 64, &flat).unwrap(), &CentroidParams::default(), None);
+    let r = centroid_frame(
+        &Image::new(64, 64, &flat).unwrap(),
+        &CentroidParams::default(),
+        None,
+    );
     assert!(r.unwrap().stars.is_empty());
     // All NaN: a clear error.
     let nan = vec![f32::NAN; 32 * 32];
-    let e = centroid_frame(&Image::new(32, 32, &nan).unwrap(), &CentroidParams::default(), None)
-        .unwrap_err()
-        .to_string();
+    let e = centroid_frame(
+        &Image::new(32, 32, &nan).unwrap(),
+        &CentroidParams::default(),
+        None,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("no finite pixel"), "{e}");
     // A star with a NaN hole is still measured; the hole is skipped.
     let mut d = frame(40, 40, &[star(20.0, 20.0, 1e4, 1.0)], 100.0);
     d[20 * 40 + 22] = f32::NAN;
-    let r = centroid_frame(&Image::new(40, 40, &d).unwrap(), &noiseless(Method::Gauss, None), None)
-        .unwrap();
+    let r = centroid_frame(
+        &Image::new(40, 40, &d).unwrap(),
+        &noiseless(Method::Gauss, None),
+        None,
+    )
+    .unwrap();
     assert_eq!(r.stars.len(), 1);
     assert!((r.stars[0].x - 20.0).abs() < 1e-3);
     // PSF fit without a PSF: an error naming the key.
-    let e = centroid_frame(&Image::new(40, 40, &d).unwrap(), &noiseless(Method::Psf, None), None)
-        .unwrap_err()
-        .to_string();
+    let e = centroid_frame(
+        &Image::new(40, 40, &d).unwrap(),
+        &noiseless(Method::Psf, None),
+        None,
+    )
+    .unwrap_err()
+    .to_string();
     assert!(e.contains("`method`"), "{e}");
 }

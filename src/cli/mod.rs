@@ -1,6 +1,7 @@
-//! Command-line interface: `starplate render` and `starplate bench render`.
+//! Command-line interface: `starplate render`, `starplate centroid` and `starplate bench`.
 
 pub mod bench;
+pub mod centroid;
 pub mod render;
 
 use clap::{Parser, Subcommand};
@@ -19,6 +20,8 @@ pub struct Cli {
 pub enum Command {
     /// Render frames (the embedded default scene unless --config is given).
     Render(render::RenderArgs),
+    /// Detect and measure the stars of a frame (FITS, PNG or EXR).
+    Centroid(centroid::CentroidArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),

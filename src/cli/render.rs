@@ -80,6 +80,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             gain_e_per_adu: cfg.detector.gain_e_per_adu,
             read_noise_e: cfg.detector.read_noise_e,
             bias_adu: cfg.detector.bias_adu,
+            saturate_adu: f64::from((1u32 << cfg.detector.bit_depth) - 1),
             seed: cfg.render.seed,
             frame,
             backend: renderer.backend_name(),

@@ -20,6 +20,8 @@ pub struct FitsMeta {
     pub read_noise_e: f64,
     /// Bias, ADU.
     pub bias_adu: f64,
+    /// Saturation level (the ADC's largest value), ADU.
+    pub saturate_adu: f64,
     /// Noise seed.
     pub seed: u64,
     /// Frame index.
@@ -70,6 +72,12 @@ pub fn write_fits(
             .map_err(err)?;
         hdu.write_key(&mut f, "BIAS", (meta.bias_adu, "bias [ADU]"))
             .map_err(err)?;
+        hdu.write_key(
+            &mut f,
+            "SATURATE",
+            (meta.saturate_adu, "saturation level [ADU]"),
+        )
+        .map_err(err)?;
         hdu.write_key(
             &mut f,
             "SEED",

@@ -5,6 +5,7 @@ pub mod atomic;
 pub mod exr;
 pub mod fits;
 pub mod png;
+pub mod read;
 pub mod truth;
 
 use std::path::{Path, PathBuf};

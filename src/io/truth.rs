@@ -3,14 +3,14 @@
 
 use std::path::Path;
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
 use crate::scene::{electrons_in_frame, placement, Placement, TruthStar};
 
 /// One row of the truth table.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TruthRow {
     /// Star id.
     pub id: u32,
@@ -79,6 +79,26 @@ pub fn write_truth_csv(path: &Path, rows: &[TruthRow]) -> Result<()> {
         message: e.to_string(),
     })?;
     write_bytes_atomic(path, &bytes)
+}
+
+/// Reads a truth CSV written by [`write_truth_csv`]; a malformed row is an error naming its
+/// line.
+pub fn read_truth_csv(path: &Path) -> Result<Vec<TruthRow>> {
+    let mut r = csv::Reader::from_path(path).map_err(|e| Error::Format {
+        path: path.to_owned(),
+        message: e.to_string(),
+    })?;
+    r.deserialize()
+        .map(|row| {
+            row.map_err(|e| {
+                let line = e.position().map_or(0, |p| p.line());
+                Error::Format {
+                    path: path.to_owned(),
+                    message: format!("line {line}: {e}"),
+                }
+            })
+        })
+        .collect()
 }
 
 /// Writes `rows` as JSON to `path`, atomically.

@@ -1,0 +1,173 @@
+//! `starplate centroid FRAME`: detect and measure the stars of a frame, and with `--truth`
+//! match them to the renderer's truth.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::Args;
+use serde::Serialize;
+use starplate::centroid::image::{Image, Pixel};
+use starplate::centroid::matching::{match_stars, stats, MatchStats, TruthPoint};
+use starplate::centroid::{
+    centroid_frame, Centroid, CentroidParams, CentroidReport, CentroidTimings, Method,
+};
+use starplate::io::read::{read_frame, FrameData};
+use starplate::io::truth::read_truth_csv;
+use starplate::scene::Placement;
+
+/// Arguments of `centroid`.
+#[derive(Args, Debug)]
+pub struct CentroidArgs {
+    /// The frame: FITS (any 2-D integer or float image), PNG (8/16-bit grey) or EXR.
+    pub frame: PathBuf,
+    /// cog | iwc | gauss | psf.
+    #[arg(long, default_value = "iwc", value_parser = parse_method)]
+    pub method: Method,
+    /// Truth CSV (`frame_NNNN_truth.csv`) to match against.
+    #[arg(long)]
+    pub truth: Option<PathBuf>,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// PSF σ, px (the IWC window and the `psf` model; estimated per star when absent).
+    #[arg(long)]
+    pub psf_sigma: Option<f64>,
+    /// Gain, e⁻/ADU (default: the FITS `GAIN` card; without one, background noise only).
+    #[arg(long)]
+    pub gain: Option<f64>,
+    /// Saturation level, ADU (default: the FITS `SATURATE` card, or the PNG's maximum).
+    #[arg(long)]
+    pub saturation: Option<f64>,
+    /// Detection threshold, background σ.
+    #[arg(long, default_value_t = 5.0)]
+    pub threshold_sigma: f64,
+    /// Smallest detection, px.
+    #[arg(long, default_value_t = 2)]
+    pub min_area: usize,
+    /// Background tile side, px.
+    #[arg(long, default_value_t = 64)]
+    pub tile: usize,
+    /// Matching gate, px.
+    #[arg(long, default_value_t = 2.0)]
+    pub gate: f64,
+}
+
+fn parse_method(s: &str) -> Result<Method, String> {
+    s.parse().map_err(|e: starplate::Error| e.to_string())
+}
+
+#[derive(Serialize)]
+struct Output<'a> {
+    frame: String,
+    method: Method,
+    width: usize,
+    height: usize,
+    background_adu: f64,
+    noise_adu: f64,
+    timings: CentroidTimings,
+    stars: &'a [Centroid],
+    #[serde(rename = "match", skip_serializing_if = "Option::is_none")]
+    matched: Option<MatchStats>,
+}
+
+fn run_on<T: Pixel>(w: usize, h: usize, d: &[T], p: &CentroidParams) -> Result<CentroidReport> {
+    Ok(centroid_frame(&Image::new(w, h, d)?, p, None)?)
+}
+
+/// Runs `centroid`.
+pub fn run(a: &CentroidArgs) -> Result<()> {
+    let frame = read_frame(&a.frame).with_context(|| format!("reading {}", a.frame.display()))?;
+    let mut p = CentroidParams {
+        method: a.method,
+        psf_sigma_px: a.psf_sigma,
+        ..Default::default()
+    };
+    p.background.tile_px = a.tile;
+    p.detect.threshold_sigma = a.threshold_sigma;
+    p.detect.min_area_px = a.min_area.max(1);
+    p.detect.gain_e_per_adu = a.gain.or(frame.gain_e_per_adu);
+    p.detect.saturation_adu = a.saturation.or(frame.saturate_adu);
+    for (key, v) in [("--threshold-sigma", a.threshold_sigma), ("--gate", a.gate)] {
+        anyhow::ensure!(v.is_finite() && v > 0.0, "`{key}` = {v} must be positive");
+    }
+    if let Some(g) = p.detect.gain_e_per_adu {
+        anyhow::ensure!(g.is_finite() && g > 0.0, "`--gain` = {g} must be positive");
+    }
+    let (w, h) = (frame.width, frame.height);
+    let report = match &frame.data {
+        FrameData::U16(d) => run_on(w, h, d, &p),
+        FrameData::F32(d) => run_on(w, h, d, &p),
+    }
+    .with_context(|| format!("centroiding {}", a.frame.display()))?;
+    let matched = match &a.truth {
+        None => None,
+        Some(t) => {
+            let rows = read_truth_csv(t).with_context(|| format!("reading {}", t.display()))?;
+            let truth: Vec<TruthPoint> = rows
+                .iter()
+                .filter(|r| r.placement != Placement::Outside)
+                .filter(|r| r.x_px >= -0.5 && r.x_px < w as f64 - 0.5)
+                .filter(|r| r.y_px >= -0.5 && r.y_px < h as f64 - 0.5)
+                .map(|r| TruthPoint {
+                    id: r.id,
+                    x_px: r.x_px,
+                    y_px: r.y_px,
+                })
+                .collect();
+            let pairs = match_stars(&truth, &report.stars, a.gate);
+            Some(stats(&pairs, truth.len(), report.stars.len()))
+        }
+    };
+    if a.json {
+        let out = Output {
+            frame: a.frame.display().to_string(),
+            method: a.method,
+            width: w,
+            height: h,
+            background_adu: report.background_adu,
+            noise_adu: report.noise_adu,
+            timings: report.timings,
+            stars: &report.stars,
+            matched,
+        };
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    println!(
+        "{}: {} x {} px, background {:.2} ADU, noise {:.3} ADU, {} stars ({}, {:.1} ms)",
+        a.frame.display(),
+        w,
+        h,
+        report.background_adu,
+        report.noise_adu,
+        report.stars.len(),
+        a.method.name(),
+        report.timings.total_ms()
+    );
+    println!(
+        "{:>10} {:>10} {:>12} {:>9} {:>7} {:>8} {:>8} {:>5}",
+        "x", "y", "flux", "snr", "fwhm", "sx", "sy", "flags"
+    );
+    for s in &report.stars {
+        println!(
+            "{:>10.4} {:>10.4} {:>12.1} {:>9.1} {:>7.3} {:>8.4} {:>8.4} {:>5}",
+            s.x, s.y, s.flux, s.snr, s.fwhm_px, s.sigma_x_px, s.sigma_y_px, s.flags
+        );
+    }
+    if let Some(m) = matched {
+        println!(
+            "match (gate {} px): {} of {} truth stars (completeness {:.4}), {} false positives; \
+             rms x {:.5} px, y {:.5} px; bias x {:+.5} px, y {:+.5} px",
+            a.gate,
+            m.matched,
+            m.truth_count,
+            m.completeness,
+            m.false_positives,
+            m.rms_x_px,
+            m.rms_y_px,
+            m.bias_x_px,
+            m.bias_y_px
+        );
+    }
+    Ok(())
+}

@@ -1,0 +1,162 @@
+//! Frame readers for the centroider: FITS (any 2-D integer or float image, through cfitsio),
+//! 16- or 8-bit grey PNG, and EXR (the renderer's `Y` channel). Unsigned 16-bit data stay
+//! u16; everything else is read as f32 (cfitsio applies BSCALE/BZERO).
+
+use std::path::Path;
+
+use fitsio::hdu::HduInfo;
+use fitsio::images::ImageType;
+use fitsio::FitsFile;
+
+use crate::centroid::image::MAX_PIXELS;
+use crate::error::{Error, Result};
+
+/// Pixels of a frame read from a file.
+#[derive(Clone, Debug, PartialEq)]
+pub enum FrameData {
+    /// Unsigned 16-bit ADU.
+    U16(Vec<u16>),
+    /// Floating point.
+    F32(Vec<f32>),
+}
+
+/// A frame read from a file, with what its header says about the detector.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReadFrame {
+    /// Width, px.
+    pub width: usize,
+    /// Height, px.
+    pub height: usize,
+    /// Pixels, row-major, row 0 first.
+    pub data: FrameData,
+    /// `GAIN` (e⁻/ADU), when the header has it.
+    pub gain_e_per_adu: Option<f64>,
+    /// `SATURATE` (ADU), when the header has it.
+    pub saturate_adu: Option<f64>,
+}
+
+fn format_err(path: &Path, message: impl Into<String>) -> Error {
+    Error::Format {
+        path: path.to_owned(),
+        message: message.into(),
+    }
+}
+
+fn check_size(path: &Path, width: usize, height: usize) -> Result<()> {
+    if width == 0 || height == 0 {
+        return Err(format_err(
+            path,
+            format!("empty image ({width} x {height} px)"),
+        ));
+    }
+    if width.checked_mul(height).is_none_or(|n| n > MAX_PIXELS) {
+        return Err(format_err(
+            path,
+            format!("image of {width} x {height} px exceeds the limit of {MAX_PIXELS} pixels"),
+        ));
+    }
+    Ok(())
+}
+
+/// Reads a frame, choosing the reader by the file's extension (`.fits`, `.fit`, `.fts`,
+/// `.png`, `.exr`).
+pub fn read_frame(path: &Path) -> Result<ReadFrame> {
+    let ext = path
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase)
+        .unwrap_or_default();
+    match ext.as_str() {
+        "fits" | "fit" | "fts" => read_fits(path),
+        "png" => read_png(path),
+        "exr" => {
+            let (w, h, v) = crate::io::exr::read_exr(path)?;
+            check_size(path, w as usize, h as usize)?;
+            Ok(ReadFrame {
+                width: w as usize,
+                height: h as usize,
+                data: FrameData::F32(v),
+                gain_e_per_adu: None,
+                saturate_adu: None,
+            })
+        }
+        _ => Err(format_err(
+            path,
+            format!("unknown frame format `.{ext}` (fits, fit, fts, png, exr)"),
+        )),
+    }
+}
+
+/// The first HDU holding a 2-D image (or 3-D with one plane), read whole.
+pub fn read_fits(path: &Path) -> Result<ReadFrame> {
+    if !path.exists() {
+        return Err(Error::Io {
+            path: path.to_owned(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        });
+    }
+    let err = |e: fitsio::errors::Error| format_err(path, e.to_string());
+    let mut f = FitsFile::open(path).map_err(err)?;
+    let n = f.num_hdus().map_err(err)?;
+    for i in 0..n {
+        let hdu = f.hdu(i).map_err(err)?;
+        let HduInfo::ImageInfo { shape, image_type } = &hdu.info else {
+            continue;
+        };
+        let dims: Vec<usize> = shape.iter().copied().filter(|&d| d != 1).collect();
+        if shape.is_empty() {
+            continue;
+        }
+        if dims.len() != 2 {
+            return Err(format_err(
+                path,
+                format!(
+                    "HDU {i} is a {}-D image {shape:?}; a 2-D frame is needed",
+                    shape.len()
+                ),
+            ));
+        }
+        let (height, width) = (dims[0], dims[1]);
+        check_size(path, width, height)?;
+        let data = if *image_type == ImageType::UnsignedShort {
+            FrameData::U16(hdu.read_image(&mut f).map_err(err)?)
+        } else {
+            FrameData::F32(hdu.read_image(&mut f).map_err(err)?)
+        };
+        let key = |f: &mut FitsFile, k: &str| hdu.read_key::<f64>(f, k).ok();
+        return Ok(ReadFrame {
+            width,
+            height,
+            data,
+            gain_e_per_adu: key(&mut f, "GAIN").filter(|g| *g > 0.0 && g.is_finite()),
+            saturate_adu: key(&mut f, "SATURATE").filter(|s| s.is_finite()),
+        });
+    }
+    Err(format_err(path, "no image HDU in the file"))
+}
+
+fn read_png(path: &Path) -> Result<ReadFrame> {
+    let img = image::open(path).map_err(|e| format_err(path, e.to_string()))?;
+    let (width, height) = (img.width() as usize, img.height() as usize);
+    check_size(path, width, height)?;
+    let sixteen = matches!(
+        img.color(),
+        image::ColorType::L16
+            | image::ColorType::La16
+            | image::ColorType::Rgb16
+            | image::ColorType::Rgba16
+    );
+    let grey = img.into_luma16();
+    let mut data = grey.into_raw();
+    if !sixteen {
+        // 8-bit images widen to 16 bits by ×257; undo that to keep their values.
+        data.iter_mut().for_each(|v| *v /= 257);
+    }
+    Ok(ReadFrame {
+        width,
+        height,
+        data: FrameData::U16(data),
+        gain_e_per_adu: None,
+        saturate_adu: Some(if sixteen { 65535.0 } else { 255.0 }),
+    })
+}
