@@ -220,6 +220,16 @@ fn window_sigma(src: &Source, c: &MomentEstimate, p: &CentroidParams) -> f64 {
     })
 }
 
+/// The IWC window for a PSF of width σ: 1.5σ, at least 1.5 px. A matched window (σ_w = σ)
+/// is best when the sky dominates the noise, a flat one (the CoG) when the star's own shot
+/// noise does; 1.5σ measured within 2–14 % of the Cramér–Rao bound from SNR 20 to 1000 at
+/// σ = 1 px, against 6–40 % for the matched window (BENCHMARKS.md). Below 1.5 px the product
+/// of window and PSF is undersampled and the fixed point acquires an S-curve: 0.25 px at
+/// σ = 0.5 px for a matched window, 0.009 px with the floor.
+pub fn iwc_window_px(sigma_px: f64) -> f64 {
+    (1.5 * sigma_px).max(1.5)
+}
+
 fn iwc_of<T: Pixel>(
     img: &Image<T>,
     bg: &BackgroundMap,
@@ -231,7 +241,7 @@ fn iwc_of<T: Pixel>(
     let gain = p.detect.gain_e_per_adu;
     let s0 = window_sigma(src, c, p);
     let params = |s: f64| IwcParams {
-        window_sigma_px: s,
+        window_sigma_px: iwc_window_px(s),
         psf_sigma_px: s,
         tolerance_px: 1e-6,
         max_iterations: 60,

@@ -115,7 +115,7 @@ pub fn iwc<T: Pixel>(
     let sw2 = p.window_sigma_px * p.window_sigma_px;
     let sp2 = p.psf_sigma_px * p.psf_sigma_px + 1.0 / 12.0;
     let k = (sw2 + sp2) / sw2;
-    let r = (4.0 * p.window_sigma_px).ceil().max(2.0) as i64;
+    let r = (3.0 * p.window_sigma_px).ceil().max(2.0) as i64;
     let (mut cx, mut cy) = start;
     // One background value for the window (the maps vary over tens of px).
     let (level, noise) = bg.at(cx, cy);

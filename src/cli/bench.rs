@@ -13,6 +13,8 @@ use starplate::scene;
 pub enum BenchCommand {
     /// Star pass, detector pass and readback of a random scene.
     Render(BenchRenderArgs),
+    /// Centroid accuracy vs the Cramér–Rao bound, S-curves, completeness, throughput.
+    Centroid(super::bench_centroid::BenchCentroidArgs),
 }
 
 /// Arguments of `bench render`.

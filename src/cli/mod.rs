@@ -1,6 +1,7 @@
 //! Command-line interface: `starplate render`, `starplate centroid` and `starplate bench`.
 
 pub mod bench;
+pub mod bench_centroid;
 pub mod centroid;
 pub mod render;
 

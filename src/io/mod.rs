@@ -4,6 +4,7 @@
 pub mod atomic;
 pub mod exr;
 pub mod fits;
+pub mod plot;
 pub mod png;
 pub mod read;
 pub mod truth;
