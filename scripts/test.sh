@@ -21,6 +21,8 @@ export STARPLATE_CLI_BACKEND=vulkan
 
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
+echo "== cargo clippy (warnings are errors)"
+cargo clippy --release --all-targets -- -D warnings
 echo "== cargo test --release"
 log=$(mktemp)
 set +e

@@ -8,7 +8,7 @@ use starplate::benchmark::centroid::{bench_detector, sky_variance_e2};
 use starplate::centroid::crlb::{crlb_position, flux_of_snr, CrlbInput};
 use starplate::centroid::fit::GaussianPsf;
 use starplate::centroid::image::Image;
-use starplate::centroid::matching::{match_stars, stats, TruthPoint};
+use starplate::centroid::matching::{match_stars, TruthPoint};
 use starplate::centroid::{centroid_frame, CentroidParams, Method};
 use starplate::frame::{FrameSpec, RenderOptions};
 use starplate::io::read::{read_frame, FrameData};

@@ -120,7 +120,9 @@ fn threshold_runs<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64) -> Vec<R
                         let max = row[x..x + 32]
                             .iter()
                             .fold(f32::NEG_INFINITY, |a, v| a.max(v.value()));
-                        if !(max > bg.threshold_floor(&cols, x, x + 32)) {
+                        if max.partial_cmp(&bg.threshold_floor(&cols, x, x + 32))
+                            != Some(std::cmp::Ordering::Greater)
+                        {
                             x += 32;
                             continue;
                         }
@@ -178,8 +180,7 @@ fn connect(runs: &[Run]) -> Vec<Vec<usize>> {
             cur_start = i;
         }
         let r = runs[i];
-        for j in prev_start..cur_start {
-            let q = runs[j];
+        for (j, &q) in runs.iter().enumerate().take(cur_start).skip(prev_start) {
             if q.x1 + 1 >= r.x0 && q.x0 <= r.x1 + 1 {
                 let (a, b) = (find(&mut parent, i as u32), find(&mut parent, j as u32));
                 if a != b {

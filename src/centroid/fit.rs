@@ -165,10 +165,10 @@ pub fn fit(
     let mut g = vec![0.0; n];
     let mut weights = vec![0.0; npix];
     let reweight = |p: &[f64], w: &mut [f64], g: &mut [f64]| {
-        for i in 0..npix {
+        for (i, wi) in w.iter_mut().enumerate() {
             let m = model.eval(p, data.x[i], data.y[i], g);
             let var = data.noise[i].powi(2) + gain.map_or(0.0, |gn| (m - p[0]).max(0.0) / gn);
-            w[i] = 1.0 / var.max(1e-12);
+            *wi = 1.0 / var.max(1e-12);
         }
     };
     let chi2 = |p: &[f64], w: &[f64], g: &mut [f64]| -> f64 {
@@ -178,10 +178,10 @@ pub fn fit(
     };
     let normal = |p: &[f64], w: &[f64], g: &mut [f64]| {
         let (mut a, mut b) = (vec![0.0; n * n], vec![0.0; n]);
-        for i in 0..npix {
+        for (i, &wi) in w.iter().enumerate() {
             let r = data.value[i] - model.eval(p, data.x[i], data.y[i], g);
             for j in 0..n {
-                let wg = w[i] * g[j];
+                let wg = wi * g[j];
                 b[j] += wg * r;
                 for k in 0..=j {
                     a[j * n + k] += wg * g[k];

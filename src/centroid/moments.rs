@@ -176,7 +176,7 @@ pub fn iwc<T: Pixel>(
                 m2 += g * s * (dx * dx + dy * dy);
             }
         }
-        if !(s0 > 0.0) {
+        if s0.is_nan() || s0 <= 0.0 {
             break;
         }
         let (mx, my) = (sx / s0, sy / s0);

@@ -55,7 +55,7 @@ fn grid(n: usize, flux: f64, sigma: f64, seed: u64) -> Vec<StarOnDetector> {
         .collect()
 }
 
-fn nearest<'a>(stars: &'a [Centroid], x: f64, y: f64) -> &'a Centroid {
+fn nearest(stars: &[Centroid], x: f64, y: f64) -> &Centroid {
     stars
         .iter()
         .min_by(|a, b| {
