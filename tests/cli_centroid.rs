@@ -18,7 +18,7 @@ fn render(dir: &Path) -> std::path::PathBuf {
     let cfg = dir.join("scene.toml");
     std::fs::write(
         &cfg,
-        "[frame]\nwidth_px = 512\nheight_px = 512\n[scene]\nkind = \"random\"\nstar_count = 60\nseed = 3\n",
+        "[frame]\nwidth_px = 512\nheight_px = 512\n[optics]\npsf_sigma_px = 1.0\n[scene]\nkind = \"random\"\nstar_count = 60\nseed = 3\n",
     )
     .unwrap();
     let out = dir.join("out");
@@ -100,6 +100,54 @@ fn centroid_json_matches_the_truth_of_each_output_format() {
         .output()
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+}
+
+#[test]
+fn psf_fit_takes_an_oversampled_psf_image() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = render(dir.path());
+    // The renderer's PSF (σ = 1 px) as an EXR sampled 4× per pixel over ±6σ.
+    let (n, os) = (49usize, 4.0);
+    let c = (n as f64 - 1.0) / 2.0;
+    let v: Vec<f32> = (0..n * n)
+        .map(|k| {
+            let (x, y) = (((k % n) as f64 - c) / os, ((k / n) as f64 - c) / os);
+            (-(x * x + y * y) / 2.0).exp() as f32
+        })
+        .collect();
+    let psf = dir.path().join("psf.exr");
+    starplate::io::exr::write_exr(&psf, n as u32, n as u32, &v).unwrap();
+    let r = starplate()
+        .arg("centroid")
+        .arg(out.join("frame_0000.fits"))
+        .args([
+            "--method",
+            "psf",
+            "--psf-oversample",
+            "4",
+            "--json",
+            "--psf",
+        ])
+        .arg(&psf)
+        .arg("--truth")
+        .arg(out.join("frame_0000_truth.csv"))
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let m = &v["match"];
+    assert!(m["completeness"].as_f64().unwrap() >= 0.95, "{m}");
+    assert!(m["rms_x_px"].as_f64().unwrap() < 0.2, "{m}");
+    // The PSF image with another method is refused.
+    let r = starplate()
+        .arg("centroid")
+        .arg(out.join("frame_0000.fits"))
+        .arg("--psf")
+        .arg(&psf)
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--method psf"));
 }
 
 #[test]

@@ -24,6 +24,7 @@ pub mod image;
 pub mod linalg;
 pub mod matching;
 pub mod moments;
+pub mod sampled_psf;
 
 use std::str::FromStr;
 use std::time::Instant;

@@ -209,3 +209,41 @@ fn degenerate_frames_give_errors_or_nothing() {
     .to_string();
     assert!(e.contains("`method`"), "{e}");
 }
+
+#[test]
+fn psf_fit_with_a_sampled_psf_image_recovers_noiseless_stars() {
+    // The PSF as the optics will hand it over: an image oversampled 8× (here a Gaussian).
+    let (sigma, os) = (1.0, 8.0);
+    let n = (2.0 * (6.0 * sigma * os) + 1.0) as usize;
+    let c = (n as f64 - 1.0) / 2.0;
+    let img_psf: Vec<f32> = (0..n * n)
+        .map(|k| {
+            let (x, y) = (((k % n) as f64 - c) / os, ((k / n) as f64 - c) / os);
+            (-(x * x + y * y) / (2.0 * sigma * sigma)).exp() as f32
+        })
+        .collect();
+    let psf = sampled_psf::SampledPsf::new("psf", n, n, &img_psf, os).unwrap();
+    let truth = grid(4, 2e4, sigma, 13);
+    let d = frame(96, 96, &truth, 100.0);
+    let img = Image::new(96, 96, &d).unwrap();
+    let r = centroid_frame(&img, &noiseless(Method::Psf, None), Some(&psf)).unwrap();
+    assert_eq!(r.stars.len(), truth.len());
+    for t in &truth {
+        let c = nearest(&r.stars, t.x_px, t.y_px);
+        // The model differs from the rendered Gaussian by < 2e-3 of the peak (midpoint rule and
+        // spline, sampled_psf tests); its antisymmetric part moves the centre by ~1e-3 px.
+        assert!(
+            (c.x - t.x_px).abs() < 3e-3 && (c.y - t.y_px).abs() < 3e-3,
+            "star ({}, {}) measured ({}, {})",
+            t.x_px,
+            t.y_px,
+            c.x,
+            c.y
+        );
+        assert!(
+            (c.flux / t.electrons_e - 1.0).abs() < 5e-3,
+            "flux {}",
+            c.flux
+        );
+    }
+}

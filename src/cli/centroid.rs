@@ -6,8 +6,10 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;
+use starplate::centroid::fit::PsfModel;
 use starplate::centroid::image::{Image, Pixel};
 use starplate::centroid::matching::{match_stars, stats, MatchStats, TruthPoint};
+use starplate::centroid::sampled_psf::SampledPsf;
 use starplate::centroid::{
     centroid_frame, Centroid, CentroidParams, CentroidReport, CentroidTimings, Method,
 };
@@ -32,6 +34,12 @@ pub struct CentroidArgs {
     /// PSF σ, px (the IWC window and the `psf` model; estimated per star when absent).
     #[arg(long)]
     pub psf_sigma: Option<f64>,
+    /// PSF image for `--method psf` (FITS, PNG or EXR; its centre is the PSF's origin).
+    #[arg(long)]
+    pub psf: Option<PathBuf>,
+    /// Samples per detector pixel of the `--psf` image.
+    #[arg(long, default_value_t = 1.0)]
+    pub psf_oversample: f64,
     /// Gain, e⁻/ADU (default: the FITS `GAIN` card; without one, background noise only).
     #[arg(long)]
     pub gain: Option<f64>,
@@ -70,8 +78,26 @@ struct Output<'a> {
     matched: Option<MatchStats>,
 }
 
-fn run_on<T: Pixel>(w: usize, h: usize, d: &[T], p: &CentroidParams) -> Result<CentroidReport> {
-    Ok(centroid_frame(&Image::new(w, h, d)?, p, None)?)
+fn run_on<T: Pixel>(
+    w: usize,
+    h: usize,
+    d: &[T],
+    p: &CentroidParams,
+    psf: Option<&SampledPsf>,
+) -> Result<CentroidReport> {
+    let psf = psf.map(|m| m as &dyn PsfModel);
+    Ok(centroid_frame(&Image::new(w, h, d)?, p, psf)?)
+}
+
+/// The `--psf` image as a pixel-integrated model.
+fn load_psf(path: &std::path::Path, oversample: f64) -> Result<SampledPsf> {
+    let f = read_frame(path).with_context(|| format!("reading the PSF {}", path.display()))?;
+    let v: Vec<f32> = match f.data {
+        FrameData::U16(d) => d.into_iter().map(f32::from).collect(),
+        FrameData::F32(d) => d,
+    };
+    SampledPsf::new("--psf", f.width, f.height, &v, oversample)
+        .with_context(|| format!("PSF {}", path.display()))
 }
 
 /// Runs `centroid`.
@@ -93,10 +119,23 @@ pub fn run(a: &CentroidArgs) -> Result<()> {
     if let Some(g) = p.detect.gain_e_per_adu {
         anyhow::ensure!(g.is_finite() && g > 0.0, "`--gain` = {g} must be positive");
     }
+    let psf = match &a.psf {
+        None => None,
+        Some(path) => {
+            anyhow::ensure!(
+                a.method == Method::Psf,
+                "`--psf` is the model of `--method psf`, not of `{}`",
+                a.method.name()
+            );
+            let m = load_psf(path, a.psf_oversample)?;
+            p.psf_sigma_px = p.psf_sigma_px.or(Some(m.sigma_px().clamp(0.1, 64.0)));
+            Some(m)
+        }
+    };
     let (w, h) = (frame.width, frame.height);
     let report = match &frame.data {
-        FrameData::U16(d) => run_on(w, h, d, &p),
-        FrameData::F32(d) => run_on(w, h, d, &p),
+        FrameData::U16(d) => run_on(w, h, d, &p, psf.as_ref()),
+        FrameData::F32(d) => run_on(w, h, d, &p, psf.as_ref()),
     }
     .with_context(|| format!("centroiding {}", a.frame.display()))?;
     let matched = match &a.truth {
