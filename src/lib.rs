@@ -31,6 +31,7 @@ pub mod io;
 pub mod model;
 pub mod render;
 pub mod scene;
+pub mod sky;
 pub mod tiling;
 pub mod types;
 

@@ -23,6 +23,8 @@ pub enum Purpose {
     Ptrs1 = 3,
     /// Synthetic scene generation, indexed by star.
     Scene = 16,
+    /// The rig source's per-frame intensity jitter.
+    Source = 17,
 }
 
 /// The 128-bit counter of one Philox call.
