@@ -9,8 +9,10 @@ fn main() -> std::process::ExitCode {
     let result = match &args.command {
         cli::Command::Render(a) => cli::render::run(a),
         cli::Command::Centroid(a) => cli::centroid::run(a),
+        cli::Command::Plate(a) => cli::plate::run(a),
         cli::Command::Bench(cli::bench::BenchCommand::Render(a)) => cli::bench::run(a),
         cli::Command::Bench(cli::bench::BenchCommand::Centroid(a)) => cli::bench_centroid::run(a),
+        cli::Command::Bench(cli::bench::BenchCommand::Sky(a)) => cli::bench_sky::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

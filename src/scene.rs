@@ -8,7 +8,7 @@ use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
 use crate::model::star::{footprint, footprint_unclipped, fraction_in_frame, StarOnDetector};
 
 /// A star with everything the truth files record.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct TruthStar {
     /// 1-based star id, stable for a given configuration.
     pub id: u32,
@@ -22,6 +22,8 @@ pub struct TruthStar {
     pub electrons_e: f64,
     /// Gaussian PSF σ, px.
     pub sigma_px: f64,
+    /// Catalogue, plate and rig truth of a `sky` scene's star.
+    pub sky: Option<Box<crate::sky::scene::SkyTruth>>,
 }
 
 impl TruthStar {
@@ -103,6 +105,7 @@ pub fn build(cfg: &Config) -> Vec<TruthStar> {
                     mag: Some(mag),
                     electrons_e: electrons_of_mag(cfg, mag),
                     sigma_px: sigma,
+                    sky: None,
                 }
             })
             .collect(),
@@ -119,8 +122,10 @@ pub fn build(cfg: &Config) -> Vec<TruthStar> {
                     .electrons_e
                     .unwrap_or_else(|| electrons_of_mag(cfg, e.mag.unwrap_or(0.0))),
                 sigma_px: e.sigma_px.unwrap_or(sigma),
+                sky: None,
             })
             .collect(),
+        SceneKind::Sky => crate::sky::scene::build(cfg),
     }
 }
 

@@ -80,7 +80,13 @@ fn default_render_writes_every_file_readable() {
         .position(|h| h == "electrons_in_frame_e")
         .unwrap();
     let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
-    assert_eq!(rows.len(), 300);
+    // The default scene is Orion's belt at V ≤ 6.5 through the rig: ~80 pinholes.
+    assert!((40..=200).contains(&rows.len()), "{} stars", rows.len());
+    let hip = headers.iter().position(|h| h == "hip").unwrap();
+    assert!(
+        rows.iter().all(|r| r[hip].parse::<u32>().is_ok()),
+        "every star has its HIP id"
+    );
     let in_frame: f64 = rows.iter().map(|r| r[col].parse::<f64>().unwrap()).sum();
     let total: f64 = exp.iter().map(|&v| f64::from(v)).sum();
     assert!(
@@ -90,7 +96,7 @@ fn default_render_writes_every_file_readable() {
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("frame_0001_truth.json")).unwrap())
             .unwrap();
-    assert_eq!(json["stars"].as_array().unwrap().len(), 300);
+    assert_eq!(json["stars"].as_array().unwrap().len(), rows.len());
     assert_eq!(json["frame"], 1);
 }
 

@@ -116,3 +116,53 @@ fn plate_positions_are_the_gnomonic_projection_and_close_pairs_are_reported() {
     assert_eq!(merged.merged.len(), dropped.dropped.len());
     assert_eq!(merged.pinholes.len() + merged.merged.len(), stars.len());
 }
+
+#[test]
+fn plate_cli_writes_the_contract_csv_and_reports_merges() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("plate.csv");
+    let r = std::process::Command::new(env!("CARGO_BIN_EXE_starplate"))
+        .args([
+            "plate",
+            "--ra",
+            "84",
+            "--dec",
+            "-1",
+            "--roll",
+            "10",
+            "--mag-limit",
+            "6",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert!(stdout.contains("merged: HIP"), "{stdout}");
+    let mut rdr = csv::Reader::from_path(&out).unwrap();
+    let h = rdr.headers().unwrap().clone();
+    for k in [
+        "hip",
+        "ra_deg",
+        "dec_deg",
+        "v_mag",
+        "x_mm",
+        "y_mm",
+        "diameter_um",
+    ] {
+        assert!(h.iter().any(|c| c == k), "header lacks {k}: {h:?}");
+    }
+    let rows: Vec<csv::StringRecord> = rdr.records().map(|r| r.unwrap()).collect();
+    assert!(rows.len() > 20, "{} pinholes", rows.len());
+    // Bad input: a non-zero exit naming the key, no file.
+    let bad = dir.path().join("bad.csv");
+    let r = std::process::Command::new(env!("CARGO_BIN_EXE_starplate"))
+        .args(["plate", "--ra", "400", "--dec", "0", "--out"])
+        .arg(&bad)
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--ra"));
+    assert!(!bad.exists());
+}

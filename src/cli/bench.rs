@@ -15,6 +15,8 @@ pub enum BenchCommand {
     Render(BenchRenderArgs),
     /// Centroid accuracy vs the Cramér–Rao bound, S-curves, completeness, throughput.
     Centroid(super::bench_centroid::BenchCentroidArgs),
+    /// Catalogue load and 12°×12° field-query times.
+    Sky(super::bench_sky::BenchSkyArgs),
 }
 
 /// Arguments of `bench render`.

@@ -2,7 +2,9 @@
 
 pub mod bench;
 pub mod bench_centroid;
+pub mod bench_sky;
 pub mod centroid;
+pub mod plate;
 pub mod render;
 
 use clap::{Parser, Subcommand};
@@ -23,6 +25,8 @@ pub enum Command {
     Render(render::RenderArgs),
     /// Detect and measure the stars of a frame (FITS, PNG or EXR).
     Centroid(centroid::CentroidArgs),
+    /// The star plate for a pointing: pinhole positions (mm) from the Hipparcos catalogue.
+    Plate(plate::PlateArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),

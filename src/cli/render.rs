@@ -44,7 +44,6 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     }
     cfg.validate()?;
     let stars = scene::build(&cfg);
-    let on_detector: Vec<_> = stars.iter().map(|s| s.on_detector()).collect();
     let (mut renderer, warning) = Renderer::open(args.backend)?;
     if let Some(w) = warning {
         eprintln!("{w}");
@@ -58,6 +57,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         .with_context(|| format!("creating output folder {}", args.out.display()))?;
     let detector = cfg.detector();
     for frame in 0..cfg.render.frames {
+        // A rig scene's source flickers from frame to frame (seeded).
+        let stars = starplate::sky::scene::for_frame(&cfg, &stars, frame);
+        let on_detector: Vec<_> = stars.iter().map(|s| s.on_detector()).collect();
         let spec = FrameSpec {
             width_px: cfg.frame.width_px,
             height_px: cfg.frame.height_px,

@@ -8,6 +8,9 @@ use serde::{Deserialize, Serialize};
 use crate::error::{check_range, Error, Range, Result};
 use crate::model::detector::Detector;
 
+pub mod sky;
+pub use sky::{PointingConfig, RigConfig, SensorConfig, SkySource};
+
 /// The embedded default scene (`assets/default_scene.toml`).
 pub const DEFAULT_SCENE_TOML: &str = include_str!("../../assets/default_scene.toml");
 
@@ -32,6 +35,12 @@ pub struct Config {
     pub photometry: PhotometryConfig,
     /// Which stars.
     pub scene: SceneConfig,
+    /// Pointing of a `sky` scene.
+    pub pointing: PointingConfig,
+    /// The star sensor's optics (a `sky` scene).
+    pub sensor: SensorConfig,
+    /// The rig's source chain and collimator (a `sky` scene).
+    pub rig: RigConfig,
     /// Seeds and frame count.
     pub render: RenderConfig,
 }
@@ -140,13 +149,16 @@ pub enum SceneKind {
     Random,
     /// The `[[scene.stars]]` list.
     List,
+    /// A real sky field from the Hipparcos catalogue through the rig (`[pointing]`,
+    /// `[sensor]`, `[rig]`).
+    Sky,
 }
 
 /// The scene.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct SceneConfig {
-    /// `random` or `list`.
+    /// `random`, `list` or `sky`.
     pub kind: SceneKind,
     /// Seed of the random scene (independent of the noise seed).
     pub seed: u64,
@@ -311,6 +323,7 @@ impl Config {
             self.photometry.zero_point_e_per_s,
             Range::open_min(0.0, 1e15),
         )?;
+        sky::validate(&self.pointing, &self.sensor, &self.rig)?;
         let s = &self.scene;
         check_range(
             "scene.star_count",
@@ -388,10 +401,25 @@ mod tests {
     }
 
     #[test]
-    fn default_scene_is_valid_and_believable() {
+    fn default_scene_is_the_sky_through_the_rig_with_the_documented_defaults() {
         let c = Config::default_scene();
-        assert_eq!(c.scene.kind, SceneKind::Random);
-        assert!((200..=1000).contains(&c.scene.star_count));
-        assert!(c.scene.mag_max - c.scene.mag_min >= 5.0);
+        assert_eq!(c.scene.kind, SceneKind::Sky);
+        // The TOML says its values are the defaults: keep them so.
+        assert_eq!(c.pointing, PointingConfig::default());
+        assert_eq!(c.sensor, SensorConfig::default());
+        assert_eq!(c.rig, RigConfig::default());
+        assert_eq!(c.detector, DetectorConfig::default());
+        let stars = crate::scene::build(&c);
+        // Orion's belt at V ≤ 6.5 in 12° × 12°: ~80 pinholes, a few of them merged pairs.
+        assert!((40..=200).contains(&stars.len()), "{}", stars.len());
+        assert!(stars
+            .iter()
+            .any(|s| s.sky.as_ref().is_some_and(|k| !k.merged_hip.is_empty())));
+        for s in &stars {
+            assert!(
+                s.x_px > -0.5 && s.x_px < 2047.5 && s.y_px > -0.5 && s.y_px < 2047.5,
+                "{s:?}"
+            );
+        }
     }
 }

@@ -28,6 +28,57 @@ pub struct TruthRow {
     pub sigma_px: f64,
     /// inside / partial / outside.
     pub placement: Placement,
+    /// HIP number (sky scenes; empty otherwise, as are the columns below).
+    #[serde(default)]
+    pub hip: Option<u32>,
+    /// Catalogue Johnson V.
+    #[serde(default)]
+    pub v_mag: Option<f64>,
+    /// B−V.
+    #[serde(default)]
+    pub b_v: Option<f64>,
+    /// Black-body temperature, K.
+    #[serde(default)]
+    pub teff_k: Option<f64>,
+    /// Plate x, mm (right, seen from the collimator).
+    #[serde(default)]
+    pub plate_x_mm: Option<f64>,
+    /// Plate y, mm (up).
+    #[serde(default)]
+    pub plate_y_mm: Option<f64>,
+    /// Field angle along the image's x, deg.
+    #[serde(default)]
+    pub field_x_deg: Option<f64>,
+    /// Field angle along the image's y (down), deg.
+    #[serde(default)]
+    pub field_y_deg: Option<f64>,
+    /// Band-pass filter of the rig.
+    #[serde(default)]
+    pub filter: Option<String>,
+    /// ND optical density.
+    #[serde(default)]
+    pub nd_od: Option<f64>,
+    /// V magnitude the sensor sees.
+    #[serde(default)]
+    pub simulated_v_mag: Option<f64>,
+    /// ND quantisation error, mag.
+    #[serde(default)]
+    pub quantisation_error_mag: Option<f64>,
+    /// ND non-flatness error, mag.
+    #[serde(default)]
+    pub nonflat_error_mag: Option<f64>,
+    /// Colour error, mag.
+    #[serde(default)]
+    pub colour_error_mag: Option<f64>,
+    /// Electrons the star itself would give.
+    #[serde(default)]
+    pub star_electrons_e: Option<f64>,
+    /// Electrons per band over 400–1100 nm, `;`-separated.
+    #[serde(default)]
+    pub band_electrons_e: Option<String>,
+    /// HIP numbers merged into this pinhole, `;`-separated.
+    #[serde(default)]
+    pub merged_hip: Option<String>,
 }
 
 /// The truth rows of `stars` on a `width` × `height` frame.
@@ -36,6 +87,7 @@ pub fn truth_rows(stars: &[TruthStar], width: u32, height: u32) -> Vec<TruthRow>
         .iter()
         .map(|s| {
             let d = s.on_detector();
+            let k = s.sky.as_deref();
             TruthRow {
                 id: s.id,
                 x_px: s.x_px,
@@ -45,6 +97,29 @@ pub fn truth_rows(stars: &[TruthStar], width: u32, height: u32) -> Vec<TruthRow>
                 electrons_in_frame_e: electrons_in_frame(&d, width, height),
                 sigma_px: s.sigma_px,
                 placement: placement(&d, width, height),
+                hip: k.map(|k| k.hip),
+                v_mag: k.map(|k| k.v_mag),
+                b_v: k.map(|k| k.b_v),
+                teff_k: k.map(|k| k.teff_k),
+                plate_x_mm: k.map(|k| k.plate_x_mm),
+                plate_y_mm: k.map(|k| k.plate_y_mm),
+                field_x_deg: k.map(|k| k.field_x_deg),
+                field_y_deg: k.map(|k| k.field_y_deg),
+                filter: k.map(|k| k.filter.clone()),
+                nd_od: k.map(|k| k.nd_od),
+                simulated_v_mag: k.map(|k| k.simulated_v_mag),
+                quantisation_error_mag: k.map(|k| k.quantisation_error_mag),
+                nonflat_error_mag: k.map(|k| k.nonflat_error_mag),
+                colour_error_mag: k.map(|k| k.colour_error_mag),
+                star_electrons_e: k.map(|k| k.star_electrons_e),
+                band_electrons_e: k.map(|k| {
+                    k.band_electrons_e
+                        .iter()
+                        .map(|e| format!("{e:.6e}"))
+                        .collect::<Vec<_>>()
+                        .join(";")
+                }),
+                merged_hip: k.map(|k| k.merged_hip.clone()),
             }
         })
         .collect()

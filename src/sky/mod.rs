@@ -9,3 +9,4 @@ pub mod field;
 pub mod photometry;
 pub mod plate;
 pub mod rig;
+pub mod scene;

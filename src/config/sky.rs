@@ -1,0 +1,224 @@
+//! Configuration of the sky scene: the pointing, the star sensor and the rig's source chain.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_range, Range, Result};
+use crate::sky::rig::RigParams;
+
+/// Which source sets a sky scene's electrons.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum SkySource {
+    /// The rig: LED → sphere → band-pass → ND → pinhole → collimator (what the sensor on the
+    /// rig sees).
+    #[default]
+    Rig,
+    /// The star's own black body (what the sensor would see in orbit, through the same optics).
+    Sky,
+}
+
+/// The pointing of a `sky` scene.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PointingConfig {
+    /// Boresight right ascension, deg.
+    pub ra_deg: f64,
+    /// Boresight declination, deg.
+    pub dec_deg: f64,
+    /// Roll: the image's up from north through east, deg.
+    pub roll_deg: f64,
+    /// Faintest Johnson V on the plate.
+    pub v_limit: f64,
+    /// Epoch of the positions, Julian years.
+    pub epoch_jyear: f64,
+    /// `rig` or `sky`.
+    pub source: SkySource,
+}
+
+impl Default for PointingConfig {
+    /// Orion's belt (a field of bright, colourful stars with close pairs), V ≤ 6.5, J2026.9.
+    fn default() -> Self {
+        Self {
+            ra_deg: 84.0,
+            dec_deg: -1.0,
+            roll_deg: 0.0,
+            v_limit: 6.5,
+            epoch_jyear: 2026.9,
+            source: SkySource::Rig,
+        }
+    }
+}
+
+/// The star sensor's optics.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorConfig {
+    /// Focal length, mm.
+    pub focal_length_mm: f64,
+    /// Pixel pitch, µm.
+    pub pixel_pitch_um: f64,
+    /// Entrance-pupil diameter, mm.
+    pub aperture_diameter_mm: f64,
+    /// Transmission of the sensor's lens.
+    pub optics_transmission: f64,
+    /// Spectral bands over 400–1100 nm (the polychromatic PSF's weights).
+    pub bands: usize,
+}
+
+impl Default for SensorConfig {
+    /// A 2048 × 2048, 5.5-µm CMOS star tracker whose 12.0° field matches the collimator's
+    /// (f = 1024 px · 5.5 µm / tan 6° = 53.6 mm), f/1.8 (30 mm pupil), lens 85 % (our
+    /// assumptions).
+    fn default() -> Self {
+        Self {
+            focal_length_mm: 53.6,
+            pixel_pitch_um: 5.5,
+            aperture_diameter_mm: 30.0,
+            optics_transmission: 0.85,
+            bands: 10,
+        }
+    }
+}
+
+/// The rig.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct RigConfig {
+    /// Collimator focal length, mm (the paper's 1122.5).
+    pub collimator_focal_length_mm: f64,
+    /// Collimator field, deg (square; the paper's 12).
+    pub collimator_field_deg: f64,
+    /// Collimator transmission.
+    pub collimator_transmission: f64,
+    /// Vacuum-tank window transmission.
+    pub window_transmission: f64,
+    /// V magnitude of a pinhole with a clear filter, no ND, 100 % PWM.
+    pub reference_v_mag: f64,
+    /// PWM duty cycle.
+    pub pwm_duty: f64,
+    /// ND stock step, OD.
+    pub nd_step_od: f64,
+    /// ND non-flatness: OD(λ) = OD·(1 + k·(λ − 550 nm)/1000 nm).
+    pub nd_slope_per_1000nm: f64,
+    /// Source instability, relative rms per frame (the paper's 2 %).
+    pub instability: f64,
+    /// Pinhole diameter, µm.
+    pub pinhole_diameter_um: f64,
+    /// Closest pinhole separation, mm (closer stars are merged).
+    pub min_separation_mm: f64,
+}
+
+impl Default for RigConfig {
+    fn default() -> Self {
+        let r = RigParams::default();
+        Self {
+            collimator_focal_length_mm: 1122.5,
+            collimator_field_deg: 12.0,
+            collimator_transmission: 0.9,
+            window_transmission: 0.92,
+            reference_v_mag: r.reference_v_mag,
+            pwm_duty: r.pwm_duty,
+            nd_step_od: r.nd_step_od,
+            nd_slope_per_1000nm: r.nd_slope_per_1000nm,
+            instability: r.instability,
+            pinhole_diameter_um: 25.0,
+            min_separation_mm: 0.25,
+        }
+    }
+}
+
+impl RigConfig {
+    /// The source chain's parameters.
+    pub fn params(&self) -> RigParams {
+        RigParams {
+            reference_v_mag: self.reference_v_mag,
+            pwm_duty: self.pwm_duty,
+            nd_step_od: self.nd_step_od,
+            nd_slope_per_1000nm: self.nd_slope_per_1000nm,
+            instability: self.instability,
+            ..RigParams::default()
+        }
+    }
+}
+
+/// Checks the sky sections.
+pub fn validate(p: &PointingConfig, s: &SensorConfig, r: &RigConfig) -> Result<()> {
+    check_range("pointing.ra_deg", p.ra_deg, Range::closed(0.0, 360.0))?;
+    check_range("pointing.dec_deg", p.dec_deg, Range::closed(-90.0, 90.0))?;
+    check_range(
+        "pointing.roll_deg",
+        p.roll_deg,
+        Range::closed(-360.0, 360.0),
+    )?;
+    check_range("pointing.v_limit", p.v_limit, Range::closed(-2.0, 8.5))?;
+    check_range(
+        "pointing.epoch_jyear",
+        p.epoch_jyear,
+        Range::closed(1900.0, 2100.0),
+    )?;
+    check_range(
+        "sensor.focal_length_mm",
+        s.focal_length_mm,
+        Range::open_min(0.0, 1e4),
+    )?;
+    check_range(
+        "sensor.pixel_pitch_um",
+        s.pixel_pitch_um,
+        Range::open_min(0.0, 1e3),
+    )?;
+    check_range(
+        "sensor.aperture_diameter_mm",
+        s.aperture_diameter_mm,
+        Range::open_min(0.0, 1e3),
+    )?;
+    check_range(
+        "sensor.optics_transmission",
+        s.optics_transmission,
+        Range::open_min(0.0, 1.0),
+    )?;
+    check_range("sensor.bands", s.bands as f64, Range::closed(1.0, 700.0))?;
+    check_range(
+        "rig.collimator_focal_length_mm",
+        r.collimator_focal_length_mm,
+        Range::open_min(0.0, 1e5),
+    )?;
+    check_range(
+        "rig.collimator_field_deg",
+        r.collimator_field_deg,
+        Range::open_min(0.0, 60.0),
+    )?;
+    check_range(
+        "rig.collimator_transmission",
+        r.collimator_transmission,
+        Range::open_min(0.0, 1.0),
+    )?;
+    check_range(
+        "rig.window_transmission",
+        r.window_transmission,
+        Range::open_min(0.0, 1.0),
+    )?;
+    check_range(
+        "rig.reference_v_mag",
+        r.reference_v_mag,
+        Range::closed(-10.0, 10.0),
+    )?;
+    check_range("rig.pwm_duty", r.pwm_duty, Range::open_min(0.0, 1.0))?;
+    check_range("rig.nd_step_od", r.nd_step_od, Range::open_min(0.0, 1.0))?;
+    check_range(
+        "rig.nd_slope_per_1000nm",
+        r.nd_slope_per_1000nm,
+        Range::closed(-1.0, 1.0),
+    )?;
+    check_range("rig.instability", r.instability, Range::closed(0.0, 0.5))?;
+    check_range(
+        "rig.pinhole_diameter_um",
+        r.pinhole_diameter_um,
+        Range::open_min(0.0, 1e4),
+    )?;
+    check_range(
+        "rig.min_separation_mm",
+        r.min_separation_mm,
+        Range::closed(0.0, 100.0),
+    )?;
+    Ok(())
+}
