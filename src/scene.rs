@@ -73,11 +73,11 @@ fn power_law_mag(u: f64, m0: f64, m1: f64, slope: f64) -> f64 {
     (a + u * (b - a)).log10() / slope
 }
 
-/// The stars of a validated configuration.
-pub fn build(cfg: &Config) -> Vec<TruthStar> {
+/// The stars of a validated configuration (a `sky` scene's `csv` plate may fail to read).
+pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     let s = &cfg.scene;
     let sigma = cfg.optics.psf_sigma_px;
-    match s.kind {
+    Ok(match s.kind {
         SceneKind::Random => (0..s.star_count as u32)
             .map(|i| {
                 let w = draw(
@@ -125,8 +125,8 @@ pub fn build(cfg: &Config) -> Vec<TruthStar> {
                 sky: None,
             })
             .collect(),
-        SceneKind::Sky => crate::sky::scene::build(cfg),
-    }
+        SceneKind::Sky => crate::sky::scene::build(cfg)?,
+    })
 }
 
 /// The flux of `s` that lands on the frame, e⁻ (untruncated Gaussian).
@@ -149,10 +149,10 @@ mod tests {
     #[test]
     fn random_scene_is_reproducible_and_seed_dependent() {
         let mut cfg = Config::default();
-        let a = build(&cfg);
-        assert_eq!(a, build(&cfg));
+        let a = build(&cfg).unwrap();
+        assert_eq!(a, build(&cfg).unwrap());
         cfg.scene.seed = 2;
-        assert_ne!(a, build(&cfg));
+        assert_ne!(a, build(&cfg).unwrap());
         assert_eq!(a.len(), 300);
     }
 }

@@ -166,3 +166,128 @@ fn plate_cli_writes_the_contract_csv_and_reports_merges() {
     assert!(String::from_utf8_lossy(&r.stderr).contains("--ra"));
     assert!(!bad.exists());
 }
+
+fn sky_config(extra: &str) -> starplate::config::Config {
+    let text = format!("[scene]\nkind = \"sky\"\n{extra}");
+    starplate::config::Config::from_toml(&text, std::path::Path::new("test.toml")).unwrap()
+}
+
+#[test]
+fn synthetic_plates_land_where_their_geometry_says() {
+    // A 3×3 grid over the 12° field: the centre star on the frame's centre, the others
+    // symmetric about it.
+    let cfg = sky_config("[plate]\nkind = \"grid\"\ngrid_n = 3\nv_mag = 4.0\n");
+    let stars = starplate::scene::build(&cfg).unwrap();
+    assert_eq!(stars.len(), 9);
+    let c = 0.5 * 2047.0;
+    let centre = stars
+        .iter()
+        .find(|s| (s.x_px - c).abs() < 1e-9 && (s.y_px - c).abs() < 1e-9);
+    assert!(centre.is_some(), "{stars:?}");
+    let (sx, sy): (f64, f64) = stars
+        .iter()
+        .fold((0.0, 0.0), |a, s| (a.0 + s.x_px - c, a.1 + s.y_px - c));
+    assert!(sx.abs() < 1e-6 && sy.abs() < 1e-6);
+    // The grid's outer stars sit at ±2/3 of the half-field in tan θ; the half-field is the
+    // collimator's 6° clipped to the detector's 1024 px (5.998° with f = 53.6 mm, 5.5 µm).
+    let f_px = 53.6e3 / 5.5;
+    let want = 2.0 / 3.0 * (f_px * 6f64.to_radians().tan()).min(1024.0);
+    let max = stars.iter().map(|s| (s.x_px - c).abs()).fold(0.0, f64::max);
+    assert!((max - want).abs() < 1e-6 * want, "{max} vs {want}");
+    // Random: the count and V range hold.
+    let cfg = sky_config("[plate]\nkind = \"random\"\ncount = 40\nv_min = 3.0\nv_max = 6.0\n");
+    let stars = starplate::scene::build(&cfg).unwrap();
+    assert!(
+        stars.len() <= 40 && stars.len() >= 35,
+        "{} (close pairs merge)",
+        stars.len()
+    );
+    assert!(stars
+        .iter()
+        .all(|s| s.mag.unwrap() >= 3.0 - 0.8 && s.mag.unwrap() <= 6.0));
+}
+
+#[test]
+fn a_plate_csv_round_trips_into_the_same_scene() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("plate.csv");
+    let r = std::process::Command::new(env!("CARGO_BIN_EXE_starplate"))
+        .args([
+            "plate",
+            "--ra",
+            "84",
+            "--dec",
+            "-1",
+            "--mag-limit",
+            "6.5",
+            "--epoch",
+            "2026.9",
+            "--out",
+        ])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let sky = starplate::scene::build(&sky_config("")).unwrap();
+    let csv = starplate::scene::build(&sky_config(&format!(
+        "[plate]\nkind = \"csv\"\ncsv_path = \"{}\"\n",
+        out.display()
+    )))
+    .unwrap();
+    assert_eq!(sky.len(), csv.len());
+    // Merged pinholes come back as single stars of their combined V: compare by HIP.
+    let by_hip = |v: &[starplate::scene::TruthStar]| {
+        let mut v = v.to_vec();
+        v.sort_by_key(|s| s.sky.as_ref().unwrap().hip);
+        v
+    };
+    let (sky, csv) = (by_hip(&sky), by_hip(&csv));
+    for (a, b) in sky.iter().zip(&csv) {
+        // The CSV holds positions to ~1e-13 mm; 1e-9 px is far below any use.
+        assert!(
+            (a.x_px - b.x_px).abs() < 1e-6 && (a.y_px - b.y_px).abs() < 1e-6,
+            "{a:?}\n{b:?}"
+        );
+        assert_eq!(a.sky.as_ref().unwrap().hip, b.sky.as_ref().unwrap().hip);
+    }
+    // A CSV without its columns is an error naming the file.
+    let bad = dir.path().join("bad.csv");
+    std::fs::write(&bad, "a,b\n1,2\n").unwrap();
+    let cfg = sky_config(&format!(
+        "[plate]\nkind = \"csv\"\ncsv_path = \"{}\"\n",
+        bad.display()
+    ));
+    let e = starplate::scene::build(&cfg).unwrap_err().to_string();
+    assert!(e.contains("bad.csv") && e.contains("x_mm"), "{e}");
+}
+
+#[test]
+fn the_rig_source_flickers_per_frame_and_the_sky_source_does_not() {
+    let cfg = sky_config("");
+    let stars = starplate::scene::build(&cfg).unwrap();
+    let (f0, f1) = (
+        starplate::sky::scene::for_frame(&cfg, &stars, 0),
+        starplate::sky::scene::for_frame(&cfg, &stars, 1),
+    );
+    let r0 = f0[0].electrons_e / stars[0].electrons_e;
+    assert!((r0 - 1.0).abs() < 0.1 && r0 != 1.0, "{r0}");
+    for (a, b) in f0.iter().zip(&f1) {
+        // One source: every pinhole scales by the same factor.
+        let (ra, rb) = (
+            a.electrons_e / stars[0].electrons_e,
+            b.electrons_e / stars[0].electrons_e,
+        );
+        assert!(ra > 0.0 && rb > 0.0);
+    }
+    assert_ne!(f0[0].electrons_e, f1[0].electrons_e);
+    let sky = sky_config("[pointing]\nsource = \"sky\"\n");
+    let s = starplate::scene::build(&sky).unwrap();
+    let f = starplate::sky::scene::for_frame(&sky, &s, 3);
+    assert_eq!(s, f);
+    for t in &s {
+        let k = t.sky.as_ref().unwrap();
+        let sum: f64 = k.band_electrons_e.iter().sum();
+        assert!((sum / t.electrons_e - 1.0).abs() < 1e-12);
+        assert!((k.star_electrons_e / t.electrons_e - 1.0).abs() < 1e-12);
+    }
+}

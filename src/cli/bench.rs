@@ -86,7 +86,10 @@ pub fn run(args: &BenchRenderArgs) -> Result<()> {
     cfg.scene.star_count = args.stars;
     cfg.render.frames = args.frames.max(1);
     cfg.validate()?;
-    let stars: Vec<_> = scene::build(&cfg).iter().map(|s| s.on_detector()).collect();
+    let stars: Vec<_> = scene::build(&cfg)?
+        .iter()
+        .map(|s| s.on_detector())
+        .collect();
     let (mut renderer, warning) = Renderer::open(args.backend)?;
     if let Some(w) = warning {
         eprintln!("{w}");

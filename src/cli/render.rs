@@ -43,7 +43,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         cfg.render.frames = n;
     }
     cfg.validate()?;
-    let stars = scene::build(&cfg);
+    let stars = scene::build(&cfg)?;
     let (mut renderer, warning) = Renderer::open(args.backend)?;
     if let Some(w) = warning {
         eprintln!("{w}");

@@ -9,7 +9,7 @@ use crate::error::{check_range, Error, Range, Result};
 use crate::model::detector::Detector;
 
 pub mod sky;
-pub use sky::{PointingConfig, RigConfig, SensorConfig, SkySource};
+pub use sky::{PlateConfig, PlateKind, PointingConfig, RigConfig, SensorConfig, SkySource};
 
 /// The embedded default scene (`assets/default_scene.toml`).
 pub const DEFAULT_SCENE_TOML: &str = include_str!("../../assets/default_scene.toml");
@@ -37,6 +37,8 @@ pub struct Config {
     pub scene: SceneConfig,
     /// Pointing of a `sky` scene.
     pub pointing: PointingConfig,
+    /// The plate of a `sky` scene (the Hipparcos field, or synthetic).
+    pub plate: PlateConfig,
     /// The star sensor's optics (a `sky` scene).
     pub sensor: SensorConfig,
     /// The rig's source chain and collimator (a `sky` scene).
@@ -324,6 +326,7 @@ impl Config {
             Range::open_min(0.0, 1e15),
         )?;
         sky::validate(&self.pointing, &self.sensor, &self.rig)?;
+        sky::validate_plate(&self.plate)?;
         let s = &self.scene;
         check_range(
             "scene.star_count",
@@ -409,7 +412,7 @@ mod tests {
         assert_eq!(c.sensor, SensorConfig::default());
         assert_eq!(c.rig, RigConfig::default());
         assert_eq!(c.detector, DetectorConfig::default());
-        let stars = crate::scene::build(&c);
+        let stars = crate::scene::build(&c).unwrap();
         // Orion's belt at V ≤ 6.5 in 12° × 12°: ~80 pinholes, a few of them merged pairs.
         assert!((40..=200).contains(&stars.len()), "{}", stars.len());
         assert!(stars

@@ -17,6 +17,94 @@ pub enum SkySource {
     Sky,
 }
 
+/// Where a `sky` scene's plate comes from.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum PlateKind {
+    /// The Hipparcos field of the pointing.
+    #[default]
+    Sky,
+    /// One star on the axis (`v_mag`, `b_v`).
+    Single,
+    /// `grid_n` × `grid_n` stars over the field.
+    Grid,
+    /// `count` stars uniform over the field, V from a power law.
+    Random,
+    /// A CSV of `x_mm`, `y_mm`, `v_mag` [, `b_v`, `hip`] (`csv_path`).
+    Csv,
+}
+
+/// The plate of a `sky` scene.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PlateConfig {
+    /// `sky`, `single`, `grid`, `random` or `csv`.
+    pub kind: PlateKind,
+    /// V of `single` and `grid` stars.
+    pub v_mag: f64,
+    /// B−V of synthetic stars (and of CSV rows without one).
+    pub b_v: f64,
+    /// Stars per side of a `grid`.
+    pub grid_n: usize,
+    /// Stars of a `random` plate.
+    pub count: usize,
+    /// Brightest V of a `random` plate.
+    pub v_min: f64,
+    /// Faintest V of a `random` plate.
+    pub v_max: f64,
+    /// d log10 N / dV of a `random` plate.
+    pub log_count_slope_per_mag: f64,
+    /// Seed of a `random` plate.
+    pub seed: u64,
+    /// The CSV of a `csv` plate.
+    pub csv_path: Option<std::path::PathBuf>,
+}
+
+impl Default for PlateConfig {
+    fn default() -> Self {
+        Self {
+            kind: PlateKind::Sky,
+            v_mag: 4.0,
+            b_v: 0.65,
+            grid_n: 5,
+            count: 100,
+            v_min: 2.0,
+            v_max: 6.5,
+            log_count_slope_per_mag: 0.5,
+            seed: 1,
+            csv_path: None,
+        }
+    }
+}
+
+impl PlateConfig {
+    /// The synthetic plate, `None` for `sky`.
+    pub fn synthetic(&self) -> Option<crate::sky::plate::SyntheticPlate> {
+        use crate::sky::plate::SyntheticPlate as S;
+        Some(match self.kind {
+            PlateKind::Sky => return None,
+            PlateKind::Single => S::Single {
+                v_mag: self.v_mag,
+                b_v: self.b_v,
+            },
+            PlateKind::Grid => S::Grid {
+                n: self.grid_n,
+                v_mag: self.v_mag,
+                b_v: self.b_v,
+            },
+            PlateKind::Random => S::Random {
+                count: self.count,
+                v_min: self.v_min,
+                v_max: self.v_max,
+                slope: self.log_count_slope_per_mag,
+                b_v: self.b_v,
+                seed: self.seed,
+            },
+            PlateKind::Csv => S::Csv(self.csv_path.clone().unwrap_or_default()),
+        })
+    }
+}
+
 /// The pointing of a `sky` scene.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
@@ -139,6 +227,28 @@ impl RigConfig {
             ..RigParams::default()
         }
     }
+}
+
+/// Checks the plate section.
+pub fn validate_plate(p: &PlateConfig) -> Result<()> {
+    check_range("plate.v_mag", p.v_mag, Range::closed(-2.0, 20.0))?;
+    check_range("plate.b_v", p.b_v, Range::closed(-0.5, 3.0))?;
+    check_range("plate.grid_n", p.grid_n as f64, Range::closed(1.0, 400.0))?;
+    check_range("plate.count", p.count as f64, Range::closed(0.0, 200_000.0))?;
+    check_range("plate.v_min", p.v_min, Range::closed(-2.0, 20.0))?;
+    check_range("plate.v_max", p.v_max, Range::closed(p.v_min, 20.0))?;
+    check_range(
+        "plate.log_count_slope_per_mag",
+        p.log_count_slope_per_mag,
+        Range::closed(-2.0, 2.0),
+    )?;
+    if p.kind == PlateKind::Csv && p.csv_path.is_none() {
+        return Err(crate::error::Error::Invalid {
+            key: "plate.csv_path".into(),
+            message: "a `csv` plate needs its file".into(),
+        });
+    }
+    Ok(())
 }
 
 /// Checks the sky sections.

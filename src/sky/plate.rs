@@ -164,3 +164,159 @@ pub fn write_plate_csv(path: &std::path::Path, plate: &Plate) -> Result<()> {
     })?;
     write_bytes_atomic(path, &bytes)
 }
+
+/// A synthetic plate: stars placed on the plate rather than taken from the sky.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SyntheticPlate {
+    /// One star on the axis.
+    Single {
+        /// Its V.
+        v_mag: f64,
+        /// Its B−V.
+        b_v: f64,
+    },
+    /// n × n stars evenly over the field (cell centres).
+    Grid {
+        /// Stars per side.
+        n: usize,
+        /// Their V.
+        v_mag: f64,
+        /// Their B−V.
+        b_v: f64,
+    },
+    /// Stars uniform over the field, V from a power law (density ∝ 10^(slope·V)).
+    Random {
+        /// Stars.
+        count: usize,
+        /// Brightest V.
+        v_min: f64,
+        /// Faintest V.
+        v_max: f64,
+        /// d log10 N / dV.
+        slope: f64,
+        /// B−V of every star.
+        b_v: f64,
+        /// Seed.
+        seed: u64,
+    },
+    /// Stars read from a CSV with columns `x_mm`, `y_mm`, `v_mag` and optionally `b_v` and
+    /// `hip` (the plate CSV that `starplate plate` writes qualifies).
+    Csv(std::path::PathBuf),
+}
+
+/// The stars of a synthetic plate of collimator focal length `f_mm` and field half-widths,
+/// as field stars (HIP 0 unless the CSV names one; RA/Dec through `att`).
+pub fn synthetic_stars(
+    kind: &SyntheticPlate,
+    att: &crate::sky::attitude::Attitude,
+    f_mm: f64,
+    half_x_rad: f64,
+    half_y_rad: f64,
+) -> Result<Vec<FieldStar>> {
+    use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+    use crate::sky::catalog::CatalogStar;
+    let (tx_max, ty_max) = (half_x_rad.tan(), half_y_rad.tan());
+    let star = |hip: u32, tan_x: f64, tan_y: f64, v: f64, b_v: f64| {
+        let u = att.unproject(tan_x, tan_y);
+        FieldStar {
+            star: CatalogStar {
+                hip,
+                ra_rad: u[1].atan2(u[0]).rem_euclid(std::f64::consts::TAU),
+                dec_rad: u[2].clamp(-1.0, 1.0).asin(),
+                pm_ra_mas_yr: 0.0,
+                pm_dec_mas_yr: 0.0,
+                hp_mag: v,
+                b_v,
+                v_i: 0.0,
+            },
+            v_mag: v,
+            tan_x,
+            tan_y,
+        }
+    };
+    let mut out = match kind {
+        SyntheticPlate::Single { v_mag, b_v } => vec![star(0, 0.0, 0.0, *v_mag, *b_v)],
+        SyntheticPlate::Grid { n, v_mag, b_v } => {
+            let n = (*n).max(1);
+            let c = |i: usize, m: f64| (2.0 * (i as f64 + 0.5) / n as f64 - 1.0) * m;
+            (0..n * n)
+                .map(|k| star(0, c(k % n, tx_max), c(k / n, ty_max), *v_mag, *b_v))
+                .collect()
+        }
+        SyntheticPlate::Random {
+            count,
+            v_min,
+            v_max,
+            slope,
+            b_v,
+            seed,
+        } => (0..*count)
+            .map(|i| {
+                let r = draw(
+                    *seed,
+                    Counter {
+                        index: i as u32,
+                        frame: 0,
+                        purpose: Purpose::Scene,
+                        draw: 60,
+                    },
+                );
+                let u = |k: usize| uniform_open01(r[k]);
+                let v = if slope.abs() < 1e-12 || v_max <= v_min {
+                    v_min + u(2) * (v_max - v_min)
+                } else {
+                    let (a, b) = (10f64.powf(slope * v_min), 10f64.powf(slope * v_max));
+                    (a + u(2) * (b - a)).log10() / slope
+                };
+                star(
+                    0,
+                    (2.0 * u(0) - 1.0) * tx_max,
+                    (2.0 * u(1) - 1.0) * ty_max,
+                    v,
+                    *b_v,
+                )
+            })
+            .collect(),
+        SyntheticPlate::Csv(path) => {
+            let fmt = |m: String| Error::Format {
+                path: path.clone(),
+                message: m,
+            };
+            let mut rdr = csv::Reader::from_path(path).map_err(|e| fmt(e.to_string()))?;
+            let h = rdr.headers().map_err(|e| fmt(e.to_string()))?.clone();
+            let col = |name: &str| h.iter().position(|c| c == name);
+            let need = |name: &str| col(name).ok_or_else(|| fmt(format!("no `{name}` column")));
+            let (cx, cy, cv) = (need("x_mm")?, need("y_mm")?, need("v_mag")?);
+            let (cb, ch) = (col("b_v"), col("hip"));
+            let mut v = Vec::new();
+            for (i, rec) in rdr.records().enumerate() {
+                let line = i + 2;
+                let rec = rec.map_err(|e| fmt(format!("line {line}: {e}")))?;
+                let num = |c: usize, name: &str| -> Result<f64> {
+                    rec.get(c)
+                        .and_then(|s| s.trim().parse::<f64>().ok())
+                        .filter(|x| x.is_finite())
+                        .ok_or_else(|| fmt(format!("line {line}: column `{name}` is not a number")))
+                };
+                let b_v = match cb {
+                    Some(c) => num(c, "b_v")?,
+                    None => 0.65,
+                };
+                let hip = ch
+                    .and_then(|c| rec.get(c))
+                    .and_then(|s| s.parse().ok())
+                    .unwrap_or(0);
+                v.push(star(
+                    hip,
+                    num(cx, "x_mm")? / f_mm,
+                    -num(cy, "y_mm")? / f_mm,
+                    num(cv, "v_mag")?,
+                    b_v,
+                ));
+            }
+            v
+        }
+    };
+    out.sort_by(|a, b| a.v_mag.total_cmp(&b.v_mag));
+    Ok(out)
+}

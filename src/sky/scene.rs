@@ -18,7 +18,7 @@ use crate::sky::field::{query, FieldParams};
 use crate::sky::photometry::{
     bands, electrons_per_band, interp, teff_from_bv, StarSpectrum, DEFAULT_QE,
 };
-use crate::sky::plate::{make_plate, PlateParams};
+use crate::sky::plate::{make_plate, synthetic_stars, PlateParams};
 
 /// What the truth files record of a sky star.
 #[derive(Clone, Debug, PartialEq, Serialize)]
@@ -59,8 +59,9 @@ pub struct SkyTruth {
     pub merged_hip: String,
 }
 
-/// The stars of a validated `sky` configuration (electrons before the frame's source jitter).
-pub fn build(cfg: &Config) -> Vec<TruthStar> {
+/// The stars of a validated `sky` configuration (electrons before the frame's source jitter);
+/// an unreadable `csv` plate is an error naming its file and line.
+pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     let (p, s, r) = (&cfg.pointing, &cfg.sensor, &cfg.rig);
     let cat = Catalog::embedded();
     let att = Attitude::from_ra_dec_roll(
@@ -74,16 +75,23 @@ pub fn build(cfg: &Config) -> Vec<TruthStar> {
         f64::from(cfg.frame.height_px),
     );
     let half_c = (r.collimator_field_deg / 2.0).to_radians();
-    let stars = query(
-        &cat,
-        &att,
-        &FieldParams {
-            half_width_x_rad: half_c.min((0.5 * w / f_px).atan()),
-            half_width_y_rad: half_c.min((0.5 * h / f_px).atan()),
-            v_limit: p.v_limit,
-            epoch_jyear: p.epoch_jyear,
-        },
+    let (hx, hy) = (
+        half_c.min((0.5 * w / f_px).atan()),
+        half_c.min((0.5 * h / f_px).atan()),
     );
+    let stars = match cfg.plate.synthetic() {
+        None => query(
+            &cat,
+            &att,
+            &FieldParams {
+                half_width_x_rad: hx,
+                half_width_y_rad: hy,
+                v_limit: p.v_limit,
+                epoch_jyear: p.epoch_jyear,
+            },
+        ),
+        Some(kind) => synthetic_stars(&kind, &att, r.collimator_focal_length_mm, hx, hy)?,
+    };
     let plate = make_plate(
         &stars,
         &PlateParams {
@@ -99,7 +107,7 @@ pub fn build(cfg: &Config) -> Vec<TruthStar> {
     let t = r.collimator_transmission * r.window_transmission * s.optics_transmission;
     let throughput = |l: f64| t * interp(&DEFAULT_QE, l);
     let exposure = cfg.detector.exposure_s;
-    plate
+    Ok(plate
         .pinholes
         .iter()
         .enumerate()
@@ -152,7 +160,7 @@ pub fn build(cfg: &Config) -> Vec<TruthStar> {
                 })),
             }
         })
-        .collect()
+        .collect())
 }
 
 /// The stars of frame `frame`: a rig scene's electrons scaled by the source's seeded jitter.
