@@ -291,3 +291,41 @@ fn the_rig_source_flickers_per_frame_and_the_sky_source_does_not() {
         assert!((k.star_electrons_e / t.electrons_e - 1.0).abs() < 1e-12);
     }
 }
+
+#[test]
+fn quaternion_pointing_and_qe_table_are_honoured() {
+    let att = Attitude::from_ra_dec_roll(84f64.to_radians(), (-1f64).to_radians(), 0.2);
+    let q = att.quaternion();
+    let a = starplate::scene::build(&sky_config("[pointing]\nroll_deg = 11.459155902616466\n"))
+        .unwrap();
+    let b = starplate::scene::build(&sky_config(&format!(
+        "[pointing]\nquaternion = [{}, {}, {}, {}]\n",
+        q[0], q[1], q[2], q[3]
+    )))
+    .unwrap();
+    assert_eq!(a.len(), b.len());
+    for (s, t) in a.iter().zip(&b) {
+        assert!((s.x_px - t.x_px).abs() < 1e-6 && (s.y_px - t.y_px).abs() < 1e-6);
+    }
+    // A flat QE of 0.4 against one of 0.2: twice the electrons, star by star (sky source).
+    let qe = |v: f64| {
+        format!(
+            "[sensor]\nqe_table = [[400.0, {v}], [1100.0, {v}]]\n[pointing]\nsource = \"sky\"\n"
+        )
+    };
+    let (lo, hi) = (
+        starplate::scene::build(&sky_config(&qe(0.2))).unwrap(),
+        starplate::scene::build(&sky_config(&qe(0.4))).unwrap(),
+    );
+    for (s, t) in lo.iter().zip(&hi) {
+        assert!((t.electrons_e / s.electrons_e - 2.0).abs() < 1e-12);
+    }
+    // A table whose wavelengths go backwards is refused, naming the key.
+    let e = starplate::config::Config::from_toml(
+        "[sensor]\nqe_table = [[500.0, 0.2], [400.0, 0.3]]\n",
+        std::path::Path::new("t.toml"),
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(e.contains("sensor.qe_table"), "{e}");
+}

@@ -13,11 +13,22 @@ use starplate::sky::plate::{make_plate, write_plate_csv, PlateParams};
 #[derive(Args, Debug)]
 pub struct PlateArgs {
     /// Boresight right ascension, deg.
-    #[arg(long, allow_hyphen_values = true)]
-    pub ra: f64,
+    #[arg(
+        long,
+        allow_hyphen_values = true,
+        required_unless_present = "quaternion"
+    )]
+    pub ra: Option<f64>,
     /// Boresight declination, deg.
-    #[arg(long, allow_hyphen_values = true)]
-    pub dec: f64,
+    #[arg(
+        long,
+        allow_hyphen_values = true,
+        required_unless_present = "quaternion"
+    )]
+    pub dec: Option<f64>,
+    /// The attitude as q_sensor_from_icrs, scalar first: q0,q1,q2,q3 (instead of --ra/--dec/--roll).
+    #[arg(long, value_delimiter = ',', allow_hyphen_values = true, conflicts_with_all = ["ra", "dec"])]
+    pub quaternion: Option<Vec<f64>>,
     /// Roll: the image's up from north through east, deg.
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     pub roll: f64,
@@ -52,9 +63,10 @@ pub struct PlateArgs {
 
 /// Runs `plate`.
 pub fn run(a: &PlateArgs) -> Result<()> {
+    let (ra, dec) = (a.ra.unwrap_or(0.0), a.dec.unwrap_or(0.0));
     let checks = [
-        ("--ra", a.ra, (0.0..360.0).contains(&a.ra)),
-        ("--dec", a.dec, (-90.0..=90.0).contains(&a.dec)),
+        ("--ra", ra, (0.0..360.0).contains(&ra)),
+        ("--dec", dec, (-90.0..=90.0).contains(&dec)),
         ("--roll", a.roll, a.roll.is_finite()),
         ("--mag-limit", a.mag_limit, a.mag_limit.is_finite()),
         (
@@ -86,8 +98,22 @@ pub fn run(a: &PlateArgs) -> Result<()> {
         Some(p) => Catalog::load(p)?,
         None => Catalog::embedded(),
     };
-    let att =
-        Attitude::from_ra_dec_roll(a.ra.to_radians(), a.dec.to_radians(), a.roll.to_radians());
+    let att = match &a.quaternion {
+        Some(q) => {
+            anyhow::ensure!(
+                q.len() == 4,
+                "`--quaternion` takes four numbers, q0,q1,q2,q3"
+            );
+            let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+            anyhow::ensure!(n > 1e-6 && n.is_finite(), "`--quaternion` has norm {n}");
+            Attitude::from_quaternion([q[0], q[1], q[2], q[3]])
+        }
+        None => Attitude::from_ra_dec_roll(ra.to_radians(), dec.to_radians(), a.roll.to_radians()),
+    };
+    let (ra_deg, dec_deg, roll_deg) = {
+        let (r, d, o) = att.ra_dec_roll();
+        (r.to_degrees(), d.to_degrees(), o.to_degrees())
+    };
     let half = (a.field_deg / 2.0).to_radians();
     let stars = query(
         &cat,
@@ -112,7 +138,7 @@ pub fn run(a: &PlateArgs) -> Result<()> {
     let q = att.quaternion();
     println!(
         "plate for RA {:.4}° Dec {:+.4}° roll {:.2}° (q_sensor_from_icrs = [{:.9}, {:.9}, {:.9}, {:.9}]), V ≤ {}: {} stars, {} pinholes -> {}",
-        a.ra, a.dec, a.roll, q[0], q[1], q[2], q[3], a.mag_limit, stars.len(), plate.pinholes.len(), a.out.display()
+        ra_deg, dec_deg, roll_deg, q[0], q[1], q[2], q[3], a.mag_limit, stars.len(), plate.pinholes.len(), a.out.display()
     );
     for (kept, other) in &plate.merged {
         println!(

@@ -121,6 +121,9 @@ pub struct PointingConfig {
     pub epoch_jyear: f64,
     /// `rig` or `sky`.
     pub source: SkySource,
+    /// The attitude as `q_sensor_from_icrs`, scalar first [q0, q1, q2, q3]; when given it
+    /// replaces `ra_deg`, `dec_deg` and `roll_deg`.
+    pub quaternion: Option<[f64; 4]>,
 }
 
 impl Default for PointingConfig {
@@ -133,6 +136,7 @@ impl Default for PointingConfig {
             v_limit: 6.5,
             epoch_jyear: 2026.9,
             source: SkySource::Rig,
+            quaternion: None,
         }
     }
 }
@@ -151,6 +155,9 @@ pub struct SensorConfig {
     pub optics_transmission: f64,
     /// Spectral bands over 400–1100 nm (the polychromatic PSF's weights).
     pub bands: usize,
+    /// Quantum efficiency as [[nm, QE], …] (default: a front-illuminated CCD,
+    /// `sky::photometry::DEFAULT_QE`).
+    pub qe_table: Option<Vec<[f64; 2]>>,
 }
 
 impl Default for SensorConfig {
@@ -164,6 +171,7 @@ impl Default for SensorConfig {
             aperture_diameter_mm: 30.0,
             optics_transmission: 0.85,
             bands: 10,
+            qe_table: None,
         }
     }
 }
@@ -194,6 +202,8 @@ pub struct RigConfig {
     pub pinhole_diameter_um: f64,
     /// Closest pinhole separation, mm (closer stars are merged).
     pub min_separation_mm: f64,
+    /// LED relative photon spectrum as [[nm, value], …] (default: `sky::rig::white_led`).
+    pub led_table: Option<Vec<[f64; 2]>>,
 }
 
 impl Default for RigConfig {
@@ -211,20 +221,38 @@ impl Default for RigConfig {
             instability: r.instability,
             pinhole_diameter_um: 25.0,
             min_separation_mm: 0.25,
+            led_table: None,
         }
     }
 }
 
+/// A [[x, y], …] table as pairs.
+pub fn table(t: &[[f64; 2]]) -> Vec<(f64, f64)> {
+    t.iter().map(|p| (p[0], p[1])).collect()
+}
+
+impl SensorConfig {
+    /// The QE table in use.
+    pub fn qe(&self) -> Vec<(f64, f64)> {
+        self.qe_table
+            .as_deref()
+            .map_or_else(|| crate::sky::photometry::DEFAULT_QE.to_vec(), table)
+    }
+}
+
 impl RigConfig {
-    /// The source chain's parameters.
-    pub fn params(&self) -> RigParams {
+    /// The source chain's parameters, with the sensor's QE for the colour match.
+    pub fn params(&self, qe: Vec<(f64, f64)>) -> RigParams {
+        let d = RigParams::default();
         RigParams {
+            led: self.led_table.as_deref().map_or(d.led.clone(), table),
+            qe,
             reference_v_mag: self.reference_v_mag,
             pwm_duty: self.pwm_duty,
             nd_step_od: self.nd_step_od,
             nd_slope_per_1000nm: self.nd_slope_per_1000nm,
             instability: self.instability,
-            ..RigParams::default()
+            ..d
         }
     }
 }
@@ -330,5 +358,41 @@ pub fn validate(p: &PointingConfig, s: &SensorConfig, r: &RigConfig) -> Result<(
         r.min_separation_mm,
         Range::closed(0.0, 100.0),
     )?;
+    if let Some(q) = p.quaternion {
+        let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        check_range("pointing.quaternion (norm)", n, Range::closed(1e-6, 1e6))?;
+    }
+    for (key, t, max) in [
+        ("sensor.qe_table", &s.qe_table, 1.0),
+        ("rig.led_table", &r.led_table, 1e30),
+    ] {
+        if let Some(t) = t {
+            check_table(key, t, max)?;
+        }
+    }
+    Ok(())
+}
+
+/// A spectral table: at least two rows, wavelengths increasing within 200–2000 nm, values in
+/// [0, `max`].
+fn check_table(key: &str, t: &[[f64; 2]], max: f64) -> Result<()> {
+    let bad = |m: String| crate::error::Error::Invalid {
+        key: key.into(),
+        message: m,
+    };
+    if t.len() < 2 {
+        return Err(bad("needs at least two [nm, value] rows".into()));
+    }
+    for (i, p) in t.iter().enumerate() {
+        check_range(
+            &format!("{key}[{i}][0]"),
+            p[0],
+            Range::closed(200.0, 2000.0),
+        )?;
+        check_range(&format!("{key}[{i}][1]"), p[1], Range::closed(0.0, max))?;
+        if i > 0 && p[0] <= t[i - 1][0] {
+            return Err(bad(format!("row {i}: wavelengths must increase")));
+        }
+    }
     Ok(())
 }

@@ -81,6 +81,8 @@ pub struct RigParams {
     pub filters: Vec<BandPass>,
     /// Source instability, relative rms per frame.
     pub instability: f64,
+    /// The sensor's QE, (nm, QE), for the colour match.
+    pub qe: Vec<(f64, f64)>,
 }
 
 /// A white phosphor LED (our default, a typical cool-white shape): a blue die line at 450 nm
@@ -125,6 +127,7 @@ impl Default for RigParams {
                 sp(600.0),
             ],
             instability: 0.02,
+            qe: DEFAULT_QE.to_vec(),
         }
     }
 }
@@ -148,8 +151,8 @@ pub struct RigStar {
     pub too_bright: bool,
 }
 
-fn sensor_colour(spectrum: &dyn Fn(f64) -> f64) -> f64 {
-    let qe = |l: f64| interp(&DEFAULT_QE, l);
+fn sensor_colour(qe_table: &[(f64, f64)], spectrum: &dyn Fn(f64) -> f64) -> f64 {
+    let qe = |l: f64| interp(qe_table, l);
     let blue = integrate_nm(400.0, 600.0, |l| spectrum(l) * qe(l));
     let red = integrate_nm(600.0, 1100.0, |l| spectrum(l) * qe(l));
     -2.5 * (blue / red).log10()
@@ -169,13 +172,13 @@ impl RigParams {
     pub fn star(&self, v_mag: f64, teff_k: f64) -> (RigStar, impl Fn(f64) -> f64 + '_) {
         let src = self.source();
         let star = StarSpectrum::new(v_mag, teff_k);
-        let c_star = sensor_colour(&|l| star.at(l));
+        let c_star = sensor_colour(&self.qe, &|l| star.at(l));
         let (filter, c_rig) = self
             .filters
             .iter()
-            .map(|f| (*f, sensor_colour(&|l| src(l) * f.at(l))))
+            .map(|f| (*f, sensor_colour(&self.qe, &|l| src(l) * f.at(l))))
             .min_by(|a, b| (a.1 - c_star).abs().total_cmp(&(b.1 - c_star).abs()))
-            .unwrap_or((BandPass::Clear, sensor_colour(&|l| src(l))));
+            .unwrap_or((BandPass::Clear, sensor_colour(&self.qe, &|l| src(l))));
         let filtered_v = |od: f64, slope: f64| {
             v_band_average(|l| {
                 src(l) * filter.at(l) * 10f64.powf(-od * (1.0 + slope * (l - 550.0) / 1000.0))

@@ -15,9 +15,7 @@ use crate::scene::TruthStar;
 use crate::sky::attitude::Attitude;
 use crate::sky::catalog::Catalog;
 use crate::sky::field::{query, FieldParams};
-use crate::sky::photometry::{
-    bands, electrons_per_band, interp, teff_from_bv, StarSpectrum, DEFAULT_QE,
-};
+use crate::sky::photometry::{bands, electrons_per_band, interp, teff_from_bv, StarSpectrum};
 use crate::sky::plate::{make_plate, synthetic_stars, PlateParams};
 
 /// What the truth files record of a sky star.
@@ -64,11 +62,14 @@ pub struct SkyTruth {
 pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     let (p, s, r) = (&cfg.pointing, &cfg.sensor, &cfg.rig);
     let cat = Catalog::embedded();
-    let att = Attitude::from_ra_dec_roll(
-        p.ra_deg.to_radians(),
-        p.dec_deg.to_radians(),
-        p.roll_deg.to_radians(),
-    );
+    let att = match p.quaternion {
+        Some(q) => Attitude::from_quaternion(q),
+        None => Attitude::from_ra_dec_roll(
+            p.ra_deg.to_radians(),
+            p.dec_deg.to_radians(),
+            p.roll_deg.to_radians(),
+        ),
+    };
     let f_px = s.focal_length_mm * 1000.0 / s.pixel_pitch_um;
     let (w, h) = (
         f64::from(cfg.frame.width_px),
@@ -101,11 +102,12 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
             merge: true,
         },
     );
-    let rig = r.params();
+    let qe = s.qe();
+    let rig = r.params(qe.clone());
     let band_edges = bands(s.bands);
     let area_m2 = std::f64::consts::PI * (0.5e-3 * s.aperture_diameter_mm).powi(2);
     let t = r.collimator_transmission * r.window_transmission * s.optics_transmission;
-    let throughput = |l: f64| t * interp(&DEFAULT_QE, l);
+    let throughput = |l: f64| t * interp(&qe, l);
     let exposure = cfg.detector.exposure_s;
     Ok(plate
         .pinholes
@@ -168,7 +170,10 @@ pub fn for_frame(cfg: &Config, stars: &[TruthStar], frame: u32) -> Vec<TruthStar
     if cfg.scene.kind != crate::config::SceneKind::Sky || cfg.pointing.source != SkySource::Rig {
         return stars.to_vec();
     }
-    let j = cfg.rig.params().jitter(cfg.render.seed, frame);
+    let j = cfg
+        .rig
+        .params(cfg.sensor.qe())
+        .jitter(cfg.render.seed, frame);
     stars
         .iter()
         .map(|s| {
