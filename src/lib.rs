@@ -10,6 +10,8 @@
 //! (background, Poisson shot noise, full well, read noise, gain, bias, ADC:
 //! `shaders/detector.wgsl` ↔ [`model::detector`]) → readback → writers ([`io`]: FITS, PNG16, EXR,
 //! truth CSV/JSON). Data flows one way; [`render::Renderer`] picks the GPU or the CPU reference.
+//! Upstream, [`sky`] turns a pointing into the star plate and the rig's photometry; downstream,
+//! [`centroid`] measures the frames (CPU) and [`benchmark`] scores it against the Cramér–Rao bound.
 //!
 //! ## Conventions (DESIGN.md §4, tested in `tests/conventions.rs`)
 //! | what | convention |
@@ -17,6 +19,9 @@
 //! | pixel coordinates | 0-based; pixel (i, j) covers [i−½, i+½) × [j−½, j+½); x = column, y = row |
 //! | FITS | 1-based: FITS pixel = starplate pixel + 1 (written as `PIXOFFS` in the header) |
 //! | angles | radians in code, arcseconds in reports |
+//! | sensor frame | +X boresight, +Y image right (columns), +Z image down (rows) |
+//! | quaternions | scalar first, Hamilton; `q_sensor_from_icrs` maps ICRS components to sensor components |
+//! | star plate | mm, as seen from the collimator: x right, y up; x = f·tan θ_x, y = −f·tan θ_y |
 //! | units | in field names: `exposure_s`, `gain_e_per_adu`, `read_noise_e`, `sigma_px` |
 //! | random draws | Philox4x32-10 keyed by the seed, counter (element, frame, purpose, draw) |
 //! | image layout | row-major, row 0 first (FITS and PNG rows are written in that order) |

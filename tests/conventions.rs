@@ -40,3 +40,31 @@ fn pixel_convention_survives_render_and_fits() {
     assert_eq!(data[5 * 16 + 2], data[5 * 16 + 4]);
     assert!(Path::new(&out.join("frame_0000_truth.csv")).exists());
 }
+
+#[test]
+fn plate_right_and_up_are_image_right_and_up() {
+    // A pinhole to the right of and above the axis (seen from the collimator) lands right of
+    // and above (lower row than) the frame's centre; roll 0 puts east left and north up.
+    let dir = tempfile::tempdir().unwrap();
+    let csv = dir.path().join("p.csv");
+    std::fs::write(&csv, "x_mm,y_mm,v_mag\n10.0,5.0,4.0\n").unwrap();
+    let text = format!(
+        "[scene]\nkind = \"sky\"\n[plate]\nkind = \"csv\"\ncsv_path = \"{}\"\n",
+        csv.display()
+    );
+    let cfg = starplate::config::Config::from_toml(&text, std::path::Path::new("t.toml")).unwrap();
+    let s = &starplate::scene::build(&cfg).unwrap()[0];
+    let c = 0.5 * 2047.0;
+    assert!(s.x_px > c && s.y_px < c, "({}, {})", s.x_px, s.y_px);
+    // f_s/pitch · x/f_c px from the centre.
+    let want = 53.6e3 / 5.5 * 10.0 / 1122.5;
+    assert!((s.x_px - c - want).abs() < 1e-9 && (c - s.y_px - want / 2.0).abs() < 1e-9);
+    use starplate::sky::attitude::{unit_vector, Attitude};
+    let att = Attitude::from_ra_dec_roll(1.0, 0.2, 0.0);
+    let east = att.project(unit_vector(1.001, 0.2)).unwrap();
+    let north = att.project(unit_vector(1.0, 0.201)).unwrap();
+    assert!(
+        east.0 < 0.0 && north.1 < 0.0,
+        "east {east:?} north {north:?}"
+    );
+}
