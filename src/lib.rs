@@ -26,6 +26,7 @@
 //! | random draws | Philox4x32-10 keyed by the seed, counter (element, frame, purpose, draw) |
 //! | image layout | row-major, row 0 first (FITS and PNG rows are written in that order) |
 
+pub mod attitude;
 pub mod benchmark;
 pub mod centroid;
 pub mod config;
