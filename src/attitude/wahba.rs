@@ -177,9 +177,9 @@ mod tests {
             },
         );
         let truth = Attitude::from_ra_dec_roll(
-            uniform_open01(r[0]) * 6.28,
+            uniform_open01(r[0]) * std::f64::consts::TAU,
             (2.0 * uniform_open01(r[1]) - 1.0).asin(),
-            uniform_open01(r[2]) * 6.28,
+            uniform_open01(r[2]) * std::f64::consts::TAU,
         );
         let obs = (0..n)
             .map(|i| {
@@ -196,7 +196,7 @@ mod tests {
                 let icrs = if half > 0.0 {
                     truth.unproject(2.0 * half * u(0), 2.0 * half * u(1))
                 } else {
-                    unit_vector(6.28 * u(0), (2.0 * u(1)).asin())
+                    unit_vector(std::f64::consts::TAU * u(0), (2.0 * u(1)).asin())
                 };
                 let mut s = truth.to_sensor(icrs);
                 s[0] += noise_rad * u(2);
