@@ -30,6 +30,7 @@ pub mod attitude;
 pub mod benchmark;
 pub mod centroid;
 pub mod config;
+pub mod decouple;
 pub mod error;
 pub mod frame;
 pub mod gpu;

@@ -186,3 +186,31 @@ fn bench_json_keeps_its_contract() {
     );
     assert!(v["total_ms"].as_f64().unwrap() > 0.0);
 }
+
+#[test]
+fn paper_table2_json_keeps_its_contract() {
+    let r = starplate()
+        .args(["paper", "table2", "--json"])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let rows = v["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 6);
+    for k in [
+        "range",
+        "axis",
+        "mounting",
+        "flange",
+        "ideal",
+        "decoupled",
+        "delta_to_ideal",
+        "within_0_02",
+    ] {
+        assert!(rows[0].get(k).is_some(), "row lacks {k}");
+    }
+    assert_eq!(rows[0]["range"], "-25..20");
+    assert_eq!(rows[5]["axis"], "z");
+    assert!(v["improvement_percent"].is_number());
+    assert!(!v["errata"].as_array().unwrap().is_empty());
+}

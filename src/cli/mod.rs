@@ -4,6 +4,7 @@ pub mod bench;
 pub mod bench_centroid;
 pub mod bench_sky;
 pub mod centroid;
+pub mod paper;
 pub mod plate;
 pub mod render;
 
@@ -27,6 +28,9 @@ pub enum Command {
     Centroid(centroid::CentroidArgs),
     /// The star plate for a pointing: pinhole positions (mm) from the Hipparcos catalogue.
     Plate(plate::PlateArgs),
+    /// The seed paper's results recomputed.
+    #[command(subcommand)]
+    Paper(paper::PaperCommand),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),

@@ -1,0 +1,192 @@
+//! The error-decoupling core (DESIGN.md §2; the paper's eq. 1–9), with the errata DESIGN.md
+//! lists: each equation exists as the geometrically consistent form ([`Variant::Rigorous`],
+//! the default) and as the paper's literal form ([`Variant::PaperLiteral`]), for reproducing
+//! the paper.
+//!
+//! **The three rotations** (per temperature, relative to the rig): m, the fixture's deformation
+//! (what prism A on the mounting bracket shows); s, the sensor's flange relative to the fixture
+//! (prism B shows m⊗s); b, the sensor's optical boresight relative to its flange. The star
+//! image encodes the total m⊗s⊗b. What each function returns:
+//!
+//! | function | returns |
+//! |---|---|
+//! | [`prism_tilt`] on prism A's spot | m's tilts about Y, Z |
+//! | [`prism_tilt`] on prism B's spot | (m⊗s)'s tilts about Y, Z |
+//! | [`prism_roll`] | a prism's rotation about X (from the X-CCD) |
+//! | [`decoupled`] (A, B) | s: rigorous m⁻¹⊗(m⊗s); literal B − A (angle by angle) |
+//! | [`correct_attitude`] (q, δ) | eq. 9: rigorous δq⁻¹⊗q; literal [q0, q1 − δα, q2 − δβ, q3 − δγ] |
+//!
+//! Rotations are small-angle triples (α, β, γ) about X, Y, Z, rad; the rigorous forms turn
+//! them into quaternions through the rotation vector (exact for any size).
+
+pub mod table2;
+
+use glam::{DMat3, DQuat, DVec3};
+
+/// Which form of an equation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Variant {
+    /// Geometrically consistent (the default).
+    #[default]
+    Rigorous,
+    /// As printed in the paper (for reproducing it).
+    PaperLiteral,
+}
+
+/// Eq. 1–4: a prism's tilts (β about Y, γ about Z) from the autocollimator's spot offset
+/// (Δy, Δz) through focal length f: a mirror tilt θ turns the return beam by 2θ, so
+/// θ = ½·atan(Δ/f). Exact for a tilt about one axis; both variants agree.
+pub fn prism_tilt(dy_mm: f64, dz_mm: f64, f_mm: f64) -> (f64, f64) {
+    (0.5 * (dy_mm / f_mm).atan(), 0.5 * (dz_mm / f_mm).atan())
+}
+
+/// The autocollimator spot offset (Δy, Δz) of prism tilts (β, γ): the inverse of
+/// [`prism_tilt`].
+pub fn spot_of_tilt(beta: f64, gamma: f64, f_mm: f64) -> (f64, f64) {
+    (f_mm * (2.0 * beta).tan(), f_mm * (2.0 * gamma).tan())
+}
+
+/// Eq. 5–7: a prism's rotation about X from its X-CCD spot (x, y) px, k_x, k_y the CCD's
+/// angular scales (rad/px). Rigorous: the spot's unit vector pairs k_x with x and k_y with y,
+/// u ∝ (k_x·x, k_y·y, 1), and the prism turns by half the spot's angle about X:
+/// α = ½·atan(k_y·y) (the norm cancels). Literal: the paper's
+/// α = ½·atan(k_y·y / (f·√(1 + (k_x·x)² + (k_y·y)²))), which divides an angle by a length.
+pub fn prism_roll(x_px: f64, y_px: f64, kx: f64, ky: f64, f_mm: f64, v: Variant) -> f64 {
+    match v {
+        Variant::Rigorous => 0.5 * (ky * y_px).atan(),
+        Variant::PaperLiteral => {
+            let n = (1.0 + (kx * x_px).powi(2) + (ky * y_px).powi(2)).sqrt();
+            0.5 * (ky * y_px / (f_mm * n)).atan()
+        }
+    }
+}
+
+/// Eq. 8: angles into the star sensor's measurement frame through M (mechanical →
+/// measurement).
+pub fn to_measurement_frame(m: [[f64; 3]; 3], d: [f64; 3]) -> [f64; 3] {
+    let m = DMat3::from_cols_array_2d(&m).transpose();
+    (m * DVec3::from_array(d)).to_array()
+}
+
+/// The rotation of angles (α, β, γ) about X, Y, Z, as the rotation vector's quaternion.
+pub fn rotation(angles: [f64; 3]) -> DQuat {
+    let v = DVec3::from_array(angles);
+    let a = v.length();
+    if a == 0.0 {
+        DQuat::IDENTITY
+    } else {
+        DQuat::from_axis_angle(v / a, a)
+    }
+}
+
+/// The angles (rotation vector) of a rotation.
+pub fn angles(q: DQuat) -> [f64; 3] {
+    let q = if q.w < 0.0 { -q } else { q };
+    let s = q.xyz().length();
+    if s == 0.0 {
+        return [0.0; 3];
+    }
+    let a = 2.0 * s.atan2(q.w);
+    (q.xyz() / s * a).to_array()
+}
+
+/// s from prism A's angles (m) and prism B's (m⊗s).
+pub fn decoupled(a: [f64; 3], b: [f64; 3], v: Variant) -> [f64; 3] {
+    match v {
+        Variant::Rigorous => angles(rotation(a).inverse() * rotation(b)),
+        Variant::PaperLiteral => [b[0] - a[0], b[1] - a[1], b[2] - a[2]],
+    }
+}
+
+/// Eq. 9: the star-map quaternion q (scalar first) corrected by the decoupled angles δ.
+/// Rigorous: δq⁻¹⊗q (normalised); literal: [q0, q1 − δα, q2 − δβ, q3 − δγ] (not
+/// renormalised; a small rotation δ moves the vector part by δ/2, so the literal form
+/// corrects twice the angle).
+pub fn correct_attitude(q: [f64; 4], d: [f64; 3], v: Variant) -> [f64; 4] {
+    match v {
+        Variant::Rigorous => {
+            let r = (rotation(d).inverse() * DQuat::from_xyzw(q[1], q[2], q[3], q[0])).normalize();
+            [r.w, r.x, r.y, r.z]
+        }
+        Variant::PaperLiteral => [q[0], q[1] - d[0], q[2] - d[1], q[3] - d[2]],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ARCSEC: f64 = std::f64::consts::PI / 648_000.0;
+
+    #[test]
+    fn tilts_invert_their_spots() {
+        let f = 1122.5;
+        let (dy, dz) = spot_of_tilt(3.0 * ARCSEC, -7.5 * ARCSEC, f);
+        let (b, g) = prism_tilt(dy, dz, f);
+        assert!((b - 3.0 * ARCSEC).abs() < 1e-15 && (g + 7.5 * ARCSEC).abs() < 1e-15);
+    }
+
+    #[test]
+    fn noiseless_composition_recovers_the_flange_rotation() {
+        // m, s arbitrary small rotations (tens of arcseconds); prisms see m and m⊗s.
+        let m = [12.0 * ARCSEC, -30.0 * ARCSEC, 45.0 * ARCSEC];
+        let s = [-8.0 * ARCSEC, 20.0 * ARCSEC, 5.0 * ARCSEC];
+        let a = angles(rotation(m));
+        let b = angles(rotation(m) * rotation(s));
+        let d = decoupled(a, b, Variant::Rigorous);
+        for i in 0..3 {
+            assert!(
+                (d[i] - s[i]).abs() < 1e-3 * ARCSEC,
+                "{i}: {} vs {}",
+                d[i] / ARCSEC,
+                s[i] / ARCSEC
+            );
+        }
+        // The literal difference ignores the composition: off by O(|m|·|s|) ≈ 1e-8 rad here.
+        let l = decoupled(a, b, Variant::PaperLiteral);
+        let err = (0..3).map(|i| (l[i] - s[i]).abs()).fold(0.0, f64::max);
+        assert!(
+            err > 1e-5 * ARCSEC && err < 0.01 * ARCSEC,
+            "{}",
+            err / ARCSEC
+        );
+    }
+
+    #[test]
+    fn literal_eq9_corrects_twice_the_angle() {
+        // From the identity, a 10″ correction about Y: rigorous turns by 10″, the literal form
+        // (renormalised to compare) by 20″: they differ by the predicted 10″ (to O(δ³)).
+        let d = [0.0, 10.0 * ARCSEC, 0.0];
+        let q = [1.0, 0.0, 0.0, 0.0];
+        let r = correct_attitude(q, d, Variant::Rigorous);
+        let l = correct_attitude(q, d, Variant::PaperLiteral);
+        let (r, l) = (
+            DQuat::from_xyzw(r[1], r[2], r[3], r[0]),
+            DQuat::from_xyzw(l[1], l[2], l[3], l[0]).normalize(),
+        );
+        let diff = angles(r.inverse() * l);
+        assert!(
+            (diff[1].abs() - 10.0 * ARCSEC).abs() < 1e-6 * ARCSEC,
+            "{}",
+            diff[1] / ARCSEC
+        );
+        assert!((angles(r)[1] + 10.0 * ARCSEC).abs() < 1e-12);
+    }
+
+    #[test]
+    fn literal_roll_divides_by_f_and_rigorous_does_not() {
+        let (kx, ky, f) = (1e-5, 1e-5, 1122.5);
+        let r = prism_roll(10.0, 20.0, kx, ky, f, Variant::Rigorous);
+        assert!((r - 0.5 * (2e-4f64).atan()).abs() < 1e-18);
+        let l = prism_roll(10.0, 20.0, kx, ky, f, Variant::PaperLiteral);
+        assert!(
+            (l * f / r - 1.0).abs() < 1e-6,
+            "literal is the rigorous / f for small angles"
+        );
+        let m = to_measurement_frame(
+            [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+            [1.0, 2.0, 3.0],
+        );
+        assert_eq!(m, [2.0, 1.0, 3.0]);
+    }
+}
