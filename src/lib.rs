@@ -28,6 +28,7 @@
 
 pub mod attitude;
 pub mod benchmark;
+pub mod campaign;
 pub mod centroid;
 pub mod config;
 pub mod decouple;

@@ -214,3 +214,41 @@ fn paper_table2_json_keeps_its_contract() {
     assert!(v["improvement_percent"].is_number());
     assert!(!v["errata"].as_array().unwrap().is_empty());
 }
+
+#[test]
+fn campaign_json_keeps_its_contract() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("camp");
+    let r = starplate()
+        .args(["campaign", "--temps", "0:40:20", "--json", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let rates = v["rates"].as_array().unwrap();
+    assert_eq!(rates.len(), 6);
+    for k in [
+        "range",
+        "axis",
+        "truth_arcsec_per_c",
+        "raw_arcsec_per_c",
+        "decoupled_arcsec_per_c",
+        "stderr_arcsec_per_c",
+    ] {
+        assert!(rates[0].get(k).is_some(), "rate lacks {k}");
+    }
+    assert_eq!(rates[0]["range"], "0..20");
+    assert_eq!(rates[3]["range"], "20..40");
+    assert!(v["elapsed_s"].as_f64().unwrap() > 0.0);
+    for f in ["report.json", "report.md", "drift.png"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let r = starplate()
+        .args(["campaign", "--temps", "60:0:5", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--temps"));
+}

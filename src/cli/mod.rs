@@ -3,6 +3,7 @@
 pub mod bench;
 pub mod bench_centroid;
 pub mod bench_sky;
+pub mod campaign;
 pub mod centroid;
 pub mod paper;
 pub mod plate;
@@ -28,6 +29,8 @@ pub enum Command {
     Centroid(centroid::CentroidArgs),
     /// The star plate for a pointing: pinhole positions (mm) from the Hipparcos catalogue.
     Plate(plate::PlateArgs),
+    /// The thermal-drift calibration campaign over a temperature sweep.
+    Campaign(campaign::CampaignArgs),
     /// The seed paper's results recomputed.
     #[command(subcommand)]
     Paper(paper::PaperCommand),

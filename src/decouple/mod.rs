@@ -20,6 +20,7 @@
 //! them into quaternions through the rotation vector (exact for any size).
 
 pub mod table2;
+pub mod thermal;
 
 use glam::{DMat3, DQuat, DVec3};
 

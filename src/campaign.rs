@@ -1,0 +1,439 @@
+//! The thermal-drift calibration campaign in simulation (DESIGN.md §2; the seed paper's
+//! purpose). Per temperature T of the sweep:
+//!
+//! 1. the thermal model gives the fixture's deformation m(T), the flange's s(T) relative to it
+//!    and the boresight's b(T) relative to the flange ([`crate::decouple::thermal`]);
+//! 2. the **star-sensor frame** is rendered with the sensor turned by the total m⊗s⊗b: each
+//!    pinhole's direction in the sensor frame at the reference temperature, s₀, becomes
+//!    (m⊗s⊗b)⁻¹ s₀; the frame is centroided (Gaussian fit) and Wahba's problem against the s₀
+//!    gives the total rotation ("raw");
+//! 3. the **autocollimator frames** of prisms A (sees m) and B (sees m⊗s) are rendered as the
+//!    return spot at f·tan 2θ (eq. 1–4 inverted; image x ↔ Δy, image y ↔ Δz), and the
+//!    **X-CCD frames** as the spot at tan(2α)/k (eq. 5–7 inverted, rigorous form); all are
+//!    centroided and turned back into prism angles;
+//! 4. the decoupling core gives s = A⁻¹⊗B ("decoupled", the flange's drift free of the
+//!    fixture, which is the paper's "flange − mounting").
+//!
+//! Then per axis and range (below / above the reference temperature) a least-squares line
+//! through the angles gives the rate and its standard error, beside the simulated truth (s's
+//! configured rates), the raw star-sensor rates (m⊗s⊗b: fixture included) and the fixture's.
+
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::attitude::vectors::Camera;
+use crate::attitude::wahba::{q_method, Observation};
+use crate::centroid::image::Image;
+use crate::centroid::matching::{match_stars, TruthPoint};
+use crate::centroid::{centroid_frame, CentroidParams, Method};
+use crate::config::Config;
+use crate::decouple::thermal::{ThermalModel, ARCSEC_PER_RAD};
+use crate::decouple::{angles, decoupled, prism_roll, prism_tilt, rotation, spot_of_tilt, Variant};
+use crate::error::{Error, Result};
+use crate::frame::{FrameSpec, RenderOptions};
+use crate::model::star::StarOnDetector;
+use crate::render::Renderer;
+use crate::scene::TruthStar;
+
+/// What the campaign runs.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CampaignParams {
+    /// Temperatures, °C.
+    pub temps_c: Vec<f64>,
+    /// The thermal model.
+    pub thermal: ThermalModel,
+    /// Autocollimator and X-CCD focal length, mm (the collimator's: "through the same optics").
+    pub ac_focal_length_mm: f64,
+    /// Their pixel pitch, µm.
+    pub ac_pixel_pitch_um: f64,
+    /// Their frame side, px.
+    pub ac_side_px: u32,
+    /// Electrons of a return spot.
+    pub spot_electrons_e: f64,
+    /// σ of a return spot, px.
+    pub spot_sigma_px: f64,
+}
+
+impl Default for CampaignParams {
+    fn default() -> Self {
+        Self {
+            temps_c: (0..18).map(|i| -25.0 + 5.0 * f64::from(i)).collect(),
+            thermal: ThermalModel::default(),
+            ac_focal_length_mm: 1122.5,
+            ac_pixel_pitch_um: 5.5,
+            ac_side_px: 256,
+            spot_electrons_e: 2e5,
+            spot_sigma_px: 1.5,
+        }
+    }
+}
+
+/// Parses `lo:hi:step` (inclusive) into temperatures; the key names the flag in errors.
+pub fn parse_temps(s: &str) -> Result<Vec<f64>> {
+    let bad = |m: &str| Error::Invalid {
+        key: "--temps".into(),
+        message: format!("`{s}`: {m} (expected lo:hi:step, e.g. -25:60:5)"),
+    };
+    let v: Vec<f64> = s
+        .split(':')
+        .map(|p| p.trim().parse::<f64>())
+        .collect::<std::result::Result<_, _>>()
+        .map_err(|_| bad("not three numbers"))?;
+    let [lo, hi, step] = v[..] else {
+        return Err(bad("not three numbers"));
+    };
+    let ok = lo.is_finite() && hi.is_finite() && step > 0.0 && hi >= lo;
+    if !(ok && (-100.0..=150.0).contains(&lo) && hi <= 150.0) {
+        return Err(bad("needs lo ≤ hi within −100…150 °C and step > 0"));
+    }
+    let n = ((hi - lo) / step + 1e-9).floor() as usize + 1;
+    if n > 1000 {
+        return Err(bad("more than 1000 temperatures"));
+    }
+    Ok((0..n).map(|i| lo + step * i as f64).collect())
+}
+
+/// One temperature's measurements and truths, ″ (rotation-vector components about X, Y, Z).
+#[derive(Clone, Debug, Serialize)]
+pub struct TemperatureRow {
+    /// Temperature, °C.
+    pub temperature_c: f64,
+    /// Stars used in the attitude.
+    pub stars: usize,
+    /// Total rotation from the star frame (m⊗s⊗b, measured).
+    pub raw_arcsec: [f64; 3],
+    /// Prism A (m, measured).
+    pub prism_a_arcsec: [f64; 3],
+    /// Prism B (m⊗s, measured).
+    pub prism_b_arcsec: [f64; 3],
+    /// s = A⁻¹⊗B (measured).
+    pub decoupled_arcsec: [f64; 3],
+    /// True s.
+    pub truth_arcsec: [f64; 3],
+    /// True m⊗s⊗b.
+    pub truth_total_arcsec: [f64; 3],
+    /// Largest |measured − true| of the prism angles, ″.
+    pub prism_error_arcsec: f64,
+}
+
+/// One fitted rate (JSON contract keys first).
+#[derive(Clone, Debug, Serialize)]
+pub struct RateRow {
+    /// `-25..20` style.
+    pub range: String,
+    /// `x`, `y`, `z`.
+    pub axis: &'static str,
+    /// The simulated truth: s's rate, ″/°C.
+    pub truth_arcsec_per_c: f64,
+    /// From the star frames (m⊗s⊗b).
+    pub raw_arcsec_per_c: f64,
+    /// From the prisms (A⁻¹⊗B).
+    pub decoupled_arcsec_per_c: f64,
+    /// Standard error of the decoupled rate.
+    pub stderr_arcsec_per_c: f64,
+    /// Standard error of the raw rate.
+    pub raw_stderr_arcsec_per_c: f64,
+    /// The fixture's (prism A) rate.
+    pub fixture_arcsec_per_c: f64,
+}
+
+/// The campaign's report.
+#[derive(Clone, Debug, Serialize)]
+pub struct CampaignReport {
+    /// Fitted rates.
+    pub rates: Vec<RateRow>,
+    /// Per temperature.
+    pub temperatures: Vec<TemperatureRow>,
+    /// Wall time, s.
+    pub elapsed_s: f64,
+    /// Renderer.
+    pub adapter: String,
+}
+
+fn arcsec(v: [f64; 3]) -> [f64; 3] {
+    v.map(|x| x * ARCSEC_PER_RAD)
+}
+
+/// Least-squares slope of y on x and its standard error.
+pub fn fit_line(x: &[f64], y: &[f64]) -> (f64, f64) {
+    let n = x.len() as f64;
+    if x.len() < 2 {
+        return (f64::NAN, f64::NAN);
+    }
+    let (mx, my) = (x.iter().sum::<f64>() / n, y.iter().sum::<f64>() / n);
+    let sxx: f64 = x.iter().map(|a| (a - mx).powi(2)).sum();
+    let sxy: f64 = x.iter().zip(y).map(|(a, b)| (a - mx) * (b - my)).sum();
+    let slope = sxy / sxx;
+    if x.len() < 3 {
+        return (slope, f64::NAN);
+    }
+    let rss: f64 = x
+        .iter()
+        .zip(y)
+        .map(|(a, b)| (b - my - slope * (a - mx)).powi(2))
+        .sum();
+    (slope, (rss / (n - 2.0) / sxx).sqrt())
+}
+
+struct Spot<'a> {
+    renderer: &'a mut Renderer,
+    cfg: &'a Config,
+    p: &'a CampaignParams,
+    seed: u64,
+}
+
+impl Spot<'_> {
+    /// Renders one spot at (x, y) px of an autocollimator / X-CCD frame and measures it.
+    fn measure(&mut self, x: f64, y: f64, frame: u32) -> Result<(f64, f64)> {
+        let side = self.p.ac_side_px;
+        let star = [StarOnDetector {
+            x_px: x,
+            y_px: y,
+            electrons_e: self.p.spot_electrons_e,
+            sigma_px: self.p.spot_sigma_px,
+        }];
+        let spec = FrameSpec {
+            width_px: side,
+            height_px: side,
+            stars: &star,
+            detector: self.cfg.detector(),
+            seed: self.seed,
+            frame,
+        };
+        let adu = self.renderer.render(&spec, &RenderOptions::default())?.adu;
+        let img = Image::new(side as usize, side as usize, &adu)?;
+        let mut cp = CentroidParams {
+            method: Method::Gauss,
+            ..Default::default()
+        };
+        cp.detect.gain_e_per_adu = Some(self.cfg.detector.gain_e_per_adu);
+        let found = centroid_frame(&img, &cp, None)?.stars;
+        found
+            .iter()
+            .max_by(|a, b| a.flux.total_cmp(&b.flux))
+            .map(|c| (c.x, c.y))
+            .ok_or_else(|| Error::Invalid {
+                key: "campaign".into(),
+                message: format!("no return spot found in autocollimator frame {frame} (spot at {x:.1}, {y:.1} px)"),
+            })
+    }
+}
+
+/// Runs the campaign on the scene of `cfg` (its stars at the reference temperature).
+/// `progress(done, total)` is called after each temperature.
+pub fn run(
+    renderer: &mut Renderer,
+    cfg: &Config,
+    p: &CampaignParams,
+    mut progress: impl FnMut(usize, usize),
+) -> Result<CampaignReport> {
+    let t0 = Instant::now();
+    let stars = crate::scene::build(cfg)?;
+    let (w, h) = (cfg.frame.width_px, cfg.frame.height_px);
+    let cam = Camera::centred(cfg.sensor.focal_length_mm, cfg.sensor.pixel_pitch_um, w, h);
+    // Reference directions: single-star pinholes only (merged ones sit between two stars).
+    let reference: Vec<(usize, [f64; 3])> = stars
+        .iter()
+        .enumerate()
+        .filter(|(_, s)| s.sky.as_ref().is_none_or(|k| k.merged_hip.is_empty()))
+        .map(|(i, s)| (i, cam.unit_vector(s.x_px, s.y_px)))
+        .collect();
+    let th = &p.thermal;
+    let ac_c = 0.5 * (f64::from(p.ac_side_px) - 1.0);
+    let pitch_mm = p.ac_pixel_pitch_um * 1e-3;
+    let k = pitch_mm / p.ac_focal_length_mm;
+    let adapter = renderer.adapter();
+    let mut rows = Vec::new();
+    for (it, &t) in p.temps_c.iter().enumerate() {
+        let frame = it as u32;
+        let (m, s, b) = (
+            rotation(th.fixture.angles_rad(t, th.t_ref_c)),
+            rotation(th.flange.angles_rad(t, th.t_ref_c)),
+            rotation(th.boresight.angles_rad(t, th.t_ref_c)),
+        );
+        let total = m * s * b;
+        // Star-sensor frame: every pinhole turned by total⁻¹ in the sensor frame.
+        let mut moved: Vec<TruthStar> = crate::sky::scene::for_frame(cfg, &stars, frame);
+        let inv = total.inverse();
+        for st in moved.iter_mut() {
+            let d = inv * glam::DVec3::from_array(cam.unit_vector(st.x_px, st.y_px));
+            if let Some((x, y)) = cam.project(d.to_array()) {
+                st.x_px = x;
+                st.y_px = y;
+            }
+        }
+        let on_det: Vec<StarOnDetector> = moved.iter().map(|s| s.on_detector()).collect();
+        let spec = FrameSpec {
+            width_px: w,
+            height_px: h,
+            stars: &on_det,
+            detector: cfg.detector(),
+            seed: cfg.render.seed,
+            frame,
+        };
+        let adu = renderer.render(&spec, &RenderOptions::default())?.adu;
+        let img = Image::new(w as usize, h as usize, &adu)?;
+        let mut cp = CentroidParams {
+            method: Method::Gauss,
+            ..Default::default()
+        };
+        cp.detect.gain_e_per_adu = Some(cfg.detector.gain_e_per_adu);
+        cp.detect.saturation_adu = Some(f64::from((1u32 << cfg.detector.bit_depth) - 1));
+        let found = centroid_frame(&img, &cp, None)?.stars;
+        let truth: Vec<TruthPoint> = reference
+            .iter()
+            .map(|&(i, _)| TruthPoint {
+                id: i as u32,
+                x_px: moved[i].x_px,
+                y_px: moved[i].y_px,
+            })
+            .collect();
+        let obs: Vec<Observation> = match_stars(&truth, &found, 2.0)
+            .iter()
+            .filter(|q| found[q.detection].flags == 0)
+            .map(|q| {
+                let c = &found[q.detection];
+                Observation {
+                    sensor: cam.unit_vector(c.x, c.y),
+                    icrs: reference[q.truth].1,
+                    sigma_rad: cam.sigma_rad(c),
+                }
+            })
+            .collect();
+        let sol = q_method(&obs)?;
+        let qa = sol.attitude.quaternion();
+        let a = glam::DQuat::from_xyzw(qa[1], qa[2], qa[3], qa[0]);
+        let raw = angles(a.inverse());
+        // Prisms: autocollimator (tilts about Y, Z) and X-CCD (about X) spots.
+        let mut spot = Spot {
+            renderer,
+            cfg,
+            p,
+            seed: cfg.render.seed ^ 0x5ca1ab1e,
+        };
+        let mut prism = |q: glam::DQuat, n: u32| -> Result<[f64; 3]> {
+            let tru = angles(q);
+            let (dy, dz) = spot_of_tilt(tru[1], tru[2], p.ac_focal_length_mm);
+            let (x, y) = spot.measure(ac_c + dy / pitch_mm, ac_c + dz / pitch_mm, 4 * frame + n)?;
+            let (beta, gamma) = prism_tilt(
+                (x - ac_c) * pitch_mm,
+                (y - ac_c) * pitch_mm,
+                p.ac_focal_length_mm,
+            );
+            let y_ccd = (2.0 * tru[0]).tan() / k;
+            let (xc, yc) = spot.measure(ac_c, ac_c + y_ccd, 4 * frame + n + 2)?;
+            let alpha = prism_roll(
+                xc - ac_c,
+                yc - ac_c,
+                k,
+                k,
+                p.ac_focal_length_mm,
+                Variant::Rigorous,
+            );
+            Ok([alpha, beta, gamma])
+        };
+        let pa = prism(m, 0)?;
+        let pb = prism(m * s, 1)?;
+        let dec = decoupled(pa, pb, Variant::Rigorous);
+        let (ta, tb) = (angles(m), angles(m * s));
+        let prism_error = (0..3)
+            .map(|i| (pa[i] - ta[i]).abs().max((pb[i] - tb[i]).abs()))
+            .fold(0.0, f64::max)
+            * ARCSEC_PER_RAD;
+        rows.push(TemperatureRow {
+            temperature_c: t,
+            stars: obs.len(),
+            raw_arcsec: arcsec(raw),
+            prism_a_arcsec: arcsec(pa),
+            prism_b_arcsec: arcsec(pb),
+            decoupled_arcsec: arcsec(dec),
+            truth_arcsec: arcsec(angles(s)),
+            truth_total_arcsec: arcsec(angles(total)),
+            prism_error_arcsec: prism_error,
+        });
+        progress(it + 1, p.temps_c.len());
+    }
+    let mut rates = Vec::new();
+    let tr = th.t_ref_c;
+    let lo_t = p.temps_c.iter().copied().fold(f64::INFINITY, f64::min);
+    let hi_t = p.temps_c.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+    for (range, low) in [
+        (format!("{lo_t}..{tr}"), true),
+        (format!("{tr}..{hi_t}"), false),
+    ] {
+        let sel: Vec<&TemperatureRow> = rows
+            .iter()
+            .filter(|r| {
+                if low {
+                    r.temperature_c <= tr
+                } else {
+                    r.temperature_c >= tr
+                }
+            })
+            .collect();
+        if sel.len() < 2 {
+            continue;
+        }
+        let x: Vec<f64> = sel.iter().map(|r| r.temperature_c).collect();
+        for (ai, axis) in ["x", "y", "z"].into_iter().enumerate() {
+            let col = |f: fn(&TemperatureRow) -> [f64; 3]| -> Vec<f64> {
+                sel.iter().map(|r| f(r)[ai]).collect()
+            };
+            let (dec, dec_se) = fit_line(&x, &col(|r| r.decoupled_arcsec));
+            let (raw, raw_se) = fit_line(&x, &col(|r| r.raw_arcsec));
+            let (fix, _) = fit_line(&x, &col(|r| r.prism_a_arcsec));
+            let truth = if low {
+                th.flange.low[ai]
+            } else {
+                th.flange.high[ai]
+            };
+            rates.push(RateRow {
+                range: range.clone(),
+                axis,
+                truth_arcsec_per_c: truth,
+                raw_arcsec_per_c: raw,
+                decoupled_arcsec_per_c: dec,
+                stderr_arcsec_per_c: dec_se,
+                raw_stderr_arcsec_per_c: raw_se,
+                fixture_arcsec_per_c: fix,
+            });
+        }
+    }
+    Ok(CampaignReport {
+        rates,
+        temperatures: rows,
+        elapsed_s: t0.elapsed().as_secs_f64(),
+        adapter,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn temperatures_parse_and_bad_ones_name_the_flag() {
+        assert_eq!(parse_temps("-25:60:5").unwrap().len(), 18);
+        assert_eq!(parse_temps("20:20:1").unwrap(), vec![20.0]);
+        for bad in ["a:b:c", "10:0:1", "0:10:0", "1:2", "-500:0:1"] {
+            let e = parse_temps(bad).unwrap_err().to_string();
+            assert!(e.contains("--temps"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn line_fit_recovers_slope_and_its_error() {
+        let x: Vec<f64> = (0..10).map(f64::from).collect();
+        let y: Vec<f64> = x.iter().map(|v| 3.0 + 0.5 * v).collect();
+        let (s, e) = fit_line(&x, &y);
+        assert!((s - 0.5).abs() < 1e-12 && e < 1e-12);
+        let y2: Vec<f64> = x
+            .iter()
+            .enumerate()
+            .map(|(i, v)| 0.5 * v + if i % 2 == 0 { 0.1 } else { -0.1 })
+            .collect();
+        let (_, e2) = fit_line(&x, &y2);
+        assert!(e2 > 1e-3);
+    }
+}

@@ -1,0 +1,69 @@
+//! The campaign on the GPU: the decoupled drift rates against the simulated truth, the prism
+//! angles from the autocollimator and X-CCD frames, and a campaign without deformation.
+
+mod common;
+
+use starplate::campaign::{run, CampaignParams};
+use starplate::config::Config;
+use starplate::decouple::thermal::{Rates, ThermalModel};
+use starplate::render::Renderer;
+
+fn renderer() -> Option<Renderer> {
+    common::gpu().map(|g| Renderer::Gpu(Box::new(g)))
+}
+
+#[test]
+fn decoupled_rates_match_the_truth_and_prisms_are_recovered() {
+    let Some(mut r) = renderer() else { return };
+    let p = CampaignParams {
+        temps_c: vec![-25.0, -5.0, 20.0, 40.0, 60.0],
+        ..Default::default()
+    };
+    let rep = run(&mut r, &Config::default_scene(), &p, |_, _| {}).unwrap();
+    assert_eq!(rep.rates.len(), 6);
+    for x in &rep.rates {
+        // Target: within 0.005 ″/°C (measured ~1e-4 with 18 temperatures, BENCHMARKS.md).
+        assert!(
+            (x.decoupled_arcsec_per_c - x.truth_arcsec_per_c).abs() < 0.005,
+            "{x:?}"
+        );
+        // The fixture's rate is Table 2's mounting row; the raw star-sensor rate includes it,
+        // so raw − fixture ≈ truth about the well-measured cross axes (Y, Z).
+        if x.axis != "x" {
+            let d = x.raw_arcsec_per_c - x.fixture_arcsec_per_c - x.truth_arcsec_per_c;
+            assert!(d.abs() < 0.01, "{x:?}");
+        }
+    }
+    for t in &rep.temperatures {
+        assert!(t.prism_error_arcsec < 0.01, "{t:?}");
+        assert!(t.stars >= 20);
+    }
+}
+
+#[test]
+fn a_campaign_without_deformation_reports_no_drift() {
+    let Some(mut r) = renderer() else { return };
+    let p = CampaignParams {
+        temps_c: vec![-20.0, 0.0, 20.0, 40.0, 60.0],
+        thermal: ThermalModel {
+            t_ref_c: 20.0,
+            fixture: Rates::ZERO,
+            flange: Rates::ZERO,
+            boresight: Rates::ZERO,
+        },
+        ..Default::default()
+    };
+    let rep = run(&mut r, &Config::default_scene(), &p, |_, _| {}).unwrap();
+    for x in &rep.rates {
+        // Zero within 4 standard errors (plus 1e-5 ″/°C for a fit whose scatter is all
+        // quantisation); a 0.01 ″/°C drift would be 100× its standard error.
+        assert!(
+            x.decoupled_arcsec_per_c.abs() < 4.0 * x.stderr_arcsec_per_c + 1e-5,
+            "{x:?}"
+        );
+        assert!(
+            x.raw_arcsec_per_c.abs() < 4.0 * x.raw_stderr_arcsec_per_c + 1e-4,
+            "{x:?}"
+        );
+    }
+}
