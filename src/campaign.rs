@@ -29,7 +29,10 @@ use crate::centroid::matching::{match_stars, TruthPoint};
 use crate::centroid::{centroid_frame, CentroidParams, Method};
 use crate::config::Config;
 use crate::decouple::thermal::{ThermalModel, ARCSEC_PER_RAD};
-use crate::decouple::{angles, decoupled, prism_roll, prism_tilt, rotation, spot_of_tilt, Variant};
+use crate::decouple::{
+    angles, decoupled, prism_roll, prism_tilt, rotation, spot_of_tilt, to_measurement_frame,
+    Variant,
+};
 use crate::error::{Error, Result};
 use crate::frame::{FrameSpec, RenderOptions};
 use crate::model::star::StarOnDetector;
@@ -49,6 +52,9 @@ pub struct CampaignParams {
     pub ac_pixel_pitch_um: f64,
     /// Their frame side, px.
     pub ac_side_px: u32,
+    /// M, mechanical → measurement frame (eq. 8), rows: the decoupled angles and their truth
+    /// are reported in the measurement frame.
+    pub measurement_matrix: [[f64; 3]; 3],
     /// Electrons of a return spot.
     pub spot_electrons_e: f64,
     /// σ of a return spot, px.
@@ -63,6 +69,7 @@ impl Default for CampaignParams {
             ac_focal_length_mm: 1122.5,
             ac_pixel_pitch_um: 5.5,
             ac_side_px: 256,
+            measurement_matrix: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
             spot_electrons_e: 2e5,
             spot_sigma_px: 1.5,
         }
@@ -101,6 +108,8 @@ pub struct TemperatureRow {
     pub temperature_c: f64,
     /// Stars used in the attitude.
     pub stars: usize,
+    /// Reference stars not matched (or flagged) in this frame.
+    pub unmatched_stars: usize,
     /// Total rotation from the star frame (m⊗s⊗b, measured).
     pub raw_arcsec: [f64; 3],
     /// Prism A (m, measured).
@@ -335,7 +344,8 @@ pub fn run(
         };
         let pa = prism(m, 0)?;
         let pb = prism(m * s, 1)?;
-        let dec = decoupled(pa, pb, Variant::Rigorous);
+        let mm = p.measurement_matrix;
+        let dec = to_measurement_frame(mm, decoupled(pa, pb, Variant::Rigorous));
         let (ta, tb) = (angles(m), angles(m * s));
         let prism_error = (0..3)
             .map(|i| (pa[i] - ta[i]).abs().max((pb[i] - tb[i]).abs()))
@@ -344,11 +354,12 @@ pub fn run(
         rows.push(TemperatureRow {
             temperature_c: t,
             stars: obs.len(),
+            unmatched_stars: reference.len() - obs.len(),
             raw_arcsec: arcsec(raw),
             prism_a_arcsec: arcsec(pa),
             prism_b_arcsec: arcsec(pb),
             decoupled_arcsec: arcsec(dec),
-            truth_arcsec: arcsec(angles(s)),
+            truth_arcsec: arcsec(to_measurement_frame(mm, angles(s))),
             truth_total_arcsec: arcsec(angles(total)),
             prism_error_arcsec: prism_error,
         });
@@ -383,11 +394,13 @@ pub fn run(
             let (dec, dec_se) = fit_line(&x, &col(|r| r.decoupled_arcsec));
             let (raw, raw_se) = fit_line(&x, &col(|r| r.raw_arcsec));
             let (fix, _) = fit_line(&x, &col(|r| r.prism_a_arcsec));
-            let truth = if low {
-                th.flange.low[ai]
-            } else {
-                th.flange.high[ai]
-            };
+            // The truth: s's configured rates, in the measurement frame (eq. 8).
+            let m = p.measurement_matrix;
+            let (lo_r, hi_r) = (
+                to_measurement_frame(m, th.flange.low),
+                to_measurement_frame(m, th.flange.high),
+            );
+            let truth = if low { lo_r[ai] } else { hi_r[ai] };
             rates.push(RateRow {
                 range: range.clone(),
                 axis,

@@ -67,3 +67,38 @@ fn a_campaign_without_deformation_reports_no_drift() {
         );
     }
 }
+
+#[test]
+fn a_noiseless_campaign_recovers_the_configured_rotations() {
+    let Some(mut r) = renderer() else { return };
+    let mut cfg = Config::default_scene();
+    cfg.detector.shot_noise = false;
+    cfg.detector.read_noise = false;
+    // A boresight drift the prisms cannot see, and a measurement frame with X and Y swapped.
+    let thermal = ThermalModel {
+        boresight: Rates {
+            low: [0.01, -0.02, 0.03],
+            high: [-0.01, 0.02, -0.03],
+        },
+        ..ThermalModel::default()
+    };
+    let p = CampaignParams {
+        temps_c: vec![-25.0, 20.0, 60.0],
+        thermal,
+        measurement_matrix: [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+        ..Default::default()
+    };
+    let rep = run(&mut r, &cfg, &p, |_, _| {}).unwrap();
+    const ARCSEC: f64 = 1.0;
+    for t in &rep.temperatures {
+        // Prism angles from noiseless spot frames: ADU rounding alone, ~3e-5″ (1e-3″ target).
+        assert!(t.prism_error_arcsec < 1e-3 * ARCSEC, "{t:?}");
+        for i in 0..3 {
+            assert!((t.decoupled_arcsec[i] - t.truth_arcsec[i]).abs() < 2e-3 * ARCSEC, "{t:?}");
+        }
+        // The star frames see the whole m⊗s⊗b, boresight included (to the roll's precision).
+        for i in 1..3 {
+            assert!((t.raw_arcsec[i] - t.truth_total_arcsec[i]).abs() < 0.05, "{t:?}");
+        }
+    }
+}

@@ -120,6 +120,8 @@ pub fn run(a: &CampaignArgs) -> Result<()> {
     }
     let p = CampaignParams {
         temps_c: temps,
+        thermal: cfg.thermal.model(),
+        measurement_matrix: cfg.thermal.measurement_matrix,
         ..Default::default()
     };
     let show = !a.json && std::io::stderr().is_terminal();

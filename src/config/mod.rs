@@ -9,7 +9,9 @@ use crate::error::{check_range, Error, Range, Result};
 use crate::model::detector::Detector;
 
 pub mod sky;
-pub use sky::{PlateConfig, PlateKind, PointingConfig, RigConfig, SensorConfig, SkySource};
+pub use sky::{
+    PlateConfig, PlateKind, PointingConfig, RigConfig, SensorConfig, SkySource, ThermalConfig,
+};
 
 /// The embedded default scene (`assets/default_scene.toml`).
 pub const DEFAULT_SCENE_TOML: &str = include_str!("../../assets/default_scene.toml");
@@ -43,6 +45,8 @@ pub struct Config {
     pub sensor: SensorConfig,
     /// The rig's source chain and collimator (a `sky` scene).
     pub rig: RigConfig,
+    /// The campaign's thermal model.
+    pub thermal: ThermalConfig,
     /// Seeds and frame count.
     pub render: RenderConfig,
 }
@@ -327,6 +331,7 @@ impl Config {
         )?;
         sky::validate(&self.pointing, &self.sensor, &self.rig)?;
         sky::validate_plate(&self.plate)?;
+        self.thermal.validate()?;
         let s = &self.scene;
         check_range(
             "scene.star_count",

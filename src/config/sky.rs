@@ -396,3 +396,99 @@ fn check_table(key: &str, t: &[[f64; 2]], max: f64) -> Result<()> {
     }
     Ok(())
 }
+
+/// The campaign's thermal model (″/°C per axis X, Y, Z, below and above `t_ref_c`).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct ThermalConfig {
+    /// Reference temperature, °C.
+    pub t_ref_c: f64,
+    /// Fixture deformation m below T_ref (default: Table 2 mounting, −25…20 °C).
+    pub fixture_low: [f64; 3],
+    /// … above T_ref (Table 2 mounting, 20…60 °C).
+    pub fixture_high: [f64; 3],
+    /// Flange relative to the fixture, s, below T_ref (Table 2 flange − mounting).
+    pub flange_low: [f64; 3],
+    /// … above T_ref.
+    pub flange_high: [f64; 3],
+    /// The sensor's boresight relative to its flange, b, below T_ref (default 0).
+    pub boresight_low: [f64; 3],
+    /// … above T_ref.
+    pub boresight_high: [f64; 3],
+    /// M, mechanical → measurement frame (eq. 8), rows.
+    pub measurement_matrix: [[f64; 3]; 3],
+}
+
+impl Default for ThermalConfig {
+    fn default() -> Self {
+        let t = crate::decouple::thermal::ThermalModel::default();
+        Self {
+            t_ref_c: t.t_ref_c,
+            fixture_low: t.fixture.low,
+            fixture_high: t.fixture.high,
+            flange_low: t.flange.low,
+            flange_high: t.flange.high,
+            boresight_low: t.boresight.low,
+            boresight_high: t.boresight.high,
+            measurement_matrix: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        }
+    }
+}
+
+impl ThermalConfig {
+    /// The model.
+    pub fn model(&self) -> crate::decouple::thermal::ThermalModel {
+        use crate::decouple::thermal::Rates;
+        crate::decouple::thermal::ThermalModel {
+            t_ref_c: self.t_ref_c,
+            fixture: Rates {
+                low: self.fixture_low,
+                high: self.fixture_high,
+            },
+            flange: Rates {
+                low: self.flange_low,
+                high: self.flange_high,
+            },
+            boresight: Rates {
+                low: self.boresight_low,
+                high: self.boresight_high,
+            },
+        }
+    }
+
+    /// Checks the section.
+    pub fn validate(&self) -> Result<()> {
+        check_range(
+            "thermal.t_ref_c",
+            self.t_ref_c,
+            Range::closed(-100.0, 150.0),
+        )?;
+        let rates = [
+            ("fixture_low", self.fixture_low),
+            ("fixture_high", self.fixture_high),
+            ("flange_low", self.flange_low),
+            ("flange_high", self.flange_high),
+            ("boresight_low", self.boresight_low),
+            ("boresight_high", self.boresight_high),
+        ];
+        for (k, v) in rates {
+            for (i, r) in v.iter().enumerate() {
+                check_range(
+                    &format!("thermal.{k}[{i}]"),
+                    *r,
+                    Range::closed(-100.0, 100.0),
+                )?;
+            }
+        }
+        for (i, row) in self.measurement_matrix.iter().enumerate() {
+            for (j, m) in row.iter().enumerate() {
+                check_range(
+                    &format!("thermal.measurement_matrix[{i}][{j}]"),
+                    *m,
+                    Range::closed(-10.0, 10.0),
+                )?;
+            }
+        }
+        Ok(())
+    }
+}
