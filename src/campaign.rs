@@ -110,6 +110,8 @@ pub struct TemperatureRow {
     pub stars: usize,
     /// Reference stars not matched (or flagged) in this frame.
     pub unmatched_stars: usize,
+    /// The star frame's sky noise σ (background, read and dark-current noise), ADU.
+    pub sky_noise_adu: f64,
     /// Total rotation from the star frame (m⊗s⊗b, measured).
     pub raw_arcsec: [f64; 3],
     /// Prism A (m, measured).
@@ -256,6 +258,10 @@ pub fn run(
     let mut rows = Vec::new();
     for (it, &t) in p.temps_c.iter().enumerate() {
         let frame = it as u32;
+        // The detector at the step's temperature: its dark current follows it.
+        let mut at_t = cfg.clone();
+        at_t.detector.temperature_c = t;
+        let cfg = &at_t;
         let (m, s, b) = (
             rotation(th.fixture.angles_rad(t, th.t_ref_c)),
             rotation(th.flange.angles_rad(t, th.t_ref_c)),
@@ -289,7 +295,8 @@ pub fn run(
         };
         cp.detect.gain_e_per_adu = Some(cfg.detector.gain_e_per_adu);
         cp.detect.saturation_adu = Some(f64::from((1u32 << cfg.detector.bit_depth) - 1));
-        let found = centroid_frame(&img, &cp, None)?.stars;
+        let star_report = centroid_frame(&img, &cp, None)?;
+        let found = star_report.stars;
         let truth: Vec<TruthPoint> = reference
             .iter()
             .map(|&(i, _)| TruthPoint {
@@ -355,6 +362,7 @@ pub fn run(
             temperature_c: t,
             stars: obs.len(),
             unmatched_stars: reference.len() - obs.len(),
+            sky_noise_adu: star_report.noise_adu,
             raw_arcsec: arcsec(raw),
             prism_a_arcsec: arcsec(pa),
             prism_b_arcsec: arcsec(pb),

@@ -38,6 +38,15 @@ fn decoupled_rates_match_the_truth_and_prisms_are_recovered() {
         assert!(t.prism_error_arcsec < 0.01, "{t:?}");
         assert!(t.stars >= 20);
     }
+    // Dark current doubles every 6 °C: at 60 °C it adds ~100 e⁻ a pixel in 0.1 s, raising the
+    // sky noise from √(10 + 64 + 3) ≈ 8.8 e⁻ to √(111 + 64 + 3) ≈ 13.3 e⁻ (1.47 → 2.2 ADU).
+    let (cold, hot) = (&rep.temperatures[0], &rep.temperatures[4]);
+    assert!(
+        hot.sky_noise_adu > 1.3 * cold.sky_noise_adu,
+        "{} vs {}",
+        hot.sky_noise_adu,
+        cold.sky_noise_adu
+    );
 }
 
 #[test]
@@ -94,11 +103,17 @@ fn a_noiseless_campaign_recovers_the_configured_rotations() {
         // Prism angles from noiseless spot frames: ADU rounding alone, ~3e-5″ (1e-3″ target).
         assert!(t.prism_error_arcsec < 1e-3 * ARCSEC, "{t:?}");
         for i in 0..3 {
-            assert!((t.decoupled_arcsec[i] - t.truth_arcsec[i]).abs() < 2e-3 * ARCSEC, "{t:?}");
+            assert!(
+                (t.decoupled_arcsec[i] - t.truth_arcsec[i]).abs() < 2e-3 * ARCSEC,
+                "{t:?}"
+            );
         }
         // The star frames see the whole m⊗s⊗b, boresight included (to the roll's precision).
         for i in 1..3 {
-            assert!((t.raw_arcsec[i] - t.truth_total_arcsec[i]).abs() < 0.05, "{t:?}");
+            assert!(
+                (t.raw_arcsec[i] - t.truth_total_arcsec[i]).abs() < 0.05,
+                "{t:?}"
+            );
         }
     }
 }

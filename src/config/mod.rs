@@ -88,10 +88,26 @@ pub struct DetectorConfig {
     pub full_well_e: f64,
     /// Uniform background, e⁻ per pixel per second.
     pub background_e_per_s: f64,
+    /// Dark current at `dark_reference_c`, e⁻ per pixel per second.
+    pub dark_current_e_per_s: f64,
+    /// Temperature of `dark_current_e_per_s`, °C.
+    pub dark_reference_c: f64,
+    /// The dark current doubles every this many °C.
+    pub dark_doubling_c: f64,
+    /// The detector's temperature, °C (the campaign sets it per step).
+    pub temperature_c: f64,
     /// Poisson shot noise on.
     pub shot_noise: bool,
     /// Gaussian read noise on.
     pub read_noise: bool,
+}
+
+impl DetectorConfig {
+    /// Dark current at `temperature_c`: I₀·2^((T − T₀)/ΔT), e⁻ per pixel per second.
+    pub fn dark_current_at_temperature_e_per_s(&self) -> f64 {
+        self.dark_current_e_per_s
+            * 2f64.powf((self.temperature_c - self.dark_reference_c) / self.dark_doubling_c)
+    }
 }
 
 impl Default for DetectorConfig {
@@ -105,6 +121,12 @@ impl Default for DetectorConfig {
             bit_depth: 14,
             full_well_e: 1.0e5,
             background_e_per_s: 100.0,
+            // A CMOS star tracker's ~10 e⁻/s at 20 °C, doubling every 6 °C (typical of
+            // silicon sensors; our assumption until the detector presets land).
+            dark_current_e_per_s: 10.0,
+            dark_reference_c: 20.0,
+            dark_doubling_c: 6.0,
+            temperature_c: 20.0,
             shot_noise: true,
             read_noise: true,
         }
@@ -315,8 +337,28 @@ impl Config {
             Range::closed(0.0, 1e9),
         )?;
         check_range(
+            "detector.dark_current_e_per_s",
+            d.dark_current_e_per_s,
+            Range::closed(0.0, 1e7),
+        )?;
+        check_range(
+            "detector.dark_reference_c",
+            d.dark_reference_c,
+            Range::closed(-150.0, 150.0),
+        )?;
+        check_range(
+            "detector.dark_doubling_c",
+            d.dark_doubling_c,
+            Range::open_min(0.0, 100.0),
+        )?;
+        check_range(
+            "detector.temperature_c",
+            d.temperature_c,
+            Range::closed(-150.0, 150.0),
+        )?;
+        check_range(
             "detector.background_e",
-            d.background_e_per_s * d.exposure_s,
+            (d.background_e_per_s + d.dark_current_at_temperature_e_per_s()) * d.exposure_s,
             Range::closed(0.0, 1.6e7),
         )?;
         check_range(
@@ -386,7 +428,8 @@ impl Config {
     pub fn detector(&self) -> Detector {
         let d = &self.detector;
         Detector {
-            background_e: d.background_e_per_s * d.exposure_s,
+            background_e: (d.background_e_per_s + d.dark_current_at_temperature_e_per_s())
+                * d.exposure_s,
             gain_e_per_adu: d.gain_e_per_adu,
             bias_adu: d.bias_adu,
             read_noise_e: d.read_noise_e,
@@ -401,6 +444,16 @@ impl Config {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn dark_current_doubles_every_doubling_interval() {
+        let mut d = DetectorConfig::default();
+        let base = d.dark_current_at_temperature_e_per_s();
+        d.temperature_c += d.dark_doubling_c;
+        assert!((d.dark_current_at_temperature_e_per_s() / base - 2.0).abs() < 1e-12);
+        d.temperature_c = d.dark_reference_c - 2.0 * d.dark_doubling_c;
+        assert!((d.dark_current_at_temperature_e_per_s() / base - 0.25).abs() < 1e-12);
+    }
 
     #[test]
     fn line_and_column_are_one_based() {
