@@ -8,7 +8,15 @@
 // Work: one invocation per pixel *pair* (global pixels 2p and 2p+1), so that two u16 codes pack
 // into one u32 and readback moves 2 bytes a pixel. Random draws are keyed by (seed; pair, frame,
 // purpose, draw), independent of how the frame is split into bands.
-// Bindings: 0 params (uniform), 1 expected_e (band, f32), 2 frame_adu (band, packed u16 pairs).
+// Two entry points. `main` digitises every pair whose pixels both have lambda < 30 (inversion
+// only) and appends the others to a list; `ptrs` then digitises the listed pairs with PTRS.
+// lavapipe runs both sides of every branch under a lane mask, so PTRS code in the main pass
+// cost every pixel ~90 ms a frame (BENCHMARKS.md); the list holds only star cores (~1 %).
+// Results do not depend on the list's order: every draw is keyed by its pixel pair.
+// Bindings: 0 params (uniform), 1 expected_e (band, f32), 2 frame_adu (band, packed u16 pairs),
+// 3 ptrs_pairs (list of band-local pair indices), 4 ptrs_count (the list's length, atomic),
+// 5 bg_cdf (uniform: Poisson CDF of the background mean, 64 entries, padded with 2.0): pixels without
+// signal (most of a frame) invert it by a 6-step binary search instead of a ~lambda-step loop.
 
 struct DetectorParams {
     band_pixel0: u32,
@@ -32,6 +40,34 @@ struct DetectorParams {
 @group(0) @binding(0) var<uniform> params: DetectorParams;
 @group(0) @binding(1) var<storage, read> expected_e: array<f32>;
 @group(0) @binding(2) var<storage, read_write> frame_adu: array<u32>;
+@group(0) @binding(3) var<storage, read_write> ptrs_pairs: array<u32>;
+struct Counter {
+    count: atomic<u32>,
+}
+@group(0) @binding(4) var<storage, read_write> ptrs_count: Counter;
+// A uniform block (storage bindings are limited to 4 a stage on downlevel adapters): 64 f32
+// as 16 vec4 (uniform arrays have a 16-byte stride).
+struct BackgroundCdf {
+    v: array<vec4<f32>, 16>,
+}
+@group(0) @binding(5) var<uniform> bg_cdf_block: BackgroundCdf;
+
+fn bg_cdf(i: u32) -> f32 {
+    return bg_cdf_block.v[i / 4u][i % 4u];
+}
+const FLAG_BACKGROUND_CDF: u32 = 4u;
+
+// The smallest k with u <= bg_cdf[k]: the count of entries below u (the table is monotone).
+fn background_inversion(u: f32) -> f32 {
+    var k = 0u;
+    if (u > bg_cdf(k + 31u)) { k = k + 32u; }
+    if (u > bg_cdf(k + 15u)) { k = k + 16u; }
+    if (u > bg_cdf(k + 7u)) { k = k + 8u; }
+    if (u > bg_cdf(k + 3u)) { k = k + 4u; }
+    if (u > bg_cdf(k + 1u)) { k = k + 2u; }
+    if (u > bg_cdf(k)) { k = k + 1u; }
+    return f32(k);
+}
 
 const PURPOSE_PIXEL_PAIR: u32 = 1u;
 const PURPOSE_PTRS0: u32 = 2u;
@@ -113,21 +149,38 @@ fn poisson_ptrs(lambda: f32, pair: u32, which: u32) -> f32 {
     return floor(lambda + 0.5);
 }
 
-fn shot_noise(lambda: f32, u_inversion: u32, pair: u32, which: u32) -> f32 {
+// The Poisson count of a pixel; `with_ptrs` false: the caller guarantees lambda < 30.
+fn shot_noise(lambda: f32, u_inversion: u32, pair: u32, which: u32, with_ptrs: bool) -> f32 {
     if (lambda <= 0.0) {
         return 0.0;
     }
-    if (lambda < PTRS_MIN_MEAN_E) {
+    if (!with_ptrs || lambda < PTRS_MIN_MEAN_E) {
         return poisson_inversion(lambda, uniform_open01(u_inversion));
     }
     return poisson_ptrs(lambda, pair, which);
 }
 
-fn digitise(signal_e: f32, u_inversion: u32, pair: u32, which: u32, z: f32) -> u32 {
-    let lambda = max(signal_e, 0.0) + params.background_e;
+// A pixel without signal has lambda = background exactly: the table serves it.
+fn shot_noise_main(signal_e: f32, lambda: f32, u_inversion: u32, pair: u32, which: u32) -> f32 {
+    if ((params.flags & FLAG_BACKGROUND_CDF) != 0u && signal_e <= 0.0) {
+        return background_inversion(uniform_open01(u_inversion));
+    }
+    return shot_noise(lambda, u_inversion, pair, which, false);
+}
+
+fn lambda_of(signal_e: f32) -> f32 {
+    return max(signal_e, 0.0) + params.background_e;
+}
+
+fn digitise(signal_e: f32, u_inversion: u32, pair: u32, which: u32, z: f32, with_ptrs: bool) -> u32 {
+    let lambda = lambda_of(signal_e);
     var n = lambda;
     if ((params.flags & FLAG_SHOT_NOISE) != 0u) {
-        n = shot_noise(lambda, u_inversion, pair, which);
+        if (with_ptrs) {
+            n = shot_noise(lambda, u_inversion, pair, which, true);
+        } else {
+            n = shot_noise_main(signal_e, lambda, u_inversion, pair, which);
+        }
     }
     n = min(n, params.full_well_e);
     var e = n;
@@ -136,6 +189,39 @@ fn digitise(signal_e: f32, u_inversion: u32, pair: u32, which: u32, z: f32) -> u
     }
     let adu = clamp(floor(e / params.gain_e_per_adu + params.bias_adu + 0.5), 0.0, params.adc_max_adu);
     return u32(adu);
+}
+
+// The pair's shared draw: words 0 and 1 are the inversion uniforms of its two pixels, words 2
+// and 3 one Box-Muller pair for their read noise. PTRS draws from its own streams.
+struct PairDraw {
+    w: vec4<u32>,
+    z: vec2<f32>,
+}
+
+fn pair_draw(pair: u32) -> PairDraw {
+    var d = PairDraw(vec4<u32>(0u), vec2<f32>(0.0));
+    if (params.flags != 0u) {
+        d.w = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_PIXEL_PAIR, 0u), key());
+    }
+    if ((params.flags & FLAG_READ_NOISE) != 0u) {
+        let r = sqrt(-2.0 * log(uniform_open01(d.w.z)));
+        let theta = TWO_PI * uniform_open01(d.w.w);
+        d.z = vec2<f32>(r * cos(theta), r * sin(theta));
+    }
+    return d;
+}
+
+// Both pixels of band-local pair `local_pair` as one packed word.
+fn digitise_pair(local_pair: u32, with_ptrs: bool) -> u32 {
+    let pair = params.band_pixel0 / 2u + local_pair;
+    let d = pair_draw(pair);
+    let p0 = 2u * local_pair;
+    let adu0 = digitise(expected_e[p0], d.w.x, pair, 0u, d.z.x, with_ptrs);
+    var adu1 = 0u;
+    if (p0 + 1u < params.band_pixels) {
+        adu1 = digitise(expected_e[p0 + 1u], d.w.y, pair, 1u, d.z.y, with_ptrs);
+    }
+    return adu0 | (adu1 << 16u);
 }
 
 @compute @workgroup_size(64, 1, 1)
@@ -149,24 +235,29 @@ fn main(
     if (local_pair >= n_pairs) {
         return;
     }
-    let pair = params.band_pixel0 / 2u + local_pair;
-    // One draw serves the pair: words 0 and 1 are the inversion uniforms of its two pixels,
-    // words 2 and 3 one Box-Muller pair for their read noise. PTRS draws from its own streams.
-    var w = vec4<u32>(0u);
-    if (params.flags != 0u) {
-        w = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_PIXEL_PAIR, 0u), key());
-    }
-    var z = vec2<f32>(0.0);
-    if ((params.flags & FLAG_READ_NOISE) != 0u) {
-        let r = sqrt(-2.0 * log(uniform_open01(w.z)));
-        let theta = TWO_PI * uniform_open01(w.w);
-        z = vec2<f32>(r * cos(theta), r * sin(theta));
-    }
     let p0 = 2u * local_pair;
-    let adu0 = digitise(expected_e[p0], w.x, pair, 0u, z.x);
-    var adu1 = 0u;
+    var lambda_max = lambda_of(expected_e[p0]);
     if (p0 + 1u < params.band_pixels) {
-        adu1 = digitise(expected_e[p0 + 1u], w.y, pair, 1u, z.y);
+        lambda_max = max(lambda_max, lambda_of(expected_e[p0 + 1u]));
     }
-    frame_adu[local_pair] = adu0 | (adu1 << 16u);
+    if ((params.flags & FLAG_SHOT_NOISE) != 0u && lambda_max >= PTRS_MIN_MEAN_E) {
+        let slot = atomicAdd(&ptrs_count.count, 1u);
+        ptrs_pairs[slot] = local_pair;
+        return;
+    }
+    frame_adu[local_pair] = digitise_pair(local_pair, false);
+}
+
+// Grid-stride over the listed pairs (a fixed dispatch; the list's length is only known here).
+@compute @workgroup_size(64, 1, 1)
+fn ptrs(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let n = atomicLoad(&ptrs_count.count);
+    let stride = nwg.x * 64u;
+    for (var i = gid.x; i < n; i = i + stride) {
+        let local_pair = ptrs_pairs[i];
+        frame_adu[local_pair] = digitise_pair(local_pair, true);
+    }
 }

@@ -91,3 +91,8 @@ pub struct DetectorParams {
 pub const FLAG_SHOT_NOISE: u32 = 1;
 /// `DetectorParams::flags` bit: Gaussian read noise.
 pub const FLAG_READ_NOISE: u32 = 2;
+/// The detector pass's `bg_cdf` binding holds the Poisson CDF of the background mean (set by
+/// the GPU pipeline, ignored by the CPU twin, which searches sequentially).
+pub const FLAG_BACKGROUND_CDF: u32 = 4;
+/// Entries of the background CDF table (a 6-step binary search).
+pub const BACKGROUND_CDF_LEN: usize = 64;

@@ -3,46 +3,101 @@
 
 use crate::error::Result;
 use crate::gpu::context::GpuContext;
-use crate::gpu::pipeline::{fold_groups, uniform, Binding, Stage};
+use crate::gpu::pipeline::{fold_groups, uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::shaders;
-use crate::types::DetectorParams;
+use crate::types::{DetectorParams, BACKGROUND_CDF_LEN, FLAG_BACKGROUND_CDF};
 
 /// Invocations per detector workgroup (one pixel pair each).
 const WORKGROUP: u32 = 64;
 
-/// The detector pass.
+/// Workgroups of the PTRS pass (a grid-stride loop over the list: 4096 invocations).
+const PTRS_GROUPS: u32 = 64;
+
+/// The detector pass: `main` over every pair, then `ptrs` over the pairs it listed.
 pub struct DetectorPipeline {
     stage: Stage,
+    ptrs: Stage,
+    list: GrowBuffer,
+    count: GrowBuffer,
+    cdf: GrowBuffer,
+}
+
+/// The Poisson CDF of mean `lambda` at k = 0…63 (f64, rounded to f32, padded with 2.0), or
+/// `None` when the table would not reach 1 − 2⁻²⁴ (mean above ~25) or the mean is zero.
+pub fn background_cdf(lambda: f64) -> Option<Vec<f32>> {
+    if !(lambda > 0.0) {
+        return None;
+    }
+    let mut v = Vec::with_capacity(BACKGROUND_CDF_LEN);
+    let (mut p, mut c) = ((-lambda).exp(), 0.0);
+    for k in 0..BACKGROUND_CDF_LEN {
+        c += p;
+        v.push(c as f32);
+        p *= lambda / (k as f64 + 1.0);
+    }
+    // Every 23-bit uniform (at most 1 − 2⁻²⁴) must fall at or below some entry.
+    if c < 1.0 - 1.0 / 16_777_216.0 {
+        return None;
+    }
+    if let Some(last) = v.last_mut() {
+        *last = 2.0;
+    }
+    Some(v)
 }
 
 impl DetectorPipeline {
     /// Compiles the stage.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         use Binding::*;
-        let stage = Stage::new(
-            ctx,
-            &shaders::detector(),
-            &[Uniform, StorageRead, StorageReadWrite],
-        )?;
-        Ok(Self { stage })
+        let bindings = [
+            Uniform,
+            StorageRead,
+            StorageReadWrite,
+            StorageReadWrite,
+            StorageReadWrite,
+            Uniform,
+        ];
+        let src = shaders::detector();
+        let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+        let uniform_usage = wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST;
+        Ok(Self {
+            stage: Stage::new(ctx, &src, &bindings)?,
+            ptrs: Stage::with_entry(ctx, &src, &bindings, "ptrs")?,
+            list: GrowBuffer::new("starplate.detector.ptrs_pairs", usage),
+            count: GrowBuffer::new("starplate.detector.ptrs_count", usage),
+            cdf: GrowBuffer::new("starplate.detector.bg_cdf", uniform_usage),
+        })
     }
 
     /// Records the pass over one band: `expected_e` (f32 per pixel) → `frame_adu` (u16 pairs).
     pub fn encode(
-        &self,
+        &mut self,
         ctx: &GpuContext,
         encoder: &mut wgpu::CommandEncoder,
         params: &DetectorParams,
         expected_e: &wgpu::Buffer,
         frame_adu: &wgpu::Buffer,
     ) {
-        let u = uniform(ctx, "starplate.detector.params", params);
-        let bg = self.stage.bind(ctx, &[&u, expected_e, frame_adu]);
+        let mut params = *params;
+        let table = background_cdf(f64::from(params.background_e));
+        let cdf = self.cdf.get(ctx, 4 * BACKGROUND_CDF_LEN as u64).clone();
+        if let Some(t) = &table {
+            ctx.queue.write_buffer(&cdf, 0, bytemuck::cast_slice(t));
+            params.flags |= FLAG_BACKGROUND_CDF;
+        }
+        let u = uniform(ctx, "starplate.detector.params", &params);
         let pairs = params.band_pixels.div_ceil(2);
+        let list = self.list.get(ctx, 4 * u64::from(pairs.max(1))).clone();
+        let count = self.count.get(ctx, 4).clone();
+        encoder.clear_buffer(&count, 0, None);
+        let buffers = [&u, expected_e, frame_adu, &list, &count, &cdf];
+        let bg = self.stage.bind(ctx, &buffers);
         let groups = fold_groups(
             pairs.div_ceil(WORKGROUP),
             ctx.limits.max_compute_workgroups_per_dimension,
         );
         self.stage.dispatch(encoder, &bg, groups);
+        let bg = self.ptrs.bind(ctx, &buffers);
+        self.ptrs.dispatch(encoder, &bg, [PTRS_GROUPS, 1, 1]);
     }
 }

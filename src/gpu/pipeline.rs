@@ -29,6 +29,16 @@ pub struct Stage {
 impl Stage {
     /// Compiles `src` (entry point `main`) with bind group 0 laid out as `bindings`.
     pub fn new(ctx: &GpuContext, src: &ShaderSource, bindings: &[Binding]) -> Result<Self> {
+        Self::with_entry(ctx, src, bindings, "main")
+    }
+
+    /// Compiles entry point `entry` of `src` with bind group 0 laid out as `bindings`.
+    pub fn with_entry(
+        ctx: &GpuContext,
+        src: &ShaderSource,
+        bindings: &[Binding],
+        entry: &str,
+    ) -> Result<Self> {
         let device = &ctx.device;
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
@@ -70,7 +80,7 @@ impl Stage {
             label: Some(src.label),
             layout: Some(&pipeline_layout),
             module: &module,
-            entry_point: Some("main"),
+            entry_point: Some(entry),
             compilation_options: Default::default(),
             cache: None,
         });
