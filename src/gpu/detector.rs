@@ -25,7 +25,7 @@ pub struct DetectorPipeline {
 /// The Poisson CDF of mean `lambda` at k = 0…63 (f64, rounded to f32, padded with 2.0), or
 /// `None` when the table would not reach 1 − 2⁻²⁴ (mean above ~25) or the mean is zero.
 pub fn background_cdf(lambda: f64) -> Option<Vec<f32>> {
-    if !(lambda > 0.0) {
+    if lambda.is_nan() || lambda <= 0.0 {
         return None;
     }
     let mut v = Vec::with_capacity(BACKGROUND_CDF_LEN);
@@ -99,5 +99,31 @@ impl DetectorPipeline {
         self.stage.dispatch(encoder, &bg, groups);
         let bg = self.ptrs.bind(ctx, &buffers);
         self.ptrs.dispatch(encoder, &bg, [PTRS_GROUPS, 1, 1]);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn background_table_is_the_poisson_cdf_and_searches_like_the_loop() {
+        let t = background_cdf(11.0).unwrap();
+        assert_eq!(t.len(), BACKGROUND_CDF_LEN);
+        assert!((f64::from(t[0]) - (-11f64).exp()).abs() < 1e-9);
+        assert_eq!(t[BACKGROUND_CDF_LEN - 1], 2.0);
+        // The shader's lower-bound search, mirrored: the count of entries below u equals the
+        // CPU twin's sequential inversion (f64) except within f32 rounding of a CDF value.
+        let search = |u: f32| t.iter().filter(|&&c| u > c).count() as f64;
+        for i in 1..1000 {
+            let u = i as f64 / 1000.0 + 1.3e-4;
+            let want = crate::model::detector::poisson_inversion(11.0, u);
+            assert_eq!(search(u as f32), want, "u {u}");
+        }
+        assert!(background_cdf(0.0).is_none());
+        assert!(
+            background_cdf(40.0).is_none(),
+            "the table would not reach 1"
+        );
     }
 }
