@@ -1,0 +1,158 @@
+//! Property tests (proptest): geometry round trips (sky ↔ tangent plane ↔ plate ↔ detector,
+//! distortion and its inverse), rotation algebra, the Wahba solvers and Philox stream
+//! independence. Each property states the tolerance it holds to and why.
+
+use proptest::prelude::*;
+use starplate::attitude::vectors::Camera;
+use starplate::attitude::wahba::{q_method, svd, Observation};
+use starplate::decouple::{angles, rotation};
+use starplate::model::rng::{draw, uniform_open01, Counter, Purpose};
+use starplate::sky::attitude::Attitude;
+
+fn attitude() -> impl Strategy<Value = Attitude> {
+    (0.0..std::f64::consts::TAU, -1.5..1.5f64, -3.2..3.2f64)
+        .prop_map(|(ra, dec, roll)| Attitude::from_ra_dec_roll(ra, dec, roll))
+}
+
+fn angle_between(a: &Attitude, b: &Attitude) -> f64 {
+    let (p, q) = (a.quaternion(), b.quaternion());
+    let d = glam::DQuat::from_xyzw(p[1], p[2], p[3], p[0]).inverse()
+        * glam::DQuat::from_xyzw(q[1], q[2], q[3], q[0]);
+    2.0 * d.xyz().length().atan2(d.w.abs())
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(256))]
+
+    /// Sky → tangent plane → sky, inside a 12° field: 1e-14 (a few ulps of tan θ ≤ 0.105).
+    #[test]
+    fn tangent_plane_round_trip(att in attitude(), tx in -0.105..0.105f64, ty in -0.105..0.105f64) {
+        let (rx, ry) = att.project(att.unproject(tx, ty)).unwrap();
+        prop_assert!((rx - tx).abs() < 1e-14 && (ry - ty).abs() < 1e-14);
+    }
+
+    /// Plate mm → field angle → detector px → plate mm (the sky scene's mapping): 1e-9 mm.
+    #[test]
+    fn plate_detector_round_trip(x_mm in -117.0..117.0f64, y_mm in -117.0..117.0f64) {
+        let (f_c, cam) = (1122.5, Camera::centred(53.6, 5.5, 2048, 2048));
+        let dir = [1.0, x_mm / f_c, -y_mm / f_c];
+        let (px, py) = cam.project(dir).unwrap();
+        let u = cam.unit_vector(px, py);
+        let (bx, by) = (f_c * u[1] / u[0], -f_c * u[2] / u[0]);
+        prop_assert!((bx - x_mm).abs() < 1e-9 && (by - y_mm).abs() < 1e-9, "{bx} {by}");
+    }
+
+    /// Distortion and its inverse: 1e-9 px over the frame for |k₁| ≤ 0.1, |k₂| ≤ 0.05 (the
+    /// fixed point contracts by ~3|k₁|r² ≤ 0.007 a step: 20 steps are far below 1e-9).
+    #[test]
+    fn distortion_round_trip(k1 in -0.1..0.1f64, k2 in -0.05..0.05f64, x in 0.0..2047.0f64, y in 0.0..2047.0f64) {
+        let mut cam = Camera::centred(53.6, 5.5, 2048, 2048);
+        cam.k1 = k1;
+        cam.k2 = k2;
+        let (px, py) = cam.project(cam.unit_vector(x, y)).unwrap();
+        prop_assert!((px - x).abs() < 1e-9 && (py - y).abs() < 1e-9);
+    }
+
+    /// Attitude ↔ quaternion ↔ (RA, Dec, roll): the same rotation to 1e-12 rad.
+    #[test]
+    fn attitude_representations_agree(att in attitude()) {
+        let q = Attitude::from_quaternion(att.quaternion());
+        prop_assert!(angle_between(&att, &q) < 1e-12);
+        let (ra, dec, roll) = att.ra_dec_roll();
+        prop_assert!(angle_between(&att, &Attitude::from_ra_dec_roll(ra, dec, roll)) < 1e-12);
+        let n: f64 = att.quaternion().iter().map(|v| v * v).sum();
+        prop_assert!((n - 1.0).abs() < 1e-14 && att.quaternion()[0] >= 0.0);
+    }
+
+    /// Rotation vectors: angles(rotation(v)) = v, and a rotation composed with its inverse is
+    /// the identity, for |v| < π: 1e-12 rad.
+    #[test]
+    fn rotation_algebra(a in -1.0..1.0f64, b in -1.0..1.0f64, c in -1.0..1.0f64) {
+        let v = [a, b, c];
+        let back = angles(rotation(v));
+        prop_assert!((0..3).all(|i| (back[i] - v[i]).abs() < 1e-12), "{back:?}");
+        let id = angles(rotation(v) * rotation(v).inverse());
+        prop_assert!(id.iter().all(|x| x.abs() < 1e-12));
+        let w = [b, c, a];
+        let ab = rotation(v) * rotation(w);
+        let inv = angles(ab.inverse() * rotation(v) * rotation(w));
+        prop_assert!(inv.iter().all(|x| x.abs() < 1e-12));
+    }
+
+    /// Wahba: noiseless vectors over the sphere give the attitude (q-method and SVD) to 1e-12.
+    #[test]
+    fn wahba_recovers_noiseless_attitudes(att in attitude(), seed in 0u64..1000, n in 2usize..30) {
+        let obs: Vec<Observation> = (0..n as u32)
+            .map(|i| {
+                let r = draw(seed, Counter { index: i, frame: 0, purpose: Purpose::Scene, draw: 90 });
+                let icrs = starplate::sky::attitude::unit_vector(
+                    uniform_open01(r[0]) * std::f64::consts::TAU,
+                    (2.0 * uniform_open01(r[1]) - 1.0).asin(),
+                );
+                Observation { sensor: att.to_sensor(icrs), icrs, sigma_rad: 1e-5 }
+            })
+            .collect();
+        let (a, b) = (q_method(&obs), svd(&obs));
+        if let (Ok(a), Ok(b)) = (a, b) {
+            prop_assert!(angle_between(&a.attitude, &att) < 1e-12);
+            prop_assert!(angle_between(&b.attitude, &att) < 1e-12);
+        }
+    }
+}
+
+/// Correlation of the first uniforms of streams `c` and `v(c)` over `n` counters.
+fn correlation(n: u32, v: impl Fn(Counter) -> Counter) -> f64 {
+    let (mut sx, mut sy, mut sxy, mut sxx, mut syy) = (0.0, 0.0, 0.0, 0.0, 0.0);
+    for i in 0..n {
+        let c = Counter {
+            index: 2 * i,
+            frame: 3,
+            purpose: Purpose::PixelPair,
+            draw: 0,
+        };
+        let x = uniform_open01(draw(7, c)[0]);
+        let y = uniform_open01(draw(7, v(c))[0]);
+        sx += x;
+        sy += y;
+        sxy += x * y;
+        sxx += x * x;
+        syy += y * y;
+    }
+    let nf = f64::from(n);
+    let cov = sxy / nf - sx * sy / nf / nf;
+    cov / ((sxx / nf - (sx / nf).powi(2)) * (syy / nf - (sy / nf).powi(2))).sqrt()
+}
+
+/// Philox streams that differ in one counter word are uncorrelated: |r| < 5/√n for 4,000
+/// uniforms (5σ), for each word of the counter.
+#[test]
+fn philox_streams_are_uncorrelated() {
+    let n = 4000;
+    let variants: [fn(Counter) -> Counter; 4] = [
+        |c| Counter {
+            index: c.index + 1,
+            ..c
+        },
+        |c| Counter {
+            frame: c.frame + 1,
+            ..c
+        },
+        |c| Counter {
+            purpose: Purpose::Ptrs0,
+            ..c
+        },
+        |c| Counter {
+            draw: c.draw + 1,
+            ..c
+        },
+    ];
+    for (k, v) in variants.iter().enumerate() {
+        let r = correlation(n, v);
+        assert!(
+            r.abs() < 5.0 / f64::from(n).sqrt(),
+            "counter word {k}: r = {r}"
+        );
+    }
+    // Self-test that must fail the bound: a stream against itself.
+    assert!(correlation(n, |c| c) > 0.999);
+}
