@@ -318,9 +318,7 @@ pub fn run(
             })
             .collect();
         let sol = q_method(&obs)?;
-        let qa = sol.attitude.quaternion();
-        let a = glam::DQuat::from_xyzw(qa[1], qa[2], qa[3], qa[0]);
-        let raw = angles(a.inverse());
+        let raw = angles(sol.attitude.rotation().inverse());
         // Prisms: autocollimator (tilts about Y, Z) and X-CCD (about X) spots.
         let mut spot = Spot {
             renderer,

@@ -85,12 +85,7 @@ fn attitude_from_a_rendered_sky_frame_is_the_plates_pointing() {
     );
     // The error rotation in the sensor frame: small angles about X (roll), Y and Z (cross).
     let e = |a: &Attitude| -> [f64; 3] {
-        let (q, t) = (a.quaternion(), truth_att.quaternion());
-        let (q, t) = (
-            glam::DQuat::from_xyzw(q[1], q[2], q[3], q[0]),
-            glam::DQuat::from_xyzw(t[1], t[2], t[3], t[0]),
-        );
-        let d = q * t.inverse();
+        let d = a.rotation() * truth_att.rotation().inverse();
         let s = if d.w < 0.0 { -2.0 } else { 2.0 };
         [s * d.x, s * d.y, s * d.z]
     };

@@ -152,16 +152,8 @@ mod tests {
     use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
     use crate::sky::attitude::unit_vector;
 
-    /// Angle of the rotation taking `a` to `b`, rad (atan2 of the relative quaternion's parts:
-    /// exact near zero, where acos of a dot product loses half the digits).
     fn angle_between(a: &Attitude, b: &Attitude) -> f64 {
-        let (p, q) = (a.quaternion(), b.quaternion());
-        let (p, q) = (
-            glam::DQuat::from_xyzw(p[1], p[2], p[3], p[0]),
-            glam::DQuat::from_xyzw(q[1], q[2], q[3], q[0]),
-        );
-        let d = p.inverse() * q;
-        2.0 * d.xyz().length().atan2(d.w.abs())
+        a.angle_to(b)
     }
 
     /// `n` stars in a field of ±`half` rad in tan θ (or over the whole sphere when `half` is

@@ -15,10 +15,11 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::benchmark::median;
 use crate::centroid::crlb::{crlb_position, flux_of_snr, CrlbInput};
 use crate::centroid::fit::GaussianPsf;
 use crate::centroid::image::Image;
-use crate::centroid::matching::{match_stars, stats, TruthPoint};
+use crate::centroid::matching::{match_stars, stats, truth_points};
 use crate::centroid::{centroid_frame, CentroidParams, Method};
 use crate::error::Result;
 use crate::frame::{FrameSpec, RenderOptions};
@@ -283,15 +284,7 @@ fn accuracy(
             })
             .sum::<f64>()
             / stars.len() as f64;
-        let truth: Vec<TruthPoint> = stars
-            .iter()
-            .enumerate()
-            .map(|(i, s)| TruthPoint {
-                id: i as u32,
-                x_px: s.x_px,
-                y_px: s.y_px,
-            })
-            .collect();
+        let truth = truth_points(&stars);
         for method in Method::ALL {
             let rep = centroid_frame(&img, &params(method, Some(sigma), &det), None)?;
             let pairs = match_stars(&truth, &rep.stars, 2.0);
@@ -351,15 +344,7 @@ fn scurve(r: &mut Renderer, bp: &BenchParams, sigma: f64, out: &mut Vec<ScurveRo
         p.known_background = Some((0.0, var.sqrt()));
         p.detect.gain_e_per_adu = Some(1.0);
         let rep = centroid_frame(&img, &p, None)?;
-        let truth: Vec<TruthPoint> = stars
-            .iter()
-            .enumerate()
-            .map(|(i, s)| TruthPoint {
-                id: i as u32,
-                x_px: s.x_px,
-                y_px: s.y_px,
-            })
-            .collect();
+        let truth = truth_points(&stars);
         let pairs = match_stars(&truth, &rep.stars, 2.0);
         let points: Vec<(f64, f64)> = pairs.iter().map(|q| (phases[q.truth], q.dx_px)).collect();
         out.push(ScurveRow {
@@ -375,11 +360,6 @@ fn scurve(r: &mut Renderer, bp: &BenchParams, sigma: f64, out: &mut Vec<ScurveRo
 /// Q(k) = P(Z > k) of a standard normal.
 fn normal_tail(k: f64) -> f64 {
     0.5 * libm::erfc(k / std::f64::consts::SQRT_2)
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Runs the whole benchmark.
@@ -415,15 +395,7 @@ pub fn run(r: &mut Renderer, bp: &BenchParams) -> Result<BenchReport> {
     let img = Image::new(side as usize, side as usize, &adu)?;
     let p = params(Method::Iwc, None, &det);
     let rep = centroid_frame(&img, &p, None)?;
-    let truth: Vec<TruthPoint> = stars
-        .iter()
-        .enumerate()
-        .map(|(i, s)| TruthPoint {
-            id: i as u32,
-            x_px: s.x_px,
-            y_px: s.y_px,
-        })
-        .collect();
+    let truth = truth_points(&stars);
     let pairs = match_stars(&truth, &rep.stars, 2.0);
     let mut matched_det = vec![false; rep.stars.len()];
     let mut matched_truth = vec![false; truth.len()];

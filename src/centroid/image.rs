@@ -27,16 +27,29 @@ pub trait Pixel: Copy + Send + Sync + 'static {
         hist: &mut [u32],
         out: &mut [u32; 2],
     ) {
-        let (org, inv) = (origin as f32, (1.0 / delta) as f32);
-        for (j, v) in row.iter().enumerate() {
-            let t = (v.value() - org) * inv;
-            if t >= 0.0 && t < bins as f32 {
-                hist[(j & 3) * bins + t as usize] += 1;
-            } else if t < 0.0 {
-                out[0] += 1;
-            } else if t >= bins as f32 {
-                out[1] += 1;
-            }
+        histogram_f32(row, bins, origin, delta, hist, out);
+    }
+}
+
+/// [`Pixel::histogram`] in f32 arithmetic, for any pixel type (NaN fails every test and is
+/// skipped).
+fn histogram_f32<T: Pixel>(
+    row: &[T],
+    bins: usize,
+    origin: f64,
+    delta: f64,
+    hist: &mut [u32],
+    out: &mut [u32; 2],
+) {
+    let (org, inv) = (origin as f32, (1.0 / delta) as f32);
+    for (j, v) in row.iter().enumerate() {
+        let t = (v.value() - org) * inv;
+        if t >= 0.0 && t < bins as f32 {
+            hist[(j & 3) * bins + t as usize] += 1;
+        } else if t < 0.0 {
+            out[0] += 1;
+        } else if t >= bins as f32 {
+            out[1] += 1;
         }
     }
 }
@@ -59,17 +72,7 @@ impl Pixel for u16 {
         // Whole-ADU bins whose edges sit at half-integers: the bin is an integer difference.
         let first = origin + 0.5;
         if delta != 1.0 || first.fract() != 0.0 || first.abs() > 1e9 {
-            let (org, inv) = (origin as f32, (1.0 / delta) as f32);
-            for (j, v) in row.iter().enumerate() {
-                let t = (v.value() - org) * inv;
-                if t >= 0.0 && t < bins as f32 {
-                    hist[(j & 3) * bins + t as usize] += 1;
-                } else if t < 0.0 {
-                    out[0] += 1;
-                } else {
-                    out[1] += 1;
-                }
-            }
+            histogram_f32(row, bins, origin, delta, hist, out);
             return;
         }
         let first = first as i64;

@@ -18,6 +18,19 @@ pub struct TruthPoint {
     pub y_px: f64,
 }
 
+/// The truth points of stars on the detector, indexed by their position in `stars`.
+pub fn truth_points(stars: &[crate::model::star::StarOnDetector]) -> Vec<TruthPoint> {
+    stars
+        .iter()
+        .enumerate()
+        .map(|(i, s)| TruthPoint {
+            id: i as u32,
+            x_px: s.x_px,
+            y_px: s.y_px,
+        })
+        .collect()
+}
+
 /// A matched pair.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Pair {

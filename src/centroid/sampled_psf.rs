@@ -37,6 +37,35 @@ fn box_weights(os: f64) -> Vec<(i64, f64)> {
         .collect()
 }
 
+/// One pass of the pixel box filter over a `w` × `h` grid along `step` ((1, 0): x, (0, 1):
+/// y); samples beyond the grid are zero.
+fn box_filter(
+    src: &[f64],
+    w: usize,
+    h: usize,
+    wts: &[(i64, f64)],
+    os: f64,
+    step: (i64, i64),
+) -> Vec<f64> {
+    let at = |x: i64, y: i64| {
+        if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
+            0.0
+        } else {
+            src[y as usize * w + x as usize]
+        }
+    };
+    let mut out = vec![0.0; w * h];
+    for y in 0..h as i64 {
+        for x in 0..w as i64 {
+            out[y as usize * w + x as usize] = wts
+                .iter()
+                .map(|&(m, f)| f * os * at(x + m * step.0, y + m * step.1))
+                .sum();
+        }
+    }
+    out
+}
+
 impl SampledPsf {
     /// Builds the model from a `w` × `h` image sampled `oversample` times per detector pixel.
     /// The image is normalised to unit flux; an image with non-finite or negative-total values
@@ -65,39 +94,9 @@ impl SampledPsf {
         // Sample density → share per sample cell: samples sum to 1.
         let d: Vec<f64> = samples.iter().map(|&v| f64::from(v) / total).collect();
         let wts = box_weights(oversample);
-        let at = |x: i64, y: i64| {
-            if x < 0 || y < 0 || x >= w as i64 || y >= h as i64 {
-                0.0
-            } else {
-                d[y as usize * w + x as usize]
-            }
-        };
         // Box filter along x, then y (weights are fractions of a cell: ×os each axis).
-        let mut tx = vec![0.0; w * h];
-        for y in 0..h as i64 {
-            for x in 0..w as i64 {
-                tx[y as usize * w + x as usize] = wts
-                    .iter()
-                    .map(|&(m, f)| f * oversample * at(x + m, y))
-                    .sum();
-            }
-        }
-        let atx = |x: i64, y: i64| {
-            if y < 0 || y >= h as i64 {
-                0.0
-            } else {
-                tx[y as usize * w + x as usize]
-            }
-        };
-        let mut table = vec![0.0; w * h];
-        for y in 0..h as i64 {
-            for x in 0..w as i64 {
-                table[y as usize * w + x as usize] = wts
-                    .iter()
-                    .map(|&(m, f)| f * oversample * atx(x, y + m))
-                    .sum();
-            }
-        }
+        let tx = box_filter(&d, w, h, &wts, oversample, (1, 0));
+        let table = box_filter(&tx, w, h, &wts, oversample, (0, 1));
         let (mut mxx, mut myy) = (0.0, 0.0);
         for j in 0..h {
             for i in 0..w {

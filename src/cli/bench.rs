@@ -3,6 +3,7 @@
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
 use serde::Serialize;
+use starplate::benchmark::median;
 use starplate::config::Config;
 use starplate::frame::{FrameSpec, RenderOptions, StageTimings};
 use starplate::render::{BackendChoice, Renderer};
@@ -62,16 +63,6 @@ struct Report {
     mpix_per_s: f64,
     min_total_ms: f64,
     max_total_ms: f64,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    let n = v.len();
-    if n % 2 == 1 {
-        v[n / 2]
-    } else {
-        0.5 * (v[n / 2 - 1] + v[n / 2])
-    }
 }
 
 /// Runs `bench render`.

@@ -6,7 +6,9 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;
-use starplate::benchmark::centroid::{markdown, run as run_bench, BenchParams, BenchReport};
+use starplate::benchmark::centroid::{
+    markdown, run as run_bench, AccuracyRow, BenchParams, BenchReport,
+};
 use starplate::io::atomic::write_bytes_atomic;
 use starplate::io::plot::{write_chart, Chart, Series};
 use starplate::render::{BackendChoice, Renderer};
@@ -44,6 +46,22 @@ struct Json<'a> {
     report: &'a BenchReport,
 }
 
+/// One curve per method of `f` against SNR.
+fn per_method(rows: &[&AccuracyRow], f: fn(&AccuracyRow) -> f64) -> Vec<Series> {
+    starplate::centroid::Method::ALL
+        .iter()
+        .map(|m| Series {
+            label: m.name().into(),
+            points: rows
+                .iter()
+                .filter(|a| a.method == *m)
+                .map(|a| (a.snr, f(a)))
+                .collect(),
+            dashed: false,
+        })
+        .collect()
+}
+
 fn plots(dir: &std::path::Path, rep: &BenchReport) -> Result<()> {
     let mut sigmas: Vec<f64> = rep.accuracy.iter().map(|a| a.psf_sigma_px).collect();
     sigmas.dedup();
@@ -53,18 +71,7 @@ fn plots(dir: &std::path::Path, rep: &BenchReport) -> Result<()> {
             .iter()
             .filter(|a| a.psf_sigma_px == s)
             .collect();
-        let mut series: Vec<Series> = starplate::centroid::Method::ALL
-            .iter()
-            .map(|m| Series {
-                label: m.name().into(),
-                points: rows
-                    .iter()
-                    .filter(|a| a.method == *m)
-                    .map(|a| (a.snr, a.rms_px))
-                    .collect(),
-                dashed: false,
-            })
-            .collect();
+        let mut series = per_method(&rows, |a| a.rms_px);
         series.push(Series {
             label: "Cramér–Rao bound".into(),
             points: rows
@@ -83,18 +90,7 @@ fn plots(dir: &std::path::Path, rep: &BenchReport) -> Result<()> {
             series,
         };
         write_chart(&dir.join(format!("accuracy_sigma{s}.png")), &chart)?;
-        let mut ratio: Vec<Series> = starplate::centroid::Method::ALL
-            .iter()
-            .map(|m| Series {
-                label: m.name().into(),
-                points: rows
-                    .iter()
-                    .filter(|a| a.method == *m)
-                    .map(|a| (a.snr, a.ratio))
-                    .collect(),
-                dashed: false,
-            })
-            .collect();
+        let mut ratio = per_method(&rows, |a| a.ratio);
         let snr_span = |v: f64| vec![(rows[0].snr, v), (rows[rows.len() - 1].snr, v)];
         ratio.push(Series {
             label: "target: gauss 1.15".into(),

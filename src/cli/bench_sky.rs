@@ -5,6 +5,7 @@ use std::time::Instant;
 use anyhow::Result;
 use clap::Args;
 use serde::Serialize;
+use starplate::benchmark::median;
 use starplate::model::rng::{draw, uniform_open01, Counter, Purpose};
 use starplate::sky::attitude::Attitude;
 use starplate::sky::catalog::Catalog;
@@ -32,11 +33,6 @@ struct Report {
     query_us_median: f64,
     query_us_max: f64,
     brute_force_us_median: f64,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 /// Runs `bench sky`.

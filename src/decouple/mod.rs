@@ -24,6 +24,8 @@ pub mod thermal;
 
 use glam::{DMat3, DQuat, DVec3};
 
+use crate::sky::attitude::quat_scalar_first;
+
 /// Which form of an equation.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Variant {
@@ -106,7 +108,7 @@ pub fn decoupled(a: [f64; 3], b: [f64; 3], v: Variant) -> [f64; 3] {
 pub fn correct_attitude(q: [f64; 4], d: [f64; 3], v: Variant) -> [f64; 4] {
     match v {
         Variant::Rigorous => {
-            let r = (rotation(d).inverse() * DQuat::from_xyzw(q[1], q[2], q[3], q[0])).normalize();
+            let r = (rotation(d).inverse() * quat_scalar_first(q)).normalize();
             [r.w, r.x, r.y, r.z]
         }
         Variant::PaperLiteral => [q[0], q[1] - d[0], q[2] - d[1], q[3] - d[2]],

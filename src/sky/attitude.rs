@@ -35,10 +35,21 @@ impl Attitude {
 
     /// From `q_sensor_from_icrs`, scalar first [q0, q1, q2, q3] (normalised here).
     pub fn from_quaternion(q: [f64; 4]) -> Self {
-        let q = DQuat::from_xyzw(q[1], q[2], q[3], q[0]).normalize();
         Self {
-            c_sensor_from_icrs: DMat3::from_quat(q),
+            c_sensor_from_icrs: DMat3::from_quat(quat_scalar_first(q).normalize()),
         }
+    }
+
+    /// `q_sensor_from_icrs` as a glam quaternion.
+    pub fn rotation(&self) -> DQuat {
+        quat_scalar_first(self.quaternion())
+    }
+
+    /// Angle of the rotation from `self` to `other`, rad (atan2 of the relative quaternion's
+    /// parts: exact near zero, where acos of a dot product loses half the digits).
+    pub fn angle_to(&self, other: &Attitude) -> f64 {
+        let d = self.rotation().inverse() * other.rotation();
+        2.0 * d.xyz().length().atan2(d.w.abs())
     }
 
     /// `q_sensor_from_icrs`, scalar first, with q0 ≥ 0.
@@ -81,6 +92,11 @@ impl Attitude {
         let s = DVec3::new(1.0, t_y, t_z).normalize();
         (self.c_sensor_from_icrs.transpose() * s).to_array()
     }
+}
+
+/// A scalar-first [q0, q1, q2, q3] quaternion as glam's (which stores x, y, z, w).
+pub fn quat_scalar_first(q: [f64; 4]) -> DQuat {
+    DQuat::from_xyzw(q[1], q[2], q[3], q[0])
 }
 
 /// Unit vector of (α, δ), rad.

@@ -186,6 +186,12 @@ impl Catalog {
             .expect("the shipped catalogue parses (tested)")
     }
 
+    /// The shipped catalogue, parsed once per process (36 ms) and shared.
+    pub fn shared() -> &'static Self {
+        static SHARED: std::sync::OnceLock<Catalog> = std::sync::OnceLock::new();
+        SHARED.get_or_init(Self::embedded)
+    }
+
     /// All stars.
     pub fn stars(&self) -> &[CatalogStar] {
         &self.stars

@@ -61,7 +61,7 @@ pub struct SkyTruth {
 /// an unreadable `csv` plate is an error naming its file and line.
 pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     let (p, s, r) = (&cfg.pointing, &cfg.sensor, &cfg.rig);
-    let cat = Catalog::embedded();
+    let cat = Catalog::shared();
     let att = match p.quaternion {
         Some(q) => Attitude::from_quaternion(q),
         None => Attitude::from_ra_dec_roll(
@@ -82,7 +82,7 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     );
     let stars = match cfg.plate.synthetic() {
         None => query(
-            &cat,
+            cat,
             &att,
             &FieldParams {
                 half_width_x_rad: hx,
