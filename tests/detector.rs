@@ -5,7 +5,7 @@ mod common;
 
 use common::{gpu, noiseless_detector, random_stars};
 use starplate::frame::{FrameSpec, RenderOptions};
-use starplate::gpu::GpuRenderer;
+use starplate::gpu::{GpuContext, GpuRenderer};
 use starplate::model::detector::Detector;
 use starplate::model::star::StarOnDetector;
 use starplate::render::render_cpu;
@@ -206,6 +206,31 @@ fn frames_are_deterministic_and_independent_of_history() {
         cpu1,
         render_cpu(&scene_spec(&stars, 5, 4), &RenderOptions::default()).adu
     );
+}
+
+#[test]
+fn the_u64_and_32_bit_philox_shaders_give_the_same_bytes() {
+    let Some(g) = gpu() else { return };
+    if !g.ctx.caps.int64 {
+        eprintln!("adapter without SHADER_INT64: only the 32-bit variant exists here");
+        return;
+    }
+    let mut wide = g;
+    let ctx = GpuContext::with_int64(wide.ctx.backend(), false).unwrap();
+    assert!(!ctx.caps.int64);
+    let mut narrow = GpuRenderer::new(ctx).unwrap();
+    let stars = random_stars(4, 200, 96, 80);
+    for (seed, frame) in [(5, 4), (6, 0)] {
+        let a = wide
+            .render(&scene_spec(&stars, seed, frame), &POISONED)
+            .unwrap()
+            .adu;
+        let b = narrow
+            .render(&scene_spec(&stars, seed, frame), &POISONED)
+            .unwrap()
+            .adu;
+        assert_eq!(a, b, "seed {seed} frame {frame}");
+    }
 }
 
 #[test]

@@ -18,7 +18,7 @@ fn struct_size(module: &naga::Module, name: &str) -> u32 {
 #[test]
 fn every_shader_validates() {
     let all = shaders::all();
-    assert_eq!(all.len(), 2);
+    assert_eq!(all.len(), 3, "star, and detector with and without u64");
     for s in &all {
         shaders::validate(s).unwrap_or_else(|e| panic!("{}: {e}", s.label));
     }
@@ -29,6 +29,7 @@ fn validator_rejects_a_broken_shader() {
     let bad = shaders::ShaderSource {
         label: "starplate.broken",
         source: "fn main() { let x: u32 = 1.5; }".into(),
+        int64: false,
     };
     assert!(shaders::validate(&bad).is_err());
 }
@@ -44,9 +45,19 @@ fn pod_sizes_match_naga_layout() {
         struct_size(&star, "StarParams") as usize,
         std::mem::size_of::<StarParams>()
     );
-    let det = shaders::validate(&shaders::detector()).unwrap();
+    let det = shaders::validate(&shaders::detector(shaders::ShaderCaps { int64: false })).unwrap();
     assert_eq!(
         struct_size(&det, "DetectorParams") as usize,
         std::mem::size_of::<DetectorParams>()
     );
+}
+
+#[test]
+fn the_u64_philox_variant_needs_its_capability() {
+    // The validator must refuse u64 without SHADER_INT64, so that the fallback is the one an
+    // adapter without the feature gets.
+    let mut src = shaders::detector(shaders::ShaderCaps { int64: true });
+    assert!(shaders::validate(&src).is_ok());
+    src.int64 = false;
+    assert!(shaders::validate(&src).is_err());
 }

@@ -1,27 +1,14 @@
 // common/rng.wgsl: Philox4x32-10 counter-based generator (Salmon et al., "Parallel random numbers:
 // as easy as 1, 2, 3", SC'11), bit-identical to src/model/rng.rs.
 //
-// WGSL has no 64-bit integers, so the 32x32 -> 64-bit products are built from 16-bit halves.
+// mul_hi_u32 (the high word of a 32x32 -> 64-bit product) comes from one of common/mulhi_*.wgsl,
+// prepended before this file: u64 arithmetic where the adapter has SHADER_INT64, else 16-bit halves.
 // Key = the 64-bit seed; counter = (index, frame, purpose, draw), see DESIGN.md section 4.
 
 const PHILOX_M0: u32 = 0xD2511F53u;
 const PHILOX_M1: u32 = 0xCD9E8D57u;
 const PHILOX_W0: u32 = 0x9E3779B9u;
 const PHILOX_W1: u32 = 0xBB67AE85u;
-
-// High 32 bits of the 64-bit product a*b (the low half is the wrapping product a*b).
-fn mul_hi_u32(a: u32, b: u32) -> u32 {
-    let a_lo = a & 0xFFFFu;
-    let a_hi = a >> 16u;
-    let b_lo = b & 0xFFFFu;
-    let b_hi = b >> 16u;
-    let lo_lo = a_lo * b_lo;
-    let lo_hi = a_lo * b_hi;
-    let hi_lo = a_hi * b_lo;
-    let hi_hi = a_hi * b_hi;
-    let mid = (lo_lo >> 16u) + (lo_hi & 0xFFFFu) + (hi_lo & 0xFFFFu);
-    return hi_hi + (lo_hi >> 16u) + (hi_lo >> 16u) + (mid >> 16u);
-}
 
 fn philox_round(c: vec4<u32>, k: vec2<u32>) -> vec4<u32> {
     let hi0 = mul_hi_u32(PHILOX_M0, c.x);

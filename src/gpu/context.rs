@@ -36,15 +36,25 @@ pub struct GpuContext {
     pub info: wgpu::AdapterInfo,
     /// The limits the device was created with.
     pub limits: wgpu::Limits,
+    /// What the shaders may use on this device.
+    pub caps: crate::gpu::shaders::ShaderCaps,
 }
 
 impl GpuContext {
     /// Opens the best adapter of `backend` and a device on it.
     pub fn new(backend: GpuBackend) -> Result<Self> {
-        pollster::block_on(Self::new_async(backend))
+        // STARPLATE_NO_INT64=1 forces the 32-bit-word shaders (for comparisons and old drivers).
+        let int64 = !std::env::var("STARPLATE_NO_INT64").is_ok_and(|v| v == "1");
+        Self::with_int64(backend, int64)
     }
 
-    async fn new_async(backend: GpuBackend) -> Result<Self> {
+    /// As [`GpuContext::new`]; `allow_int64` false keeps u64 out of the shaders even where the
+    /// adapter has it (tests compare the two variants bit for bit).
+    pub fn with_int64(backend: GpuBackend, allow_int64: bool) -> Result<Self> {
+        pollster::block_on(Self::new_async(backend, allow_int64))
+    }
+
+    async fn new_async(backend: GpuBackend, allow_int64: bool) -> Result<Self> {
         let backends = match backend {
             GpuBackend::Auto => wgpu::Backends::VULKAN | wgpu::Backends::GL,
             GpuBackend::Vulkan => wgpu::Backends::VULKAN,
@@ -87,10 +97,17 @@ impl GpuContext {
             max_compute_workgroups_per_dimension: have.max_compute_workgroups_per_dimension,
             ..wgpu::Limits::downlevel_defaults()
         };
+        // u64 makes Philox's 32x32 -> 64-bit products one instruction (BENCHMARKS.md); the
+        // shaders fall back to 16-bit halves without it.
+        let features = if allow_int64 && adapter.features().contains(wgpu::Features::SHADER_INT64) {
+            wgpu::Features::SHADER_INT64
+        } else {
+            wgpu::Features::empty()
+        };
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("starplate.device"),
-                required_features: wgpu::Features::empty(),
+                required_features: features,
                 required_limits: limits.clone(),
                 memory_hints: wgpu::MemoryHints::Performance,
                 ..Default::default()
@@ -102,14 +119,30 @@ impl GpuContext {
             queue,
             info,
             limits,
+            caps: crate::gpu::shaders::ShaderCaps {
+                int64: features.contains(wgpu::Features::SHADER_INT64),
+            },
         })
     }
 
-    /// "name (driver driver_info, backend)", for logs and headers.
+    /// The backend this device runs on, as a [`GpuBackend`] choice that reopens it.
+    pub fn backend(&self) -> GpuBackend {
+        match self.info.backend {
+            wgpu::Backend::Gl => GpuBackend::Gl,
+            wgpu::Backend::Vulkan => GpuBackend::Vulkan,
+            _ => GpuBackend::Auto,
+        }
+    }
+
+    /// "name (driver driver_info, backend[, int64])", for logs and headers.
     pub fn describe(&self) -> String {
         format!(
-            "{} ({} {}, {:?})",
-            self.info.name, self.info.driver, self.info.driver_info, self.info.backend
+            "{} ({} {}, {:?}{})",
+            self.info.name,
+            self.info.driver,
+            self.info.driver_info,
+            self.info.backend,
+            if self.caps.int64 { ", int64" } else { "" }
         )
     }
 

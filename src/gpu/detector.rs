@@ -57,7 +57,7 @@ impl DetectorPipeline {
             StorageReadWrite,
             Uniform,
         ];
-        let src = shaders::detector();
+        let src = shaders::detector(ctx.caps);
         let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
         let uniform_usage = wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST;
         Ok(Self {

@@ -7,9 +7,13 @@ pub struct ShaderSource {
     pub label: &'static str,
     /// Complete WGSL (common code included).
     pub source: String,
+    /// The source uses u64 (needs `Features::SHADER_INT64`).
+    pub int64: bool,
 }
 
 const RNG: &str = include_str!("../../shaders/common/rng.wgsl");
+const MULHI_U32: &str = include_str!("../../shaders/common/mulhi_u32.wgsl");
+const MULHI_INT64: &str = include_str!("../../shaders/common/mulhi_int64.wgsl");
 const STAR: &str = include_str!("../../shaders/star.wgsl");
 const DETECTOR: &str = include_str!("../../shaders/detector.wgsl");
 
@@ -18,20 +22,41 @@ pub fn star() -> ShaderSource {
     ShaderSource {
         label: "starplate.star",
         source: STAR.to_owned(),
+        int64: false,
     }
+}
+
+/// How the shaders may do integer arithmetic: `int64` where the device has
+/// `wgpu::Features::SHADER_INT64` (one widening multiply per Philox product), else 32-bit
+/// words only. Both give bit-identical random streams.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ShaderCaps {
+    /// u64 arithmetic is available.
+    pub int64: bool,
+}
+
+/// `common/rng.wgsl` with the `mul_hi_u32` that `caps` allows.
+fn rng(caps: ShaderCaps) -> String {
+    let mulhi = if caps.int64 { MULHI_INT64 } else { MULHI_U32 };
+    format!("{mulhi}\n{RNG}")
 }
 
 /// `shaders/detector.wgsl` with `common/rng.wgsl`.
-pub fn detector() -> ShaderSource {
+pub fn detector(caps: ShaderCaps) -> ShaderSource {
     ShaderSource {
         label: "starplate.detector",
-        source: format!("{RNG}\n{DETECTOR}"),
+        source: format!("{}\n{DETECTOR}", rng(caps)),
+        int64: caps.int64,
     }
 }
 
-/// Every stage.
+/// Every stage, in every variant of [`ShaderCaps`].
 pub fn all() -> Vec<ShaderSource> {
-    vec![star(), detector()]
+    let mut v = vec![star()];
+    for int64 in [false, true] {
+        v.push(detector(ShaderCaps { int64 }));
+    }
+    v
 }
 
 /// Parses and validates `src` with naga, as wgpu would with the capabilities starplate uses.
@@ -40,7 +65,11 @@ pub fn validate(src: &ShaderSource) -> Result<naga::Module, String> {
         naga::front::wgsl::parse_str(&src.source).map_err(|e| e.emit_to_string(&src.source))?;
     naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
-        naga::valid::Capabilities::empty(),
+        if src.int64 {
+            naga::valid::Capabilities::SHADER_INT64
+        } else {
+            naga::valid::Capabilities::empty()
+        },
     )
     .validate(&module)
     .map_err(|e| e.emit_to_string(&src.source))?;
