@@ -14,8 +14,8 @@
 // cost every pixel ~90 ms a frame (BENCHMARKS.md); the list holds only star cores (~1 %).
 // Results do not depend on the list's order: every draw is keyed by its pixel pair.
 // Bindings: 0 params (uniform), 1 expected_e (band, f32), 2 frame_adu (band, packed u16 pairs),
-// 3 ptrs_pairs (list of band-local pair indices), 4 ptrs_count (the list's length, atomic),
-// 5 bg_cdf (uniform: Poisson CDF of the background mean, 64 entries, padded with 2.0): pixels without
+// 3 ptrs (the list's length, atomic, then band-local pair indices), 4 column_offset_adu (per
+// column bias offsets of the fixed pattern, f32), 5 bg_cdf (uniform: Poisson CDF of the background mean, 64 entries, padded with 2.0): pixels without
 // signal (most of a frame) invert it by a 6-step binary search instead of a ~lambda-step loop.
 
 struct DetectorParams {
@@ -25,7 +25,7 @@ struct DetectorParams {
     seed_hi: u32,
     frame: u32,
     flags: u32,
-    _pad0: u32,
+    width_px: u32,
     _pad1: u32,
     background_e: f32,
     gain_e_per_adu: f32,
@@ -33,18 +33,21 @@ struct DetectorParams {
     read_noise_e: f32,
     full_well_e: f32,
     adc_max_adu: f32,
-    _pad2: f32,
+    adc_inl_adu: f32,
     _pad3: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: DetectorParams;
 @group(0) @binding(1) var<storage, read> expected_e: array<f32>;
 @group(0) @binding(2) var<storage, read_write> frame_adu: array<u32>;
-@group(0) @binding(3) var<storage, read_write> ptrs_pairs: array<u32>;
-struct Counter {
+// The PTRS list: its length (atomic), then band-local pair indices.
+struct PtrsList {
     count: atomic<u32>,
+    pairs: array<u32>,
 }
-@group(0) @binding(4) var<storage, read_write> ptrs_count: Counter;
+@group(0) @binding(3) var<storage, read_write> ptrs: PtrsList;
+// Per column bias offset, ADU (zeros without a fixed pattern).
+@group(0) @binding(4) var<storage, read> column_offset_adu: array<f32>;
 // A uniform block (storage bindings are limited to 4 a stage on downlevel adapters): 64 f32
 // as 16 vec4 (uniform arrays have a 16-byte stride).
 struct BackgroundCdf {
@@ -71,6 +74,7 @@ fn background_inversion(u: f32) -> f32 {
 
 const PURPOSE_PIXEL_PAIR: u32 = 1u;
 const PURPOSE_PTRS0: u32 = 2u;
+const PURPOSE_RESIDUAL: u32 = 4u;
 const FLAG_SHOT_NOISE: u32 = 1u;
 const FLAG_READ_NOISE: u32 = 2u;
 // Below this mean the Poisson count is drawn by inversion, above it by PTRS (valid for >= 10).
@@ -160,10 +164,16 @@ fn shot_noise(lambda: f32, u_inversion: u32, pair: u32, which: u32, with_ptrs: b
     return poisson_ptrs(lambda, pair, which);
 }
 
-// A pixel without signal has lambda = background exactly: the table serves it.
-fn shot_noise_main(signal_e: f32, lambda: f32, u_inversion: u32, pair: u32, which: u32) -> f32 {
-    if ((params.flags & FLAG_BACKGROUND_CDF) != 0u && signal_e <= 0.0) {
-        return background_inversion(uniform_open01(u_inversion));
+// Poisson(background + s) = Poisson(background) + Poisson(s): the table serves the first
+// term, a short inversion over s (the star signal, or the sensor pass's excess over the
+// background) the second, with the pair's residual word `u_residual`.
+fn shot_noise_main(signal_e: f32, lambda: f32, u_inversion: u32, u_residual: u32, pair: u32, which: u32) -> f32 {
+    if ((params.flags & FLAG_BACKGROUND_CDF) != 0u) {
+        var n = background_inversion(uniform_open01(u_inversion));
+        if (signal_e > 0.0) {
+            n = n + poisson_inversion(signal_e, uniform_open01(u_residual));
+        }
+        return n;
     }
     return shot_noise(lambda, u_inversion, pair, which, false);
 }
@@ -172,22 +182,32 @@ fn lambda_of(signal_e: f32) -> f32 {
     return max(signal_e, 0.0) + params.background_e;
 }
 
-fn digitise(signal_e: f32, u_inversion: u32, pair: u32, which: u32, z: f32, with_ptrs: bool) -> u32 {
+// A signal below DEAD_BELOW_E marks a dead pixel (the sensor pass writes -1): no charge.
+const DEAD_BELOW_E: f32 = -0.5;
+
+fn digitise(signal_e: f32, u_inversion: u32, u_residual: u32, pair: u32, which: u32, z: f32, column: u32, with_ptrs: bool) -> u32 {
     let lambda = lambda_of(signal_e);
     var n = lambda;
     if ((params.flags & FLAG_SHOT_NOISE) != 0u) {
         if (with_ptrs) {
             n = shot_noise(lambda, u_inversion, pair, which, true);
         } else {
-            n = shot_noise_main(signal_e, lambda, u_inversion, pair, which);
+            n = shot_noise_main(signal_e, lambda, u_inversion, u_residual, pair, which);
         }
+    }
+    if (signal_e < DEAD_BELOW_E) {
+        n = 0.0;
     }
     n = min(n, params.full_well_e);
     var e = n;
     if ((params.flags & FLAG_READ_NOISE) != 0u) {
         e = e + params.read_noise_e * z;
     }
-    let adu = clamp(floor(e / params.gain_e_per_adu + params.bias_adu + 0.5), 0.0, params.adc_max_adu);
+    var v = e / params.gain_e_per_adu + params.bias_adu + column_offset_adu[column];
+    // Integral nonlinearity: a bow of adc_inl_adu at mid-scale, zero at both ends.
+    let x = clamp(v / params.adc_max_adu, 0.0, 1.0);
+    v = v + 4.0 * params.adc_inl_adu * x * (1.0 - x);
+    let adu = clamp(floor(v + 0.5), 0.0, params.adc_max_adu);
     return u32(adu);
 }
 
@@ -216,10 +236,23 @@ fn digitise_pair(local_pair: u32, with_ptrs: bool) -> u32 {
     let pair = params.band_pixel0 / 2u + local_pair;
     let d = pair_draw(pair);
     let p0 = 2u * local_pair;
-    let adu0 = digitise(expected_e[p0], d.w.x, pair, 0u, d.z.x, with_ptrs);
+    let s0 = expected_e[p0];
+    var s1 = 0.0;
+    if (p0 + 1u < params.band_pixels) {
+        s1 = expected_e[p0 + 1u];
+    }
+    // The residual words, drawn only for pairs with signal (the table serves the rest).
+    var r = vec4<u32>(0u);
+    if (!with_ptrs && (params.flags & (FLAG_SHOT_NOISE | FLAG_BACKGROUND_CDF)) == (FLAG_SHOT_NOISE | FLAG_BACKGROUND_CDF)
+        && (s0 > 0.0 || s1 > 0.0)) {
+        r = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_RESIDUAL, 0u), key());
+    }
+    let col0 = (params.band_pixel0 + p0) % params.width_px;
+    let adu0 = digitise(s0, d.w.x, r.x, pair, 0u, d.z.x, col0, with_ptrs);
     var adu1 = 0u;
     if (p0 + 1u < params.band_pixels) {
-        adu1 = digitise(expected_e[p0 + 1u], d.w.y, pair, 1u, d.z.y, with_ptrs);
+        let col1 = (params.band_pixel0 + p0 + 1u) % params.width_px;
+        adu1 = digitise(s1, d.w.y, r.y, pair, 1u, d.z.y, col1, with_ptrs);
     }
     return adu0 | (adu1 << 16u);
 }
@@ -241,8 +274,8 @@ fn main(
         lambda_max = max(lambda_max, lambda_of(expected_e[p0 + 1u]));
     }
     if ((params.flags & FLAG_SHOT_NOISE) != 0u && lambda_max >= PTRS_MIN_MEAN_E) {
-        let slot = atomicAdd(&ptrs_count.count, 1u);
-        ptrs_pairs[slot] = local_pair;
+        let slot = atomicAdd(&ptrs.count, 1u);
+        ptrs.pairs[slot] = local_pair;
         return;
     }
     frame_adu[local_pair] = digitise_pair(local_pair, false);
@@ -254,10 +287,10 @@ fn ptrs(
     @builtin(global_invocation_id) gid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let n = atomicLoad(&ptrs_count.count);
+    let n = atomicLoad(&ptrs.count);
     let stride = nwg.x * 64u;
     for (var i = gid.x; i < n; i = i + stride) {
-        let local_pair = ptrs_pairs[i];
+        let local_pair = ptrs.pairs[i];
         frame_adu[local_pair] = digitise_pair(local_pair, true);
     }
 }

@@ -61,4 +61,6 @@ pub struct RenderedFrame {
     pub expected_e: Option<Vec<f32>>,
     /// Stage timings.
     pub timings: StageTimings,
+    /// The frame's cosmic-ray hits (truth).
+    pub cosmic_rays: Vec<crate::model::sensor::CosmicRay>,
 }

@@ -103,10 +103,19 @@ pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
     let star_pass_ms = t0.elapsed().as_secs_f64() * 1e3;
     let t1 = Instant::now();
     let n = expected.len() as u32;
-    let adu = model::detector::digitise(
-        &spec.detector.params(spec.seed, spec.frame, 0, n),
-        &expected,
+    let det = &spec.detector;
+    let mut signal = expected.clone();
+    let (background, columns, cosmic_rays) = model::sensor::frame_cpu(
+        det,
+        spec.width_px,
+        spec.height_px,
+        spec.seed,
+        spec.frame,
+        &mut signal,
     );
+    let mut p = det.params(spec.seed, spec.frame, spec.width_px, 0, n);
+    p.background_e = background as f32;
+    let adu = model::detector::digitise(&p, &signal, &columns);
     let detector_pass_ms = t1.elapsed().as_secs_f64() * 1e3;
     RenderedFrame {
         width_px: spec.width_px,
@@ -115,6 +124,7 @@ pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
         expected_e: opts
             .want_expected
             .then(|| expected.iter().map(|&e| e as f32).collect()),
+        cosmic_rays,
         timings: StageTimings {
             star_pass_ms,
             detector_pass_ms,

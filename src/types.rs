@@ -69,8 +69,10 @@ pub struct DetectorParams {
     pub frame: u32,
     /// Bit 0: shot noise on; bit 1: read noise on.
     pub flags: u32,
+    /// Frame width, px (for the column of a pixel).
+    pub width_px: u32,
     /// Padding.
-    pub _pad: [u32; 2],
+    pub _pad: u32,
     /// Uniform background, e⁻ per pixel per exposure.
     pub background_e: f32,
     /// Conversion gain, e⁻/ADU.
@@ -83,9 +85,36 @@ pub struct DetectorParams {
     pub full_well_e: f32,
     /// Largest ADC code, 2^bits − 1.
     pub adc_max_adu: f32,
+    /// ADC integral nonlinearity at mid-scale, ADU.
+    pub adc_inl_adu: f32,
     /// Padding to a multiple of 16 bytes.
-    pub _pad2: [f32; 2],
+    pub _pad2: f32,
 }
+
+/// Uniform parameters of one sensor-pass dispatch (`SensorParams` in `shaders/sensor.wgsl`).
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
+pub struct SensorParams {
+    /// Frame width, px.
+    pub width_px: u32,
+    /// Rows in this band.
+    pub band_rows: u32,
+    /// Bit 0: blooming.
+    pub flags: u32,
+    /// Padding.
+    pub _pad: u32,
+    /// Uniform sky background, e⁻.
+    pub sky_e: f32,
+    /// Mean dark charge, e⁻.
+    pub dark_e: f32,
+    /// The uniform lower bound the pass subtracts (the detector's background), e⁻.
+    pub base_e: f32,
+    /// Full well, e⁻.
+    pub full_well_e: f32,
+}
+
+/// `SensorParams::flags` bit: blooming.
+pub const FLAG_BLOOMING: u32 = 1;
 
 /// `DetectorParams::flags` bit: Poisson shot noise on signal + background.
 pub const FLAG_SHOT_NOISE: u32 = 1;

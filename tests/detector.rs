@@ -48,6 +48,8 @@ fn check_statistics(mut render: impl FnMut(&FrameSpec) -> Vec<u16>, label: &str)
     for lambda in [0.1, 1.0, 5.0, 9.9, 10.1, 30.0, 100.0, 1e3, 1e4, 1e5] {
         let gain = if lambda >= 1e4 { 4.0 } else { 1.0 };
         let det = Detector {
+            adc_inl_adu: 0.0,
+            defects: starplate::model::sensor::Defects::default(),
             background_e: lambda,
             gain_e_per_adu: gain,
             bias_adu: 100.0,

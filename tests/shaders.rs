@@ -18,7 +18,11 @@ fn struct_size(module: &naga::Module, name: &str) -> u32 {
 #[test]
 fn every_shader_validates() {
     let all = shaders::all();
-    assert_eq!(all.len(), 3, "star, and detector with and without u64");
+    assert_eq!(
+        all.len(),
+        4,
+        "star, sensor, and detector with and without u64"
+    );
     for s in &all {
         shaders::validate(s).unwrap_or_else(|e| panic!("{}: {e}", s.label));
     }

@@ -71,6 +71,8 @@ impl Default for BenchParams {
 /// peak of an SNR-1000 star (≈1.5e5 e⁻ at σ = 1 px) neither saturates nor fills the well.
 pub fn bench_detector() -> Detector {
     Detector {
+        adc_inl_adu: 0.0,
+        defects: crate::model::sensor::Defects::default(),
         background_e: 10.0,
         gain_e_per_adu: 4.0,
         bias_adu: 200.0,

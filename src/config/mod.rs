@@ -27,10 +27,17 @@ pub const MAX_SIGMA_PX: f64 = 64.0;
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
+    /// A sensor preset (`assets/presets/NAME.toml`) whose values stand in for every key this
+    /// file leaves out: [`PRESETS`].
+    pub preset: Option<String>,
     /// Frame geometry.
     pub frame: FrameConfig,
     /// Detector.
     pub detector: DetectorConfig,
+    /// The sensor's defects and response (all off by default).
+    pub defects: DefectsConfig,
+    /// The sensor's motion during the exposure.
+    pub motion: MotionConfig,
     /// PSF.
     pub optics: OpticsConfig,
     /// Magnitude → electrons.
@@ -131,6 +138,69 @@ impl Default for DetectorConfig {
             read_noise: true,
         }
     }
+}
+
+/// The sensor's defects and response (`model::sensor` states the model). Every term is off by
+/// default.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct DefectsConfig {
+    /// Seed of the fixed patterns: one sensor, the same map in every frame.
+    pub sensor_seed: u64,
+    /// PRNU: σ of the pixel response, fraction.
+    pub prnu_sigma: f64,
+    /// DSNU: σ of ln(dark current) across pixels.
+    pub dsnu_sigma: f64,
+    /// Fraction of hot pixels.
+    pub hot_pixel_fraction: f64,
+    /// Dark current of a hot pixel, in multiples of the mean.
+    pub hot_pixel_factor: f64,
+    /// Fraction of dead pixels.
+    pub dead_pixel_fraction: f64,
+    /// Fraction of dead columns.
+    pub bad_column_fraction: f64,
+    /// σ of the per-column bias offsets, ADU.
+    pub column_offset_sigma_adu: f64,
+    /// Fractional response loss at the frame's corners (quadratic vignetting / flat field).
+    pub vignetting_corner: f64,
+    /// Charge above full well spills along its column.
+    pub blooming: bool,
+    /// ADC integral nonlinearity at mid-scale, ADU.
+    pub adc_inl_adu: f64,
+    /// Cosmic-ray hits per cm² per s (sea-level muons: ~0.017, i.e. ~1 cm⁻² min⁻¹).
+    pub cosmic_rate_per_cm2_s: f64,
+    /// Depth of the charge-collecting silicon, µm.
+    pub depletion_depth_um: f64,
+}
+
+impl Default for DefectsConfig {
+    fn default() -> Self {
+        Self {
+            sensor_seed: 1,
+            prnu_sigma: 0.0,
+            dsnu_sigma: 0.0,
+            hot_pixel_fraction: 0.0,
+            hot_pixel_factor: 50.0,
+            dead_pixel_fraction: 0.0,
+            bad_column_fraction: 0.0,
+            column_offset_sigma_adu: 0.0,
+            vignetting_corner: 0.0,
+            blooming: false,
+            adc_inl_adu: 0.0,
+            cosmic_rate_per_cm2_s: 0.0,
+            depletion_depth_um: 10.0,
+        }
+    }
+}
+
+/// The sensor's motion during an exposure.
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct MotionConfig {
+    /// Attitude rate about the sensor's X (boresight), Y, Z axes, rad/s.
+    pub attitude_rate_rad_per_s: [f64; 3],
+    /// Rolling shutter: the delay between the exposures of consecutive rows, s (0: global).
+    pub row_time_s: f64,
 }
 
 /// PSF model v1: a circular Gaussian.
@@ -252,6 +322,30 @@ impl Default for RenderConfig {
     }
 }
 
+/// The sensor presets: name and TOML. The figures are our assumptions, stated in each file.
+pub const PRESETS: &[(&str, &str)] = &[
+    (
+        "ccd-13um",
+        include_str!("../../assets/presets/ccd-13um.toml"),
+    ),
+    (
+        "cmos-5.5um",
+        include_str!("../../assets/presets/cmos-5.5um.toml"),
+    ),
+];
+
+/// Merges `top` into `base`, table by table; `top`'s values win.
+fn merge(base: &mut toml::Table, top: toml::Table) {
+    for (k, v) in top {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => merge(b, t),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
+    }
+}
+
 /// 1-based line and column of byte `offset` in `text`.
 fn line_column(text: &str, offset: usize) -> (usize, usize) {
     let before = &text[..offset.min(text.len())];
@@ -266,6 +360,37 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
 impl Config {
     /// Parses TOML `text` (from `path`, for messages) and validates it.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
+        let cfg = Self::parse_toml(text, path)?;
+        let Some(name) = cfg.preset.clone() else {
+            cfg.validate()?;
+            return Ok(cfg);
+        };
+        let preset = PRESETS
+            .iter()
+            .find(|(n, _)| *n == name)
+            .ok_or_else(|| Error::Invalid {
+                key: "preset".into(),
+                message: format!(
+                    "unknown preset `{name}` (presets: {})",
+                    PRESETS.iter().map(|p| p.0).collect::<Vec<_>>().join(", ")
+                ),
+            })?;
+        // The preset's tables under this file's: every key given here wins.
+        let invalid = |e: String| Error::Invalid {
+            key: "preset".into(),
+            message: format!("preset `{name}`: {e}"),
+        };
+        let mut merged: toml::Table =
+            toml::from_str(preset.1).map_err(|e| invalid(e.to_string()))?;
+        let mine: toml::Table = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
+        merge(&mut merged, mine);
+        let text = toml::to_string(&merged).map_err(|e| invalid(e.to_string()))?;
+        let cfg = Self::parse_toml(&text, path)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    fn parse_toml(text: &str, path: &Path) -> Result<Self> {
         let de = toml::Deserializer::new(text);
         let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
             let key = e.path().to_string();
@@ -279,7 +404,6 @@ impl Config {
                 message: inner.message().to_owned(),
             }
         })?;
-        cfg.validate()?;
         Ok(cfg)
     }
 
@@ -371,6 +495,7 @@ impl Config {
             self.photometry.zero_point_e_per_s,
             Range::open_min(0.0, 1e15),
         )?;
+        self.validate_defects()?;
         sky::validate(&self.pointing, &self.sensor, &self.rig)?;
         sky::validate_plate(&self.plate)?;
         self.thermal.validate()?;
@@ -403,6 +528,59 @@ impl Config {
         Ok(())
     }
 
+    fn validate_defects(&self) -> Result<()> {
+        let d = &self.defects;
+        let frac = Range::closed(0.0, 1.0);
+        check_range("defects.prnu_sigma", d.prnu_sigma, Range::closed(0.0, 0.5))?;
+        check_range("defects.dsnu_sigma", d.dsnu_sigma, Range::closed(0.0, 3.0))?;
+        check_range("defects.hot_pixel_fraction", d.hot_pixel_fraction, frac)?;
+        check_range(
+            "defects.hot_pixel_factor",
+            d.hot_pixel_factor,
+            Range::closed(1.0, 1e4),
+        )?;
+        check_range("defects.dead_pixel_fraction", d.dead_pixel_fraction, frac)?;
+        check_range("defects.bad_column_fraction", d.bad_column_fraction, frac)?;
+        check_range(
+            "defects.column_offset_sigma_adu",
+            d.column_offset_sigma_adu,
+            Range::closed(0.0, 1e3),
+        )?;
+        check_range(
+            "defects.vignetting_corner",
+            d.vignetting_corner,
+            Range::closed(0.0, 0.99),
+        )?;
+        check_range(
+            "defects.adc_inl_adu",
+            d.adc_inl_adu,
+            Range::closed(-1e3, 1e3),
+        )?;
+        check_range(
+            "defects.cosmic_rate_per_cm2_s",
+            d.cosmic_rate_per_cm2_s,
+            Range::closed(0.0, 1e4),
+        )?;
+        check_range(
+            "defects.depletion_depth_um",
+            d.depletion_depth_um,
+            Range::open_min(0.0, 1e3),
+        )?;
+        for (i, w) in self.motion.attitude_rate_rad_per_s.iter().enumerate() {
+            check_range(
+                &format!("motion.attitude_rate_rad_per_s[{i}]"),
+                *w,
+                Range::closed(-1.0, 1.0),
+            )?;
+        }
+        check_range(
+            "motion.row_time_s",
+            self.motion.row_time_s,
+            Range::closed(0.0, 1.0),
+        )?;
+        Ok(())
+    }
+
     fn validate_star(&self, i: usize, star: &StarEntry) -> Result<()> {
         let key = |k: &str| format!("scene.stars[{i}].{k}");
         let pos = Range::closed(-1e6, 1e6);
@@ -424,10 +602,35 @@ impl Config {
         Ok(())
     }
 
+    /// The sensor-defect model of this configuration.
+    pub fn sensor_defects(&self) -> crate::model::sensor::Defects {
+        let (d, x) = (&self.detector, &self.defects);
+        crate::model::sensor::Defects {
+            sensor_seed: x.sensor_seed,
+            dark_e: d.dark_current_at_temperature_e_per_s() * d.exposure_s,
+            prnu_sigma: x.prnu_sigma,
+            dsnu_sigma: x.dsnu_sigma,
+            hot_fraction: x.hot_pixel_fraction,
+            hot_factor: x.hot_pixel_factor,
+            dead_fraction: x.dead_pixel_fraction,
+            bad_column_fraction: x.bad_column_fraction,
+            column_offset_sigma_adu: x.column_offset_sigma_adu,
+            vignetting_corner: x.vignetting_corner,
+            blooming: x.blooming,
+            adc_inl_adu: x.adc_inl_adu,
+            cosmic_rate_per_cm2_s: x.cosmic_rate_per_cm2_s,
+            exposure_s: d.exposure_s,
+            pixel_pitch_um: self.sensor.pixel_pitch_um,
+            depletion_depth_um: x.depletion_depth_um,
+        }
+    }
+
     /// The detector model of this configuration.
     pub fn detector(&self) -> Detector {
         let d = &self.detector;
         Detector {
+            adc_inl_adu: self.defects.adc_inl_adu,
+            defects: self.sensor_defects(),
             background_e: (d.background_e_per_s + d.dark_current_at_temperature_e_per_s())
                 * d.exposure_s,
             gain_e_per_adu: d.gain_e_per_adu,

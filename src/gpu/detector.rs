@@ -5,6 +5,7 @@ use crate::error::Result;
 use crate::gpu::context::GpuContext;
 use crate::gpu::pipeline::{fold_groups, uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::shaders;
+use crate::model::detector::background_cdf;
 use crate::types::{DetectorParams, BACKGROUND_CDF_LEN, FLAG_BACKGROUND_CDF};
 
 /// Invocations per detector workgroup (one pixel pair each).
@@ -18,31 +19,11 @@ pub struct DetectorPipeline {
     stage: Stage,
     ptrs: Stage,
     list: GrowBuffer,
-    count: GrowBuffer,
+    columns: GrowBuffer,
+    /// The column offsets now in `columns` (None: zeros).
+    columns_of: Option<std::sync::Arc<crate::model::sensor::FixedPattern>>,
+    columns_width: u32,
     cdf: GrowBuffer,
-}
-
-/// The Poisson CDF of mean `lambda` at k = 0…63 (f64, rounded to f32, padded with 2.0), or
-/// `None` when the table would not reach 1 − 2⁻²⁴ (mean above ~25) or the mean is zero.
-pub fn background_cdf(lambda: f64) -> Option<Vec<f32>> {
-    if lambda.is_nan() || lambda <= 0.0 {
-        return None;
-    }
-    let mut v = Vec::with_capacity(BACKGROUND_CDF_LEN);
-    let (mut p, mut c) = ((-lambda).exp(), 0.0);
-    for k in 0..BACKGROUND_CDF_LEN {
-        c += p;
-        v.push(c as f32);
-        p *= lambda / (k as f64 + 1.0);
-    }
-    // Every 23-bit uniform (at most 1 − 2⁻²⁴) must fall at or below some entry.
-    if c < 1.0 - 1.0 / 16_777_216.0 {
-        return None;
-    }
-    if let Some(last) = v.last_mut() {
-        *last = 2.0;
-    }
-    Some(v)
 }
 
 impl DetectorPipeline {
@@ -54,7 +35,7 @@ impl DetectorPipeline {
             StorageRead,
             StorageReadWrite,
             StorageReadWrite,
-            StorageReadWrite,
+            StorageRead,
             Uniform,
         ];
         let src = shaders::detector(ctx.caps);
@@ -63,21 +44,39 @@ impl DetectorPipeline {
         Ok(Self {
             stage: Stage::new(ctx, &src, &bindings)?,
             ptrs: Stage::with_entry(ctx, &src, &bindings, "ptrs")?,
-            list: GrowBuffer::new("starplate.detector.ptrs_pairs", usage),
-            count: GrowBuffer::new("starplate.detector.ptrs_count", usage),
+            list: GrowBuffer::new("starplate.detector.ptrs", usage),
+            columns: GrowBuffer::new("starplate.detector.column_offset_adu", usage),
+            columns_of: None,
+            columns_width: 0,
             cdf: GrowBuffer::new("starplate.detector.bg_cdf", uniform_usage),
         })
     }
 
     /// Records the pass over one band: `expected_e` (f32 per pixel) → `frame_adu` (u16 pairs).
+    /// `pattern`: the fixed pattern whose column offsets apply (None: none).
     pub fn encode(
         &mut self,
         ctx: &GpuContext,
         encoder: &mut wgpu::CommandEncoder,
         params: &DetectorParams,
+        pattern: Option<&std::sync::Arc<crate::model::sensor::FixedPattern>>,
         expected_e: &wgpu::Buffer,
         frame_adu: &wgpu::Buffer,
     ) {
+        let width = params.width_px;
+        let columns = self.columns.get(ctx, 4 * u64::from(width)).clone();
+        let same = match (pattern, &self.columns_of) {
+            (Some(a), Some(b)) => std::sync::Arc::ptr_eq(a, b),
+            (None, None) => self.columns_width >= width,
+            _ => false,
+        };
+        if !same || self.columns_width < width {
+            let zeros = vec![0f32; width as usize];
+            let v = pattern.map_or(&zeros[..], |p| &p.column_offset_adu[..]);
+            ctx.queue.write_buffer(&columns, 0, bytemuck::cast_slice(v));
+            self.columns_of = pattern.cloned();
+            self.columns_width = width;
+        }
         let mut params = *params;
         let table = background_cdf(f64::from(params.background_e));
         let cdf = self.cdf.get(ctx, 4 * BACKGROUND_CDF_LEN as u64).clone();
@@ -87,10 +86,9 @@ impl DetectorPipeline {
         }
         let u = uniform(ctx, "starplate.detector.params", &params);
         let pairs = params.band_pixels.div_ceil(2);
-        let list = self.list.get(ctx, 4 * u64::from(pairs.max(1))).clone();
-        let count = self.count.get(ctx, 4).clone();
-        encoder.clear_buffer(&count, 0, None);
-        let buffers = [&u, expected_e, frame_adu, &list, &count, &cdf];
+        let list = self.list.get(ctx, 4 * (u64::from(pairs) + 1)).clone();
+        encoder.clear_buffer(&list, 0, Some(4));
+        let buffers = [&u, expected_e, frame_adu, &list, &columns, &cdf];
         let bg = self.stage.bind(ctx, &buffers);
         let groups = fold_groups(
             pairs.div_ceil(WORKGROUP),

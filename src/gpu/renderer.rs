@@ -11,7 +11,9 @@ use crate::frame::{FrameSpec, RenderOptions, RenderedFrame, StageTimings};
 use crate::gpu::context::GpuContext;
 use crate::gpu::detector::DetectorPipeline;
 use crate::gpu::pipeline::{read_back, GrowBuffer};
+use crate::gpu::sensor::SensorPipeline;
 use crate::gpu::star::{StarBuffers, StarPipeline};
+use crate::model::sensor::{self, SensorBand};
 use crate::model::star::to_gpu;
 use crate::tiling::{bin_stars, chunk_stars, TileBins};
 use crate::types::{DetectorParams, GpuStar, StarParams, TILE_PX};
@@ -22,6 +24,7 @@ pub struct GpuRenderer {
     pub ctx: GpuContext,
     star: StarPipeline,
     detector: DetectorPipeline,
+    sensor: SensorPipeline,
     stars: GrowBuffer,
     tile_offsets: GrowBuffer,
     tile_stars: GrowBuffer,
@@ -42,6 +45,7 @@ impl GpuRenderer {
         use wgpu::BufferUsages as U;
         let star = StarPipeline::new(&ctx)?;
         let detector = DetectorPipeline::new(&ctx)?;
+        let sensor = SensorPipeline::new(&ctx)?;
         let max_band_bytes = ctx
             .limits
             .max_storage_buffer_binding_size
@@ -50,6 +54,7 @@ impl GpuRenderer {
             ctx,
             star,
             detector,
+            sensor,
             stars: GrowBuffer::new("starplate.star.stars", U::STORAGE | U::COPY_DST),
             tile_offsets: GrowBuffer::new("starplate.star.tile_offsets", U::STORAGE | U::COPY_DST),
             tile_stars: GrowBuffer::new("starplate.star.tile_stars", U::STORAGE | U::COPY_DST),
@@ -170,6 +175,20 @@ impl GpuRenderer {
         }
         t.star_pass_ms += ms_since(t0);
 
+        // The sensor's fixed pattern (generated once per sensor, cached) and this frame's hits.
+        let det = &spec.detector;
+        let defects = &det.defects;
+        let pattern = defects
+            .has_sensor_pass()
+            .then(|| sensor::fixed_pattern(defects, w, h));
+        let cosmic_rays = if defects.has_sensor_pass() {
+            sensor::cosmic_rays(defects, w, h, spec.seed, spec.frame)
+        } else {
+            Vec::new()
+        };
+        let deposits = sensor::deposits(&cosmic_rays, w, h);
+        t.detector_pass_ms += ms_since(t0) - t.star_pass_ms;
+
         let rows_per_band = self.band_rows(w, h);
         let n_pixels = w as usize * h as usize;
         let mut adu = vec![0u16; n_pixels];
@@ -214,16 +233,30 @@ impl GpuRenderer {
             }
             t.star_pass_ms += ms_since(ts);
 
-            // Detector pass.
+            // Sensor pass (the noiseless expected image is copied out first) and detector pass.
             let td = Instant::now();
-            let params: DetectorParams =
-                spec.detector
-                    .params(spec.seed, spec.frame, row0 * w, band_pixels);
+            let mut params: DetectorParams =
+                det.params(spec.seed, spec.frame, w, row0 * w, band_pixels);
             let mut enc = self.encoder("starplate.detector");
+            let mut expected_copied = false;
+            if let Some(pat) = &pattern {
+                if expected.is_some() {
+                    let src = self.expected.get(&self.ctx, 0).clone();
+                    let d = self.readback_expected.get(&self.ctx, exp_bytes).clone();
+                    enc.copy_buffer_to_buffer(&src, 0, &d, 0, exp_bytes);
+                    expected_copied = true;
+                }
+                let band = SensorBand::of_frame(det, pat, w, row0, rows);
+                params.background_e = band.base_e as f32;
+                let signal = self.expected.get(&self.ctx, 0).clone();
+                self.sensor
+                    .encode(&self.ctx, &mut enc, &band, pat, &deposits, &signal);
+            }
             self.detector.encode(
                 &self.ctx,
                 &mut enc,
                 &params,
+                pattern.as_ref(),
                 self.expected.get(&self.ctx, 0),
                 self.frame.get(&self.ctx, 0),
             );
@@ -236,6 +269,7 @@ impl GpuRenderer {
             self.read_band(
                 pairs_bytes,
                 exp_bytes,
+                expected_copied,
                 out,
                 expected
                     .as_mut()
@@ -250,6 +284,7 @@ impl GpuRenderer {
             adu,
             expected_e: expected,
             timings: t,
+            cosmic_rays,
         })
     }
 
@@ -270,6 +305,7 @@ impl GpuRenderer {
         &mut self,
         pairs_bytes: u64,
         exp_bytes: u64,
+        expected_copied: bool,
         adu: &mut [u16],
         expected: Option<&mut [f32]>,
     ) -> Result<()> {
@@ -279,9 +315,11 @@ impl GpuRenderer {
         enc.copy_buffer_to_buffer(&src, 0, &dst, 0, pairs_bytes);
         let dst_exp = match expected {
             Some(_) => {
-                let src = self.expected.get(&self.ctx, 0).clone();
                 let d = self.readback_expected.get(&self.ctx, exp_bytes).clone();
-                enc.copy_buffer_to_buffer(&src, 0, &d, 0, exp_bytes);
+                if !expected_copied {
+                    let src = self.expected.get(&self.ctx, 0).clone();
+                    enc.copy_buffer_to_buffer(&src, 0, &d, 0, exp_bytes);
+                }
                 Some(d)
             }
             None => None,

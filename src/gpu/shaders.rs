@@ -16,6 +16,7 @@ const MULHI_U32: &str = include_str!("../../shaders/common/mulhi_u32.wgsl");
 const MULHI_INT64: &str = include_str!("../../shaders/common/mulhi_int64.wgsl");
 const STAR: &str = include_str!("../../shaders/star.wgsl");
 const DETECTOR: &str = include_str!("../../shaders/detector.wgsl");
+const SENSOR: &str = include_str!("../../shaders/sensor.wgsl");
 
 /// `shaders/star.wgsl`.
 pub fn star() -> ShaderSource {
@@ -50,9 +51,18 @@ pub fn detector(caps: ShaderCaps) -> ShaderSource {
     }
 }
 
+/// `shaders/sensor.wgsl`.
+pub fn sensor() -> ShaderSource {
+    ShaderSource {
+        label: "starplate.sensor",
+        source: SENSOR.to_owned(),
+        int64: false,
+    }
+}
+
 /// Every stage, in every variant of [`ShaderCaps`].
 pub fn all() -> Vec<ShaderSource> {
-    let mut v = vec![star()];
+    let mut v = vec![star(), sensor()];
     for int64 in [false, true] {
         v.push(detector(ShaderCaps { int64 }));
     }

@@ -13,7 +13,7 @@
 use rayon::prelude::*;
 
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
-use crate::types::{DetectorParams, FLAG_READ_NOISE, FLAG_SHOT_NOISE};
+use crate::types::{DetectorParams, BACKGROUND_CDF_LEN, FLAG_READ_NOISE, FLAG_SHOT_NOISE};
 
 /// Mean below which the Poisson count is drawn by inversion (one uniform, ~λ steps); PTRS is
 /// valid from 10 up and takes over at 30, where inversion's ~λ steps would cost more than
@@ -42,6 +42,10 @@ pub struct Detector {
     pub shot_noise: bool,
     /// Gaussian read noise on.
     pub read_noise: bool,
+    /// Integral nonlinearity of the ADC at mid-scale, ADU.
+    pub adc_inl_adu: f64,
+    /// The sensor's response and defects (`model::sensor`; `Defects::default()`: none).
+    pub defects: crate::model::sensor::Defects,
 }
 
 impl Detector {
@@ -50,6 +54,7 @@ impl Detector {
         &self,
         seed: u64,
         frame: u32,
+        width_px: u32,
         band_pixel0: u32,
         band_pixels: u32,
     ) -> DetectorParams {
@@ -63,6 +68,7 @@ impl Detector {
         DetectorParams {
             band_pixel0,
             band_pixels,
+            width_px,
             seed_lo: seed as u32,
             seed_hi: (seed >> 32) as u32,
             frame,
@@ -73,6 +79,7 @@ impl Detector {
             read_noise_e: self.read_noise_e as f32,
             full_well_e: self.full_well_e as f32,
             adc_max_adu: ((1u32 << self.bit_depth) - 1) as f32,
+            adc_inl_adu: self.adc_inl_adu as f32,
             ..Default::default()
         }
     }
@@ -81,6 +88,34 @@ impl Detector {
 fn seed_of(p: &DetectorParams) -> u64 {
     u64::from(p.seed_lo) | (u64::from(p.seed_hi) << 32)
 }
+
+/// The Poisson CDF of mean `lambda` at k = 0…63 (f64, rounded to f32, padded with 2.0), or
+/// `None` when the table would not reach 1 − 2⁻²⁴ (mean above ~25) or the mean is zero. The
+/// GPU searches it for the background's Poisson count; the CPU twin only asks whether it
+/// exists (its inversion of the same mean is sequential, in f64).
+pub fn background_cdf(lambda: f64) -> Option<Vec<f32>> {
+    if lambda.is_nan() || lambda <= 0.0 {
+        return None;
+    }
+    let mut v = Vec::with_capacity(BACKGROUND_CDF_LEN);
+    let (mut p, mut c) = ((-lambda).exp(), 0.0);
+    for k in 0..BACKGROUND_CDF_LEN {
+        c += p;
+        v.push(c as f32);
+        p *= lambda / (k as f64 + 1.0);
+    }
+    // Every 23-bit uniform (at most 1 − 2⁻²⁴) must fall at or below some entry.
+    if c < 1.0 - 1.0 / 16_777_216.0 {
+        return None;
+    }
+    if let Some(last) = v.last_mut() {
+        *last = 2.0;
+    }
+    Some(v)
+}
+
+/// A signal below this marks a dead pixel (the sensor pass writes −1): no charge.
+pub const DEAD_BELOW_E: f64 = -0.5;
 
 /// Poisson(λ) by inversion (sequential search from 0), for λ < 30.
 pub fn poisson_inversion(lambda: f64, u: f64) -> f64 {
@@ -151,31 +186,58 @@ fn shot_noise(p: &DetectorParams, lambda: f64, u_inversion: u32, pair: u32, whic
     })
 }
 
-/// One pixel: its signal, its inversion uniform word, its read-noise deviate.
+/// One pixel: its signal, its inversion and residual uniform words, its read-noise deviate,
+/// its column's bias offset.
 struct PixelDraw {
     signal_e: f64,
     u_inversion: u32,
+    u_residual: u32,
     z: f64,
+    column_offset_adu: f64,
 }
 
-fn digitise_pixel(p: &DetectorParams, px: PixelDraw, pair: u32, which: u32) -> u16 {
-    let lambda = px.signal_e.max(0.0) + f64::from(p.background_e);
+/// How the pair's counts are drawn: `ptrs` (some pixel of the pair has λ ≥ 30: PTRS above 30,
+/// plain inversion below), `table` (the background is tabulated: Poisson(B) + Poisson(s)).
+#[derive(Clone, Copy)]
+struct PairMode {
+    ptrs: bool,
+    table: bool,
+}
+
+fn digitise_pixel(p: &DetectorParams, px: PixelDraw, pair: u32, which: u32, mode: PairMode) -> u16 {
+    let b = f64::from(p.background_e);
+    let lambda = px.signal_e.max(0.0) + b;
     let mut n = lambda;
     if p.flags & FLAG_SHOT_NOISE != 0 {
-        n = shot_noise(p, lambda, px.u_inversion, pair, which);
+        n = if !mode.ptrs && mode.table {
+            let mut k = poisson_inversion(b, uniform_open01(px.u_inversion));
+            if px.signal_e > 0.0 {
+                k += poisson_inversion(px.signal_e, uniform_open01(px.u_residual));
+            }
+            k
+        } else {
+            shot_noise(p, lambda, px.u_inversion, pair, which)
+        };
+    }
+    if px.signal_e < DEAD_BELOW_E {
+        n = 0.0;
     }
     n = n.min(f64::from(p.full_well_e));
     let mut e = n;
     if p.flags & FLAG_READ_NOISE != 0 {
         e += f64::from(p.read_noise_e) * px.z;
     }
-    let adu = (e / f64::from(p.gain_e_per_adu) + f64::from(p.bias_adu) + 0.5).floor();
-    adu.clamp(0.0, f64::from(p.adc_max_adu)) as u16
+    let mut v = e / f64::from(p.gain_e_per_adu) + f64::from(p.bias_adu) + px.column_offset_adu;
+    let max = f64::from(p.adc_max_adu);
+    let x = (v / max).clamp(0.0, 1.0);
+    v += 4.0 * f64::from(p.adc_inl_adu) * x * (1.0 - x);
+    (v + 0.5).floor().clamp(0.0, max) as u16
 }
 
 /// Digitises a band: `expected_e` holds the band's pixels (`p.band_pixels` of them, starting at
-/// global pixel `p.band_pixel0`); returns one ADU code per pixel.
-pub fn digitise(p: &DetectorParams, expected_e: &[f64]) -> Vec<u16> {
+/// global pixel `p.band_pixel0`); `column_offset_adu` the frame's per-column bias offsets
+/// (empty: none); returns one ADU code per pixel.
+pub fn digitise(p: &DetectorParams, expected_e: &[f64], column_offset_adu: &[f32]) -> Vec<u16> {
     assert_eq!(
         expected_e.len(),
         p.band_pixels as usize,
@@ -186,6 +248,13 @@ pub fn digitise(p: &DetectorParams, expected_e: &[f64]) -> Vec<u16> {
         "bands start on a pixel pair"
     );
     let seed = seed_of(p);
+    let table = background_cdf(f64::from(p.background_e)).is_some();
+    let shot = p.flags & FLAG_SHOT_NOISE != 0;
+    let b = f64::from(p.background_e);
+    let col_off = |i: usize| -> f64 {
+        let c = (p.band_pixel0 as usize + i) % p.width_px.max(1) as usize;
+        column_offset_adu.get(c).map_or(0.0, |&v| f64::from(v))
+    };
     let mut out = vec![0u16; expected_e.len()];
     out.par_chunks_mut(2)
         .zip(expected_e.par_chunks(2))
@@ -200,6 +269,20 @@ pub fn digitise(p: &DetectorParams, expected_e: &[f64]) -> Vec<u16> {
                 draw: 0,
             };
             let w = draw(seed, counter);
+            let lambda_max = e.iter().fold(0.0f64, |m, &s| m.max(s.max(0.0) + b));
+            let mode = PairMode {
+                ptrs: shot && lambda_max >= PTRS_MIN_MEAN_E,
+                table,
+            };
+            let r = if shot && table && !mode.ptrs && e.iter().any(|&s| s > 0.0) {
+                let c = Counter {
+                    purpose: Purpose::Residual,
+                    ..counter
+                };
+                draw(seed, c)
+            } else {
+                [0; 4]
+            };
             let mut z = (0.0, 0.0);
             if p.flags & FLAG_READ_NOISE != 0 {
                 let r = (-2.0 * uniform_open01(w[2]).ln()).sqrt();
@@ -211,10 +294,13 @@ pub fn digitise(p: &DetectorParams, expected_e: &[f64]) -> Vec<u16> {
                 PixelDraw {
                     signal_e: e[0],
                     u_inversion: w[0],
+                    u_residual: r[0],
                     z: z.0,
+                    column_offset_adu: col_off(2 * local),
                 },
                 pair,
                 0,
+                mode,
             );
             if e.len() > 1 {
                 o[1] = digitise_pixel(
@@ -222,10 +308,13 @@ pub fn digitise(p: &DetectorParams, expected_e: &[f64]) -> Vec<u16> {
                     PixelDraw {
                         signal_e: e[1],
                         u_inversion: w[1],
+                        u_residual: r[1],
                         z: z.1,
+                        column_offset_adu: col_off(2 * local + 1),
                     },
                     pair,
                     1,
+                    mode,
                 );
             }
         });
@@ -238,6 +327,8 @@ mod tests {
 
     fn quiet() -> Detector {
         Detector {
+            adc_inl_adu: 0.0,
+            defects: crate::model::sensor::Defects::default(),
             background_e: 0.0,
             gain_e_per_adu: 2.0,
             bias_adu: 100.0,
@@ -252,10 +343,10 @@ mod tests {
     #[test]
     fn noiseless_transfer_rounds_clips_and_saturates() {
         let d = quiet();
-        let p = d.params(1, 0, 0, 5);
+        let p = d.params(1, 0, 5, 0, 5);
         // 10 e⁻ / 2 + 100 = 105; 3 e⁻ → 101.5 rounds up to 102; full well clips 5000 e⁻ to 1000
         // e⁻ → 600; negative signal counts as none → bias.
-        let out = digitise(&p, &[10.0, 3.0, 5000.0, -7.0, 0.0]);
+        let out = digitise(&p, &[10.0, 3.0, 5000.0, -7.0, 0.0], &[]);
         assert_eq!(out, vec![105, 102, 600, 100, 100]);
         let hot = Detector {
             full_well_e: 1e6,
@@ -263,7 +354,7 @@ mod tests {
             ..d
         };
         assert_eq!(
-            digitise(&hot.params(1, 0, 0, 1), &[1e5]),
+            digitise(&hot.params(1, 0, 1, 0, 1), &[1e5], &[]),
             vec![255],
             "ADC saturates at 2^8 − 1"
         );

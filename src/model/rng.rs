@@ -21,10 +21,19 @@ pub enum Purpose {
     Ptrs0 = 2,
     /// PTRS attempts of the pair's second pixel.
     Ptrs1 = 3,
+    /// The pair's residual inversion uniforms (words 0, 1): Poisson of the signal above the
+    /// tabulated background.
+    Residual = 4,
     /// Synthetic scene generation, indexed by star.
     Scene = 16,
     /// The rig source's per-frame intensity jitter.
     Source = 17,
+    /// Cosmic-ray hits, indexed by hit (the count: index u32::MAX).
+    Cosmic = 18,
+    /// The sensor's fixed pattern, indexed by pixel (key: the sensor seed, frame 0).
+    FixedPattern = 32,
+    /// The sensor's column defects, indexed by column (key: the sensor seed, frame 0).
+    Column = 33,
 }
 
 /// The 128-bit counter of one Philox call.

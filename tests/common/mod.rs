@@ -33,6 +33,8 @@ pub fn gpu() -> Option<GpuRenderer> {
 /// A detector with every noise term off and gain 1: ADU = round(e + bias).
 pub fn noiseless_detector() -> Detector {
     Detector {
+        adc_inl_adu: 0.0,
+        defects: starplate::model::sensor::Defects::default(),
         background_e: 0.0,
         gain_e_per_adu: 1.0,
         bias_adu: 0.0,

@@ -1,0 +1,532 @@
+//! The sensor's response and defects, CPU twin of `shaders/sensor.wgsl` (f64): the step between
+//! the star pass (expected signal electrons) and the detector pass (Poisson, read noise, ADC).
+//!
+//! Per pixel p of a frame, with g(p) the response and d(p) the dark factor of the fixed pattern:
+//!
+//!   λ(p) = g(p)·(s(p) + sky) + dark·d(p) + cosmic(p)
+//!
+//! where s is the star signal, sky the uniform background and dark the mean dark charge at
+//! the detector's temperature (all e⁻ per exposure).
+//! - g = vignetting · PRNU, 0 for a dead pixel or a pixel of a bad (dead) column. Vignetting
+//!   falls quadratically with the distance r from the frame centre: 1 − v·(r/r_corner)².
+//!   PRNU = max(0, 1 + σ_PRNU·z).
+//! - d = exp(σ_DSNU·z' − σ_DSNU²/2) (log-normal, mean 1), times `hot_factor` for a hot pixel.
+//! - g and d are stored as f16 (both backends read the same rounded values).
+//! - Cosmic-ray charge goes straight into the well (no response, none in a dead pixel).
+//! - Blooming (optional) walks each column from row 0 down. A pixel whose own charge λ is
+//!   above full well keeps the full well and sends half of λ − FW upward, filling the nearest
+//!   pixels above that have room, and half down the column; charge carried down from above
+//!   (and not held by a pixel's room) goes on down. Charge that runs off either end of the
+//!   column (or of a band, on the GPU) is lost, and reported by the CPU twin. Charge is conserved
+//!   otherwise, exactly, because the walk only moves it.
+//!
+//! The pass writes r(p) = λ(p) − B ≥ 0 for the detector pass, where B = sky·min g + dark·min d
+//! (over live pixels) is a uniform lower bound: the detector draws Poisson(B) from its table and
+//! Poisson(r) by a short inversion (their sum is Poisson(λ)). Dead pixels are written as −1
+//! (no charge). The fixed patterns are keyed by the sensor seed only (Philox, purposes
+//! `FixedPattern` and `Column`): the same sensor gives the same map in every frame.
+
+use std::sync::{Arc, Mutex};
+
+use half::f16;
+use rayon::prelude::*;
+
+use crate::model::detector::{poisson_inversion, poisson_ptrs, PTRS_MIN_MEAN_E};
+use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+
+/// Electron–hole pairs a minimum-ionising particle frees per µm of silicon (3.6 eV a pair,
+/// ~290 eV/µm most probable loss: ~80; e.g. Janesick, *Scientific Charge-Coupled Devices*, 2001).
+pub const MIP_E_PER_UM: f64 = 80.0;
+/// Longest projected cosmic-ray track, px (grazing incidence is cut off here).
+pub const MAX_TRACK_PX: f64 = 512.0;
+
+/// The sensor's defect and response settings (physical units). All terms default to off.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Defects {
+    /// Seed of the fixed patterns (a property of the sensor, not of the frame).
+    pub sensor_seed: u64,
+    /// Mean dark charge in this exposure at this temperature, e⁻ (part of the detector's
+    /// uniform background; the rest of that background is sky).
+    pub dark_e: f64,
+    /// PRNU: σ of the pixel response, fraction.
+    pub prnu_sigma: f64,
+    /// DSNU: σ of ln(dark factor).
+    pub dsnu_sigma: f64,
+    /// Fraction of hot pixels.
+    pub hot_fraction: f64,
+    /// Dark-current multiple of a hot pixel.
+    pub hot_factor: f64,
+    /// Fraction of dead pixels.
+    pub dead_fraction: f64,
+    /// Fraction of dead columns.
+    pub bad_column_fraction: f64,
+    /// σ of the per-column bias offsets, ADU.
+    pub column_offset_sigma_adu: f64,
+    /// Fractional response loss at the frame's corners (quadratic vignetting).
+    pub vignetting_corner: f64,
+    /// Charge above full well spills along the column.
+    pub blooming: bool,
+    /// ADC integral nonlinearity: a bow of this many ADU at mid-scale, 4·INL·x(1 − x).
+    pub adc_inl_adu: f64,
+    /// Cosmic-ray hits per cm² per s.
+    pub cosmic_rate_per_cm2_s: f64,
+    /// Exposure, s (for the cosmic-ray count).
+    pub exposure_s: f64,
+    /// Pixel pitch, µm.
+    pub pixel_pitch_um: f64,
+    /// Depth of the charge-collecting silicon, µm.
+    pub depletion_depth_um: f64,
+}
+
+impl Default for Defects {
+    fn default() -> Self {
+        Self {
+            sensor_seed: 1,
+            dark_e: 0.0,
+            prnu_sigma: 0.0,
+            dsnu_sigma: 0.0,
+            hot_fraction: 0.0,
+            hot_factor: 1.0,
+            dead_fraction: 0.0,
+            bad_column_fraction: 0.0,
+            column_offset_sigma_adu: 0.0,
+            vignetting_corner: 0.0,
+            blooming: false,
+            adc_inl_adu: 0.0,
+            cosmic_rate_per_cm2_s: 0.0,
+            exposure_s: 0.0,
+            pixel_pitch_um: 10.0,
+            depletion_depth_um: 10.0,
+        }
+    }
+}
+
+impl Defects {
+    /// The fixed pattern is not trivial (g = 1, d = 1, no column offsets).
+    pub fn has_pattern(&self) -> bool {
+        self.column_offset_sigma_adu > 0.0
+            || self.prnu_sigma > 0.0
+            || self.dsnu_sigma > 0.0
+            || self.hot_fraction > 0.0
+            || self.dead_fraction > 0.0
+            || self.bad_column_fraction > 0.0
+            || self.vignetting_corner > 0.0
+    }
+
+    /// The sensor pass has work (else the detector pass reads the star signal directly).
+    pub fn has_sensor_pass(&self) -> bool {
+        self.has_pattern() || self.blooming || self.cosmic_rate_per_cm2_s > 0.0
+    }
+
+    fn pattern_key(&self) -> [u64; 7] {
+        [
+            self.sensor_seed,
+            self.prnu_sigma.to_bits(),
+            self.dsnu_sigma.to_bits(),
+            self.hot_fraction.to_bits() ^ self.hot_factor.to_bits().rotate_left(17),
+            self.dead_fraction.to_bits(),
+            self.bad_column_fraction.to_bits()
+                ^ self.column_offset_sigma_adu.to_bits().rotate_left(29),
+            self.vignetting_corner.to_bits(),
+        ]
+    }
+}
+
+/// A fixed pattern: per pixel g and d as f16 (low half g, high half d), per column a bias
+/// offset (ADU), and the live-pixel minima of g and d.
+#[derive(Debug)]
+pub struct FixedPattern {
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Per pixel, row-major: `g | d << 16`, both f16.
+    pub packed: Vec<u32>,
+    /// Per column bias offset, ADU.
+    pub column_offset_adu: Vec<f32>,
+    /// Smallest g of a live pixel (1 if none).
+    pub gain_min: f64,
+    /// Smallest d of a live pixel (1 if none).
+    pub dark_min: f64,
+    /// Hot pixels (global index).
+    pub hot: Vec<u32>,
+    /// Dead pixels, dead columns included (global index).
+    pub dead: Vec<u32>,
+}
+
+impl FixedPattern {
+    /// g and d of global pixel `p`.
+    pub fn at(&self, p: usize) -> (f64, f64) {
+        unpack(self.packed[p])
+    }
+}
+
+/// The (g, d) of a packed word.
+pub fn unpack(w: u32) -> (f64, f64) {
+    (
+        f16::from_bits(w as u16).to_f64(),
+        f16::from_bits((w >> 16) as u16).to_f64(),
+    )
+}
+
+fn pack(g: f64, d: f64) -> u32 {
+    u32::from(f16::from_f64(g).to_bits()) | (u32::from(f16::from_f64(d).to_bits()) << 16)
+}
+
+/// Box–Muller on two words.
+fn normals(a: u32, b: u32) -> (f64, f64) {
+    let r = (-2.0 * uniform_open01(a).ln()).sqrt();
+    let t = std::f64::consts::TAU * uniform_open01(b);
+    (r * t.cos(), r * t.sin())
+}
+
+/// Generates the fixed pattern of a `width` × `height` sensor (cached: the last one is kept).
+pub fn fixed_pattern(d: &Defects, width: u32, height: u32) -> Arc<FixedPattern> {
+    type Cache = Mutex<Option<([u64; 7], u32, u32, Arc<FixedPattern>)>>;
+    static CACHE: Cache = Mutex::new(None);
+    let key = d.pattern_key();
+    if let Ok(c) = CACHE.lock() {
+        if let Some((k, w, h, p)) = c.as_ref() {
+            if *k == key && *w == width && *h == height {
+                return p.clone();
+            }
+        }
+    }
+    let p = Arc::new(generate(d, width, height));
+    if let Ok(mut c) = CACHE.lock() {
+        *c = Some((key, width, height, p.clone()));
+    }
+    p
+}
+
+fn generate(d: &Defects, width: u32, height: u32) -> FixedPattern {
+    let seed = d.sensor_seed;
+    let columns: Vec<(bool, f32)> = (0..width)
+        .map(|c| {
+            let w = draw(
+                seed,
+                Counter {
+                    index: c,
+                    frame: 0,
+                    purpose: Purpose::Column,
+                    draw: 0,
+                },
+            );
+            let bad = uniform_open01(w[0]) < d.bad_column_fraction;
+            (
+                bad,
+                (d.column_offset_sigma_adu * normals(w[1], w[2]).0) as f32,
+            )
+        })
+        .collect();
+    let (cx, cy) = (
+        0.5 * (f64::from(width) - 1.0),
+        0.5 * (f64::from(height) - 1.0),
+    );
+    let r2_corner = (cx * cx + cy * cy).max(1e-300);
+    let packed: Vec<u32> = (0..width as usize * height as usize)
+        .into_par_iter()
+        .map(|p| {
+            let (col, row) = ((p % width as usize) as u32, (p / width as usize) as u32);
+            let w = draw(
+                seed,
+                Counter {
+                    index: p as u32,
+                    frame: 0,
+                    purpose: Purpose::FixedPattern,
+                    draw: 0,
+                },
+            );
+            let dead = columns[col as usize].0 || uniform_open01(w[3]) < d.dead_fraction;
+            if dead {
+                return 0;
+            }
+            let (z1, z2) = normals(w[0], w[1]);
+            let (x, y) = (f64::from(col) - cx, f64::from(row) - cy);
+            let vignetting = 1.0 - d.vignetting_corner * (x * x + y * y) / r2_corner;
+            let g = (vignetting * (1.0 + d.prnu_sigma * z1)).max(0.0);
+            let mut dark = (d.dsnu_sigma * z2 - 0.5 * d.dsnu_sigma * d.dsnu_sigma).exp();
+            if uniform_open01(w[2]) < d.hot_fraction {
+                dark *= d.hot_factor;
+            }
+            // A live pixel keeps g > 0 so that g = 0 means dead alone.
+            pack(g.max(f16::MIN_POSITIVE.to_f64()), dark)
+        })
+        .collect();
+    let (mut gain_min, mut dark_min) = (f64::INFINITY, f64::INFINITY);
+    let (mut hot, mut dead) = (Vec::new(), Vec::new());
+    for (i, &w) in packed.iter().enumerate() {
+        let (g, dk) = unpack(w);
+        if g == 0.0 {
+            dead.push(i as u32);
+            continue;
+        }
+        gain_min = gain_min.min(g);
+        dark_min = dark_min.min(dk);
+        if d.hot_factor > 1.0 && dk > 0.5 * d.hot_factor {
+            hot.push(i as u32);
+        }
+    }
+    FixedPattern {
+        width,
+        height,
+        packed,
+        column_offset_adu: columns.iter().map(|c| c.1).collect(),
+        gain_min: if gain_min.is_finite() { gain_min } else { 1.0 },
+        dark_min: if dark_min.is_finite() { dark_min } else { 1.0 },
+        hot,
+        dead,
+    }
+}
+
+/// One cosmic-ray hit of a frame: its projected track and charge.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct CosmicRay {
+    /// Track start, px (DESIGN.md §4).
+    pub x0_px: f64,
+    /// Track start, px.
+    pub y0_px: f64,
+    /// Track end, px.
+    pub x1_px: f64,
+    /// Track end, px.
+    pub y1_px: f64,
+    /// Charge deposited, e⁻ (before any falls outside the frame).
+    pub electrons_e: f64,
+}
+
+/// Mean number of hits in one frame.
+pub fn cosmic_mean(d: &Defects, width: u32, height: u32) -> f64 {
+    let area_cm2 = f64::from(width) * f64::from(height) * (d.pixel_pitch_um * 1e-4).powi(2);
+    d.cosmic_rate_per_cm2_s * area_cm2 * d.exposure_s
+}
+
+/// The cosmic-ray hits of frame `frame` under noise seed `seed`. Count ~ Poisson(rate × area ×
+/// exposure); positions uniform; directions isotropic over the upper hemisphere, so that
+/// cos²θ is uniform (flux through a plane ∝ cos θ); projected length depth·tan θ / pitch;
+/// charge 80 e⁻/µm of path, depth / cos θ.
+pub fn cosmic_rays(d: &Defects, width: u32, height: u32, seed: u64, frame: u32) -> Vec<CosmicRay> {
+    let mean = cosmic_mean(d, width, height);
+    if mean <= 0.0 {
+        return Vec::new();
+    }
+    let c = |index, k| {
+        draw(
+            seed,
+            Counter {
+                index,
+                frame,
+                purpose: Purpose::Cosmic,
+                draw: k,
+            },
+        )
+    };
+    let w = c(u32::MAX, 0);
+    let n = if mean < PTRS_MIN_MEAN_E {
+        poisson_inversion(mean, uniform_open01(w[0]))
+    } else {
+        let mut words = [0u32; 4];
+        poisson_ptrs(mean, |a| {
+            if a % 2 == 0 {
+                words = c(u32::MAX, 1 + a / 2);
+                (words[0], words[1])
+            } else {
+                (words[2], words[3])
+            }
+        })
+    } as u32;
+    (0..n)
+        .map(|i| {
+            let w = c(i, 0);
+            let x0 = uniform_open01(w[0]) * f64::from(width) - 0.5;
+            let y0 = uniform_open01(w[1]) * f64::from(height) - 0.5;
+            let phi = std::f64::consts::TAU * uniform_open01(w[2]);
+            let cos_t = uniform_open01(w[3]).sqrt();
+            let tan_t = (1.0 - cos_t * cos_t).sqrt() / cos_t;
+            let len = (d.depletion_depth_um * tan_t / d.pixel_pitch_um).min(MAX_TRACK_PX);
+            CosmicRay {
+                x0_px: x0,
+                y0_px: y0,
+                x1_px: x0 + len * phi.cos(),
+                y1_px: y0 + len * phi.sin(),
+                electrons_e: MIP_E_PER_UM * d.depletion_depth_um / cos_t,
+            }
+        })
+        .collect()
+}
+
+/// The hits' charge per pixel (global index, e⁻), sorted by (column, row), each pixel once:
+/// the track is cut into steps of ≤ 0.1 px, each step's charge going to the pixel it falls in.
+pub fn deposits(rays: &[CosmicRay], width: u32, height: u32) -> Vec<(u32, f64)> {
+    let mut v: Vec<(u32, u32, f64)> = Vec::new();
+    for r in rays {
+        let len = (r.x1_px - r.x0_px).hypot(r.y1_px - r.y0_px);
+        let steps = ((len / 0.1).ceil() as usize).max(1);
+        let q = r.electrons_e / steps as f64;
+        for s in 0..steps {
+            let t = (s as f64 + 0.5) / steps as f64;
+            let x = (r.x0_px + t * (r.x1_px - r.x0_px) + 0.5).floor();
+            let y = (r.y0_px + t * (r.y1_px - r.y0_px) + 0.5).floor();
+            if x >= 0.0 && y >= 0.0 && x < f64::from(width) && y < f64::from(height) {
+                v.push((x as u32, y as u32, q));
+            }
+        }
+    }
+    v.sort_by_key(|a| (a.0, a.1));
+    let mut out: Vec<(u32, f64)> = Vec::new();
+    let mut last = None;
+    for (x, y, q) in v {
+        let p = y * width + x;
+        if last == Some(p) {
+            if let Some(e) = out.last_mut() {
+                e.1 += q;
+            }
+        } else {
+            out.push((p, q));
+            last = Some(p);
+        }
+    }
+    out
+}
+
+/// The sensor pass of a whole frame on the CPU, for the detector twin: on return `signal`
+/// holds r (see [`apply`]); returns (the detector's background B, the column offsets, the
+/// frame's cosmic rays).
+pub fn frame_cpu(
+    det: &crate::model::detector::Detector,
+    width: u32,
+    height: u32,
+    seed: u64,
+    frame: u32,
+    signal: &mut [f64],
+) -> (f64, Vec<f32>, Vec<CosmicRay>) {
+    let d = &det.defects;
+    if !d.has_sensor_pass() {
+        return (det.background_e, Vec::new(), Vec::new());
+    }
+    let pattern = fixed_pattern(d, width, height);
+    let rays = cosmic_rays(d, width, height, seed, frame);
+    let deps = deposits(&rays, width, height);
+    let band = SensorBand::of_frame(det, &pattern, width, 0, height);
+    apply(&band, &pattern, &deps, signal);
+    (band.base_e, pattern.column_offset_adu.clone(), rays)
+}
+
+/// What the sensor pass needs for one band.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SensorBand {
+    /// Frame width, px.
+    pub width: u32,
+    /// First row of the band.
+    pub row0: u32,
+    /// Rows of the band.
+    pub rows: u32,
+    /// Uniform sky background, e⁻.
+    pub sky_e: f64,
+    /// Mean dark charge, e⁻.
+    pub dark_e: f64,
+    /// The lower bound B the pass subtracts (the detector's background).
+    pub base_e: f64,
+    /// Full well, e⁻.
+    pub full_well_e: f64,
+    /// Blooming on.
+    pub blooming: bool,
+}
+
+impl SensorBand {
+    /// The band `row0..row0 + rows` of `det`'s frame. The detector's uniform background is
+    /// sky + mean dark; B = sky·min g + dark·min d, with every term rounded to f32 as the GPU
+    /// sees them.
+    pub fn of_frame(
+        det: &crate::model::detector::Detector,
+        pattern: &FixedPattern,
+        width: u32,
+        row0: u32,
+        rows: u32,
+    ) -> Self {
+        let r = |v: f64| f64::from(v as f32);
+        let dark_e = r(det.defects.dark_e);
+        let sky_e = r((det.background_e - det.defects.dark_e).max(0.0));
+        Self {
+            width,
+            row0,
+            rows,
+            sky_e,
+            dark_e,
+            base_e: r(sky_e * pattern.gain_min + dark_e * pattern.dark_min),
+            full_well_e: r(det.full_well_e),
+            blooming: det.defects.blooming,
+        }
+    }
+}
+
+/// The sensor pass over one band (`signal`: the band's star signal, row-major), in place: on
+/// return `signal` holds r = λ − B (or −1 for a dead pixel). `deposits` are the frame's
+/// (sorted by column, then row). Returns the charge lost off the band's ends by blooming.
+pub fn apply(
+    b: &SensorBand,
+    pattern: &FixedPattern,
+    deposits: &[(u32, f64)],
+    signal: &mut [f64],
+) -> f64 {
+    let (w, rows) = (b.width as usize, b.rows as usize);
+    assert_eq!(signal.len(), w * rows, "band size mismatch");
+    let band_start = b.row0 as usize * w;
+    let cr = |p: usize| -> f64 {
+        let (x, y) = ((p % w) as u32, (p / w) as u32);
+        deposits
+            .binary_search_by_key(&(x, y), |&(q, _)| (q % b.width, q / b.width))
+            .map_or(0.0, |i| deposits[i].1)
+    };
+    let columns: Vec<(Vec<f64>, f64)> = (0..w)
+        .into_par_iter()
+        .map(|c| {
+            let mut out = vec![0.0; rows];
+            let mut lost = 0.0;
+            let mut carry = 0.0;
+            for i in 0..rows {
+                let p = band_start + i * w + c;
+                let (g, d) = pattern.at(p);
+                if g == 0.0 {
+                    out[i] = -1.0;
+                    continue;
+                }
+                let lambda = g * (signal[i * w + c] + b.sky_e) + b.dark_e * d + cr(p);
+                let mut q = lambda + carry;
+                carry = 0.0;
+                if b.blooming && q > b.full_well_e {
+                    // The pixel's own excess splits; charge carried from above goes on down.
+                    let own = (lambda - b.full_well_e).max(0.0);
+                    carry = q - b.full_well_e - 0.5 * own;
+                    q = b.full_well_e;
+                    let mut up = 0.5 * own;
+                    let mut j = i;
+                    while up > 0.0 && j > 0 {
+                        j -= 1;
+                        if out[j] < 0.0 {
+                            continue;
+                        }
+                        let room = b.full_well_e - (out[j] + b.base_e);
+                        if room >= up {
+                            out[j] += up;
+                            up = 0.0;
+                        } else if room > 0.0 {
+                            out[j] += room;
+                            up -= room;
+                        }
+                    }
+                    lost += up;
+                }
+                out[i] = (q - b.base_e).max(0.0);
+            }
+            (out, lost + carry)
+        })
+        .collect();
+    let mut lost = 0.0;
+    for (c, (col, l)) in columns.into_iter().enumerate() {
+        lost += l;
+        for (i, v) in col.into_iter().enumerate() {
+            signal[i * w + c] = v;
+        }
+    }
+    lost
+}
