@@ -13,6 +13,9 @@
 // lavapipe runs both sides of every branch under a lane mask, so PTRS code in the main pass
 // cost every pixel ~90 ms a frame (BENCHMARKS.md); the list holds only star cores (~1 %).
 // Results do not depend on the list's order: every draw is keyed by its pixel pair.
+// COLUMN_TERMS (a const the host prepends, `gpu::shaders::detector`): the column bias offsets
+// and the ADC's nonlinearity are compiled in only when a frame has them, because lavapipe pays
+// for code under a branch even when no lane takes it (22 ms a 2048^2 frame; BENCHMARKS.md).
 // Bindings: 0 params (uniform), 1 expected_e (band, f32), 2 frame_adu (band, packed u16 pairs),
 // 3 ptrs (the list's length, atomic, then band-local pair indices), 4 column_offset_adu (per
 // column bias offsets of the fixed pattern, f32), 5 bg_cdf (uniform: Poisson CDF of the background mean, 64 entries, padded with 2.0): pixels without
@@ -45,7 +48,7 @@ struct PtrsList {
     count: atomic<u32>,
     pairs: array<u32>,
 }
-@group(0) @binding(3) var<storage, read_write> ptrs: PtrsList;
+@group(0) @binding(3) var<storage, read_write> ptrs_list: PtrsList;
 // Per column bias offset, ADU (zeros without a fixed pattern).
 @group(0) @binding(4) var<storage, read> column_offset_adu: array<f32>;
 // A uniform block (storage bindings are limited to 4 a stage on downlevel adapters): 64 f32
@@ -74,7 +77,6 @@ fn background_inversion(u: f32) -> f32 {
 
 const PURPOSE_PIXEL_PAIR: u32 = 1u;
 const PURPOSE_PTRS0: u32 = 2u;
-const PURPOSE_RESIDUAL: u32 = 4u;
 const FLAG_SHOT_NOISE: u32 = 1u;
 const FLAG_READ_NOISE: u32 = 2u;
 // Below this mean the Poisson count is drawn by inversion, above it by PTRS (valid for >= 10).
@@ -154,12 +156,12 @@ fn poisson_ptrs(lambda: f32, pair: u32, which: u32) -> f32 {
 }
 
 // The Poisson count of a pixel; `with_ptrs` false: the caller guarantees lambda < 30.
-fn shot_noise(lambda: f32, u_inversion: u32, pair: u32, which: u32, with_ptrs: bool) -> f32 {
+fn shot_noise(lambda: f32, u_inversion: f32, pair: u32, which: u32, with_ptrs: bool) -> f32 {
     if (lambda <= 0.0) {
         return 0.0;
     }
     if (!with_ptrs || lambda < PTRS_MIN_MEAN_E) {
-        return poisson_inversion(lambda, uniform_open01(u_inversion));
+        return poisson_inversion(lambda, u_inversion);
     }
     return poisson_ptrs(lambda, pair, which);
 }
@@ -167,11 +169,11 @@ fn shot_noise(lambda: f32, u_inversion: u32, pair: u32, which: u32, with_ptrs: b
 // Poisson(background + s) = Poisson(background) + Poisson(s): the table serves the first
 // term, a short inversion over s (the star signal, or the sensor pass's excess over the
 // background) the second, with the pair's residual word `u_residual`.
-fn shot_noise_main(signal_e: f32, lambda: f32, u_inversion: u32, u_residual: u32, pair: u32, which: u32) -> f32 {
+fn shot_noise_main(signal_e: f32, lambda: f32, u_inversion: f32, u_residual: f32, pair: u32, which: u32) -> f32 {
     if ((params.flags & FLAG_BACKGROUND_CDF) != 0u) {
-        var n = background_inversion(uniform_open01(u_inversion));
+        var n = background_inversion(u_inversion);
         if (signal_e > 0.0) {
-            n = n + poisson_inversion(signal_e, uniform_open01(u_residual));
+            n = n + poisson_inversion(signal_e, u_residual);
         }
         return n;
     }
@@ -185,7 +187,7 @@ fn lambda_of(signal_e: f32) -> f32 {
 // A signal below DEAD_BELOW_E marks a dead pixel (the sensor pass writes -1): no charge.
 const DEAD_BELOW_E: f32 = -0.5;
 
-fn digitise(signal_e: f32, u_inversion: u32, u_residual: u32, pair: u32, which: u32, z: f32, column: u32, with_ptrs: bool) -> u32 {
+fn digitise(signal_e: f32, u_inversion: f32, u_residual: f32, pair: u32, which: u32, z: f32, column: u32, with_ptrs: bool) -> u32 {
     let lambda = lambda_of(signal_e);
     var n = lambda;
     if ((params.flags & FLAG_SHOT_NOISE) != 0u) {
@@ -203,29 +205,47 @@ fn digitise(signal_e: f32, u_inversion: u32, u_residual: u32, pair: u32, which: 
     if ((params.flags & FLAG_READ_NOISE) != 0u) {
         e = e + params.read_noise_e * z;
     }
-    var v = e / params.gain_e_per_adu + params.bias_adu + column_offset_adu[column];
-    // Integral nonlinearity: a bow of adc_inl_adu at mid-scale, zero at both ends.
-    let x = clamp(v / params.adc_max_adu, 0.0, 1.0);
-    v = v + 4.0 * params.adc_inl_adu * x * (1.0 - x);
+    var v = e / params.gain_e_per_adu + params.bias_adu;
+    if (COLUMN_TERMS) {
+        v = v + column_offset_adu[column];
+        // Integral nonlinearity: a bow of adc_inl_adu at mid-scale, zero at both ends.
+        let x = clamp(v / params.adc_max_adu, 0.0, 1.0);
+        v = v + 4.0 * params.adc_inl_adu * x * (1.0 - x);
+    }
     let adu = clamp(floor(v + 0.5), 0.0, params.adc_max_adu);
     return u32(adu);
 }
 
-// The pair's shared draw: words 0 and 1 are the inversion uniforms of its two pixels, words 2
-// and 3 one Box-Muller pair for their read noise. PTRS draws from its own streams.
+// A 21-bit field -> f32 uniform on (0, 1), exact (22 significant bits).
+fn uniform21(k: u32) -> f32 {
+    return (f32(k) + 0.5) * (1.0 / 2097152.0);
+}
+
+// The pair's shared draw: one Philox call, its 128 bits cut into six 21-bit uniforms (the top
+// 21 bits of each word, then the low 11 + 10 bits of words 0 and 1, and of words 2 and 3):
+// `inv` the two pixels' inversion (or table) uniforms, `res` their residual-inversion
+// uniforms, and one Box-Muller pair `z` for their read noise. PTRS draws its own streams.
 struct PairDraw {
-    w: vec4<u32>,
+    inv: vec2<f32>,
+    res: vec2<f32>,
     z: vec2<f32>,
 }
 
 fn pair_draw(pair: u32) -> PairDraw {
-    var d = PairDraw(vec4<u32>(0u), vec2<f32>(0.0));
+    var d = PairDraw(vec2<f32>(0.5), vec2<f32>(0.5), vec2<f32>(0.0));
+    var w = vec4<u32>(0u);
     if (params.flags != 0u) {
-        d.w = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_PIXEL_PAIR, 0u), key());
+        w = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_PIXEL_PAIR, 0u), key());
     }
+    let top = w >> vec4<u32>(11u);
+    d.inv = vec2<f32>(uniform21(top.x), uniform21(top.y));
+    d.res = vec2<f32>(
+        uniform21((w.x & 0x7FFu) | ((w.y & 0x3FFu) << 11u)),
+        uniform21((w.z & 0x7FFu) | ((w.w & 0x3FFu) << 11u)),
+    );
     if ((params.flags & FLAG_READ_NOISE) != 0u) {
-        let r = sqrt(-2.0 * log(uniform_open01(d.w.z)));
-        let theta = TWO_PI * uniform_open01(d.w.w);
+        let r = sqrt(-2.0 * log(uniform21(top.z)));
+        let theta = TWO_PI * uniform21(top.w);
         d.z = vec2<f32>(r * cos(theta), r * sin(theta));
     }
     return d;
@@ -241,18 +261,28 @@ fn digitise_pair(local_pair: u32, with_ptrs: bool) -> u32 {
     if (p0 + 1u < params.band_pixels) {
         s1 = expected_e[p0 + 1u];
     }
-    // The residual words, drawn only for pairs with signal (the table serves the rest).
-    var r = vec4<u32>(0u);
-    if (!with_ptrs && (params.flags & (FLAG_SHOT_NOISE | FLAG_BACKGROUND_CDF)) == (FLAG_SHOT_NOISE | FLAG_BACKGROUND_CDF)
-        && (s0 > 0.0 || s1 > 0.0)) {
-        r = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_RESIDUAL, 0u), key());
+    // The column of pixel p0 without an integer division (lavapipe has no vector one): a
+    // float estimate of the row, corrected by one step. Bands start on a row.
+    var col0 = 0u;
+    var col1 = 0u;
+    if (COLUMN_TERMS) {
+        let w = params.width_px;
+        var row = u32(f32(p0) / f32(w));
+        if (row * w > p0) {
+            row = row - 1u;
+        } else if ((row + 1u) * w <= p0) {
+            row = row + 1u;
+        }
+        col0 = p0 - row * w;
+        col1 = col0 + 1u;
+        if (col1 == w) {
+            col1 = 0u;
+        }
     }
-    let col0 = (params.band_pixel0 + p0) % params.width_px;
-    let adu0 = digitise(s0, d.w.x, r.x, pair, 0u, d.z.x, col0, with_ptrs);
+    let adu0 = digitise(s0, d.inv.x, d.res.x, pair, 0u, d.z.x, col0, with_ptrs);
     var adu1 = 0u;
     if (p0 + 1u < params.band_pixels) {
-        let col1 = (params.band_pixel0 + p0 + 1u) % params.width_px;
-        adu1 = digitise(s1, d.w.y, r.y, pair, 1u, d.z.y, col1, with_ptrs);
+        adu1 = digitise(s1, d.inv.y, d.res.y, pair, 1u, d.z.y, col1, with_ptrs);
     }
     return adu0 | (adu1 << 16u);
 }
@@ -274,8 +304,8 @@ fn main(
         lambda_max = max(lambda_max, lambda_of(expected_e[p0 + 1u]));
     }
     if ((params.flags & FLAG_SHOT_NOISE) != 0u && lambda_max >= PTRS_MIN_MEAN_E) {
-        let slot = atomicAdd(&ptrs.count, 1u);
-        ptrs.pairs[slot] = local_pair;
+        let slot = atomicAdd(&ptrs_list.count, 1u);
+        ptrs_list.pairs[slot] = local_pair;
         return;
     }
     frame_adu[local_pair] = digitise_pair(local_pair, false);
@@ -287,10 +317,10 @@ fn ptrs(
     @builtin(global_invocation_id) gid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let n = atomicLoad(&ptrs.count);
+    let n = atomicLoad(&ptrs_list.count);
     let stride = nwg.x * 64u;
     for (var i = gid.x; i < n; i = i + stride) {
-        let local_pair = ptrs.pairs[i];
+        let local_pair = ptrs_list.pairs[i];
         frame_adu[local_pair] = digitise_pair(local_pair, true);
     }
 }

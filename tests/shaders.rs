@@ -20,8 +20,8 @@ fn every_shader_validates() {
     let all = shaders::all();
     assert_eq!(
         all.len(),
-        4,
-        "star, sensor, and detector with and without u64"
+        6,
+        "star, sensor, and detector with and without u64 and column terms"
     );
     for s in &all {
         shaders::validate(s).unwrap_or_else(|e| panic!("{}: {e}", s.label));
@@ -49,7 +49,11 @@ fn pod_sizes_match_naga_layout() {
         struct_size(&star, "StarParams") as usize,
         std::mem::size_of::<StarParams>()
     );
-    let det = shaders::validate(&shaders::detector(shaders::ShaderCaps { int64: false })).unwrap();
+    let det = shaders::validate(&shaders::detector(
+        shaders::ShaderCaps { int64: false },
+        false,
+    ))
+    .unwrap();
     assert_eq!(
         struct_size(&det, "DetectorParams") as usize,
         std::mem::size_of::<DetectorParams>()
@@ -60,7 +64,7 @@ fn pod_sizes_match_naga_layout() {
 fn the_u64_philox_variant_needs_its_capability() {
     // The validator must refuse u64 without SHADER_INT64, so that the fallback is the one an
     // adapter without the feature gets.
-    let mut src = shaders::detector(shaders::ShaderCaps { int64: true });
+    let mut src = shaders::detector(shaders::ShaderCaps { int64: true }, true);
     assert!(shaders::validate(&src).is_ok());
     src.int64 = false;
     assert!(shaders::validate(&src).is_err());

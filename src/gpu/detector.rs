@@ -16,8 +16,8 @@ const PTRS_GROUPS: u32 = 64;
 
 /// The detector pass: `main` over every pair, then `ptrs` over the pairs it listed.
 pub struct DetectorPipeline {
-    stage: Stage,
-    ptrs: Stage,
+    /// `main` and `ptrs` without, then with, the column terms.
+    stages: [(Stage, Stage); 2],
     list: GrowBuffer,
     columns: GrowBuffer,
     /// The column offsets now in `columns` (None: zeros).
@@ -38,12 +38,21 @@ impl DetectorPipeline {
             StorageRead,
             Uniform,
         ];
-        let src = shaders::detector(ctx.caps);
+        let plain = shaders::detector(ctx.caps, false);
+        let columns = shaders::detector(ctx.caps, true);
         let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
         let uniform_usage = wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST;
         Ok(Self {
-            stage: Stage::new(ctx, &src, &bindings)?,
-            ptrs: Stage::with_entry(ctx, &src, &bindings, "ptrs")?,
+            stages: [
+                (
+                    Stage::new(ctx, &plain, &bindings)?,
+                    Stage::with_entry(ctx, &plain, &bindings, "ptrs")?,
+                ),
+                (
+                    Stage::new(ctx, &columns, &bindings)?,
+                    Stage::with_entry(ctx, &columns, &bindings, "ptrs")?,
+                ),
+            ],
             list: GrowBuffer::new("starplate.detector.ptrs", usage),
             columns: GrowBuffer::new("starplate.detector.column_offset_adu", usage),
             columns_of: None,
@@ -89,14 +98,16 @@ impl DetectorPipeline {
         let list = self.list.get(ctx, 4 * (u64::from(pairs) + 1)).clone();
         encoder.clear_buffer(&list, 0, Some(4));
         let buffers = [&u, expected_e, frame_adu, &list, &columns, &cdf];
-        let bg = self.stage.bind(ctx, &buffers);
+        let with_columns = pattern.is_some() || params.adc_inl_adu != 0.0;
+        let (stage, ptrs) = &self.stages[usize::from(with_columns)];
+        let bg = stage.bind(ctx, &buffers);
         let groups = fold_groups(
             pairs.div_ceil(WORKGROUP),
             ctx.limits.max_compute_workgroups_per_dimension,
         );
-        self.stage.dispatch(encoder, &bg, groups);
-        let bg = self.ptrs.bind(ctx, &buffers);
-        self.ptrs.dispatch(encoder, &bg, [PTRS_GROUPS, 1, 1]);
+        stage.dispatch(encoder, &bg, groups);
+        let bg = ptrs.bind(ctx, &buffers);
+        ptrs.dispatch(encoder, &bg, [PTRS_GROUPS, 1, 1]);
     }
 }
 

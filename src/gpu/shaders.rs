@@ -42,11 +42,15 @@ fn rng(caps: ShaderCaps) -> String {
     format!("{mulhi}\n{RNG}")
 }
 
-/// `shaders/detector.wgsl` with `common/rng.wgsl`.
-pub fn detector(caps: ShaderCaps) -> ShaderSource {
+/// `shaders/detector.wgsl` with `common/rng.wgsl`, and with the column terms (bias offsets,
+/// ADC nonlinearity) compiled in or out.
+pub fn detector(caps: ShaderCaps, column_terms: bool) -> ShaderSource {
     ShaderSource {
         label: "starplate.detector",
-        source: format!("{}\n{DETECTOR}", rng(caps)),
+        source: format!(
+            "const COLUMN_TERMS: bool = {column_terms};\n{}\n{DETECTOR}",
+            rng(caps)
+        ),
         int64: caps.int64,
     }
 }
@@ -64,7 +68,9 @@ pub fn sensor() -> ShaderSource {
 pub fn all() -> Vec<ShaderSource> {
     let mut v = vec![star(), sensor()];
     for int64 in [false, true] {
-        v.push(detector(ShaderCaps { int64 }));
+        for columns in [false, true] {
+            v.push(detector(ShaderCaps { int64 }, columns));
+        }
     }
     v
 }
@@ -75,10 +81,13 @@ pub fn validate(src: &ShaderSource) -> Result<naga::Module, String> {
         naga::front::wgsl::parse_str(&src.source).map_err(|e| e.emit_to_string(&src.source))?;
     naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
+        // unpack2x16float (the sensor pass's f16 maps) is core WGSL, which naga files under
+        // SHADER_FLOAT16_IN_FLOAT32; wgpu grants it on every device.
         if src.int64 {
             naga::valid::Capabilities::SHADER_INT64
+                | naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32
         } else {
-            naga::valid::Capabilities::empty()
+            naga::valid::Capabilities::SHADER_FLOAT16_IN_FLOAT32
         },
     )
     .validate(&module)

@@ -156,12 +156,12 @@ pub fn poisson_ptrs(lambda: f64, mut uv: impl FnMut(u32) -> (u32, u32)) -> f64 {
 }
 
 /// Shot noise of the `which`-th pixel (0 or 1) of global pair `pair`.
-fn shot_noise(p: &DetectorParams, lambda: f64, u_inversion: u32, pair: u32, which: u32) -> f64 {
+fn shot_noise(p: &DetectorParams, lambda: f64, u_inversion: f64, pair: u32, which: u32) -> f64 {
     if lambda <= 0.0 {
         return 0.0;
     }
     if lambda < PTRS_MIN_MEAN_E {
-        return poisson_inversion(lambda, uniform_open01(u_inversion));
+        return poisson_inversion(lambda, u_inversion);
     }
     let seed = seed_of(p);
     let purpose = if which == 0 {
@@ -190,8 +190,8 @@ fn shot_noise(p: &DetectorParams, lambda: f64, u_inversion: u32, pair: u32, whic
 /// its column's bias offset.
 struct PixelDraw {
     signal_e: f64,
-    u_inversion: u32,
-    u_residual: u32,
+    u_inversion: f64,
+    u_residual: f64,
     z: f64,
     column_offset_adu: f64,
 }
@@ -210,9 +210,9 @@ fn digitise_pixel(p: &DetectorParams, px: PixelDraw, pair: u32, which: u32, mode
     let mut n = lambda;
     if p.flags & FLAG_SHOT_NOISE != 0 {
         n = if !mode.ptrs && mode.table {
-            let mut k = poisson_inversion(b, uniform_open01(px.u_inversion));
+            let mut k = poisson_inversion(b, px.u_inversion);
             if px.signal_e > 0.0 {
-                k += poisson_inversion(px.signal_e, uniform_open01(px.u_residual));
+                k += poisson_inversion(px.signal_e, px.u_residual);
             }
             k
         } else {
@@ -232,6 +232,25 @@ fn digitise_pixel(p: &DetectorParams, px: PixelDraw, pair: u32, which: u32, mode
     let x = (v / max).clamp(0.0, 1.0);
     v += 4.0 * f64::from(p.adc_inl_adu) * x * (1.0 - x);
     (v + 0.5).floor().clamp(0.0, max) as u16
+}
+
+/// A 21-bit field → uniform on (0, 1).
+fn uniform21(k: u32) -> f64 {
+    (f64::from(k) + 0.5) / 2_097_152.0
+}
+
+/// The pair draw's 128 bits as six 21-bit uniforms: the top 21 bits of words 0–3 (inversion
+/// uniforms of pixels 0 and 1, then the Box–Muller pair), then the low 11 + 10 bits of words
+/// 0 and 1 and of words 2 and 3 (the residual-inversion uniforms of pixels 0 and 1).
+pub fn pair_uniforms(w: [u32; 4]) -> [f64; 6] {
+    [
+        uniform21(w[0] >> 11),
+        uniform21(w[1] >> 11),
+        uniform21(w[2] >> 11),
+        uniform21(w[3] >> 11),
+        uniform21((w[0] & 0x7FF) | ((w[1] & 0x3FF) << 11)),
+        uniform21((w[2] & 0x7FF) | ((w[3] & 0x3FF) << 11)),
+    ]
 }
 
 /// Digitises a band: `expected_e` holds the band's pixels (`p.band_pixels` of them, starting at
@@ -261,7 +280,7 @@ pub fn digitise(p: &DetectorParams, expected_e: &[f64], column_offset_adu: &[f32
         .enumerate()
         .for_each(|(local, (o, e))| {
             let pair = p.band_pixel0 / 2 + local as u32;
-            // One draw serves the pair: words 0–1 the inversion uniforms, 2–3 one Box–Muller pair.
+            // One draw serves the pair: six 21-bit uniforms (`pair_uniforms`).
             let counter = Counter {
                 index: pair,
                 frame: p.frame,
@@ -274,27 +293,19 @@ pub fn digitise(p: &DetectorParams, expected_e: &[f64], column_offset_adu: &[f32
                 ptrs: shot && lambda_max >= PTRS_MIN_MEAN_E,
                 table,
             };
-            let r = if shot && table && !mode.ptrs && e.iter().any(|&s| s > 0.0) {
-                let c = Counter {
-                    purpose: Purpose::Residual,
-                    ..counter
-                };
-                draw(seed, c)
-            } else {
-                [0; 4]
-            };
+            let u = pair_uniforms(w);
             let mut z = (0.0, 0.0);
             if p.flags & FLAG_READ_NOISE != 0 {
-                let r = (-2.0 * uniform_open01(w[2]).ln()).sqrt();
-                let theta = std::f64::consts::TAU * uniform_open01(w[3]);
+                let r = (-2.0 * u[2].ln()).sqrt();
+                let theta = std::f64::consts::TAU * u[3];
                 z = (r * theta.cos(), r * theta.sin());
             }
             o[0] = digitise_pixel(
                 p,
                 PixelDraw {
                     signal_e: e[0],
-                    u_inversion: w[0],
-                    u_residual: r[0],
+                    u_inversion: u[0],
+                    u_residual: u[4],
                     z: z.0,
                     column_offset_adu: col_off(2 * local),
                 },
@@ -307,8 +318,8 @@ pub fn digitise(p: &DetectorParams, expected_e: &[f64], column_offset_adu: &[f32
                     p,
                     PixelDraw {
                         signal_e: e[1],
-                        u_inversion: w[1],
-                        u_residual: r[1],
+                        u_inversion: u[1],
+                        u_residual: u[5],
                         z: z.1,
                         column_offset_adu: col_off(2 * local + 1),
                     },

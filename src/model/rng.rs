@@ -14,16 +14,13 @@ const W1: u32 = 0xBB67_AE85;
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 #[repr(u32)]
 pub enum Purpose {
-    /// One draw per pixel pair: words 0 and 1 are the shot-noise inversion uniforms of its two
-    /// pixels, words 2 and 3 one Box–Muller pair for their read noise.
+    /// One draw per pixel pair: six 21-bit uniforms (`model::detector::pair_uniforms`): the
+    /// shot-noise inversion and residual uniforms of its two pixels and one Box–Muller pair.
     PixelPair = 1,
     /// PTRS attempts of the pair's first pixel (two attempts, four words, per draw).
     Ptrs0 = 2,
     /// PTRS attempts of the pair's second pixel.
     Ptrs1 = 3,
-    /// The pair's residual inversion uniforms (words 0, 1): Poisson of the signal above the
-    /// tabulated background.
-    Residual = 4,
     /// Synthetic scene generation, indexed by star.
     Scene = 16,
     /// The rig source's per-frame intensity jitter.
