@@ -118,15 +118,17 @@ impl Defects {
         self.has_pattern() || self.blooming || self.cosmic_rate_per_cm2_s > 0.0
     }
 
-    fn pattern_key(&self) -> [u64; 7] {
+    /// Every input of the fixed pattern, bit for bit (the cache key).
+    fn pattern_key(&self) -> [u64; 9] {
         [
             self.sensor_seed,
             self.prnu_sigma.to_bits(),
             self.dsnu_sigma.to_bits(),
-            self.hot_fraction.to_bits() ^ self.hot_factor.to_bits().rotate_left(17),
+            self.hot_fraction.to_bits(),
+            self.hot_factor.to_bits(),
             self.dead_fraction.to_bits(),
-            self.bad_column_fraction.to_bits()
-                ^ self.column_offset_sigma_adu.to_bits().rotate_left(29),
+            self.bad_column_fraction.to_bits(),
+            self.column_offset_sigma_adu.to_bits(),
             self.vignetting_corner.to_bits(),
         ]
     }
@@ -182,7 +184,7 @@ fn normals(a: u32, b: u32) -> (f64, f64) {
 
 /// Generates the fixed pattern of a `width` × `height` sensor (cached: the last one is kept).
 pub fn fixed_pattern(d: &Defects, width: u32, height: u32) -> Arc<FixedPattern> {
-    type Cache = Mutex<Option<([u64; 7], u32, u32, Arc<FixedPattern>)>>;
+    type Cache = Mutex<Option<([u64; 9], u32, u32, Arc<FixedPattern>)>>;
     static CACHE: Cache = Mutex::new(None);
     let key = d.pattern_key();
     if let Ok(c) = CACHE.lock() {
