@@ -101,8 +101,8 @@ pub struct SensorParams {
     pub band_rows: u32,
     /// Bit 0: blooming.
     pub flags: u32,
-    /// Padding.
-    pub _pad: u32,
+    /// Cosmic-ray deposits in this band.
+    pub n_deposits: u32,
     /// Uniform sky background, e⁻.
     pub sky_e: f32,
     /// Mean dark charge, e⁻.

@@ -64,6 +64,49 @@ fn noiseless_with(defects: Defects, full_well_e: f64) -> Detector {
 fn gpu_sensor_pass_matches_the_cpu_twin_noiseless() {
     let Some(mut g) = gpu() else { return };
     let stars = random_stars(21, 80, 160, 128);
+    // A low full well blooms many star cores (the GPU walks only the listed columns, from
+    // their first pixel above full well; the CPU twin walks every column from row 0).
+    let low = noiseless_with(all_defects(), 4e3);
+    let s = spec(&stars, low, 3, 1);
+    let (a, c) = (g.render(&s, &POISONED).unwrap(), render_cpu(&s, &POISONED));
+    let unbloomed = render_cpu(
+        &spec(
+            &stars,
+            noiseless_with(
+                Defects {
+                    blooming: false,
+                    ..all_defects()
+                },
+                4e3,
+            ),
+            3,
+            1,
+        ),
+        &POISONED,
+    );
+    let bloomed = c
+        .adu
+        .iter()
+        .zip(&unbloomed.adu)
+        .filter(|(x, y)| x != y)
+        .count();
+    let differ = a.adu.iter().zip(&c.adu).filter(|(x, y)| x != y).count();
+    let worst = a
+        .adu
+        .iter()
+        .zip(&c.adu)
+        .map(|(x, y)| (i32::from(*x) - i32::from(*y)).abs())
+        .max()
+        .unwrap();
+    eprintln!(
+        "blooming: {bloomed} pixels changed by it; GPU vs CPU {differ} differ, worst {worst}"
+    );
+    assert!(bloomed > 100, "the case must bloom: {bloomed}");
+    assert!(
+        worst <= 1 && differ * 1000 <= a.adu.len(),
+        "{differ} differ, worst {worst}"
+    );
+
     let det = noiseless_with(all_defects(), 2e5);
     let s = spec(&stars, det, 3, 1);
     let a = g.render(&s, &POISONED).unwrap();

@@ -5,42 +5,56 @@ use std::sync::Arc;
 
 use crate::error::Result;
 use crate::gpu::context::GpuContext;
-use crate::gpu::pipeline::{uniform, Binding, GrowBuffer, Stage};
+use crate::gpu::pipeline::{fold_groups, uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::shaders;
 use crate::model::sensor::{FixedPattern, SensorBand};
 use crate::types::{SensorParams, FLAG_BLOOMING};
 
-/// Invocations per workgroup (one column each).
+/// Invocations per workgroup (every entry point).
 const WORKGROUP: u32 = 64;
+/// Pixels per invocation of `response` (`RESPONSE_PIXELS` in the shader).
+const RESPONSE_PIXELS: u32 = 16;
+/// Workgroups of the blooming walk (a grid-stride over the listed columns).
+const BLOOM_GROUPS: u32 = 16;
 
 /// The sensor pass, with the fixed pattern of the band it last uploaded kept on the device.
 pub struct SensorPipeline {
-    stage: Stage,
+    response: Stage,
+    deposit: Stage,
+    bloom: Stage,
     pattern: GrowBuffer,
     cosmic: GrowBuffer,
+    list: GrowBuffer,
     /// (pattern, first row) of the resident band.
     resident: Option<(Arc<FixedPattern>, u32)>,
 }
 
 impl SensorPipeline {
-    /// Compiles the stage.
+    /// Compiles the three entry points.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         use Binding::*;
         let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+        let layout = [
+            Uniform,
+            StorageReadWrite,
+            StorageRead,
+            StorageRead,
+            StorageReadWrite,
+        ];
+        let src = shaders::sensor();
         Ok(Self {
-            stage: Stage::new(
-                ctx,
-                &shaders::sensor(),
-                &[Uniform, StorageReadWrite, StorageRead, StorageRead],
-            )?,
+            response: Stage::with_entry(ctx, &src, &layout, "response")?,
+            deposit: Stage::with_entry(ctx, &src, &layout, "deposit")?,
+            bloom: Stage::with_entry(ctx, &src, &layout, "bloom_columns")?,
             pattern: GrowBuffer::new("starplate.sensor.pattern", usage),
             cosmic: GrowBuffer::new("starplate.sensor.cosmic", usage),
+            list: GrowBuffer::new("starplate.sensor.bloom_list", usage),
             resident: None,
         })
     }
 
     /// Records the pass over band `b` of `signal` (in place). `deposits`: the frame's
-    /// cosmic-ray charge per pixel (global index, sorted by column then row).
+    /// cosmic-ray charge per pixel (global index, each pixel once).
     pub fn encode(
         &mut self,
         ctx: &GpuContext,
@@ -52,8 +66,8 @@ impl SensorPipeline {
     ) {
         let (w, rows) = (b.width as usize, b.rows as usize);
         let px0 = b.row0 as usize * w;
-        let band_bytes = (w * rows * 4) as u64;
-        let buf = self.pattern.get(ctx, band_bytes).clone();
+        let band_pixels = w * rows;
+        let buf = self.pattern.get(ctx, (band_pixels * 4) as u64).clone();
         let fresh = self
             .resident
             .as_ref()
@@ -62,41 +76,53 @@ impl SensorPipeline {
             ctx.queue.write_buffer(
                 &buf,
                 0,
-                bytemuck::cast_slice(&pattern.packed[px0..px0 + w * rows]),
+                bytemuck::cast_slice(&pattern.packed[px0..px0 + band_pixels]),
             );
             self.resident = Some((pattern.clone(), b.row0));
         }
-        // Column offsets, then (row in band, e⁻ as f32 bits) pairs in column order.
-        let (lo, hi) = (b.row0, b.row0 + b.rows);
-        let mut counts = vec![0u32; w + 1];
-        let mut pairs: Vec<u32> = Vec::new();
-        for &(p, e) in deposits {
-            let (x, y) = (p % b.width, p / b.width);
-            if y >= lo && y < hi {
-                counts[x as usize + 1] += 1;
-                pairs.extend([y - lo, (e as f32).to_bits()]);
-            }
+        // (band pixel, e⁻ as f32 bits) of the band's deposits.
+        let pairs: Vec<u32> = deposits
+            .iter()
+            .filter(|&&(p, _)| (p as usize) >= px0 && (p as usize) < px0 + band_pixels)
+            .flat_map(|&(p, e)| [p - px0 as u32, (e as f32).to_bits()])
+            .collect();
+        let cosmic = self.cosmic.get(ctx, (pairs.len() * 4) as u64).clone();
+        if !pairs.is_empty() {
+            ctx.queue
+                .write_buffer(&cosmic, 0, bytemuck::cast_slice(&pairs));
         }
-        for c in 0..w {
-            counts[c + 1] += counts[c];
+        let n_deposits = (pairs.len() / 2) as u32;
+        let list_bytes = 4 * (1 + 3 * w as u64);
+        let list = self.list.get(ctx, list_bytes).clone();
+        if b.blooming {
+            encoder.clear_buffer(&list, 0, Some(list_bytes));
         }
-        counts.extend(pairs);
-        let cosmic = self.cosmic.get(ctx, (counts.len() * 4) as u64).clone();
-        ctx.queue
-            .write_buffer(&cosmic, 0, bytemuck::cast_slice(&counts));
         let params = SensorParams {
             width_px: b.width,
             band_rows: b.rows,
             flags: if b.blooming { FLAG_BLOOMING } else { 0 },
-            _pad: 0,
+            n_deposits,
             sky_e: b.sky_e as f32,
             dark_e: b.dark_e as f32,
             base_e: b.base_e as f32,
             full_well_e: b.full_well_e as f32,
         };
         let u = uniform(ctx, "starplate.sensor.params", &params);
-        let bg = self.stage.bind(ctx, &[&u, signal, &buf, &cosmic]);
-        self.stage
-            .dispatch(encoder, &bg, [b.width.div_ceil(WORKGROUP), 1, 1]);
+        let buffers = [&u, signal, &buf, &cosmic, &list];
+        let bg = self.response.bind(ctx, &buffers);
+        let groups = fold_groups(
+            (band_pixels as u32).div_ceil(WORKGROUP * RESPONSE_PIXELS),
+            ctx.limits.max_compute_workgroups_per_dimension,
+        );
+        self.response.dispatch(encoder, &bg, groups);
+        if n_deposits > 0 {
+            let bg = self.deposit.bind(ctx, &buffers);
+            self.deposit
+                .dispatch(encoder, &bg, [n_deposits.div_ceil(WORKGROUP), 1, 1]);
+        }
+        if b.blooming {
+            let bg = self.bloom.bind(ctx, &buffers);
+            self.bloom.dispatch(encoder, &bg, [BLOOM_GROUPS, 1, 1]);
+        }
     }
 }

@@ -462,8 +462,13 @@ impl SensorBand {
 }
 
 /// The sensor pass over one band (`signal`: the band's star signal, row-major), in place: on
-/// return `signal` holds r = λ − B (or −1 for a dead pixel). `deposits` are the frame's
-/// (sorted by column, then row). Returns the charge lost off the band's ends by blooming.
+/// return `signal` holds r = λ − B (or −1 for a dead pixel). `deposits` are the frame's (global
+/// index, each pixel once). Returns the charge lost off the band's ends by blooming.
+///
+/// In the GPU's order: the response per pixel (r = max(λ − B, 0) before cosmic rays), the
+/// deposits added to live pixels, then the blooming walk down every column on λ = r + B. The GPU
+/// walks only the columns holding a pixel above full well, from the first such row; elsewhere
+/// the walk changes nothing, so the two agree.
 pub fn apply(
     b: &SensorBand,
     pattern: &FixedPattern,
@@ -473,33 +478,46 @@ pub fn apply(
     let (w, rows) = (b.width as usize, b.rows as usize);
     assert_eq!(signal.len(), w * rows, "band size mismatch");
     let band_start = b.row0 as usize * w;
-    let cr = |p: usize| -> f64 {
-        let (x, y) = ((p % w) as u32, (p / w) as u32);
-        deposits
-            .binary_search_by_key(&(x, y), |&(q, _)| (q % b.width, q / b.width))
-            .map_or(0.0, |i| deposits[i].1)
-    };
+    let patch = &pattern.packed[band_start..band_start + w * rows];
+    signal
+        .par_iter_mut()
+        .zip(patch.par_iter())
+        .for_each(|(s, &word)| {
+            let (g, d) = unpack(word);
+            *s = if g == 0.0 {
+                -1.0
+            } else {
+                (g * (*s + b.sky_e) + b.dark_e * d - b.base_e).max(0.0)
+            };
+        });
+    for &(p, e) in deposits {
+        let p = p as usize;
+        if p >= band_start && p < band_start + w * rows && signal[p - band_start] >= 0.0 {
+            signal[p - band_start] += e;
+        }
+    }
+    if !b.blooming {
+        return 0.0;
+    }
+    let fw = b.full_well_e;
     let columns: Vec<(Vec<f64>, f64)> = (0..w)
         .into_par_iter()
         .map(|c| {
-            let mut out = vec![0.0; rows];
+            let mut out: Vec<f64> = (0..rows).map(|i| signal[i * w + c]).collect();
             let mut lost = 0.0;
             let mut carry = 0.0;
             for i in 0..rows {
-                let p = band_start + i * w + c;
-                let (g, d) = pattern.at(p);
-                if g == 0.0 {
-                    out[i] = -1.0;
+                if out[i] < 0.0 {
                     continue;
                 }
-                let lambda = g * (signal[i * w + c] + b.sky_e) + b.dark_e * d + cr(p);
+                let lambda = out[i] + b.base_e;
                 let mut q = lambda + carry;
                 carry = 0.0;
-                if b.blooming && q > b.full_well_e {
+                if q > fw {
                     // The pixel's own excess splits; charge carried from above goes on down.
-                    let own = (lambda - b.full_well_e).max(0.0);
-                    carry = q - b.full_well_e - 0.5 * own;
-                    q = b.full_well_e;
+                    let own = (lambda - fw).max(0.0);
+                    carry = q - fw - 0.5 * own;
+                    q = fw;
                     let mut up = 0.5 * own;
                     let mut j = i;
                     while up > 0.0 && j > 0 {
@@ -507,7 +525,7 @@ pub fn apply(
                         if out[j] < 0.0 {
                             continue;
                         }
-                        let room = b.full_well_e - (out[j] + b.base_e);
+                        let room = fw - (out[j] + b.base_e);
                         if room >= up {
                             out[j] += up;
                             up = 0.0;
