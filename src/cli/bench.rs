@@ -77,10 +77,11 @@ pub fn run(args: &BenchRenderArgs) -> Result<()> {
     cfg.scene.star_count = args.stars;
     cfg.render.frames = args.frames.max(1);
     cfg.validate()?;
-    let stars: Vec<_> = scene::build(&cfg)?
+    let still: Vec<_> = scene::build(&cfg)?
         .iter()
         .map(|s| s.on_detector())
         .collect();
+    let stars = cfg.motion().apply(&still);
     let (mut renderer, warning) = Renderer::open(args.backend)?;
     if let Some(w) = warning {
         eprintln!("{w}");

@@ -59,7 +59,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
     for frame in 0..cfg.render.frames {
         // A rig scene's source flickers from frame to frame (seeded).
         let stars = starplate::sky::scene::for_frame(&cfg, &stars, frame);
-        let on_detector: Vec<_> = stars.iter().map(|s| s.on_detector()).collect();
+        let still: Vec<_> = stars.iter().map(|s| s.on_detector()).collect();
+        // Motion smear and the rolling shutter (sub-stars; the truth keeps t = 0 positions).
+        let on_detector = cfg.motion().apply(&still);
         let spec = FrameSpec {
             width_px: cfg.frame.width_px,
             height_px: cfg.frame.height_px,

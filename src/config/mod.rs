@@ -578,6 +578,23 @@ impl Config {
             self.motion.row_time_s,
             Range::closed(0.0, 1.0),
         )?;
+        // The rolling shutter's fixed point t = τ + y(t)·t_row contracts only while a star
+        // crosses fewer rows than one per row time; the fastest star is at the frame's corner,
+        // where a turn moves it at up to f·|ω|·(1 + (r/f)²) px/s.
+        let m = self.motion();
+        let w = m.rate_rad_per_s.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let r = 0.5 * f64::from(self.frame.width_px).hypot(f64::from(self.frame.height_px));
+        let f = m.focal_length_px;
+        let rows_per_row_time = f * w * (1.0 + (r / f).powi(2) + r / f) * m.row_time_s;
+        if rows_per_row_time >= 0.5 {
+            return Err(Error::Invalid {
+                key: "motion.row_time_s".into(),
+                message: format!(
+                    "stars would cross {rows_per_row_time:.2} rows per row time (at most 0.5): \
+                     the rolling shutter could not catch them"
+                ),
+            });
+        }
         Ok(())
     }
 
@@ -625,6 +642,19 @@ impl Config {
         }
     }
 
+    /// The sensor's motion during an exposure (`model::motion`): the `[motion]` table, the
+    /// exposure, and the focal length in pixels of the `[sensor]`.
+    pub fn motion(&self) -> crate::model::motion::Motion {
+        crate::model::motion::Motion {
+            rate_rad_per_s: self.motion.attitude_rate_rad_per_s,
+            exposure_s: self.detector.exposure_s,
+            row_time_s: self.motion.row_time_s,
+            focal_length_px: self.sensor.focal_length_mm * 1e3 / self.sensor.pixel_pitch_um,
+            width_px: self.frame.width_px,
+            height_px: self.frame.height_px,
+        }
+    }
+
     /// The detector model of this configuration.
     pub fn detector(&self) -> Detector {
         let d = &self.detector;
@@ -656,6 +686,17 @@ mod tests {
         assert!((d.dark_current_at_temperature_e_per_s() / base - 2.0).abs() < 1e-12);
         d.temperature_c = d.dark_reference_c - 2.0 * d.dark_doubling_c;
         assert!((d.dark_current_at_temperature_e_per_s() / base - 0.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_rolling_shutter_too_slow_for_the_motion_is_refused_by_key() {
+        let mut c = Config::default();
+        c.motion.attitude_rate_rad_per_s = [0.0, 0.01, 0.0];
+        c.motion.row_time_s = 1e-5;
+        c.validate().unwrap();
+        c.motion.row_time_s = 1e-2;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("motion.row_time_s"), "{e}");
     }
 
     #[test]

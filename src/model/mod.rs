@@ -1,8 +1,10 @@
 //! The CPU reference model in f64: the specification that the GPU passes implement.
 //! Each module is the twin of one shader: `star` ↔ `shaders/star.wgsl`,
 //! `detector` ↔ `shaders/detector.wgsl`, `rng` ↔ `shaders/common/rng.wgsl`, `sensor` ↔ `shaders/sensor.wgsl`.
+//! `motion` has no shader: it turns a moving star into sub-stars on the host.
 
 pub mod detector;
+pub mod motion;
 pub mod rng;
 pub mod sensor;
 pub mod star;
