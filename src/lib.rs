@@ -42,5 +42,6 @@ pub mod scene;
 pub mod sky;
 pub mod tiling;
 pub mod types;
+pub mod views;
 
 pub use error::{Error, Result};

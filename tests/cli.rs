@@ -252,3 +252,61 @@ fn campaign_json_keeps_its_contract() {
     assert!(!r.status.success());
     assert!(String::from_utf8_lossy(&r.stderr).contains("--temps"));
 }
+
+#[test]
+fn render_view_all_writes_three_views_with_their_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let cfg = dir.path().join("c.toml");
+    std::fs::write(
+        &cfg,
+        "[frame]\nwidth_px = 256\nheight_px = 256\n[scene]\nkind = \"random\"\nstar_count = 10\n\
+         [defects]\ncosmic_rate_per_cm2_s = 1e4\n\
+         [autocollimator]\nwidth_px = 128\nheight_px = 96\nprism_b_arcsec = [1.0, 2.0, 3.0]\n\
+         prism_a_offset_arcsec = [-10.0, 0.0]\nprism_b_offset_arcsec = [10.0, 0.0]\n",
+    )
+    .unwrap();
+    let r = starplate()
+        .args(["render", "--view", "all", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for (sub, w) in [("", 256i64), ("autocollimator", 128), ("x-ccd", 128)] {
+        let d = out.join(sub);
+        assert!(
+            files_in(&d)
+                .iter()
+                .filter(|n| n.starts_with("frame_0000"))
+                .count()
+                == 5
+        );
+        let mut f = fitsio::FitsFile::open(d.join("frame_0000.fits")).unwrap();
+        let naxis1: i64 = f.primary_hdu().unwrap().read_key(&mut f, "NAXIS1").unwrap();
+        assert_eq!(naxis1, w, "{sub}");
+        let t: serde_json::Value =
+            serde_json::from_slice(&std::fs::read(d.join("frame_0000_truth.json")).unwrap())
+                .unwrap();
+        assert_eq!(t["view"]["rotations"]["prism_b_arcsec"][2], 3.0, "{sub}");
+        assert!(t["cosmic_rays"].is_array(), "{sub}");
+        if !sub.is_empty() {
+            assert_eq!(t["view"]["returns"].as_array().unwrap().len(), 2);
+            assert_eq!(t["stars"].as_array().unwrap().len(), 2);
+        }
+    }
+    // 1e4 hits per cm² per s over 256² px of 5.5 µm (0.0198 cm²) for 0.1 s: ~20 hits, recorded.
+    let t: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("frame_0000_truth.json")).unwrap()).unwrap();
+    assert!(!t["cosmic_rays"].as_array().unwrap().is_empty());
+
+    let bad = starplate()
+        .args(["render", "--view", "sideways", "--out"])
+        .arg(dir.path().join("bad"))
+        .output()
+        .unwrap();
+    assert!(!bad.status.success());
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("sideways"));
+    assert!(!dir.path().join("bad").exists());
+}

@@ -5,10 +5,11 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use starplate::config::Config;
-use starplate::frame::{FrameSpec, RenderOptions};
+use starplate::frame::RenderOptions;
 use starplate::io::fits::FitsMeta;
 use starplate::render::{BackendChoice, Renderer};
 use starplate::scene;
+use starplate::views::{render_views, View};
 
 /// Arguments of `render`.
 #[derive(Args, Debug)]
@@ -25,9 +26,27 @@ pub struct RenderArgs {
     /// Frames to render (overrides render.frames).
     #[arg(long)]
     pub frames: Option<u32>,
+    /// star-sensor | autocollimator | x-ccd | all. The star-sensor frames go into the output
+    /// folder, the others into its `autocollimator/` and `x-ccd/` sub-folders.
+    #[arg(long, default_value = "star-sensor", value_parser = parse_view)]
+    pub view: ViewChoice,
     /// auto | vulkan | gl | cpu.
     #[arg(long, env = "STARPLATE_BACKEND", default_value = "auto", value_parser = super::parse_backend)]
     pub backend: BackendChoice,
+}
+
+/// Which views `render` writes.
+#[derive(Clone, Debug)]
+pub struct ViewChoice(pub Vec<View>);
+
+fn parse_view(s: &str) -> Result<ViewChoice, String> {
+    Ok(ViewChoice(match s {
+        "all" => View::ALL.to_vec(),
+        _ => vec![View::ALL
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("`{s}`: expected star-sensor, autocollimator, x-ccd or all"))?],
+    }))
 }
 
 /// Runs `render`. Everything is validated before the output folder is touched.
@@ -53,45 +72,45 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         renderer.adapter(),
         renderer.backend_name()
     );
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating output folder {}", args.out.display()))?;
-    let detector = cfg.detector();
+    let views = &args.view.0;
+    let dir_of = |v: View| match v {
+        View::StarSensor => args.out.clone(),
+        other => args.out.join(other.name()),
+    };
+    for &v in views {
+        let d = dir_of(v);
+        std::fs::create_dir_all(&d)
+            .with_context(|| format!("creating output folder {}", d.display()))?;
+    }
     for frame in 0..cfg.render.frames {
-        // A rig scene's source flickers from frame to frame (seeded).
-        let stars = starplate::sky::scene::for_frame(&cfg, &stars, frame);
-        let still: Vec<_> = stars.iter().map(|s| s.on_detector()).collect();
-        // Motion smear and the rolling shutter (sub-stars; the truth keeps t = 0 positions).
-        let on_detector = cfg.motion().apply(&still);
-        let spec = FrameSpec {
-            width_px: cfg.frame.width_px,
-            height_px: cfg.frame.height_px,
-            stars: &on_detector,
-            detector,
-            seed: cfg.render.seed,
-            frame,
+        let opts = RenderOptions {
+            want_expected: true,
+            poison: false,
         };
-        let out = renderer
-            .render(
-                &spec,
-                &RenderOptions {
-                    want_expected: true,
-                    poison: false,
-                },
-            )
+        let rendered = render_views(&mut renderer, &cfg, &stars, views, frame, &opts)
             .with_context(|| format!("rendering frame {frame}"))?;
-        let meta = FitsMeta {
-            exposure_s: cfg.detector.exposure_s,
-            gain_e_per_adu: cfg.detector.gain_e_per_adu,
-            read_noise_e: cfg.detector.read_noise_e,
-            bias_adu: cfg.detector.bias_adu,
-            saturate_adu: f64::from((1u32 << cfg.detector.bit_depth) - 1),
-            seed: cfg.render.seed,
-            frame,
-            backend: renderer.backend_name(),
-            adapter: renderer.adapter(),
-        };
-        starplate::io::write_frame(&args.out, &out, &stars, &meta)
-            .with_context(|| format!("writing frame {frame}"))?;
+        for vf in rendered {
+            let meta = FitsMeta {
+                exposure_s: cfg.detector.exposure_s,
+                gain_e_per_adu: cfg.detector.gain_e_per_adu,
+                read_noise_e: cfg.detector.read_noise_e,
+                bias_adu: cfg.detector.bias_adu,
+                saturate_adu: f64::from((1u32 << cfg.detector.bit_depth) - 1),
+                seed: cfg.render.seed,
+                frame,
+                backend: renderer.backend_name(),
+                adapter: renderer.adapter(),
+            };
+            let truth = Some(&vf.truth);
+            starplate::io::write_frame_with(
+                &dir_of(vf.view),
+                &vf.frame,
+                &vf.truth_stars,
+                &meta,
+                truth,
+            )
+            .with_context(|| format!("writing frame {frame} of the {} view", vf.view.name()))?;
+        }
     }
     println!(
         "rendered {} frame(s) of {}x{} px with {} stars into {}",

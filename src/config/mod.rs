@@ -38,6 +38,8 @@ pub struct Config {
     pub defects: DefectsConfig,
     /// The sensor's motion during the exposure.
     pub motion: MotionConfig,
+    /// The error-measurement path: the autocollimator and X-CCD views, and the prism tilts.
+    pub autocollimator: AutocollimatorConfig,
     /// PSF.
     pub optics: OpticsConfig,
     /// Magnitude → electrons.
@@ -189,6 +191,75 @@ impl Default for DefectsConfig {
             adc_inl_adu: 0.0,
             cosmic_rate_per_cm2_s: 0.0,
             depletion_depth_um: 10.0,
+        }
+    }
+}
+
+/// The autocollimator's reticle, as its return images it.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Reticle {
+    /// A pinhole: one spot a return.
+    Pinhole,
+    /// A cross-hair: two lines through the spot.
+    #[default]
+    Crosshair,
+    /// Both, the flux shared equally.
+    Both,
+}
+
+/// The error-measurement path (DESIGN.md §1–2): the autocollimator CCD and the X-CCD at the
+/// collimator's focus, the prisms' tilts they see, and the boresight's, for `render --view`.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct AutocollimatorConfig {
+    /// Width of the autocollimator CCD and of the X-CCD, px.
+    pub width_px: u32,
+    /// Their height, px.
+    pub height_px: u32,
+    /// Their pixel pitch, µm.
+    pub pixel_pitch_um: f64,
+    /// The reticle.
+    pub reticle: Reticle,
+    /// Half-length of each cross-hair arm, px.
+    pub crosshair_half_length_px: f64,
+    /// Electrons of one return (the whole reticle's image).
+    pub return_electrons_e: f64,
+    /// Gaussian σ of the return's PSF, µm. Default: the collimator's MTF of 0.8 at 38 lp/mm read
+    /// as a Gaussian, σ = √(−ln 0.8 / 2π²)/38 mm = 2.80 µm, passed twice (out and back):
+    /// 2.80·√2 = 3.96 µm.
+    pub psf_sigma_um: f64,
+    /// Prism A's rotation (the fixture's deformation m) about X, Y, Z, arcsec.
+    pub prism_a_arcsec: [f64; 3],
+    /// Prism B's rotation (the flange, m⊗s) about X, Y, Z, arcsec.
+    pub prism_b_arcsec: [f64; 3],
+    /// The boresight's rotation relative to the flange (b) about X, Y, Z, arcsec: the star
+    /// sensor sees m⊗s⊗b.
+    pub boresight_arcsec: [f64; 3],
+    /// Prism A's nominal mounting tilt about Y and Z, arcsec (keeps the two returns apart).
+    pub prism_a_offset_arcsec: [f64; 2],
+    /// Prism B's nominal mounting tilt about Y and Z, arcsec.
+    pub prism_b_offset_arcsec: [f64; 2],
+    /// Distance between prism A's and B's spots along the X-CCD's columns, px.
+    pub xccd_separation_px: f64,
+}
+
+impl Default for AutocollimatorConfig {
+    fn default() -> Self {
+        Self {
+            width_px: 512,
+            height_px: 512,
+            pixel_pitch_um: 5.5,
+            reticle: Reticle::Crosshair,
+            crosshair_half_length_px: 16.0,
+            return_electrons_e: 2e5,
+            psf_sigma_um: 3.96,
+            prism_a_arcsec: [0.0; 3],
+            prism_b_arcsec: [0.0; 3],
+            boresight_arcsec: [0.0; 3],
+            prism_a_offset_arcsec: [-60.0, 0.0],
+            prism_b_offset_arcsec: [60.0, 0.0],
+            xccd_separation_px: 128.0,
         }
     }
 }
@@ -578,6 +649,57 @@ impl Config {
             self.motion.row_time_s,
             Range::closed(0.0, 1.0),
         )?;
+        let ac = &self.autocollimator;
+        for (k, v) in [("width_px", ac.width_px), ("height_px", ac.height_px)] {
+            if !(16..=16384).contains(&v) {
+                return Err(Error::Invalid {
+                    key: format!("autocollimator.{k}"),
+                    message: format!("{v} is outside 16…16384"),
+                });
+            }
+        }
+        check_range(
+            "autocollimator.pixel_pitch_um",
+            ac.pixel_pitch_um,
+            Range::open_min(0.0, 1e3),
+        )?;
+        check_range(
+            "autocollimator.crosshair_half_length_px",
+            ac.crosshair_half_length_px,
+            Range::closed(0.0, 4096.0),
+        )?;
+        check_range(
+            "autocollimator.return_electrons_e",
+            ac.return_electrons_e,
+            Range::closed(0.0, 1e12),
+        )?;
+        check_range(
+            "autocollimator.psf_sigma_um",
+            ac.psf_sigma_um,
+            Range::open_min(0.0, 1e3),
+        )?;
+        let angles = [
+            ("prism_a_arcsec", &ac.prism_a_arcsec[..]),
+            ("prism_b_arcsec", &ac.prism_b_arcsec[..]),
+            ("boresight_arcsec", &ac.boresight_arcsec[..]),
+            ("prism_a_offset_arcsec", &ac.prism_a_offset_arcsec[..]),
+            ("prism_b_offset_arcsec", &ac.prism_b_offset_arcsec[..]),
+        ];
+        for (k, v) in angles {
+            for (i, a) in v.iter().enumerate() {
+                // 3600″: the returns of a 12° collimator stay within its field far beyond this.
+                check_range(
+                    &format!("autocollimator.{k}[{i}]"),
+                    *a,
+                    Range::closed(-3600.0, 3600.0),
+                )?;
+            }
+        }
+        check_range(
+            "autocollimator.xccd_separation_px",
+            ac.xccd_separation_px,
+            Range::closed(0.0, 16384.0),
+        )?;
         // The rolling shutter's fixed point t = τ + y(t)·t_row contracts only while a star
         // crosses fewer rows than one per row time; the fastest star is at the frame's corner,
         // where a turn moves it at up to f·|ω|·(1 + (r/f)²) px/s.
@@ -714,6 +836,7 @@ mod tests {
         assert_eq!(c.sensor, SensorConfig::default());
         assert_eq!(c.rig, RigConfig::default());
         assert_eq!(c.detector, DetectorConfig::default());
+        assert_eq!(c.autocollimator, AutocollimatorConfig::default());
         let stars = crate::scene::build(&c).unwrap();
         // Orion's belt at V ≤ 6.5 in 12° × 12°: ~80 pinholes, a few of them merged pairs.
         assert!((40..=200).contains(&stars.len()), "{}", stars.len());

@@ -52,6 +52,17 @@ pub fn write_frame(
     stars: &[TruthStar],
     meta: &FitsMeta,
 ) -> Result<FramePaths> {
+    write_frame_with(dir, out, stars, meta, None)
+}
+
+/// Writes every file of a rendered frame, with a view's own truth in its truth JSON.
+pub fn write_frame_with(
+    dir: &Path,
+    out: &RenderedFrame,
+    stars: &[TruthStar],
+    meta: &FitsMeta,
+    view: Option<&serde_json::Value>,
+) -> Result<FramePaths> {
     let paths = FramePaths::new(dir, meta.frame);
     let (w, h) = (out.width_px, out.height_px);
     fits::write_fits(&paths.fits, w, h, &out.adu, meta)?;
@@ -63,6 +74,18 @@ pub fn write_frame(
     exr::write_exr(&paths.exr, w, h, expected)?;
     let rows = truth::truth_rows(stars, w, h);
     truth::write_truth_csv(&paths.truth_csv, &rows)?;
-    truth::write_truth_json(&paths.truth_json, &rows, meta.frame, meta.seed, w, h)?;
+    let extras = truth::TruthExtras {
+        cosmic_rays: &out.cosmic_rays,
+        view,
+    };
+    truth::write_truth_json(
+        &paths.truth_json,
+        &rows,
+        meta.frame,
+        meta.seed,
+        w,
+        h,
+        extras,
+    )?;
     Ok(paths)
 }

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
+use crate::model::sensor::CosmicRay;
 use crate::scene::{electrons_in_frame, placement, Placement, TruthStar};
 
 /// One row of the truth table.
@@ -134,6 +135,20 @@ struct TruthDoc<'a> {
     height_px: u32,
     pixel_convention: &'static str,
     stars: &'a [TruthRow],
+    /// The frame's cosmic-ray hits (track ends in px, charge in e⁻).
+    cosmic_rays: &'a [CosmicRay],
+    /// The view's own truth (prism tilts and return spots of the error-measurement path).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    view: Option<&'a serde_json::Value>,
+}
+
+/// What a truth JSON holds beside its star rows.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TruthExtras<'a> {
+    /// The frame's cosmic-ray hits.
+    pub cosmic_rays: &'a [CosmicRay],
+    /// The view's truth, if the frame is one of the error-measurement path's.
+    pub view: Option<&'a serde_json::Value>,
 }
 
 /// The pixel convention, as written into every truth file.
@@ -184,6 +199,7 @@ pub fn write_truth_json(
     seed: u64,
     width: u32,
     height: u32,
+    extras: TruthExtras,
 ) -> Result<()> {
     let doc = TruthDoc {
         frame,
@@ -192,6 +208,8 @@ pub fn write_truth_json(
         height_px: height,
         pixel_convention: PIXEL_CONVENTION,
         stars: rows,
+        cosmic_rays: extras.cosmic_rays,
+        view: extras.view,
     };
     let bytes = serde_json::to_vec_pretty(&doc).map_err(|e| Error::Format {
         path: path.to_owned(),
