@@ -29,7 +29,7 @@ struct DetectorParams {
     frame: u32,
     flags: u32,
     width_px: u32,
-    _pad1: u32,
+    band_rows: u32,
     background_e: f32,
     gain_e_per_adu: f32,
     bias_adu: f32,
@@ -37,20 +37,30 @@ struct DetectorParams {
     full_well_e: f32,
     adc_max_adu: f32,
     adc_inl_adu: f32,
-    _pad3: f32,
+    sky_e: f32,
+    pattern0: u32,
+    n_deposits: u32,
+    bloom0: u32,
+    redo0: u32,
+    redo_cap: u32,
+    _pad0: u32,
+    dark_e: f32,
+    _pad1: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: DetectorParams;
-@group(0) @binding(1) var<storage, read> expected_e: array<f32>;
+// The star signal (e-); the sensor's entry points write into it (sensor.wgsl).
+@group(0) @binding(1) var<storage, read_write> expected_e: array<vec2<f32>>;
 @group(0) @binding(2) var<storage, read_write> frame_adu: array<u32>;
-// The PTRS list: its length (atomic), then band-local pair indices.
-struct PtrsList {
-    count: atomic<u32>,
-    pairs: array<u32>,
+// The PTRS list at 0 (its length, then band-local pair indices), and the sensor's lists.
+@group(0) @binding(3) var<storage, read_write> lists: array<atomic<u32>>;
+// Per column bias offset, ADU, as f32 bits (zeros without a fixed pattern), then with SENSOR
+// the fixed pattern and the deposits (sensor.wgsl).
+@group(0) @binding(4) var<storage, read> sensor_words: array<vec2<u32>>;
+
+fn column_offset_adu(c: u32) -> f32 {
+    return bitcast<f32>(sensor_words[c >> 1u][c & 1u]);
 }
-@group(0) @binding(3) var<storage, read_write> ptrs_list: PtrsList;
-// Per column bias offset, ADU (zeros without a fixed pattern).
-@group(0) @binding(4) var<storage, read> column_offset_adu: array<f32>;
 // A uniform block (storage bindings are limited to 4 a stage on downlevel adapters): 64 f32
 // as 16 vec4 (uniform arrays have a 16-byte stride).
 struct BackgroundCdf {
@@ -79,6 +89,7 @@ const PURPOSE_PIXEL_PAIR: u32 = 1u;
 const PURPOSE_PTRS0: u32 = 2u;
 const FLAG_SHOT_NOISE: u32 = 1u;
 const FLAG_READ_NOISE: u32 = 2u;
+const FLAG_BLOOMING: u32 = 8u;
 // Below this mean the Poisson count is drawn by inversion, above it by PTRS (valid for >= 10).
 const PTRS_MIN_MEAN_E: f32 = 30.0;
 // PTRS accepts about 9 attempts in 10; 32 rejections in a row have probability below 1e-30.
@@ -207,7 +218,7 @@ fn digitise(signal_e: f32, u_inversion: f32, u_residual: f32, pair: u32, which: 
     }
     var v = e / params.gain_e_per_adu + params.bias_adu;
     if (COLUMN_TERMS) {
-        v = v + column_offset_adu[column];
+        v = v + column_offset_adu(column);
         // Integral nonlinearity: a bow of adc_inl_adu at mid-scale, zero at both ends.
         let x = clamp(v / params.adc_max_adu, 0.0, 1.0);
         v = v + 4.0 * params.adc_inl_adu * x * (1.0 - x);
@@ -251,29 +262,49 @@ fn pair_draw(pair: u32) -> PairDraw {
     return d;
 }
 
-// Both pixels of band-local pair `local_pair` as one packed word.
-fn digitise_pair(local_pair: u32, with_ptrs: bool) -> u32 {
+// The row of band pixel p without an integer division (lavapipe has no vector one): a float
+// estimate, corrected by one step. Bands start on a row.
+fn row_of(p: u32) -> u32 {
+    let w = params.width_px;
+    var row = u32(f32(p) / f32(w));
+    if (row * w > p) {
+        row = row - 1u;
+    } else if ((row + 1u) * w <= p) {
+        row = row + 1u;
+    }
+    return row;
+}
+
+// The excesses of pair `local_pair`'s two pixels (the second 0 past the band's end): one
+// 8-byte load of the signal and one of the pattern a pair (lavapipe pays per access).
+fn pair_excess(local_pair: u32) -> vec2<f32> {
+    let v = expected_e[local_pair];
+    var s = vec2<f32>(v.x, 0.0);
+    if (SENSOR) {
+        let pat = sensor_words[params.pattern0 + local_pair];
+        s.x = excess_of(v.x, pat.x);
+        s.y = excess_of(v.y, pat.y);
+    } else {
+        s.y = v.y;
+    }
+    if (2u * local_pair + 1u >= params.band_pixels) {
+        s.y = 0.0;
+    }
+    return s;
+}
+
+// Both pixels of band-local pair `local_pair`, of excesses `s`, as one packed word.
+fn digitise_pair(local_pair: u32, s: vec2<f32>, with_ptrs: bool) -> u32 {
     let pair = params.band_pixel0 / 2u + local_pair;
     let d = pair_draw(pair);
     let p0 = 2u * local_pair;
-    let s0 = expected_e[p0];
-    var s1 = 0.0;
-    if (p0 + 1u < params.band_pixels) {
-        s1 = expected_e[p0 + 1u];
-    }
-    // The column of pixel p0 without an integer division (lavapipe has no vector one): a
-    // float estimate of the row, corrected by one step. Bands start on a row.
+    let s0 = s.x;
+    let s1 = s.y;
     var col0 = 0u;
     var col1 = 0u;
     if (COLUMN_TERMS) {
         let w = params.width_px;
-        var row = u32(f32(p0) / f32(w));
-        if (row * w > p0) {
-            row = row - 1u;
-        } else if ((row + 1u) * w <= p0) {
-            row = row + 1u;
-        }
-        col0 = p0 - row * w;
+        col0 = p0 - row_of(p0) * w;
         col1 = col0 + 1u;
         if (col1 == w) {
             col1 = 0u;
@@ -298,17 +329,16 @@ fn main(
     if (local_pair >= n_pairs) {
         return;
     }
-    let p0 = 2u * local_pair;
-    var lambda_max = lambda_of(expected_e[p0]);
-    if (p0 + 1u < params.band_pixels) {
-        lambda_max = max(lambda_max, lambda_of(expected_e[p0 + 1u]));
-    }
-    if ((params.flags & FLAG_SHOT_NOISE) != 0u && lambda_max >= PTRS_MIN_MEAN_E) {
-        let slot = atomicAdd(&ptrs_list.count, 1u);
-        ptrs_list.pairs[slot] = local_pair;
+    let s = pair_excess(local_pair);
+    let lambda_max = lambda_of(max(s.x, s.y));
+    // Blooming: a pixel above full well must reach the PTRS pass, which lists its column.
+    let ptrs_needed = (params.flags & (FLAG_SHOT_NOISE | FLAG_BLOOMING)) != 0u;
+    if (ptrs_needed && lambda_max >= PTRS_MIN_MEAN_E) {
+        let slot = atomicAdd(&lists[0], 1u);
+        atomicStore(&lists[1u + slot], local_pair);
         return;
     }
-    frame_adu[local_pair] = digitise_pair(local_pair, false);
+    frame_adu[local_pair] = digitise_pair(local_pair, s, false);
 }
 
 // Grid-stride over the listed pairs (a fixed dispatch; the list's length is only known here).
@@ -317,10 +347,49 @@ fn ptrs(
     @builtin(global_invocation_id) gid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let n = atomicLoad(&ptrs_list.count);
+    let n = atomicLoad(&lists[0]);
     let stride = nwg.x * 64u;
+    let fw = params.full_well_e - params.background_e;
     for (var i = gid.x; i < n; i = i + stride) {
-        let local_pair = ptrs_list.pairs[i];
-        frame_adu[local_pair] = digitise_pair(local_pair, true);
+        let local_pair = atomicLoad(&lists[1u + i]);
+        let s = pair_excess(local_pair);
+        if (SENSOR && (params.flags & FLAG_BLOOMING) != 0u && max(s.x, s.y) > fw) {
+            // Left for `redo`, after the blooming walk of its column(s).
+            let p0 = 2u * local_pair;
+            let row = row_of(p0);
+            if (s.x > fw) {
+                mark(p0 - row * params.width_px, row);
+            }
+            if (s.y > fw) {
+                let p1 = p0 + 1u;
+                let row1 = row_of(p1);
+                mark(p1 - row1 * params.width_px, row1);
+            }
+            continue;
+        }
+        frame_adu[local_pair] = digitise_pair(local_pair, s, true);
+    }
+}
+
+// The pairs the blooming walk changed, digitised again (all pairs if the list overflowed).
+@compute @workgroup_size(64, 1, 1)
+fn redo(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let n = atomicLoad(&lists[params.redo0]);
+    let all = n > params.redo_cap;
+    let n_pairs = (params.band_pixels + 1u) / 2u;
+    var count = n;
+    if (all) {
+        count = n_pairs;
+    }
+    let stride = nwg.x * 64u;
+    for (var i = gid.x; i < count; i = i + stride) {
+        var local_pair = i;
+        if (!all) {
+            local_pair = atomicLoad(&lists[params.redo0 + 1u + i]);
+        }
+        frame_adu[local_pair] = digitise_pair(local_pair, pair_excess(local_pair), true);
     }
 }

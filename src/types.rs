@@ -71,8 +71,8 @@ pub struct DetectorParams {
     pub flags: u32,
     /// Frame width, px (for the column of a pixel).
     pub width_px: u32,
-    /// Padding.
-    pub _pad: u32,
+    /// Rows in this band (the blooming walk's length).
+    pub band_rows: u32,
     /// Uniform background, e⁻ per pixel per exposure.
     pub background_e: f32,
     /// Conversion gain, e⁻/ADU.
@@ -87,34 +87,25 @@ pub struct DetectorParams {
     pub adc_max_adu: f32,
     /// ADC integral nonlinearity at mid-scale, ADU.
     pub adc_inl_adu: f32,
-    /// Padding to a multiple of 16 bytes.
-    pub _pad2: f32,
-}
-
-/// Uniform parameters of one sensor-pass dispatch (`SensorParams` in `shaders/sensor.wgsl`).
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, PartialEq, Pod, Zeroable)]
-pub struct SensorParams {
-    /// Frame width, px.
-    pub width_px: u32,
-    /// Rows in this band.
-    pub band_rows: u32,
-    /// Bit 0: blooming.
-    pub flags: u32,
-    /// Cosmic-ray deposits in this band.
-    pub n_deposits: u32,
-    /// Uniform sky background, e⁻.
+    /// Uniform sky background before the pixel response, e⁻ (the sensor terms).
     pub sky_e: f32,
-    /// Mean dark charge, e⁻.
+    /// Word of `sensor_words` where the band's fixed pattern starts (after the column offsets).
+    pub pattern0: u32,
+    /// Cosmic-ray deposits in this band (after the pattern in `sensor_words`).
+    pub n_deposits: u32,
+    /// Word of `lists` where the bloom list starts.
+    pub bloom0: u32,
+    /// Word of `lists` where the redo list starts.
+    pub redo0: u32,
+    /// Capacity of the redo list, pairs.
+    pub redo_cap: u32,
+    /// Padding.
+    pub _pad0: u32,
+    /// Mean dark charge before the dark factor, e⁻ (the sensor terms).
     pub dark_e: f32,
-    /// The uniform lower bound the pass subtracts (the detector's background), e⁻.
-    pub base_e: f32,
-    /// Full well, e⁻.
-    pub full_well_e: f32,
+    /// Padding to a multiple of 16 bytes.
+    pub _pad1: f32,
 }
-
-/// `SensorParams::flags` bit: blooming.
-pub const FLAG_BLOOMING: u32 = 1;
 
 /// `DetectorParams::flags` bit: Poisson shot noise on signal + background.
 pub const FLAG_SHOT_NOISE: u32 = 1;
@@ -123,5 +114,7 @@ pub const FLAG_READ_NOISE: u32 = 2;
 /// The detector pass's `bg_cdf` binding holds the Poisson CDF of the background mean (set by
 /// the GPU pipeline, ignored by the CPU twin, which searches sequentially).
 pub const FLAG_BACKGROUND_CDF: u32 = 4;
+/// `DetectorParams::flags` bit: blooming (the fused sensor terms' column walk).
+pub const FLAG_BLOOMING: u32 = 8;
 /// Entries of the background CDF table (a 6-step binary search).
 pub const BACKGROUND_CDF_LEN: usize = 64;

@@ -172,6 +172,32 @@ fn gpu_and_cpu_draw_the_same_noise_with_every_defect() {
     assert!(differ * 500 <= a.len(), "{differ} differ");
 }
 
+#[test]
+fn bands_of_16_rows_give_the_same_frame_with_every_defect_but_blooming() {
+    // The GPU's blooming walk stops at a band's edge (a band is one binding; frames taller than
+    // one binding are rare), so it is off here; every other term must not see the bands.
+    let Some(mut g) = gpu() else { return };
+    let stars = random_stars(23, 120, 160, 128);
+    let det = Detector {
+        defects: Defects {
+            blooming: false,
+            ..all_defects()
+        },
+        adc_inl_adu: 4.0,
+        ..starplate::config::Config::default().detector()
+    };
+    let s = spec(&stars, det, 5, 3);
+    let whole = g.render(&s, &POISONED).unwrap();
+    let mut banded = gpu().unwrap();
+    banded.set_max_band_bytes(16 * 4 * 160);
+    let parts = banded.render(&s, &POISONED).unwrap();
+    assert!(!whole.cosmic_rays.is_empty(), "the test needs cosmic rays");
+    assert_eq!(whole.adu, parts.adu, "16-row bands changed the frame");
+    let c = render_cpu(&s, &POISONED).adu;
+    let differ = c.iter().zip(&parts.adu).filter(|(x, y)| x != y).count();
+    assert!(differ * 500 <= c.len(), "{differ} differ from the CPU twin");
+}
+
 fn pattern(seed: u64) -> std::sync::Arc<FixedPattern> {
     sensor::fixed_pattern(
         &Defects {

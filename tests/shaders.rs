@@ -20,8 +20,8 @@ fn every_shader_validates() {
     let all = shaders::all();
     assert_eq!(
         all.len(),
-        6,
-        "star, sensor, and detector with and without u64 and column terms"
+        7,
+        "star, and the detector (plain, column terms, column + sensor terms) with and without u64"
     );
     for s in &all {
         shaders::validate(s).unwrap_or_else(|e| panic!("{}: {e}", s.label));
@@ -51,7 +51,8 @@ fn pod_sizes_match_naga_layout() {
     );
     let det = shaders::validate(&shaders::detector(
         shaders::ShaderCaps { int64: false },
-        false,
+        true,
+        true,
     ))
     .unwrap();
     assert_eq!(
@@ -64,7 +65,7 @@ fn pod_sizes_match_naga_layout() {
 fn the_u64_philox_variant_needs_its_capability() {
     // The validator must refuse u64 without SHADER_INT64, so that the fallback is the one an
     // adapter without the feature gets.
-    let mut src = shaders::detector(shaders::ShaderCaps { int64: true }, true);
+    let mut src = shaders::detector(shaders::ShaderCaps { int64: true }, true, true);
     assert!(shaders::validate(&src).is_ok());
     src.int64 = false;
     assert!(shaders::validate(&src).is_err());

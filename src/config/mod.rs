@@ -649,6 +649,16 @@ impl Config {
             self.motion.row_time_s,
             Range::closed(0.0, 1.0),
         )?;
+        // The GPU lists pixels above full well through its PTRS pass (means ≥ 30 e⁻).
+        if self.defects.blooming && self.detector.full_well_e < 100.0 {
+            return Err(Error::Invalid {
+                key: "defects.blooming".into(),
+                message: format!(
+                    "needs detector.full_well_e ≥ 100 e⁻ (it is {})",
+                    self.detector.full_well_e
+                ),
+            });
+        }
         let ac = &self.autocollimator;
         for (k, v) in [("width_px", ac.width_px), ("height_px", ac.height_px)] {
             if !(16..=16384).contains(&v) {

@@ -1,113 +1,233 @@
-//! `DetectorPipeline`, label `starplate.detector`: runs `shaders/detector.wgsl`.
-//! CPU twin: `model::detector`.
+//! `DetectorPipeline`, label `starplate.detector`: runs `shaders/detector.wgsl` with the
+//! sensor terms of `shaders/sensor.wgsl` fused in. CPU twins: `model::detector`,
+//! `model::sensor`.
+
+use std::sync::Arc;
 
 use crate::error::Result;
 use crate::gpu::context::GpuContext;
 use crate::gpu::pipeline::{fold_groups, uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::shaders;
 use crate::model::detector::background_cdf;
-use crate::types::{DetectorParams, BACKGROUND_CDF_LEN, FLAG_BACKGROUND_CDF};
+use crate::model::sensor::{FixedPattern, SensorBand};
+use crate::types::{DetectorParams, BACKGROUND_CDF_LEN, FLAG_BACKGROUND_CDF, FLAG_BLOOMING};
 
 /// Invocations per detector workgroup (one pixel pair each).
 const WORKGROUP: u32 = 64;
 
-/// Workgroups of the PTRS pass (a grid-stride loop over the list: 4096 invocations).
+/// Workgroups of the PTRS, redo and blooming passes (grid-stride loops over their lists).
 const PTRS_GROUPS: u32 = 64;
 
-/// The detector pass: `main` over every pair, then `ptrs` over the pairs it listed.
+/// Words of `lists` and `sensor_words` beside the per-pixel ones, for a band of `width`
+/// columns with `deposits` cosmic-ray deposits: the bloom list (1 + 3·width), the counts,
+/// the column offsets (width) and the deposits (2 each). Bands are sized to leave room.
+pub fn extra_words(width: u32, deposits: usize) -> u64 {
+    4 * u64::from(width) + 8 + 2 * deposits as u64
+}
+
+/// One variant's entry points.
+struct Variant {
+    main: Stage,
+    ptrs: Stage,
+    redo: Stage,
+    deposit: Stage,
+    bloom: Stage,
+}
+
+/// The sensor terms of one band: its pattern, deposits and sky/dark split.
+pub struct SensorTerms<'a> {
+    /// The band.
+    pub band: &'a SensorBand,
+    /// The sensor's fixed pattern (whole frame).
+    pub pattern: &'a Arc<FixedPattern>,
+    /// The frame's cosmic-ray deposits (global pixel, e⁻), each pixel once.
+    pub deposits: &'a [(u32, f64)],
+}
+
+/// The detector pass: `deposit` (sensor), `main` over every pair, `ptrs` over the pairs it
+/// listed, then with blooming `bloom_columns` and `redo`.
 pub struct DetectorPipeline {
-    /// `main` and `ptrs` without, then with, the column terms.
-    stages: [(Stage, Stage); 2],
-    list: GrowBuffer,
-    columns: GrowBuffer,
-    /// The column offsets now in `columns` (None: zeros).
-    columns_of: Option<std::sync::Arc<crate::model::sensor::FixedPattern>>,
-    columns_width: u32,
+    /// Compiled on first use, by (column terms, sensor terms).
+    variants: Vec<((bool, bool), Variant)>,
+    lists: GrowBuffer,
+    words: GrowBuffer,
+    /// What `words` holds: (pattern, first row) with sensor terms, or (None, 0) for zero
+    /// column offsets; and the width.
+    resident: Option<(Option<Arc<FixedPattern>>, u32, u32)>,
     cdf: GrowBuffer,
 }
 
 impl DetectorPipeline {
-    /// Compiles the stage.
+    /// Prepares the pipeline (the shader variants compile on first use).
     pub fn new(ctx: &GpuContext) -> Result<Self> {
+        let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
+        let uniform_usage = wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST;
+        let mut p = Self {
+            variants: Vec::new(),
+            lists: GrowBuffer::new("starplate.detector.lists", usage),
+            words: GrowBuffer::new("starplate.detector.sensor_words", usage),
+            resident: None,
+            cdf: GrowBuffer::new("starplate.detector.bg_cdf", uniform_usage),
+        };
+        p.variant(ctx, (false, false))?;
+        Ok(p)
+    }
+
+    fn variant(&mut self, ctx: &GpuContext, key: (bool, bool)) -> Result<&Variant> {
+        if let Some(i) = self.variants.iter().position(|(k, _)| *k == key) {
+            return Ok(&self.variants[i].1);
+        }
         use Binding::*;
         let bindings = [
             Uniform,
-            StorageRead,
+            StorageReadWrite,
             StorageReadWrite,
             StorageReadWrite,
             StorageRead,
             Uniform,
         ];
-        let plain = shaders::detector(ctx.caps, false);
-        let columns = shaders::detector(ctx.caps, true);
-        let usage = wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST;
-        let uniform_usage = wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST;
-        Ok(Self {
-            stages: [
-                (
-                    Stage::new(ctx, &plain, &bindings)?,
-                    Stage::with_entry(ctx, &plain, &bindings, "ptrs")?,
-                ),
-                (
-                    Stage::new(ctx, &columns, &bindings)?,
-                    Stage::with_entry(ctx, &columns, &bindings, "ptrs")?,
-                ),
-            ],
-            list: GrowBuffer::new("starplate.detector.ptrs", usage),
-            columns: GrowBuffer::new("starplate.detector.column_offset_adu", usage),
-            columns_of: None,
-            columns_width: 0,
-            cdf: GrowBuffer::new("starplate.detector.bg_cdf", uniform_usage),
-        })
+        let src = shaders::detector(ctx.caps, key.0, key.1);
+        let stage = |e: &str| Stage::with_entry(ctx, &src, &bindings, e);
+        let v = Variant {
+            main: stage("main")?,
+            ptrs: stage("ptrs")?,
+            redo: stage("redo")?,
+            deposit: stage("deposit")?,
+            bloom: stage("bloom_columns")?,
+        };
+        self.variants.push((key, v));
+        Ok(&self.variants.last().expect("pushed").1)
     }
 
-    /// Records the pass over one band: `expected_e` (f32 per pixel) → `frame_adu` (u16 pairs).
-    /// `pattern`: the fixed pattern whose column offsets apply (None: none).
+    /// Records the pass over one band: `expected_e` (f32 per pixel, the star signal; changed in
+    /// place by the sensor terms) → `frame_adu` (u16 pairs). `sensor`: the sensor terms, if
+    /// any; `column_terms`: compile in the column offsets and the ADC's nonlinearity.
     pub fn encode(
         &mut self,
         ctx: &GpuContext,
         encoder: &mut wgpu::CommandEncoder,
         params: &DetectorParams,
-        pattern: Option<&std::sync::Arc<crate::model::sensor::FixedPattern>>,
+        sensor: Option<&SensorTerms>,
         expected_e: &wgpu::Buffer,
         frame_adu: &wgpu::Buffer,
-    ) {
+    ) -> Result<()> {
         let width = params.width_px;
-        let columns = self.columns.get(ctx, 4 * u64::from(width)).clone();
-        let same = match (pattern, &self.columns_of) {
-            (Some(a), Some(b)) => std::sync::Arc::ptr_eq(a, b),
-            (None, None) => self.columns_width >= width,
-            _ => false,
-        };
-        if !same || self.columns_width < width {
-            let zeros = vec![0f32; width as usize];
-            let v = pattern.map_or(&zeros[..], |p| &p.column_offset_adu[..]);
-            ctx.queue.write_buffer(&columns, 0, bytemuck::cast_slice(v));
-            self.columns_of = pattern.cloned();
-            self.columns_width = width;
-        }
+        let n = params.band_pixels;
         let mut params = *params;
+        params.band_rows = n.div_ceil(width);
+        // sensor_words: column offsets, then the band's pattern and deposits.
+        let band_deposits: Vec<u32> = match sensor {
+            Some(t) => {
+                let px0 = t.band.row0 * t.band.width;
+                t.deposits
+                    .iter()
+                    .filter(|&&(p, _)| p >= px0 && p < px0 + n)
+                    .flat_map(|&(p, e)| [p - px0, (e as f32).to_bits()])
+                    .collect()
+            }
+            None => Vec::new(),
+        };
+        // Read as u32 pairs: the offsets and the pattern each padded to a whole pair.
+        let head_words = u64::from(width.next_multiple_of(2));
+        let pattern_words = if sensor.is_some() {
+            u64::from(n.next_multiple_of(2))
+        } else {
+            0
+        };
+        let words_len = head_words + pattern_words + band_deposits.len() as u64;
+        let (words, grown) = self.words.get_grown(ctx, 4 * words_len);
+        let want = (
+            sensor.map(|t| t.pattern.clone()),
+            sensor.map_or(0, |t| t.band.row0),
+            width,
+        );
+        let same = self.resident.as_ref().is_some_and(|(p, r, w)| {
+            *r == want.1
+                && *w == want.2
+                && match (p, &want.0) {
+                    (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+                    (None, None) => true,
+                    _ => false,
+                }
+        });
+        if !same || grown {
+            let mut head: Vec<u32> = match &want.0 {
+                Some(p) => p.column_offset_adu.iter().map(|v| v.to_bits()).collect(),
+                None => vec![0; width as usize],
+            };
+            head.resize(head_words as usize, 0);
+            if let Some(t) = sensor {
+                let px0 = (t.band.row0 * t.band.width) as usize;
+                head.extend_from_slice(&t.pattern.packed[px0..px0 + n as usize]);
+                head.resize((head_words + pattern_words) as usize, 0);
+            }
+            ctx.queue
+                .write_buffer(&words, 0, bytemuck::cast_slice(&head));
+            self.resident = Some(want);
+        }
+        if !band_deposits.is_empty() {
+            ctx.queue.write_buffer(
+                &words,
+                4 * (head_words + pattern_words),
+                bytemuck::cast_slice(&band_deposits),
+            );
+        }
+        let blooming = sensor.is_some_and(|t| t.band.blooming);
+        if let Some(t) = sensor {
+            params.pattern0 = (head_words / 2) as u32;
+            params.n_deposits = (band_deposits.len() / 2) as u32;
+            params.sky_e = t.band.sky_e as f32;
+            params.dark_e = t.band.dark_e as f32;
+            params.background_e = t.band.base_e as f32;
+            params.band_rows = t.band.rows;
+            if blooming {
+                params.flags |= FLAG_BLOOMING;
+            }
+        }
         let table = background_cdf(f64::from(params.background_e));
         let cdf = self.cdf.get(ctx, 4 * BACKGROUND_CDF_LEN as u64).clone();
         if let Some(t) = &table {
             ctx.queue.write_buffer(&cdf, 0, bytemuck::cast_slice(t));
             params.flags |= FLAG_BACKGROUND_CDF;
         }
+        // lists: PTRS (1 + pairs), bloom (1 + 3·width), redo (1 + pairs).
+        let pairs = n.div_ceil(2);
+        params.bloom0 = 1 + pairs;
+        params.redo0 = params.bloom0 + 1 + 3 * width;
+        params.redo_cap = if blooming { pairs } else { 0 };
+        let list_words = u64::from(params.redo0) + 1 + u64::from(params.redo_cap);
+        let lists = self.lists.get(ctx, 4 * list_words).clone();
+        encoder.clear_buffer(&lists, 0, Some(4));
+        if blooming {
+            let b = 4 * u64::from(params.bloom0);
+            encoder.clear_buffer(&lists, b, Some(4 * (u64::from(params.redo0) + 1) - b));
+        }
         let u = uniform(ctx, "starplate.detector.params", &params);
-        let pairs = params.band_pixels.div_ceil(2);
-        let list = self.list.get(ctx, 4 * (u64::from(pairs) + 1)).clone();
-        encoder.clear_buffer(&list, 0, Some(4));
-        let buffers = [&u, expected_e, frame_adu, &list, &columns, &cdf];
-        let with_columns = pattern.is_some() || params.adc_inl_adu != 0.0;
-        let (stage, ptrs) = &self.stages[usize::from(with_columns)];
-        let bg = stage.bind(ctx, &buffers);
+        let buffers = [&u, expected_e, frame_adu, &lists, &words, &cdf];
+        let column_terms = sensor.is_some() || params.adc_inl_adu != 0.0;
+        let v = self.variant(ctx, (column_terms, sensor.is_some()))?;
+        let run = |stage: &Stage, encoder: &mut wgpu::CommandEncoder, groups: [u32; 3]| {
+            let bg = stage.bind(ctx, &buffers);
+            stage.dispatch(encoder, &bg, groups);
+        };
+        if params.n_deposits > 0 {
+            run(
+                &v.deposit,
+                encoder,
+                [params.n_deposits.div_ceil(WORKGROUP), 1, 1],
+            );
+        }
         let groups = fold_groups(
             pairs.div_ceil(WORKGROUP),
             ctx.limits.max_compute_workgroups_per_dimension,
         );
-        stage.dispatch(encoder, &bg, groups);
-        let bg = ptrs.bind(ctx, &buffers);
-        ptrs.dispatch(encoder, &bg, [PTRS_GROUPS, 1, 1]);
+        run(&v.main, encoder, groups);
+        run(&v.ptrs, encoder, [PTRS_GROUPS, 1, 1]);
+        if blooming {
+            run(&v.bloom, encoder, [PTRS_GROUPS, 1, 1]);
+            run(&v.redo, encoder, [PTRS_GROUPS, 1, 1]);
+        }
+        Ok(())
     }
 }
 

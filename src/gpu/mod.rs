@@ -5,7 +5,6 @@ pub mod context;
 pub mod detector;
 pub mod pipeline;
 pub mod renderer;
-pub mod sensor;
 pub mod shaders;
 pub mod star;
 

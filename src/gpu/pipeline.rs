@@ -148,9 +148,20 @@ impl GrowBuffer {
         }
     }
 
-    /// A buffer of at least `size` bytes (at least 256, so that a binding always holds one struct; rounded up to 4).
+    /// [`Self::get`], and whether the buffer was (re)allocated by this call (its contents
+    /// are then undefined).
+    pub fn get_grown(&mut self, ctx: &GpuContext, size: u64) -> (wgpu::Buffer, bool) {
+        let before = self.buffer.as_ref().map(wgpu::Buffer::size);
+        let had = self.buffer.is_some();
+        let b = self.get(ctx, size).clone();
+        // `get` only ever replaces a buffer by a larger one.
+        (b.clone(), !had || before != Some(b.size()))
+    }
+
+    /// A buffer of at least `size` bytes (at least 256, so that a binding always holds one struct; rounded up to 16).
     pub fn get(&mut self, ctx: &GpuContext, size: u64) -> &wgpu::Buffer {
-        let size = size.max(256).next_multiple_of(4);
+        // Multiples of 16 bytes: shaders may read the last element as a vec2 or vec4.
+        let size = size.max(256).next_multiple_of(16);
         if self.buffer.as_ref().is_none_or(|b| b.size() < size) {
             self.buffer = Some(ctx.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some(self.label),

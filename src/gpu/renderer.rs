@@ -9,9 +9,8 @@ use std::time::Instant;
 use crate::error::{Error, Result};
 use crate::frame::{FrameSpec, RenderOptions, RenderedFrame, StageTimings};
 use crate::gpu::context::GpuContext;
-use crate::gpu::detector::DetectorPipeline;
+use crate::gpu::detector::{extra_words, DetectorPipeline, SensorTerms};
 use crate::gpu::pipeline::{read_back, GrowBuffer};
-use crate::gpu::sensor::SensorPipeline;
 use crate::gpu::star::{StarBuffers, StarPipeline};
 use crate::model::sensor::{self, SensorBand};
 use crate::model::star::to_gpu;
@@ -24,7 +23,6 @@ pub struct GpuRenderer {
     pub ctx: GpuContext,
     star: StarPipeline,
     detector: DetectorPipeline,
-    sensor: SensorPipeline,
     stars: GrowBuffer,
     tile_offsets: GrowBuffer,
     tile_stars: GrowBuffer,
@@ -45,7 +43,6 @@ impl GpuRenderer {
         use wgpu::BufferUsages as U;
         let star = StarPipeline::new(&ctx)?;
         let detector = DetectorPipeline::new(&ctx)?;
-        let sensor = SensorPipeline::new(&ctx)?;
         let max_band_bytes = ctx
             .limits
             .max_storage_buffer_binding_size
@@ -54,7 +51,6 @@ impl GpuRenderer {
             ctx,
             star,
             detector,
-            sensor,
             stars: GrowBuffer::new("starplate.star.stars", U::STORAGE | U::COPY_DST),
             tile_offsets: GrowBuffer::new("starplate.star.tile_offsets", U::STORAGE | U::COPY_DST),
             tile_stars: GrowBuffer::new("starplate.star.tile_stars", U::STORAGE | U::COPY_DST),
@@ -90,7 +86,14 @@ impl GpuRenderer {
     /// Rows per band for a frame of `width` × `height`: whole tile rows whose f32 image fits
     /// one binding and whose tile rows fit one dispatch dimension.
     pub fn band_rows(&self, width: u32, height: u32) -> u32 {
-        let by_bytes = (self.max_band_bytes / (4 * u64::from(width))) as u32;
+        self.band_rows_with(width, height, extra_words(width, 0))
+    }
+
+    /// [`Self::band_rows`] leaving room in each binding for `extra` words beside the
+    /// per-pixel ones (the detector's lists and sensor words).
+    fn band_rows_with(&self, width: u32, height: u32, extra: u64) -> u32 {
+        let room = self.max_band_bytes.saturating_sub(4 * extra);
+        let by_bytes = (room / (4 * u64::from(width))) as u32;
         let by_dispatch = self
             .ctx
             .limits
@@ -189,7 +192,7 @@ impl GpuRenderer {
         let deposits = sensor::deposits(&cosmic_rays, w, h);
         t.detector_pass_ms += ms_since(t0) - t.star_pass_ms;
 
-        let rows_per_band = self.band_rows(w, h);
+        let rows_per_band = self.band_rows_with(w, h, extra_words(w, deposits.len()));
         let n_pixels = w as usize * h as usize;
         let mut adu = vec![0u16; n_pixels];
         let mut expected = opts.want_expected.then(|| vec![0f32; n_pixels]);
@@ -233,33 +236,42 @@ impl GpuRenderer {
             }
             t.star_pass_ms += ms_since(ts);
 
-            // Sensor pass (the noiseless expected image is copied out first) and detector pass.
+            // Detector pass with the sensor terms fused in (they change the star signal in
+            // place, so the noiseless expected image is copied out first).
             let td = Instant::now();
-            let mut params: DetectorParams =
+            let params: DetectorParams =
                 det.params(spec.seed, spec.frame, w, row0 * w, band_pixels);
             let mut enc = self.encoder("starplate.detector");
             let mut expected_copied = false;
-            if let Some(pat) = &pattern {
-                if expected.is_some() {
-                    let src = self.expected.get(&self.ctx, 0).clone();
-                    let d = self.readback_expected.get(&self.ctx, exp_bytes).clone();
-                    enc.copy_buffer_to_buffer(&src, 0, &d, 0, exp_bytes);
-                    expected_copied = true;
+            let band = pattern
+                .as_ref()
+                .map(|pat| SensorBand::of_frame(det, pat, w, row0, rows));
+            let terms = match (&pattern, &band) {
+                (Some(pattern), Some(band)) => {
+                    if expected.is_some() {
+                        let src = self.expected.get(&self.ctx, 0).clone();
+                        let d = self.readback_expected.get(&self.ctx, exp_bytes).clone();
+                        enc.copy_buffer_to_buffer(&src, 0, &d, 0, exp_bytes);
+                        expected_copied = true;
+                    }
+                    Some(SensorTerms {
+                        band,
+                        pattern,
+                        deposits: &deposits,
+                    })
                 }
-                let band = SensorBand::of_frame(det, pat, w, row0, rows);
-                params.background_e = band.base_e as f32;
-                let signal = self.expected.get(&self.ctx, 0).clone();
-                self.sensor
-                    .encode(&self.ctx, &mut enc, &band, pat, &deposits, &signal);
-            }
+                _ => None,
+            };
+            let expected_buf = self.expected.get(&self.ctx, 0).clone();
+            let frame_buf = self.frame.get(&self.ctx, 0).clone();
             self.detector.encode(
                 &self.ctx,
                 &mut enc,
                 &params,
-                pattern.as_ref(),
-                self.expected.get(&self.ctx, 0),
-                self.frame.get(&self.ctx, 0),
-            );
+                terms.as_ref(),
+                &expected_buf,
+                &frame_buf,
+            )?;
             self.submit_wait(enc)?;
             t.detector_pass_ms += ms_since(td);
 

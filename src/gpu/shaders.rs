@@ -16,7 +16,7 @@ const MULHI_U32: &str = include_str!("../../shaders/common/mulhi_u32.wgsl");
 const MULHI_INT64: &str = include_str!("../../shaders/common/mulhi_int64.wgsl");
 const STAR: &str = include_str!("../../shaders/star.wgsl");
 const DETECTOR: &str = include_str!("../../shaders/detector.wgsl");
-const SENSOR: &str = include_str!("../../shaders/sensor.wgsl");
+const SENSOR_WGSL: &str = include_str!("../../shaders/sensor.wgsl");
 
 /// `shaders/star.wgsl`.
 pub fn star() -> ShaderSource {
@@ -42,34 +42,26 @@ fn rng(caps: ShaderCaps) -> String {
     format!("{mulhi}\n{RNG}")
 }
 
-/// `shaders/detector.wgsl` with `common/rng.wgsl`, and with the column terms (bias offsets,
-/// ADC nonlinearity) compiled in or out.
-pub fn detector(caps: ShaderCaps, column_terms: bool) -> ShaderSource {
+/// `shaders/detector.wgsl` with `common/rng.wgsl` and `shaders/sensor.wgsl`, with the column
+/// terms (bias offsets, ADC nonlinearity) and the sensor terms (fixed pattern, cosmic rays,
+/// blooming) compiled in or out: lavapipe pays for code under a branch no lane takes.
+pub fn detector(caps: ShaderCaps, column_terms: bool, sensor: bool) -> ShaderSource {
     ShaderSource {
         label: "starplate.detector",
         source: format!(
-            "const COLUMN_TERMS: bool = {column_terms};\n{}\n{DETECTOR}",
+            "const COLUMN_TERMS: bool = {column_terms};\nconst SENSOR: bool = {sensor};\n{}\n{DETECTOR}\n{SENSOR_WGSL}",
             rng(caps)
         ),
         int64: caps.int64,
     }
 }
 
-/// `shaders/sensor.wgsl`.
-pub fn sensor() -> ShaderSource {
-    ShaderSource {
-        label: "starplate.sensor",
-        source: SENSOR.to_owned(),
-        int64: false,
-    }
-}
-
 /// Every stage, in every variant of [`ShaderCaps`].
 pub fn all() -> Vec<ShaderSource> {
-    let mut v = vec![star(), sensor()];
+    let mut v = vec![star()];
     for int64 in [false, true] {
-        for columns in [false, true] {
-            v.push(detector(ShaderCaps { int64 }, columns));
+        for (columns, sensor) in [(false, false), (true, false), (true, true)] {
+            v.push(detector(ShaderCaps { int64 }, columns, sensor));
         }
     }
     v
@@ -81,7 +73,7 @@ pub fn validate(src: &ShaderSource) -> Result<naga::Module, String> {
         naga::front::wgsl::parse_str(&src.source).map_err(|e| e.emit_to_string(&src.source))?;
     naga::valid::Validator::new(
         naga::valid::ValidationFlags::all(),
-        // unpack2x16float (the sensor pass's f16 maps) is core WGSL, which naga files under
+        // unpack2x16float is core WGSL, which naga files under
         // SHADER_FLOAT16_IN_FLOAT32; wgpu grants it on every device.
         if src.int64 {
             naga::valid::Capabilities::SHADER_INT64
