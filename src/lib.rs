@@ -27,6 +27,7 @@
 //! | image layout | row-major, row 0 first (FITS and PNG rows are written in that order) |
 
 pub mod attitude;
+pub mod batch;
 pub mod benchmark;
 pub mod campaign;
 pub mod centroid;

@@ -22,6 +22,8 @@ fn main() -> std::process::ExitCode {
         cli::Command::Bench(cli::bench::BenchCommand::Render(a)) => cli::bench::run(a),
         cli::Command::Bench(cli::bench::BenchCommand::Centroid(a)) => cli::bench_centroid::run(a),
         cli::Command::Bench(cli::bench::BenchCommand::Sky(a)) => cli::bench_sky::run(a),
+        cli::Command::Bench(cli::bench::BenchCommand::Batch(a)) => cli::batch::run_bench(a),
+        cli::Command::Batch(a) => cli::batch::run(a),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -18,6 +18,8 @@ pub enum BenchCommand {
     Centroid(super::bench_centroid::BenchCentroidArgs),
     /// Catalogue load and 12°×12° field-query times.
     Sky(super::bench_sky::BenchSkyArgs),
+    /// A throw-away batch: frames per second and peak memory.
+    Batch(super::batch::BenchBatchArgs),
 }
 
 /// Arguments of `bench render`.

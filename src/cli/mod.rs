@@ -1,5 +1,6 @@
 //! Command-line interface: `starplate render`, `starplate centroid` and `starplate bench`.
 
+pub mod batch;
 pub mod bench;
 pub mod bench_centroid;
 pub mod bench_sky;
@@ -34,6 +35,8 @@ pub enum Command {
     /// The seed paper's results recomputed.
     #[command(subcommand)]
     Paper(paper::PaperCommand),
+    /// Render a batch job (frames from seed and index; shardable, resumable), or merge shards.
+    Batch(batch::BatchArgs),
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),

@@ -40,6 +40,8 @@ pub struct Config {
     pub motion: MotionConfig,
     /// The error-measurement path: the autocollimator and X-CCD views, and the prism tilts.
     pub autocollimator: AutocollimatorConfig,
+    /// A batch job (`starplate batch`): how many frames and what varies between them.
+    pub batch: BatchConfig,
     /// PSF.
     pub optics: OpticsConfig,
     /// Magnitude → electrons.
@@ -191,6 +193,87 @@ impl Default for DefectsConfig {
             adc_inl_adu: 0.0,
             cosmic_rate_per_cm2_s: 0.0,
             depletion_depth_um: 10.0,
+        }
+    }
+}
+
+/// A file format a batch writes per frame (truth CSV and JSON are always written).
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    /// FITS (cfitsio), 16-bit.
+    Fits,
+    /// 16-bit grey PNG.
+    Png16,
+    /// The noiseless expected image, OpenEXR f32.
+    Exr,
+}
+
+/// How a batch points the star sensor from frame to frame.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum AttitudeMode {
+    /// The configured pointing in every frame.
+    #[default]
+    Fixed,
+    /// Uniform over the sphere, roll uniform (a `sky` scene seen directly).
+    Random,
+}
+
+/// One frame's explicit values in a batch (they replace the drawn ones).
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct FrameOverride {
+    /// The frame index.
+    pub frame: u32,
+    /// Exposure, s.
+    pub exposure_s: Option<f64>,
+    /// Detector temperature, °C.
+    pub temperature_c: Option<f64>,
+    /// Boresight right ascension, deg.
+    pub ra_deg: Option<f64>,
+    /// Boresight declination, deg.
+    pub dec_deg: Option<f64>,
+    /// Roll, deg.
+    pub roll_deg: Option<f64>,
+}
+
+/// `[batch]`: N frames whose parameters derive only from (seed, frame index).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct BatchConfig {
+    /// Frames in the job.
+    pub frames: u32,
+    /// The job's seed (parameters and noise).
+    pub seed: u64,
+    /// Views rendered per frame: star-sensor, autocollimator, x-ccd.
+    pub views: Vec<crate::views::View>,
+    /// Files per frame and view, beside the truth.
+    pub formats: Vec<Format>,
+    /// Exposure drawn uniformly from [lo, hi] per frame, s (absent: the detector's).
+    pub exposure_s: Option<[f64; 2]>,
+    /// Detector temperature drawn uniformly from [lo, hi] per frame, °C.
+    pub temperature_c: Option<[f64; 2]>,
+    /// Faintest magnitude of a `random` scene drawn from [lo, hi] per frame.
+    pub mag_max: Option<[f64; 2]>,
+    /// The pointing from frame to frame.
+    pub attitude: AttitudeMode,
+    /// Explicit values for listed frames.
+    pub overrides: Vec<FrameOverride>,
+}
+
+impl Default for BatchConfig {
+    fn default() -> Self {
+        Self {
+            frames: 10,
+            seed: 1,
+            views: vec![crate::views::View::StarSensor],
+            formats: vec![Format::Fits],
+            exposure_s: None,
+            temperature_c: None,
+            mag_max: None,
+            attitude: AttitudeMode::Fixed,
+            overrides: Vec::new(),
         }
     }
 }

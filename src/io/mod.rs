@@ -63,15 +63,52 @@ pub fn write_frame_with(
     meta: &FitsMeta,
     view: Option<&serde_json::Value>,
 ) -> Result<FramePaths> {
+    use crate::config::Format;
+    write_frame_formats(
+        dir,
+        out,
+        stars,
+        meta,
+        view,
+        &[Format::Fits, Format::Png16, Format::Exr],
+    )?;
+    Ok(FramePaths::new(dir, meta.frame))
+}
+
+/// Writes the frame's files of `formats` and its truth (CSV, JSON), each atomically; returns
+/// the paths written, in order.
+pub fn write_frame_formats(
+    dir: &Path,
+    out: &RenderedFrame,
+    stars: &[TruthStar],
+    meta: &FitsMeta,
+    view: Option<&serde_json::Value>,
+    formats: &[crate::config::Format],
+) -> Result<Vec<PathBuf>> {
+    use crate::config::Format;
     let paths = FramePaths::new(dir, meta.frame);
     let (w, h) = (out.width_px, out.height_px);
-    fits::write_fits(&paths.fits, w, h, &out.adu, meta)?;
-    png::write_png16(&paths.png, w, h, &out.adu)?;
-    let expected = out.expected_e.as_ref().ok_or_else(|| Error::Invalid {
-        key: "expected_e".into(),
-        message: "the frame was rendered without its expected image".into(),
-    })?;
-    exr::write_exr(&paths.exr, w, h, expected)?;
+    let mut written = Vec::new();
+    for f in formats {
+        match f {
+            Format::Fits => {
+                fits::write_fits(&paths.fits, w, h, &out.adu, meta)?;
+                written.push(paths.fits.clone());
+            }
+            Format::Png16 => {
+                png::write_png16(&paths.png, w, h, &out.adu)?;
+                written.push(paths.png.clone());
+            }
+            Format::Exr => {
+                let expected = out.expected_e.as_ref().ok_or_else(|| Error::Invalid {
+                    key: "expected_e".into(),
+                    message: "the frame was rendered without its expected image".into(),
+                })?;
+                exr::write_exr(&paths.exr, w, h, expected)?;
+                written.push(paths.exr.clone());
+            }
+        }
+    }
     let rows = truth::truth_rows(stars, w, h);
     truth::write_truth_csv(&paths.truth_csv, &rows)?;
     let extras = truth::TruthExtras {
@@ -87,5 +124,7 @@ pub fn write_frame_with(
         h,
         extras,
     )?;
-    Ok(paths)
+    written.push(paths.truth_csv);
+    written.push(paths.truth_json);
+    Ok(written)
 }

@@ -27,6 +27,8 @@ pub enum Purpose {
     Source = 17,
     /// Cosmic-ray hits, indexed by hit (the count: index u32::MAX).
     Cosmic = 18,
+    /// A batch frame's parameters, indexed by frame (key: the job seed).
+    Batch = 19,
     /// The sensor's fixed pattern, indexed by pixel (key: the sensor seed, frame 0).
     FixedPattern = 32,
     /// The sensor's column defects, indexed by column (key: the sensor seed, frame 0).

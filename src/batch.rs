@@ -1,0 +1,668 @@
+//! Headless batches (`starplate batch`): N frames whose parameters derive only from (job seed,
+//! frame index), so that any subset renders identically anywhere; shards that need no
+//! coordinator; a manifest with checksums; resume that trusts only verified files.
+//!
+//! - **Parameters.** Frame k's drawn values come from Philox keyed by the job seed, counter
+//!   (k, 0, `Purpose::Batch`, 0): exposure, temperature and a random scene's faintest magnitude
+//!   uniform over their `[lo, hi]`, and a random attitude uniform over the sphere (RA uniform,
+//!   sin Dec uniform, roll uniform). `[[batch.overrides]]` replace drawn values for listed
+//!   frames. A `random` scene also gets its own star seed per frame. The noise uses the job seed
+//!   and the frame index as its counter word, as `render` does.
+//! - **Shards.** `I/N` (0 ≤ I < N) renders frames I, I + N, I + 2N, …: a Slurm array task or a
+//!   Kubernetes Indexed Job passes its index. Each shard keeps its own manifest,
+//!   `manifest/shard-I-of-N.jsonl`; `merge` joins them into `manifest.jsonl`.
+//! - **Manifest.** One JSON line a frame, appended (and flushed) only after all its files are
+//!   in place under their final names (each written to a temporary name, synced, renamed): its
+//!   parameters, every file's path, size and SHA-256, and its timings. A process killed at any
+//!   moment loses at most the frames in flight; a line it cut short is ignored on resume.
+//! - **Resume.** A frame is skipped when its manifest line's files all exist with their sizes
+//!   and checksums; anything else is rendered again (the same bytes: the frame depends only on
+//!   its index), and the shard's manifest is rewritten without the entries that failed.
+
+use std::collections::BTreeMap;
+use std::io::{BufRead, Read, Write};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::config::{AttitudeMode, Config, SceneKind};
+use crate::error::{Error, Result};
+use crate::frame::RenderOptions;
+use crate::io::atomic::write_bytes_atomic;
+use crate::io::fits::FitsMeta;
+use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+use crate::render::Renderer;
+use crate::views::{render_views, View, ViewFrame};
+
+/// One frame's parameters (what the manifest records).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct FrameParams {
+    /// Frame index.
+    pub frame: u32,
+    /// Exposure, s.
+    pub exposure_s: f64,
+    /// Detector temperature, °C.
+    pub temperature_c: f64,
+    /// Boresight right ascension, deg.
+    pub ra_deg: f64,
+    /// Boresight declination, deg.
+    pub dec_deg: f64,
+    /// Roll, deg.
+    pub roll_deg: f64,
+    /// Faintest magnitude of a `random` scene.
+    pub mag_max: f64,
+    /// Star seed of a `random` scene.
+    pub scene_seed: u64,
+}
+
+/// Frame `k`'s parameters under the job `cfg` (before validation).
+pub fn frame_params(cfg: &Config, k: u32) -> FrameParams {
+    let b = &cfg.batch;
+    let w = draw(
+        b.seed,
+        Counter {
+            index: k,
+            frame: 0,
+            purpose: Purpose::Batch,
+            draw: 0,
+        },
+    );
+    let a = draw(
+        b.seed,
+        Counter {
+            index: k,
+            frame: 0,
+            purpose: Purpose::Batch,
+            draw: 1,
+        },
+    );
+    let range = |r: Option<[f64; 2]>, u: u32, base: f64| {
+        r.map_or(base, |[lo, hi]| lo + (hi - lo) * uniform_open01(u))
+    };
+    let (ra, dec, roll) = match b.attitude {
+        AttitudeMode::Fixed => (
+            cfg.pointing.ra_deg,
+            cfg.pointing.dec_deg,
+            cfg.pointing.roll_deg,
+        ),
+        AttitudeMode::Random => (
+            360.0 * uniform_open01(a[0]),
+            (2.0 * uniform_open01(a[1]) - 1.0).asin().to_degrees(),
+            360.0 * uniform_open01(a[2]),
+        ),
+    };
+    let mut p = FrameParams {
+        frame: k,
+        exposure_s: range(b.exposure_s, w[0], cfg.detector.exposure_s),
+        temperature_c: range(b.temperature_c, w[1], cfg.detector.temperature_c),
+        ra_deg: ra,
+        dec_deg: dec,
+        roll_deg: roll,
+        mag_max: range(b.mag_max, w[2], cfg.scene.mag_max),
+        scene_seed: if cfg.scene.kind == SceneKind::Random {
+            u64::from(w[3]) << 32 | u64::from(a[3])
+        } else {
+            cfg.scene.seed
+        },
+    };
+    for o in b.overrides.iter().filter(|o| o.frame == k) {
+        p.exposure_s = o.exposure_s.unwrap_or(p.exposure_s);
+        p.temperature_c = o.temperature_c.unwrap_or(p.temperature_c);
+        p.ra_deg = o.ra_deg.unwrap_or(p.ra_deg);
+        p.dec_deg = o.dec_deg.unwrap_or(p.dec_deg);
+        p.roll_deg = o.roll_deg.unwrap_or(p.roll_deg);
+    }
+    p
+}
+
+/// The configuration of one frame: the job's with the frame's parameters in.
+pub fn frame_config(cfg: &Config, p: &FrameParams) -> Config {
+    let mut c = cfg.clone();
+    c.detector.exposure_s = p.exposure_s;
+    c.detector.temperature_c = p.temperature_c;
+    c.pointing.ra_deg = p.ra_deg;
+    c.pointing.dec_deg = p.dec_deg;
+    c.pointing.roll_deg = p.roll_deg;
+    if cfg.batch.attitude == AttitudeMode::Random {
+        c.pointing.quaternion = None;
+    }
+    c.scene.mag_max = p.mag_max;
+    c.scene.seed = p.scene_seed;
+    c.render.frames = 1;
+    c
+}
+
+/// Every frame's parameters, each frame's configuration validated first: an error names the
+/// frame and the key, and nothing has been rendered.
+pub fn plan(cfg: &Config) -> Result<Vec<FrameParams>> {
+    cfg.validate()?;
+    let b = &cfg.batch;
+    if b.frames == 0 || b.views.is_empty() {
+        return Err(Error::Invalid {
+            key: "batch".into(),
+            message: "needs at least one frame and one view".into(),
+        });
+    }
+    for (i, o) in b.overrides.iter().enumerate() {
+        if o.frame >= b.frames {
+            return Err(Error::Invalid {
+                key: format!("batch.overrides[{i}].frame"),
+                message: format!(
+                    "{} is not a frame of this job (0…{})",
+                    o.frame,
+                    b.frames - 1
+                ),
+            });
+        }
+    }
+    (0..b.frames)
+        .map(|k| {
+            let p = frame_params(cfg, k);
+            frame_config(cfg, &p)
+                .validate()
+                .map_err(|e| Error::Invalid {
+                    key: format!("batch frame {k}"),
+                    message: e.to_string(),
+                })?;
+            Ok(p)
+        })
+        .collect()
+}
+
+/// A shard: frames `index`, `index + count`, ….
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Shard {
+    /// 0-based shard index.
+    pub index: u32,
+    /// Shards in all.
+    pub count: u32,
+}
+
+impl Shard {
+    /// The whole job.
+    pub const ALL: Shard = Shard { index: 0, count: 1 };
+
+    /// Parses `I/N` with 0 ≤ I < N.
+    pub fn parse(s: &str) -> Result<Self> {
+        let bad = || Error::Invalid {
+            key: "--shard".into(),
+            message: format!("`{s}`: expected I/N with 0 <= I < N (e.g. 0/4)"),
+        };
+        let (i, n) = s.split_once('/').ok_or_else(bad)?;
+        let (index, count): (u32, u32) = (
+            i.trim().parse().map_err(|_| bad())?,
+            n.trim().parse().map_err(|_| bad())?,
+        );
+        if count == 0 || index >= count {
+            return Err(bad());
+        }
+        Ok(Self { index, count })
+    }
+
+    /// The shard's frames of a job of `frames`.
+    pub fn frames(self, frames: u32) -> impl Iterator<Item = u32> {
+        (self.index..frames).step_by(self.count as usize)
+    }
+
+    /// The shard's manifest under `out`.
+    pub fn manifest(self, out: &Path) -> PathBuf {
+        out.join("manifest")
+            .join(format!("shard-{}-of-{}.jsonl", self.index, self.count))
+    }
+}
+
+/// One written file.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FileRecord {
+    /// Path relative to the batch folder, `/`-separated.
+    pub path: String,
+    /// Size, bytes.
+    pub bytes: u64,
+    /// SHA-256, lower-case hex.
+    pub sha256: String,
+}
+
+/// One manifest line.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct ManifestEntry {
+    /// Frame index.
+    pub frame: u32,
+    /// Its parameters.
+    pub params: FrameParams,
+    /// Its files.
+    pub files: Vec<FileRecord>,
+    /// Rendering time of all its views, ms.
+    pub render_ms: f64,
+    /// Writing time, ms.
+    pub write_ms: f64,
+}
+
+/// SHA-256 of a file, hex.
+pub fn sha256_file(path: &Path) -> Result<String> {
+    let io = |source| Error::Io {
+        path: path.to_owned(),
+        source,
+    };
+    let mut f = std::fs::File::open(path).map_err(io)?;
+    let mut h = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = f.read(&mut buf).map_err(io)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
+}
+
+/// The entries of a manifest file (none if it does not exist). A last line without its newline
+/// (a process killed while appending it) is ignored; any other unreadable line is an error
+/// naming the file and line.
+pub fn read_manifest(path: &Path) -> Result<Vec<ManifestEntry>> {
+    let text = match std::fs::read_to_string(path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(source) => {
+            return Err(Error::Io {
+                path: path.to_owned(),
+                source,
+            })
+        }
+    };
+    let complete = text.ends_with('\n');
+    let lines: Vec<&str> = text.lines().collect();
+    let mut out = Vec::new();
+    for (i, line) in lines.iter().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        match serde_json::from_str::<ManifestEntry>(line) {
+            Ok(e) => out.push(e),
+            Err(_) if i + 1 == lines.len() && !complete => {}
+            Err(e) => {
+                return Err(Error::Format {
+                    path: path.to_owned(),
+                    message: format!("line {}: {e}", i + 1),
+                })
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// The entry's files all exist with their sizes and checksums.
+pub fn verify(out: &Path, e: &ManifestEntry) -> bool {
+    e.files.iter().all(|f| {
+        let p = out.join(&f.path);
+        std::fs::metadata(&p).is_ok_and(|m| m.len() == f.bytes)
+            && sha256_file(&p).is_ok_and(|h| h == f.sha256)
+    })
+}
+
+/// The folder of a view's files.
+pub fn view_dir(out: &Path, v: View) -> PathBuf {
+    out.join(v.name())
+}
+
+/// What a batch run did.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct BatchReport {
+    /// Frames rendered now.
+    pub rendered: u32,
+    /// Frames skipped as already done and verified.
+    pub skipped: u32,
+    /// Frames retried on a fresh device after a GPU error.
+    pub retried: u32,
+    /// Wall time, s.
+    pub seconds: f64,
+}
+
+/// A rendered frame on its way to the writer.
+struct Done {
+    params: FrameParams,
+    views: Vec<ViewFrame>,
+    render_ms: f64,
+}
+
+fn write_done(
+    out: &Path,
+    cfg: &Config,
+    d: &Done,
+    backend: &str,
+    adapter: &str,
+) -> Result<ManifestEntry> {
+    let t = Instant::now();
+    let fc = frame_config(cfg, &d.params);
+    let mut files = Vec::new();
+    for vf in &d.views {
+        let dir = view_dir(out, vf.view);
+        let meta = FitsMeta {
+            exposure_s: fc.detector.exposure_s,
+            gain_e_per_adu: fc.detector.gain_e_per_adu,
+            read_noise_e: fc.detector.read_noise_e,
+            bias_adu: fc.detector.bias_adu,
+            saturate_adu: f64::from((1u32 << fc.detector.bit_depth) - 1),
+            seed: fc.render.seed,
+            frame: d.params.frame,
+            backend: backend.to_owned(),
+            adapter: adapter.to_owned(),
+        };
+        let written = crate::io::write_frame_formats(
+            &dir,
+            &vf.frame,
+            &vf.truth_stars,
+            &meta,
+            Some(&vf.truth),
+            &cfg.batch.formats,
+        )?;
+        for p in written {
+            let rel = p
+                .strip_prefix(out)
+                .unwrap_or(&p)
+                .components()
+                .map(|c| c.as_os_str().to_string_lossy().into_owned())
+                .collect::<Vec<_>>()
+                .join("/");
+            files.push(FileRecord {
+                bytes: std::fs::metadata(&p)
+                    .map_err(|source| Error::Io {
+                        path: p.clone(),
+                        source,
+                    })?
+                    .len(),
+                sha256: sha256_file(&p)?,
+                path: rel,
+            });
+        }
+    }
+    Ok(ManifestEntry {
+        frame: d.params.frame,
+        params: d.params.clone(),
+        files,
+        render_ms: d.render_ms,
+        write_ms: t.elapsed().as_secs_f64() * 1e3,
+    })
+}
+
+/// Runs the shard `shard` of the job `cfg` into `out`. `reopen` gives a fresh renderer after
+/// a GPU error (the frame is retried once on it, then the run stops with the error).
+/// `progress(done, total)` follows every frame. Rendering overlaps writing: a writer thread
+/// takes finished frames through a queue of two.
+pub fn run(
+    renderer: &mut Renderer,
+    mut reopen: impl FnMut() -> Result<Renderer>,
+    cfg: &Config,
+    out: &Path,
+    shard: Shard,
+    resume: bool,
+    mut progress: impl FnMut(u32, u32),
+) -> Result<BatchReport> {
+    let t0 = Instant::now();
+    let plan = plan(cfg)?;
+    let mine: Vec<u32> = shard.frames(cfg.batch.frames).collect();
+    let manifest = shard.manifest(out);
+    let dir_err = |path: PathBuf| {
+        move |source| Error::Io {
+            path: path.clone(),
+            source,
+        }
+    };
+    std::fs::create_dir_all(out.join("manifest")).map_err(dir_err(out.join("manifest")))?;
+    for v in &cfg.batch.views {
+        let d = view_dir(out, *v);
+        std::fs::create_dir_all(&d).map_err(dir_err(d.clone()))?;
+    }
+    // Resume: keep the verified entries of this shard (the manifest rewritten atomically).
+    let mut done: BTreeMap<u32, ManifestEntry> = BTreeMap::new();
+    if resume {
+        for e in read_manifest(&manifest)? {
+            if mine.contains(&e.frame) && e.params == plan[e.frame as usize] && verify(out, &e) {
+                done.insert(e.frame, e);
+            }
+        }
+    }
+    let mut text = String::new();
+    for e in done.values() {
+        text.push_str(&serde_json::to_string(e).map_err(|e| Error::Format {
+            path: manifest.clone(),
+            message: e.to_string(),
+        })?);
+        text.push('\n');
+    }
+    write_bytes_atomic(&manifest, text.as_bytes())?;
+    let mut report = BatchReport {
+        skipped: done.len() as u32,
+        ..Default::default()
+    };
+    let todo: Vec<u32> = mine
+        .iter()
+        .copied()
+        .filter(|k| !done.contains_key(k))
+        .collect();
+    let total = mine.len() as u32;
+    progress(report.skipped, total);
+    // The noiseless expected image is read back only for the EXR files.
+    let opts = RenderOptions {
+        want_expected: cfg.batch.formats.contains(&crate::config::Format::Exr),
+        poison: false,
+    };
+    let (backend, adapter) = (renderer.backend_name(), renderer.adapter());
+    let (tx, rx) = std::sync::mpsc::sync_channel::<Done>(2);
+    let writer = {
+        let (out, cfg, manifest) = (out.to_owned(), cfg.clone(), manifest.clone());
+        std::thread::spawn(move || -> Result<u32> {
+            let io = |source| Error::Io {
+                path: manifest.clone(),
+                source,
+            };
+            let mut f = std::fs::OpenOptions::new()
+                .append(true)
+                .open(&manifest)
+                .map_err(io)?;
+            let mut n = 0;
+            for d in rx {
+                let e = write_done(&out, &cfg, &d, &backend, &adapter)?;
+                let mut line = serde_json::to_string(&e).map_err(|e| Error::Format {
+                    path: manifest.clone(),
+                    message: e.to_string(),
+                })?;
+                line.push('\n');
+                f.write_all(line.as_bytes()).map_err(io)?;
+                f.flush().map_err(io)?;
+                n += 1;
+            }
+            Ok(n)
+        })
+    };
+    let mut failure = None;
+    for (i, &k) in todo.iter().enumerate() {
+        let p = &plan[k as usize];
+        let fc = frame_config(cfg, p);
+        let t = Instant::now();
+        let rendered = match fc_render(renderer, &fc, k, &opts) {
+            Ok(v) => Ok(v),
+            Err(Error::Gpu { message, .. }) => {
+                eprintln!("frame {k}: GPU error ({message}); retrying once on a fresh device");
+                report.retried += 1;
+                reopen().and_then(|r| {
+                    *renderer = r;
+                    fc_render(renderer, &fc, k, &opts)
+                })
+            }
+            Err(e) => Err(e),
+        };
+        match rendered {
+            Ok(views) => {
+                let d = Done {
+                    params: p.clone(),
+                    views,
+                    render_ms: t.elapsed().as_secs_f64() * 1e3,
+                };
+                if tx.send(d).is_err() {
+                    break; // the writer failed; its error is reported below
+                }
+            }
+            Err(e) => {
+                failure = Some(e);
+                break;
+            }
+        }
+        progress(report.skipped + i as u32 + 1, total);
+    }
+    drop(tx);
+    let written = writer.join().map_err(|_| Error::Invalid {
+        key: "batch".into(),
+        message: "the writer thread panicked".into(),
+    })??;
+    if let Some(e) = failure {
+        return Err(e);
+    }
+    report.rendered = written;
+    report.seconds = t0.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+fn fc_render(
+    renderer: &mut Renderer,
+    fc: &Config,
+    k: u32,
+    opts: &RenderOptions,
+) -> Result<Vec<ViewFrame>> {
+    let stars = crate::scene::build(fc)?;
+    render_views(renderer, fc, &stars, &fc.batch.views, k, opts)
+}
+
+/// Joins the shard manifests under `out` into `manifest.jsonl` (sorted by frame, atomically).
+/// Fails, naming the frames, if a frame is listed twice; returns (frames, missing frames).
+pub fn merge(out: &Path, frames: Option<u32>) -> Result<(usize, Vec<u32>)> {
+    let dir = out.join("manifest");
+    let mut all: BTreeMap<u32, ManifestEntry> = BTreeMap::new();
+    let rd = std::fs::read_dir(&dir).map_err(|source| Error::Io {
+        path: dir.clone(),
+        source,
+    })?;
+    let mut names: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "jsonl"))
+        .collect();
+    names.sort();
+    for p in names {
+        for e in read_manifest(&p)? {
+            if all.contains_key(&e.frame) {
+                return Err(Error::Format {
+                    path: p.clone(),
+                    message: format!("frame {} is listed by more than one shard", e.frame),
+                });
+            }
+            all.insert(e.frame, e);
+        }
+    }
+    let last = frames.unwrap_or_else(|| all.keys().last().map_or(0, |k| k + 1));
+    let missing: Vec<u32> = (0..last).filter(|k| !all.contains_key(k)).collect();
+    let mut text = String::new();
+    for e in all.values() {
+        text.push_str(&serde_json::to_string(e).map_err(|e| Error::Format {
+            path: out.join("manifest.jsonl"),
+            message: e.to_string(),
+        })?);
+        text.push('\n');
+    }
+    write_bytes_atomic(&out.join("manifest.jsonl"), text.as_bytes())?;
+    Ok((all.len(), missing))
+}
+
+/// Reads a manifest's lines as (frame, files) pairs, for comparisons in tests and tools.
+pub fn manifest_files(path: &Path) -> Result<Vec<(u32, Vec<FileRecord>)>> {
+    let f = std::fs::File::open(path).map_err(|source| Error::Io {
+        path: path.to_owned(),
+        source,
+    })?;
+    let mut v = Vec::new();
+    for (i, line) in std::io::BufReader::new(f).lines().enumerate() {
+        let line = line.map_err(|source| Error::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+        let e: ManifestEntry = serde_json::from_str(&line).map_err(|e| Error::Format {
+            path: path.to_owned(),
+            message: format!("line {}: {e}", i + 1),
+        })?;
+        v.push((e.frame, e.files));
+    }
+    Ok(v)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shards_partition_the_frames() {
+        for n in 1..6u32 {
+            let mut seen: Vec<u32> = (0..n)
+                .flat_map(|i| Shard { index: i, count: n }.frames(23))
+                .collect();
+            seen.sort();
+            assert_eq!(seen, (0..23).collect::<Vec<_>>(), "{n} shards");
+        }
+        assert!(Shard::parse("3/3").is_err() && Shard::parse("x").is_err());
+        assert_eq!(Shard::parse("1/4").unwrap(), Shard { index: 1, count: 4 });
+    }
+
+    #[test]
+    fn frame_parameters_depend_on_the_seed_and_index_only() {
+        let mut cfg = Config::default();
+        cfg.batch.exposure_s = Some([0.05, 0.2]);
+        cfg.batch.temperature_c = Some([-25.0, 60.0]);
+        cfg.batch.attitude = AttitudeMode::Random;
+        let a = frame_params(&cfg, 7);
+        assert_eq!(a, frame_params(&cfg, 7));
+        assert_ne!(a, frame_params(&cfg, 8));
+        assert!((0.05..=0.2).contains(&a.exposure_s) && (-25.0..=60.0).contains(&a.temperature_c));
+        cfg.batch.frames = 1000;
+        let decs: Vec<f64> = (0..1000).map(|k| frame_params(&cfg, k).dec_deg).collect();
+        // Uniform over the sphere: half the pointings within 30° of the equator.
+        let near = decs.iter().filter(|d| d.abs() < 30.0).count();
+        assert!((450..550).contains(&near), "{near}");
+        cfg.batch.seed = 2;
+        assert_ne!(a, frame_params(&cfg, 7));
+    }
+
+    #[test]
+    fn frame_parameters_survive_the_manifest_bit_for_bit() {
+        // Resume compares a manifest's parameters with the plan's: JSON must round-trip f64
+        // exactly (serde_json's `float_roundtrip`; without it ~1 value in 3 came back 1 ULP off).
+        let mut cfg = Config::default();
+        cfg.batch.exposure_s = Some([0.05, 0.2]);
+        cfg.batch.temperature_c = Some([-25.0, 60.0]);
+        cfg.batch.attitude = AttitudeMode::Random;
+        for k in 0..500 {
+            let p = frame_params(&cfg, k);
+            let back: FrameParams =
+                serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();
+            assert_eq!(back, p);
+        }
+    }
+
+    #[test]
+    fn a_cut_last_line_is_ignored_and_a_bad_middle_line_is_not() {
+        let dir = tempfile::tempdir().unwrap();
+        let p = dir.path().join("m.jsonl");
+        let e = ManifestEntry {
+            frame: 0,
+            params: frame_params(&Config::default(), 0),
+            files: vec![],
+            render_ms: 1.0,
+            write_ms: 1.0,
+        };
+        let line = serde_json::to_string(&e).unwrap();
+        std::fs::write(&p, format!("{line}\n{}", &line[..20])).unwrap();
+        assert_eq!(read_manifest(&p).unwrap().len(), 1);
+        std::fs::write(&p, format!("{}\n{line}\n", &line[..20])).unwrap();
+        let err = read_manifest(&p).unwrap_err().to_string();
+        assert!(err.contains("line 1"), "{err}");
+    }
+}
