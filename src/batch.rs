@@ -520,6 +520,22 @@ pub fn run(
     if let Some(e) = failure {
         return Err(e);
     }
+    if cfg.batch.formats.contains(&crate::config::Format::Preview) {
+        for v in &cfg.batch.views {
+            let previews: Vec<PathBuf> = mine
+                .iter()
+                .take(64)
+                .map(|k| view_dir(out, *v).join(format!("frame_{k:04}_preview.png")))
+                .collect();
+            let sheet = out.join(format!(
+                "contact-sheet-{}-shard-{}-of-{}.png",
+                v.name(),
+                shard.index,
+                shard.count
+            ));
+            crate::io::preview::write_contact_sheet(&sheet, &previews, 8, 192)?;
+        }
+    }
     report.rendered = written;
     report.seconds = t0.elapsed().as_secs_f64();
     Ok(report)

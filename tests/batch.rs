@@ -26,7 +26,7 @@ fn job(dir: &Path, frames: u32, side: u32, extra: &str) -> std::path::PathBuf {
             "[frame]\nwidth_px = {side}\nheight_px = {side}\n[scene]\nkind = \"random\"\nstar_count = 40\n\
              [defects]\nprnu_sigma = 0.01\ncosmic_rate_per_cm2_s = 100.0\n\
              [batch]\nframes = {frames}\nseed = 11\nviews = [\"star-sensor\", \"x-ccd\"]\n\
-             formats = [\"fits\", \"png16\"]\nexposure_s = [0.05, 0.2]\ntemperature_c = [-25.0, 60.0]\n{extra}"
+             formats = [\"fits\", \"png16\", \"preview\"]\nexposure_s = [0.05, 0.2]\ntemperature_c = [-25.0, 60.0]\n{extra}"
         ),
     )
     .unwrap();
@@ -68,8 +68,12 @@ fn the_union_of_shards_is_byte_identical_to_one_run() {
     let (a, b) = (files(&one), files(&sharded));
     assert_eq!(a.len(), 7);
     assert_eq!(a, b, "the shards' files differ from the single run's");
-    // 2 views × (FITS, PNG, truth CSV, truth JSON) a frame.
-    assert!(a.values().all(|f| f.len() == 8));
+    // 2 views × (FITS, PNG, preview, truth CSV, truth JSON) a frame.
+    assert!(a.values().all(|f| f.len() == 10));
+    assert!(one.join("contact-sheet-x-ccd-shard-0-of-1.png").exists());
+    assert!(sharded
+        .join("contact-sheet-star-sensor-shard-2-of-3.png")
+        .exists());
     // Self-test: another job seed changes the files.
     let other = dir.path().join("other");
     let j2 = job(dir.path(), 7, 96, "");

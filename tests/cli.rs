@@ -310,3 +310,21 @@ fn render_view_all_writes_three_views_with_their_truth() {
     assert!(String::from_utf8_lossy(&bad.stderr).contains("sideways"));
     assert!(!dir.path().join("bad").exists());
 }
+
+#[test]
+fn config_default_prints_a_config_that_validates_and_validate_names_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let r = starplate().args(["config", "default"]).output().unwrap();
+    assert!(r.status.success());
+    let p = dir.path().join("default.toml");
+    std::fs::write(&p, &r.stdout).unwrap();
+    let v = starplate().arg("validate").arg(&p).output().unwrap();
+    assert!(v.status.success(), "{}", String::from_utf8_lossy(&v.stderr));
+    assert!(String::from_utf8_lossy(&v.stdout).contains("valid"));
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "[detector]\nexposure_sec = 0.1\n").unwrap();
+    let v = starplate().arg("validate").arg(&bad).output().unwrap();
+    assert!(!v.status.success());
+    let err = String::from_utf8_lossy(&v.stderr);
+    assert!(err.contains("bad.toml:2") && err.contains("did you mean `exposure_s`?"), "{err}");
+}

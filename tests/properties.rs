@@ -1,6 +1,6 @@
 //! Property tests (proptest): geometry round trips (sky ↔ tangent plane ↔ plate ↔ detector,
 //! distortion and its inverse), rotation algebra, the Wahba solvers and Philox stream
-//! independence. Each property states the tolerance it holds to and why.
+//! independence, and the batch's shard partition. Each property states the tolerance it holds to and why.
 
 use proptest::prelude::*;
 use starplate::attitude::vectors::Camera;
@@ -35,6 +35,18 @@ proptest! {
         failure_persistence: None,
         ..ProptestConfig::default()
     })]
+
+    /// Shards partition a batch: every frame in exactly one shard, for any job and shard count.
+    #[test]
+    fn shards_partition_any_batch(frames in 0u32..5000, count in 1u32..64) {
+        let mut hits = vec![0u8; frames as usize];
+        for index in 0..count {
+            for k in (starplate::batch::Shard { index, count }).frames(frames) {
+                hits[k as usize] += 1;
+            }
+        }
+        prop_assert!(hits.iter().all(|&h| h == 1));
+    }
 
     /// Sky → tangent plane → sky, inside a 12° field: 1e-14 (a few ulps of tan θ ≤ 0.105).
     #[test]

@@ -6,6 +6,7 @@ pub mod bench_centroid;
 pub mod bench_sky;
 pub mod campaign;
 pub mod centroid;
+pub mod config;
 pub mod paper;
 pub mod plate;
 pub mod render;
@@ -40,6 +41,11 @@ pub enum Command {
     /// Benchmarks.
     #[command(subcommand)]
     Bench(bench::BenchCommand),
+    /// Configuration helpers.
+    #[command(subcommand)]
+    Config(config::ConfigCommand),
+    /// Check a configuration or batch job (its every frame) without rendering.
+    Validate(config::ValidateArgs),
 }
 
 /// Parses a `--backend` value.

@@ -197,6 +197,43 @@ impl Default for DefectsConfig {
     }
 }
 
+/// serde's "unknown field `x`, expected one of `a`, `b`" with the nearest expected name (by edit
+/// distance, if within a third of its length) suggested.
+fn did_you_mean(message: &str) -> String {
+    let Some(rest) = message.strip_prefix("unknown field `") else {
+        return message.to_owned();
+    };
+    let Some((unknown, expected)) = rest.split_once('`') else {
+        return message.to_owned();
+    };
+    let best = expected
+        .split('`')
+        .skip(1)
+        .step_by(2)
+        .map(|c| (edit_distance(unknown, c), c))
+        .min();
+    match best {
+        Some((d, c)) if d <= (c.len() / 3).max(1) => format!("{message} (did you mean `{c}`?)"),
+        _ => message.to_owned(),
+    }
+}
+
+/// Levenshtein distance.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != *cb)).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
+}
+
 /// A file format a batch writes per frame (truth CSV and JSON are always written).
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -207,6 +244,9 @@ pub enum Format {
     Png16,
     /// The noiseless expected image, OpenEXR f32.
     Exr,
+    /// An 8-bit asinh-stretched PNG for people (`io::preview`); a batch also tiles the first
+    /// 64 of each view into `contact-sheet-<view>-shard-I-of-N.png`.
+    Preview,
 }
 
 /// How a batch points the star sensor from frame to frame.
@@ -555,7 +595,7 @@ impl Config {
                 line,
                 column,
                 key: (key != "." && !key.is_empty()).then_some(key),
-                message: inner.message().to_owned(),
+                message: did_you_mean(inner.message()),
             }
         })?;
         Ok(cfg)
@@ -574,6 +614,26 @@ impl Config {
     pub fn default_scene() -> Self {
         Self::from_toml(DEFAULT_SCENE_TOML, Path::new("assets/default_scene.toml"))
             .expect("the embedded default scene is valid (tested)")
+    }
+
+    /// The full default configuration as TOML: the commented default scene
+    /// (`assets/default_scene.toml`), then every table it leaves out, at its defaults.
+    pub fn default_toml() -> String {
+        let written: toml::Table =
+            toml::from_str(DEFAULT_SCENE_TOML).expect("the embedded default scene parses");
+        let all: toml::Table = toml::Table::try_from(Self::default_scene())
+            .expect("a configuration serialises as a TOML table");
+        let mut rest = toml::Table::new();
+        for (k, v) in all {
+            if !written.contains_key(&k) && v.as_table().is_none_or(|t| !t.is_empty()) {
+                rest.insert(k, v);
+            }
+        }
+        let rest = toml::to_string(&rest).expect("a TOML table serialises");
+        format!(
+            "{DEFAULT_SCENE_TOML}\n# Every other table, at its defaults (see README and the source\n\
+             # docs of src/config for units and meanings).\n\n{rest}"
+        )
     }
 
     /// Checks every value against its valid range.
@@ -912,6 +972,38 @@ mod tests {
         c.motion.row_time_s = 1e-2;
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("motion.row_time_s"), "{e}");
+    }
+
+    #[test]
+    fn an_unknown_key_gets_the_nearest_name_suggested() {
+        let e = Config::from_toml("[detector]\nexposure_sec = 0.1\n", Path::new("j.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("did you mean `exposure_s`?") && e.contains("j.toml:2"),
+            "{e}"
+        );
+        let e = Config::from_toml("[detector]\nzzzzzz = 1\n", Path::new("j.toml"))
+            .unwrap_err()
+            .to_string();
+        assert!(!e.contains("did you mean"), "{e}");
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+    }
+
+    #[test]
+    fn the_printed_default_config_reads_back_as_the_default() {
+        let text = Config::default_toml();
+        let back = Config::from_toml(&text, Path::new("default.toml")).unwrap();
+        assert_eq!(back, Config::default_scene());
+        for table in [
+            "[defects]",
+            "[motion]",
+            "[batch]",
+            "[autocollimator]",
+            "[thermal]",
+        ] {
+            assert!(text.contains(table), "{table} missing");
+        }
     }
 
     #[test]

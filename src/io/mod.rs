@@ -6,6 +6,7 @@ pub mod exr;
 pub mod fits;
 pub mod plot;
 pub mod png;
+pub mod preview;
 pub mod read;
 pub mod truth;
 
@@ -98,6 +99,11 @@ pub fn write_frame_formats(
             Format::Png16 => {
                 png::write_png16(&paths.png, w, h, &out.adu)?;
                 written.push(paths.png.clone());
+            }
+            Format::Preview => {
+                let p = dir.join(format!("frame_{:04}_preview.png", meta.frame));
+                preview::write_preview(&p, w, h, &out.adu)?;
+                written.push(p);
             }
             Format::Exr => {
                 let expected = out.expected_e.as_ref().ok_or_else(|| Error::Invalid {

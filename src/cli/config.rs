@@ -1,0 +1,40 @@
+//! `starplate config default` and `starplate validate FILE`.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::{Args, Subcommand};
+use starplate::config::Config;
+
+/// `config` subcommands.
+#[derive(Subcommand, Debug)]
+pub enum ConfigCommand {
+    /// Print the full default configuration, commented (every key is optional).
+    Default,
+}
+
+/// Arguments of `validate`.
+#[derive(Args, Debug)]
+pub struct ValidateArgs {
+    /// The configuration or batch job to check.
+    pub file: PathBuf,
+}
+
+/// Runs `config`.
+pub fn run(c: &ConfigCommand) -> Result<()> {
+    match c {
+        ConfigCommand::Default => print!("{}", Config::default_toml()),
+    }
+    Ok(())
+}
+
+/// Runs `validate`: parses, checks every value and, for a batch job, every frame's.
+pub fn validate(a: &ValidateArgs) -> Result<()> {
+    let cfg = Config::load(&a.file)?;
+    let frames = starplate::batch::plan(&cfg)?.len();
+    println!(
+        "{}: valid ({frames} batch frame(s) checked)",
+        a.file.display()
+    );
+    Ok(())
+}
