@@ -252,3 +252,42 @@ fn fits_frames_made_elsewhere_are_read_with_their_type_and_header() {
         .to_string();
     assert!(e.contains("unknown frame format"), "{e}");
 }
+
+/// The centroider's inputs from a fuzzer's bytes (`fuzz/fuzz_targets/centroid.rs`).
+fn fuzz_frame(data: &[u8]) -> (usize, usize, Vec<u16>, starplate::centroid::Method) {
+    use starplate::centroid::Method;
+    let (w, h) = (usize::from(data[0] % 64) + 1, usize::from(data[1] % 64) + 1);
+    let body = &data[3..];
+    let pixels: Vec<u16> = (0..w * h)
+        .map(|i| {
+            let k = (2 * i) % (body.len().max(2) - 1);
+            u16::from_le_bytes([body[k % body.len()], body[(k + 1) % body.len()]])
+        })
+        .collect();
+    let method = [Method::Cog, Method::Iwc, Method::Gauss][usize::from(data[2] % 3)];
+    (w, h, pixels, method)
+}
+
+#[test]
+fn fuzzer_findings_end_quickly() {
+    // Each input made the centroider run past libFuzzer's 20 s timeout under ASan.
+    let findings: [&[u8]; 1] = [&[
+        0x13, 0xff, 0xe9, 0x00, 0x64, 0x00, 0x64, 0xff, 0xff, 0xff, 0xe9, 0x00, 0x64, 0x00, 0x64,
+        0x00, 0x64, 0x00, 0x64, 0x00,
+    ]];
+    for data in findings {
+        let (w, h, px, method) = fuzz_frame(data);
+        let img = starplate::centroid::image::Image::new(w, h, &px).unwrap();
+        let p = starplate::centroid::CentroidParams {
+            method,
+            ..Default::default()
+        };
+        let t = std::time::Instant::now();
+        let r = starplate::centroid::centroid_frame(&img, &p, None);
+        let n = r.map_or(0, |r| r.stars.len());
+        eprintln!("{w}x{h} {method:?}: {n} stars in {:?}", t.elapsed());
+        // 1.0 s here (160 sources, each a Gaussian fit of up to 1,200 χ² evaluations over a
+        // window of up to 101² px): slow, bounded; under ASan 20× slower.
+        assert!(t.elapsed().as_secs_f64() < 10.0, "{:?}", t.elapsed());
+    }
+}

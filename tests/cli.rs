@@ -326,5 +326,8 @@ fn config_default_prints_a_config_that_validates_and_validate_names_errors() {
     let v = starplate().arg("validate").arg(&bad).output().unwrap();
     assert!(!v.status.success());
     let err = String::from_utf8_lossy(&v.stderr);
-    assert!(err.contains("bad.toml:2") && err.contains("did you mean `exposure_s`?"), "{err}");
+    assert!(
+        err.contains("bad.toml:2") && err.contains("did you mean `exposure_s`?"),
+        "{err}"
+    );
 }

@@ -352,6 +352,12 @@ fn measure<T: Pixel>(
     }
 }
 
+/// Most sources fitted jointly. A joint fit of n sources solves a (3n + 1)² system up to 1,200
+/// times (2 passes × 100 steps × 12 dampings), so a blend of hundreds of peaks (a hostile or
+/// absurdly crowded frame) could take minutes; a larger blend keeps its IWC estimates, with
+/// `FLAG_FIT_FAILED`.
+pub const MAX_JOINT_SOURCES: usize = 16;
+
 /// Joint fit of the sources `group` (indices into `starts`), one centroid each.
 fn fit_group<T: Pixel>(
     img: &Image<T>,
@@ -363,6 +369,19 @@ fn fit_group<T: Pixel>(
 ) -> Vec<Centroid> {
     let (w, h) = (img.width() as i64, img.height() as i64);
     let gain = p.detect.gain_e_per_adu;
+    let fail = |flag: u32| -> Vec<Centroid> {
+        group
+            .iter()
+            .map(|&i| Centroid {
+                flags: starts[i].flags | flag,
+                ..starts[i]
+            })
+            .collect()
+    };
+    if group.len() > MAX_JOINT_SOURCES {
+        // A joint fit costs (4n)³ per step: a blend this large keeps its IWC estimates, flagged.
+        return fail(FLAG_FIT_FAILED);
+    }
     let sigma0 = match model {
         FitModel::Psf(m) => m.sigma_px(),
         FitModel::Gaussian => p.psf_sigma_px.unwrap_or_else(|| {
@@ -385,15 +404,6 @@ fn fit_group<T: Pixel>(
     }
     let clipped = x0 < 0 || y0 < 0 || x1 >= w || y1 >= h;
     let (x0, x1, y0, y1) = (x0.max(0), x1.min(w - 1), y0.max(0), y1.min(h - 1));
-    let fail = |flag: u32| -> Vec<Centroid> {
-        group
-            .iter()
-            .map(|&i| Centroid {
-                flags: starts[i].flags | flag,
-                ..starts[i]
-            })
-            .collect()
-    };
     if x0 > x1 || y0 > y1 {
         return fail(FLAG_FIT_FAILED);
     }

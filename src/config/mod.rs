@@ -22,6 +22,8 @@ pub const MAX_SIDE_PX: u32 = 16384;
 pub const MAX_STARS: usize = 200_000;
 /// Largest PSF σ, px (bounds a star's footprint to 6σ = 384 px).
 pub const MAX_SIGMA_PX: f64 = 64.0;
+/// Most frames of one batch job (its plan validates each frame's configuration up front).
+pub const MAX_BATCH_FRAMES: u32 = 10_000_000;
 
 /// A whole run.
 #[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
@@ -801,6 +803,26 @@ impl Config {
                     self.detector.full_well_e
                 ),
             });
+        }
+        let b = &self.batch;
+        check_range(
+            "batch.frames",
+            f64::from(b.frames),
+            Range::closed(1.0, f64::from(MAX_BATCH_FRAMES)),
+        )?;
+        for (k, r) in [
+            ("exposure_s", b.exposure_s),
+            ("temperature_c", b.temperature_c),
+            ("mag_max", b.mag_max),
+        ] {
+            if let Some([lo, hi]) = r {
+                if !(lo.is_finite() && hi.is_finite() && lo <= hi) {
+                    return Err(Error::Invalid {
+                        key: format!("batch.{k}"),
+                        message: format!("[{lo}, {hi}] is not a finite range lo <= hi"),
+                    });
+                }
+            }
         }
         let ac = &self.autocollimator;
         for (k, v) in [("width_px", ac.width_px), ("height_px", ac.height_px)] {
