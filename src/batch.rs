@@ -349,6 +349,9 @@ fn write_done(
             frame: d.params.frame,
             backend: backend.to_owned(),
             adapter: adapter.to_owned(),
+            wcs: (vf.view == View::StarSensor)
+                .then(|| crate::views::star_sensor_wcs(&fc))
+                .flatten(),
         };
         let written = crate::io::write_frame_formats(
             &dir,

@@ -204,6 +204,34 @@ pub fn turned_stars(cfg: &Config, stars: &[TruthStar]) -> Vec<TruthStar> {
     out
 }
 
+/// The celestial WCS of the star-sensor view of a `sky` scene (None for other scenes): the
+/// pointing (quaternion or RA, Dec, roll) on the frame's centre. The view's rotations m⊗s⊗b
+/// turn the sensor relative to the rig; the WCS describes the sky as planned, without them.
+pub fn star_sensor_wcs(cfg: &Config) -> Option<crate::io::fits::Wcs> {
+    if cfg.scene.kind != crate::config::SceneKind::Sky {
+        return None;
+    }
+    let p = &cfg.pointing;
+    let att = match p.quaternion {
+        Some(q) => crate::sky::attitude::Attitude::from_quaternion(q),
+        None => crate::sky::attitude::Attitude::from_ra_dec_roll(
+            p.ra_deg.to_radians(),
+            p.dec_deg.to_radians(),
+            p.roll_deg.to_radians(),
+        ),
+    };
+    let (ra, dec, roll) = att.ra_dec_roll();
+    let f_px = cfg.sensor.focal_length_mm * 1e3 / cfg.sensor.pixel_pitch_um;
+    Some(crate::io::fits::Wcs::for_sensor(
+        f_px,
+        0.5 * (f64::from(cfg.frame.width_px) - 1.0),
+        0.5 * (f64::from(cfg.frame.height_px) - 1.0),
+        ra,
+        dec,
+        roll,
+    ))
+}
+
 /// Renders `views` of frame `frame` from one truth: `stars` are the scene's stars at the
 /// rotations' zero (`scene::build`); `opts` apply to every view.
 pub fn render_views(

@@ -331,3 +331,102 @@ fn config_default_prints_a_config_that_validates_and_validate_names_errors() {
         "{err}"
     );
 }
+
+/// The largest separation, ″, between each single star's catalogue position and where the FITS
+/// WCS of `fits` puts its truth pixel; `flip` negates CD1_1 (the comparator's self-test).
+fn wcs_worst_arcsec(fits: &Path, truth: &Path, epoch: f64, flip: bool) -> (usize, f64) {
+    use starplate::sky::catalog::Catalog;
+    let mut f = fitsio::FitsFile::open(fits).unwrap();
+    let hdu = f.primary_hdu().unwrap();
+    let s = |f: &mut fitsio::FitsFile, k: &str| -> String { hdu.read_key(f, k).unwrap() };
+    assert_eq!(s(&mut f, "CTYPE1"), "RA---TAN");
+    assert_eq!(s(&mut f, "CTYPE2"), "DEC--TAN");
+    let mut k = |name: &str| -> f64 { hdu.read_key(&mut f, name).unwrap() };
+    let (crpix, crval) = ([k("CRPIX1"), k("CRPIX2")], [k("CRVAL1"), k("CRVAL2")]);
+    let mut cd = [[k("CD1_1"), k("CD1_2")], [k("CD2_1"), k("CD2_2")]];
+    if flip {
+        cd[0][0] = -cd[0][0];
+    }
+    // FITS WCS Paper II's TAN with LONPOLE 180, written as the gnomonic inverse of the
+    // standard coordinates (ξ, η) = CD·(p − CRPIX) (independently of the writer's code).
+    let sky_of = |x0: f64, y0: f64| -> [f64; 3] {
+        let (px, py) = (x0 + 1.0 - crpix[0], y0 + 1.0 - crpix[1]);
+        let xi = (cd[0][0] * px + cd[0][1] * py).to_radians();
+        let eta = (cd[1][0] * px + cd[1][1] * py).to_radians();
+        let (a0, d0) = (crval[0].to_radians(), crval[1].to_radians());
+        let dec = ((d0.sin() + eta * d0.cos()) / (1.0 + xi * xi + eta * eta).sqrt()).asin();
+        let ra = a0 + xi.atan2(d0.cos() - eta * d0.sin());
+        [dec.cos() * ra.cos(), dec.cos() * ra.sin(), dec.sin()]
+    };
+    let truth: serde_json::Value = serde_json::from_slice(&std::fs::read(truth).unwrap()).unwrap();
+    let cat = Catalog::shared();
+    let (mut worst, mut n): (f64, usize) = (0.0, 0);
+    for st in truth["stars"].as_array().unwrap() {
+        let merged = st["merged_hip"].as_str().is_some_and(|m| !m.is_empty());
+        let Some(hip) = st["hip"].as_u64() else {
+            continue;
+        };
+        if merged {
+            continue;
+        }
+        let u = cat.by_hip(hip as u32).unwrap().unit_vector(epoch);
+        let v = sky_of(st["x_px"].as_f64().unwrap(), st["y_px"].as_f64().unwrap());
+        let cross = [
+            u[1] * v[2] - u[2] * v[1],
+            u[2] * v[0] - u[0] * v[2],
+            u[0] * v[1] - u[1] * v[0],
+        ];
+        let dot = u[0] * v[0] + u[1] * v[1] + u[2] * v[2];
+        let sep = (cross[0].hypot(cross[1]).hypot(cross[2]))
+            .atan2(dot)
+            .to_degrees()
+            * 3600.0;
+        worst = worst.max(sep);
+        n += 1;
+    }
+    (n, worst)
+}
+
+#[test]
+fn the_star_sensor_fits_carries_a_tan_wcs_that_puts_each_star_on_its_catalogue_position() {
+    let dir = tempfile::tempdir().unwrap();
+    let epoch = starplate::config::Config::default_scene()
+        .pointing
+        .epoch_jyear;
+    // The default pointing (roll 0) and a rolled, higher one through the same rig.
+    let rolled = dir.path().join("rolled.toml");
+    std::fs::write(
+        &rolled,
+        format!(
+            "{}\n",
+            starplate::config::DEFAULT_SCENE_TOML
+                .replace("roll_deg = 0.0", "roll_deg = 33.0")
+                .replace("dec_deg = -1.0", "dec_deg = 41.0")
+        ),
+    )
+    .unwrap();
+    for (name, cfg) in [("default", None), ("rolled", Some(&rolled))] {
+        let out = dir.path().join(name);
+        let mut c = starplate();
+        c.args(["render", "--out"]).arg(&out);
+        if let Some(p) = cfg {
+            c.arg("--config").arg(p);
+        }
+        let r = c.output().unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        let (fits, truth) = (
+            out.join("frame_0000.fits"),
+            out.join("frame_0000_truth.json"),
+        );
+        let (n, worst) = wcs_worst_arcsec(&fits, &truth, epoch, false);
+        eprintln!("{name}: WCS vs catalogue, {n} stars, worst {worst:.6}″");
+        // The plate and the rig are exact; 0.5″ is far below a pixel (21″).
+        assert!(n > 10 && worst < 0.5, "{name}: {n} stars, worst {worst}″");
+        // Self-test: a wrong sign in the CD matrix (east and west swapped) must show.
+        let (_, bad) = wcs_worst_arcsec(&fits, &truth, epoch, true);
+        assert!(
+            bad > 10.0,
+            "{name}: the comparator missed a flipped CD1_1 ({bad}″)"
+        );
+    }
+}

@@ -100,6 +100,9 @@ pub fn run(args: &RenderArgs) -> Result<()> {
                 frame,
                 backend: renderer.backend_name(),
                 adapter: renderer.adapter(),
+                wcs: (vf.view == View::StarSensor)
+                    .then(|| starplate::views::star_sensor_wcs(&cfg))
+                    .flatten(),
             };
             let truth = Some(&vf.truth);
             starplate::io::write_frame_with(
