@@ -36,11 +36,11 @@ import json, statistics, sys
 d, n = sys.argv[1], int(sys.argv[2])
 rows = [json.loads(l) for l in open(f"{d}/out/manifest/shard-0-of-1.jsonl")]
 rss = [tuple(map(int, l.split())) for l in open(f"{d}/rss") if l.strip()]
-print("frames_done  rss_mb  render_ms_median  write_ms_median")
+print("frames_done  max_rss_mb_so_far  render_ms_median  write_ms_median")
 step = max(n // 10, 1)
 for k in range(step, n + 1, step):
     chunk = rows[k - step:k]
     r = [x for f, x in rss if f <= k]
-    print(f"{k:11d}  {max(r or [0]) / 1024:6.1f}  {statistics.median(c['render_ms'] for c in chunk):16.2f}"
+    print(f"{k:11d}  {max(r or [0]) / 1024:17.1f}  {statistics.median(c['render_ms'] for c in chunk):16.2f}"
           f"  {statistics.median(c['write_ms'] for c in chunk):15.2f}")
 PY
