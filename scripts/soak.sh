@@ -23,7 +23,8 @@ pid=$!
 : > "$dir/rss"
 while kill -0 "$pid" 2>/dev/null; do
   if [ -r "/proc/$pid/status" ]; then
-    n=$(wc -l < "$dir/out/manifest/shard-0-of-1.jsonl" 2>/dev/null || echo 0)
+    m="$dir/out/manifest/shard-0-of-1.jsonl"
+    n=0; [ -f "$m" ] && n=$(wc -l < "$m")
     rss=$(awk '/VmRSS/ {print $2}' "/proc/$pid/status" 2>/dev/null || echo 0)
     echo "$n $rss" >> "$dir/rss"
   fi

@@ -418,6 +418,11 @@ pub fn run(
         let d = view_dir(out, *v);
         std::fs::create_dir_all(&d).map_err(dir_err(d.clone()))?;
     }
+    // A killed run of this shard may have left temporary files of its frames (hidden names,
+    // never the final ones); other shards' temporaries are theirs, and left alone.
+    for v in &cfg.batch.views {
+        remove_stale_temporaries(&view_dir(out, *v), &mine);
+    }
     // Resume: keep the verified entries of this shard (the manifest rewritten atomically).
     let mut done: BTreeMap<u32, ManifestEntry> = BTreeMap::new();
     if resume {
@@ -544,6 +549,24 @@ pub fn run(
     Ok(report)
 }
 
+/// Removes `.frame_NNNN….tmp-PID` files of the frames `mine` from `dir`.
+fn remove_stale_temporaries(dir: &Path, mine: &[u32]) {
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in rd.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let frame = name
+            .strip_prefix(".frame_")
+            .filter(|_| name.contains(".tmp-"))
+            .and_then(|r| r.split(|c: char| !c.is_ascii_digit()).next())
+            .and_then(|d| d.parse::<u32>().ok());
+        if frame.is_some_and(|k| mine.binary_search(&k).is_ok()) {
+            let _ = std::fs::remove_file(e.path());
+        }
+    }
+}
+
 fn fc_render(
     renderer: &mut Renderer,
     fc: &Config,
@@ -664,6 +687,23 @@ mod tests {
                 serde_json::from_str(&serde_json::to_string(&p).unwrap()).unwrap();
             assert_eq!(back, p);
         }
+    }
+
+    #[test]
+    fn a_shard_removes_its_own_stale_temporaries_only() {
+        let dir = tempfile::tempdir().unwrap();
+        let names = [
+            ".frame_0003.fits.tmp-999",
+            ".frame_0004.fits.tmp-999",
+            "frame_0003.fits",
+            ".frame_0012_truth.json.tmp-5",
+        ];
+        for n in names {
+            std::fs::write(dir.path().join(n), b"x").unwrap();
+        }
+        remove_stale_temporaries(dir.path(), &[3, 7, 12]);
+        let left: Vec<bool> = names.iter().map(|n| dir.path().join(n).exists()).collect();
+        assert_eq!(left, [false, true, true, false]);
     }
 
     #[test]

@@ -20,6 +20,66 @@ pub struct FrameSpec<'a> {
     pub frame: u32,
 }
 
+impl FrameSpec<'_> {
+    /// Refuses what cannot be rendered, naming the field: an empty frame, a star with a
+    /// non-finite position, negative or non-finite electrons or a non-positive σ, and a
+    /// detector with a non-finite or out-of-range value. (A configuration is range-checked
+    /// before it becomes a spec; this guards the library API.)
+    pub fn check(&self) -> crate::error::Result<()> {
+        use crate::error::Error;
+        let bad = |key: String, message: String| Err(Error::Invalid { key, message });
+        if self.width_px == 0 || self.height_px == 0 {
+            return bad(
+                "frame".into(),
+                format!("{} x {} px is empty", self.width_px, self.height_px),
+            );
+        }
+        for (i, s) in self.stars.iter().enumerate() {
+            let fields = [
+                ("x_px", s.x_px, s.x_px.is_finite()),
+                ("y_px", s.y_px, s.y_px.is_finite()),
+                (
+                    "electrons_e",
+                    s.electrons_e,
+                    s.electrons_e.is_finite() && s.electrons_e >= 0.0,
+                ),
+                (
+                    "sigma_px",
+                    s.sigma_px,
+                    s.sigma_px.is_finite() && s.sigma_px > 0.0,
+                ),
+            ];
+            for (k, v, ok) in fields {
+                if !ok {
+                    return bad(format!("stars[{i}].{k}"), format!("{v} cannot be rendered"));
+                }
+            }
+        }
+        let d = &self.detector;
+        let fields = [
+            ("background_e", d.background_e, d.background_e >= 0.0),
+            ("gain_e_per_adu", d.gain_e_per_adu, d.gain_e_per_adu > 0.0),
+            ("bias_adu", d.bias_adu, true),
+            ("read_noise_e", d.read_noise_e, d.read_noise_e >= 0.0),
+            ("full_well_e", d.full_well_e, d.full_well_e > 0.0),
+            ("adc_inl_adu", d.adc_inl_adu, true),
+            ("defects.dark_e", d.defects.dark_e, d.defects.dark_e >= 0.0),
+        ];
+        for (k, v, ok) in fields {
+            if !(v.is_finite() && ok) {
+                return bad(format!("detector.{k}"), format!("{v} cannot be rendered"));
+            }
+        }
+        if !(1..=16).contains(&d.bit_depth) {
+            return bad(
+                "detector.bit_depth".into(),
+                format!("{} is outside 1…16", d.bit_depth),
+            );
+        }
+        Ok(())
+    }
+}
+
 /// Options that change what a render returns, not what it computes.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct RenderOptions {

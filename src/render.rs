@@ -89,6 +89,7 @@ impl Renderer {
 
     /// Renders one frame.
     pub fn render(&mut self, spec: &FrameSpec, opts: &RenderOptions) -> Result<RenderedFrame> {
+        spec.check()?;
         match self {
             Self::Cpu => Ok(render_cpu(spec, opts)),
             Self::Gpu(g) => g.render(spec, opts),

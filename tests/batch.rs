@@ -154,7 +154,7 @@ fn kill_and_resume_loses_no_frame_and_duplicates_none_and_corruption_is_rendered
     ok(starplate().arg("batch").arg(&j).arg("--out").arg(&clean));
     ok(starplate().args(["batch", "merge"]).arg(&clean));
     assert_eq!(files(&clean), resumed);
-    // No temporary file is left behind.
+    // No temporary file is left behind (resume removes the killed run's).
     for sub in ["star-sensor", "x-ccd"] {
         for e in std::fs::read_dir(out.join(sub)).unwrap() {
             let name = e.unwrap().file_name().to_string_lossy().into_owned();

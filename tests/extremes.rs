@@ -133,3 +133,59 @@ fn two_hundred_thousand_stars_and_an_8192_frame_render() {
         .all(|&a| u32::from(a) <= max && a != u16::MAX));
     assert!(out.adu[4096 * 8192 + 4096] > out.adu[4096 * 8192 + 4000] + 100);
 }
+
+#[test]
+fn nan_and_infinity_are_refused_with_the_field_named_never_rendered() {
+    use starplate::render::Renderer;
+    let cfg = Config::default();
+    let good = [star(10.0, 10.0, 1e4)];
+    let cases: [(StarOnDetector, &str); 4] = [
+        (star(f64::NAN, 10.0, 1e4), "stars[1].x_px"),
+        (star(10.0, f64::INFINITY, 1e4), "stars[1].y_px"),
+        (star(10.0, 10.0, f64::NAN), "stars[1].electrons_e"),
+        (
+            StarOnDetector {
+                sigma_px: 0.0,
+                ..star(10.0, 10.0, 1e4)
+            },
+            "stars[1].sigma_px",
+        ),
+    ];
+    let mut renderers = vec![Renderer::Cpu];
+    if let Some(g) = common::gpu() {
+        renderers.push(Renderer::Gpu(Box::new(g)));
+    }
+    for r in renderers.iter_mut() {
+        for (bad, key) in &cases {
+            let stars = [good[0], *bad];
+            let spec = FrameSpec {
+                width_px: 32,
+                height_px: 32,
+                stars: &stars,
+                detector: cfg.detector(),
+                seed: 1,
+                frame: 0,
+            };
+            let e = r.render(&spec, &POISONED_EXPECTED).unwrap_err().to_string();
+            assert!(e.contains(key), "{}: {e}", r.backend_name());
+        }
+        let mut det = cfg.detector();
+        det.gain_e_per_adu = f64::NAN;
+        let spec = FrameSpec {
+            width_px: 32,
+            height_px: 32,
+            stars: &good,
+            detector: det,
+            seed: 1,
+            frame: 0,
+        };
+        let e = r.render(&spec, &POISONED_EXPECTED).unwrap_err().to_string();
+        assert!(e.contains("detector.gain_e_per_adu"), "{e}");
+        // Self-test: the good star alone renders.
+        let ok = FrameSpec {
+            detector: cfg.detector(),
+            ..spec
+        };
+        assert!(r.render(&ok, &POISONED_EXPECTED).is_ok());
+    }
+}

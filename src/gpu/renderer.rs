@@ -137,6 +137,7 @@ impl GpuRenderer {
 
     /// Renders one frame.
     pub fn render(&mut self, spec: &FrameSpec, opts: &RenderOptions) -> Result<RenderedFrame> {
+        spec.check()?;
         let scope_oom = self
             .ctx
             .device
