@@ -263,3 +263,16 @@ fn bench_centroid_keeps_its_contract_and_writes_its_plots() {
         ]
     );
 }
+
+#[test]
+fn a_fuzzed_exr_declaring_a_huge_window_is_refused_before_any_allocation() {
+    // libFuzzer's `read` target found it: 1.7 kB whose header declares 65,482 × 131,062 px; the
+    // exr crate allocated the 34 GB it declared and the process aborted. The reader now checks
+    // every layer's size from the header first. (The corpus file's first byte picks the format.)
+    let bytes = include_bytes!("../fuzz/corpus/read/finding_exr_huge_window");
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("huge.exr");
+    std::fs::write(&p, &bytes[1..]).unwrap();
+    let e = starplate::io::read::read_frame(&p).unwrap_err().to_string();
+    assert!(e.contains("exceeds the limit"), "{e}");
+}

@@ -33,6 +33,22 @@ pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<f32>)> {
         path: path.to_owned(),
         message: m,
     };
+    // The header first: the exr crate allocates what a header's data window declares (a fuzzed
+    // 1.7 kB file asked for 34 GB), so every layer's size is checked before pixels are read.
+    let meta = exr::meta::MetaData::read_from_file(path, false).map_err(|e| err(e.to_string()))?;
+    for h in meta.headers.iter() {
+        let (w, hh) = (h.layer_size.0, h.layer_size.1);
+        let samples = w
+            .checked_mul(hh)
+            .and_then(|n| n.checked_mul(h.channels.list.len().max(1)));
+        if samples.is_none_or(|n| n > crate::centroid::image::MAX_PIXELS) {
+            return Err(err(format!(
+                "a layer of {w} x {hh} px and {} channel(s) exceeds the limit of {} samples",
+                h.channels.list.len(),
+                crate::centroid::image::MAX_PIXELS
+            )));
+        }
+    }
     let image = read_first_flat_layer_from_file(path).map_err(|e| err(e.to_string()))?;
     let layer = image.layer_data;
     let size = layer.size;
