@@ -6,6 +6,9 @@
 # fails the run and leaves the input under fuzz/artifacts/<target>/.
 #   scripts/fuzz.sh 600        # ten minutes a target
 #   scripts/fuzz.sh 20         # the smoke run scripts/test.sh does under CI=true
+# FUZZ_SEED=N fixes libFuzzer's seed (0, the default, draws one): the CI smoke run uses 1, so it
+# explores the same inputs every time (a slower machine, a prefix of them) and a new finding
+# comes from a longer run by hand, not from a random CI failure.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 secs=${1:-60}
@@ -24,7 +27,8 @@ for t in config read centroid; do
   mkdir -p "$scratch/$t"
   log="$scratch/$t.log"
   if ! cargo fuzz run --release -s "$(sanitizer "$t")" "$t" "$scratch/$t" "fuzz/corpus/$t" -- \
-      -max_total_time="$secs" -rss_limit_mb=4096 -timeout=60 -max_len=65536 >"$log" 2>&1; then
+      -max_total_time="$secs" -rss_limit_mb=4096 -timeout=60 -max_len=65536 \
+      -seed="${FUZZ_SEED:-0}" >"$log" 2>&1; then
     tail -n 40 "$log"
     echo "fuzz: target $t FAILED (input under fuzz/artifacts/$t/)"
     exit 1

@@ -35,7 +35,7 @@ fuzz_status=0
 if [ "${CI:-}" = "true" ] || [ -n "${STARPLATE_FUZZ_SECONDS:-}" ]; then
   # A short libFuzzer smoke run of every target (scripts/fuzz.sh; longer runs by hand).
   echo "== fuzz smoke run"
-  FUZZ_SANITIZE_READ=0 bash scripts/fuzz.sh "${STARPLATE_FUZZ_SECONDS:-15}" || fuzz_status=$?
+  FUZZ_SEED=1 FUZZ_SANITIZE_READ=0 bash scripts/fuzz.sh "${STARPLATE_FUZZ_SECONDS:-15}" || fuzz_status=$?
 fi
 passed=$(grep -Eo '^test result: [a-zA-Z]+\. [0-9]+ passed' "$log" | awk '{s+=$4} END {print s+0}')
 failed=$(grep -Eo '[0-9]+ failed' "$log" | awk '{s+=$1} END {print s+0}')
