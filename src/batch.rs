@@ -31,7 +31,6 @@ use crate::config::{AttitudeMode, Config, SceneKind};
 use crate::error::{Error, Result};
 use crate::frame::RenderOptions;
 use crate::io::atomic::write_bytes_atomic;
-use crate::io::fits::FitsMeta;
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
 use crate::render::Renderer;
 use crate::views::{render_views, View, ViewFrame};
@@ -339,20 +338,13 @@ fn write_done(
     let mut files = Vec::new();
     for vf in &d.views {
         let dir = view_dir(out, vf.view);
-        let meta = FitsMeta {
-            exposure_s: fc.detector.exposure_s,
-            gain_e_per_adu: fc.detector.gain_e_per_adu,
-            read_noise_e: fc.detector.read_noise_e,
-            bias_adu: fc.detector.bias_adu,
-            saturate_adu: f64::from((1u32 << fc.detector.bit_depth) - 1),
-            seed: fc.render.seed,
-            frame: d.params.frame,
-            backend: backend.to_owned(),
-            adapter: adapter.to_owned(),
-            wcs: (vf.view == View::StarSensor)
-                .then(|| crate::views::star_sensor_wcs(&fc))
-                .flatten(),
-        };
+        let meta = crate::views::fits_meta(
+            &fc,
+            vf.view,
+            d.params.frame,
+            backend.to_owned(),
+            adapter.to_owned(),
+        );
         let written = crate::io::write_frame_formats(
             &dir,
             &vf.frame,

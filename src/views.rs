@@ -211,16 +211,7 @@ pub fn star_sensor_wcs(cfg: &Config) -> Option<crate::io::fits::Wcs> {
     if cfg.scene.kind != crate::config::SceneKind::Sky {
         return None;
     }
-    let p = &cfg.pointing;
-    let att = match p.quaternion {
-        Some(q) => crate::sky::attitude::Attitude::from_quaternion(q),
-        None => crate::sky::attitude::Attitude::from_ra_dec_roll(
-            p.ra_deg.to_radians(),
-            p.dec_deg.to_radians(),
-            p.roll_deg.to_radians(),
-        ),
-    };
-    let (ra, dec, roll) = att.ra_dec_roll();
+    let (ra, dec, roll) = cfg.pointing.attitude().ra_dec_roll();
     let f_px = cfg.sensor.focal_length_mm * 1e3 / cfg.sensor.pixel_pitch_um;
     Some(crate::io::fits::Wcs::for_sensor(
         f_px,
@@ -230,6 +221,32 @@ pub fn star_sensor_wcs(cfg: &Config) -> Option<crate::io::fits::Wcs> {
         dec,
         roll,
     ))
+}
+
+/// The FITS header values of view `view` of frame `frame` under `cfg`: the detector's, the
+/// noise seed, the renderer, and the star-sensor view's WCS.
+pub fn fits_meta(
+    cfg: &Config,
+    view: View,
+    frame: u32,
+    backend: String,
+    adapter: String,
+) -> crate::io::fits::FitsMeta {
+    let d = &cfg.detector;
+    crate::io::fits::FitsMeta {
+        exposure_s: d.exposure_s,
+        gain_e_per_adu: d.gain_e_per_adu,
+        read_noise_e: d.read_noise_e,
+        bias_adu: d.bias_adu,
+        saturate_adu: f64::from((1u32 << d.bit_depth) - 1),
+        seed: cfg.render.seed,
+        frame,
+        backend,
+        adapter,
+        wcs: (view == View::StarSensor)
+            .then(|| star_sensor_wcs(cfg))
+            .flatten(),
+    }
 }
 
 /// Renders `views` of frame `frame` from one truth: `stars` are the scene's stars at the

@@ -6,7 +6,6 @@ use anyhow::{Context, Result};
 use clap::Args;
 use starplate::config::Config;
 use starplate::frame::RenderOptions;
-use starplate::io::fits::FitsMeta;
 use starplate::render::{BackendChoice, Renderer};
 use starplate::scene;
 use starplate::views::{render_views, View};
@@ -90,20 +89,13 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         let rendered = render_views(&mut renderer, &cfg, &stars, views, frame, &opts)
             .with_context(|| format!("rendering frame {frame}"))?;
         for vf in rendered {
-            let meta = FitsMeta {
-                exposure_s: cfg.detector.exposure_s,
-                gain_e_per_adu: cfg.detector.gain_e_per_adu,
-                read_noise_e: cfg.detector.read_noise_e,
-                bias_adu: cfg.detector.bias_adu,
-                saturate_adu: f64::from((1u32 << cfg.detector.bit_depth) - 1),
-                seed: cfg.render.seed,
+            let meta = starplate::views::fits_meta(
+                &cfg,
+                vf.view,
                 frame,
-                backend: renderer.backend_name(),
-                adapter: renderer.adapter(),
-                wcs: (vf.view == View::StarSensor)
-                    .then(|| starplate::views::star_sensor_wcs(&cfg))
-                    .flatten(),
-            };
+                renderer.backend_name(),
+                renderer.adapter(),
+            );
             let truth = Some(&vf.truth);
             starplate::io::write_frame_with(
                 &dir_of(vf.view),

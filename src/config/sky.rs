@@ -126,6 +126,21 @@ pub struct PointingConfig {
     pub quaternion: Option<[f64; 4]>,
 }
 
+impl PointingConfig {
+    /// The pointing as an attitude: the quaternion when given, else RA, Dec and roll.
+    pub fn attitude(&self) -> crate::sky::attitude::Attitude {
+        use crate::sky::attitude::Attitude;
+        match self.quaternion {
+            Some(q) => Attitude::from_quaternion(q),
+            None => Attitude::from_ra_dec_roll(
+                self.ra_deg.to_radians(),
+                self.dec_deg.to_radians(),
+                self.roll_deg.to_radians(),
+            ),
+        }
+    }
+}
+
 impl Default for PointingConfig {
     /// Orion's belt (a field of bright, colourful stars with close pairs), V ≤ 6.5, J2026.9.
     fn default() -> Self {

@@ -12,7 +12,6 @@ use serde::Serialize;
 
 use crate::config::{Config, SkySource};
 use crate::scene::TruthStar;
-use crate::sky::attitude::Attitude;
 use crate::sky::catalog::Catalog;
 use crate::sky::field::{query, FieldParams};
 use crate::sky::photometry::{bands, electrons_per_band, interp, teff_from_bv, StarSpectrum};
@@ -62,14 +61,7 @@ pub struct SkyTruth {
 pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     let (p, s, r) = (&cfg.pointing, &cfg.sensor, &cfg.rig);
     let cat = Catalog::shared();
-    let att = match p.quaternion {
-        Some(q) => Attitude::from_quaternion(q),
-        None => Attitude::from_ra_dec_roll(
-            p.ra_deg.to_radians(),
-            p.dec_deg.to_radians(),
-            p.roll_deg.to_radians(),
-        ),
-    };
+    let att = p.attitude();
     let f_px = s.focal_length_mm * 1000.0 / s.pixel_pitch_um;
     let (w, h) = (
         f64::from(cfg.frame.width_px),
