@@ -38,6 +38,7 @@ pub mod frame;
 pub mod gpu;
 pub mod io;
 pub mod model;
+pub mod optics;
 pub mod render;
 pub mod scene;
 pub mod sky;

@@ -1,0 +1,183 @@
+//! The pupil: a circular aperture with an optional central obscuration and spider vanes, and
+//! its complex field A·exp(i·2π·W·λ_ref/λ) sampled on a square grid (the wavefront's optical
+//! path difference is taken as achromatic: W waves at λ_ref are W·λ_ref/λ waves at λ).
+
+use rustfft::num_complex::Complex64;
+
+use crate::optics::zernike::{eval_compiled, Term, Wavefront};
+
+/// Sub-samples per side used to anti-alias the aperture's edges.
+pub const EDGE_SUBSAMPLES: usize = 4;
+
+/// The aperture stop.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Aperture {
+    /// Clear diameter, mm.
+    pub diameter_mm: f64,
+    /// Central obscuration diameter over the clear diameter (0: none).
+    pub obscuration_ratio: f64,
+    /// Number of spider vanes (0: none), equally spaced.
+    pub spider_count: u32,
+    /// Width of a vane, mm.
+    pub spider_width_mm: f64,
+    /// Angle of the first vane from +u, deg.
+    pub spider_angle_deg: f64,
+}
+
+impl Aperture {
+    /// A clear circular aperture.
+    pub fn circular(diameter_mm: f64) -> Self {
+        Self {
+            diameter_mm,
+            obscuration_ratio: 0.0,
+            spider_count: 0,
+            spider_width_mm: 0.0,
+            spider_angle_deg: 0.0,
+        }
+    }
+
+    /// Radius, mm.
+    pub fn radius_mm(&self) -> f64 {
+        0.5 * self.diameter_mm
+    }
+
+    /// Whether the point (u, v) mm transmits.
+    pub fn transmits(&self, u: f64, v: f64) -> bool {
+        let r = self.radius_mm();
+        let r2 = u * u + v * v;
+        if r2 > r * r {
+            return false;
+        }
+        let ro = self.obscuration_ratio * r;
+        if r2 < ro * ro {
+            return false;
+        }
+        if self.spider_count > 0 && self.spider_width_mm > 0.0 {
+            let half = 0.5 * self.spider_width_mm;
+            let a0 = self.spider_angle_deg.to_radians();
+            for k in 0..self.spider_count {
+                let a = a0 + std::f64::consts::TAU * f64::from(k) / f64::from(self.spider_count);
+                let (s, c) = a.sin_cos();
+                // Along the vane's direction ≥ 0 and within half its width across it.
+                let along = u * c + v * s;
+                let across = -u * s + v * c;
+                if along >= 0.0 && across.abs() < half {
+                    return false;
+                }
+            }
+        }
+        true
+    }
+
+    /// Transmitted fraction of the square cell of side `cell_mm` centred on (u, v), by
+    /// [`EDGE_SUBSAMPLES`]² sub-samples (cells far from every edge skip the sub-sampling).
+    pub fn cell_fraction(&self, u: f64, v: f64, cell_mm: f64) -> f64 {
+        let r = self.radius_mm();
+        let rho = u.hypot(v);
+        let half_diag = cell_mm * std::f64::consts::FRAC_1_SQRT_2;
+        if rho - half_diag > r {
+            return 0.0;
+        }
+        let ro = self.obscuration_ratio * r;
+        let near_spider = self.spider_count > 0 && self.spider_width_mm > 0.0;
+        if !near_spider && rho + half_diag < r && rho - half_diag > ro {
+            return 1.0;
+        }
+        let k = EDGE_SUBSAMPLES;
+        let mut inside = 0usize;
+        for a in 0..k {
+            for b in 0..k {
+                let du = ((a as f64 + 0.5) / k as f64 - 0.5) * cell_mm;
+                let dv = ((b as f64 + 0.5) / k as f64 - 0.5) * cell_mm;
+                if self.transmits(u + du, v + dv) {
+                    inside += 1;
+                }
+            }
+        }
+        inside as f64 / (k * k) as f64
+    }
+}
+
+/// A sampled pupil field on an n × n grid, row-major (rows along v), the grid's centre
+/// (n/2, n/2) on the optical axis.
+pub struct PupilField {
+    /// Side, samples.
+    pub n: usize,
+    /// Sample spacing, mm.
+    pub step_mm: f64,
+    /// Complex amplitude.
+    pub field: Vec<Complex64>,
+    /// Σ|A|² over the grid.
+    pub energy: f64,
+}
+
+/// Samples A·exp(i·2π·W·λ_ref/λ) with spacing `step_mm`.
+pub fn sample(
+    aperture: &Aperture,
+    wavefront: &Wavefront,
+    wavefront_scale: f64,
+    n: usize,
+    step_mm: f64,
+) -> PupilField {
+    let terms = wavefront.compiled();
+    let r = aperture.radius_mm();
+    let mut field = vec![Complex64::new(0.0, 0.0); n * n];
+    let mut energy = 0.0;
+    let half = (n / 2) as f64;
+    for (row, line) in field.chunks_mut(n).enumerate() {
+        let v = (row as f64 - half) * step_mm;
+        for (col, out) in line.iter_mut().enumerate() {
+            let u = (col as f64 - half) * step_mm;
+            let a = aperture.cell_fraction(u, v, step_mm);
+            if a == 0.0 {
+                continue;
+            }
+            let phase = std::f64::consts::TAU
+                * wavefront_scale
+                * wavefront_at(&terms, (u / r).hypot(v / r).min(1.0), v.atan2(u));
+            *out = Complex64::from_polar(a, phase);
+            energy += a * a;
+        }
+    }
+    PupilField {
+        n,
+        step_mm,
+        field,
+        energy,
+    }
+}
+
+fn wavefront_at(terms: &[(Term, f64)], rho: f64, theta: f64) -> f64 {
+    if terms.is_empty() {
+        0.0
+    } else {
+        eval_compiled(terms, rho, theta)
+    }
+}
+
+/// Peak-to-valley and RMS (aperture-weighted, over the samples that transmit) of a wavefront,
+/// waves, on a grid of `n` samples across the aperture.
+pub fn wavefront_stats(aperture: &Aperture, wavefront: &Wavefront, n: usize) -> (f64, f64) {
+    let terms = wavefront.compiled();
+    let r = aperture.radius_mm();
+    let step = aperture.diameter_mm / n as f64;
+    let (mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY);
+    let (mut s0, mut s1, mut s2) = (0.0, 0.0, 0.0);
+    for row in 0..n {
+        let v = (row as f64 + 0.5) * step - r;
+        for col in 0..n {
+            let u = (col as f64 + 0.5) * step - r;
+            if !aperture.transmits(u, v) {
+                continue;
+            }
+            let w = wavefront_at(&terms, (u / r).hypot(v / r), v.atan2(u));
+            lo = lo.min(w);
+            hi = hi.max(w);
+            s0 += 1.0;
+            s1 += w;
+            s2 += w * w;
+        }
+    }
+    let mean = s1 / s0;
+    (hi - lo, (s2 / s0 - mean * mean).max(0.0).sqrt())
+}
