@@ -24,6 +24,7 @@ fn main() -> std::process::ExitCode {
         cli::Command::Bench(cli::bench::BenchCommand::Sky(a)) => cli::bench_sky::run(a),
         cli::Command::Bench(cli::bench::BenchCommand::Batch(a)) => cli::batch::run_bench(a),
         cli::Command::Batch(a) => cli::batch::run(a),
+        cli::Command::Optics(cli::optics::OpticsCommand::Report(a)) => cli::optics::run(a),
         cli::Command::Config(c) => cli::config::run(c),
         cli::Command::Validate(a) => cli::config::validate(a),
     };

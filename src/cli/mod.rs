@@ -7,6 +7,7 @@ pub mod bench_sky;
 pub mod campaign;
 pub mod centroid;
 pub mod config;
+pub mod optics;
 pub mod paper;
 pub mod plate;
 pub mod render;
@@ -36,6 +37,9 @@ pub enum Command {
     /// The seed paper's results recomputed.
     #[command(subcommand)]
     Paper(paper::PaperCommand),
+    /// The collimator's optics: `optics report`.
+    #[command(subcommand)]
+    Optics(optics::OpticsCommand),
     /// Render a batch job (frames from seed and index; shardable, resumable), or merge shards.
     Batch(batch::BatchArgs),
     /// Benchmarks.

@@ -8,7 +8,11 @@ use serde::{Deserialize, Serialize};
 use crate::error::{check_range, Error, Range, Result};
 use crate::model::detector::Detector;
 
+pub mod optics;
 pub mod sky;
+pub use optics::{
+    BandsConfig, CollimatorOptics, CollimatorOpticsConfig, FieldWavefrontConfig, PsfGridConfig,
+};
 pub use sky::{
     PlateConfig, PlateKind, PointingConfig, RigConfig, SensorConfig, SkySource, ThermalConfig,
 };
@@ -399,17 +403,41 @@ pub struct MotionConfig {
     pub row_time_s: f64,
 }
 
-/// PSF model v1: a circular Gaussian.
+/// The PSF the star pass draws (a circular Gaussian), and the collimator's optical model
+/// (`optics report`).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
 #[serde(deny_unknown_fields, default)]
 pub struct OpticsConfig {
     /// Gaussian σ of every star without its own, px.
     pub psf_sigma_px: f64,
+    /// The collimator's pupil, wavefront and distortion.
+    pub collimator: CollimatorOpticsConfig,
+    /// Spectral bands of a polychromatic PSF.
+    pub bands: BandsConfig,
+    /// The PSF grid.
+    pub psf: PsfGridConfig,
 }
 
 impl Default for OpticsConfig {
     fn default() -> Self {
-        Self { psf_sigma_px: 1.0 }
+        Self {
+            psf_sigma_px: 1.0,
+            collimator: CollimatorOpticsConfig::default(),
+            bands: BandsConfig::default(),
+            psf: PsfGridConfig::default(),
+        }
+    }
+}
+
+impl Config {
+    /// The collimator's optics (checked).
+    pub fn collimator_optics(&self) -> Result<CollimatorOptics> {
+        optics::collimator_optics(
+            &self.optics.collimator,
+            &self.optics.bands,
+            &self.optics.psf,
+            self.rig.collimator_focal_length_mm,
+        )
     }
 }
 
@@ -713,6 +741,7 @@ impl Config {
         )?;
         self.validate_defects()?;
         sky::validate(&self.pointing, &self.sensor, &self.rig)?;
+        self.collimator_optics()?;
         sky::validate_plate(&self.plate)?;
         self.thermal.validate()?;
         let s = &self.scene;

@@ -158,6 +158,78 @@ pub fn write_chart(path: &Path, chart: &Chart) -> Result<()> {
 
 use image::ImageEncoder;
 
+/// A diverging blue–white–red colour for t ∈ [−1, 1].
+fn diverging(t: f64) -> RGBColor {
+    let t = t.clamp(-1.0, 1.0);
+    let lerp = |a: f64, b: f64, s: f64| (a + (b - a) * s).round() as u8;
+    if t < 0.0 {
+        let s = -t;
+        RGBColor(
+            lerp(255.0, 33.0, s),
+            lerp(255.0, 102.0, s),
+            lerp(255.0, 172.0, s),
+        )
+    } else {
+        RGBColor(
+            lerp(255.0, 178.0, t),
+            lerp(255.0, 24.0, t),
+            lerp(255.0, 43.0, t),
+        )
+    }
+}
+
+/// Draws an n × n map (row 0 at the top; NaN: outside, grey) with a symmetric diverging
+/// colour scale and its range in the caption, as a 700 × 760 PNG at `path`.
+pub fn write_map(path: &Path, title: &str, values: &[f64], n: usize) -> Result<()> {
+    register_font();
+    let (w, h) = (700u32, 760u32);
+    let mut buf = vec![255u8; (w * h * 3) as usize];
+    let err = |e: String| Error::Format {
+        path: path.to_owned(),
+        message: e,
+    };
+    let finite = || values.iter().copied().filter(|v| v.is_finite());
+    let lo = finite().fold(f64::INFINITY, f64::min);
+    let hi = finite().fold(f64::NEG_INFINITY, f64::max);
+    let scale = lo.abs().max(hi.abs()).max(1e-300);
+    {
+        let root = BitMapBackend::with_buffer(&mut buf, (w, h)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+        let caption = format!("{title}\nmin {lo:.4}, max {hi:.4}, PV {:.4}", hi - lo);
+        for (i, line) in caption.lines().enumerate() {
+            root.draw(&Text::new(
+                line.to_owned(),
+                (20, 12 + 26 * i as i32),
+                ("sans-serif", 20).into_font(),
+            ))
+            .map_err(|e| err(e.to_string()))?;
+        }
+        let (x0, y0, side) = (30i32, 80i32, 640i32);
+        let cell = side as f64 / n as f64;
+        for (i, &v) in values.iter().enumerate() {
+            let (r, c) = ((i / n) as f64, (i % n) as f64);
+            let color = if v.is_finite() {
+                diverging(v / scale)
+            } else {
+                RGBColor(200, 200, 200)
+            };
+            let a = (x0 + (c * cell) as i32, y0 + (r * cell) as i32);
+            let b = (
+                x0 + ((c + 1.0) * cell).ceil() as i32,
+                y0 + ((r + 1.0) * cell).ceil() as i32,
+            );
+            root.draw(&Rectangle::new([a, b], color.filled()))
+                .map_err(|e| err(e.to_string()))?;
+        }
+        root.present().map_err(|e| err(e.to_string()))?;
+    }
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(&buf, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|e| err(e.to_string()))?;
+    write_bytes_atomic(path, &png)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -6,6 +6,7 @@ pub mod distortion;
 pub mod field;
 pub mod psf;
 pub mod pupil;
+pub mod report;
 pub mod zernike;
 
 /// Gauss–Legendre nodes and weights on [−1, 1] (Newton on P_n).

@@ -247,13 +247,25 @@ pub fn mtf(
     freq_per_mm: f64,
     axis: Axis,
 ) -> f64 {
+    otf(system, wavefront, wavelength_nm, freq_per_mm, axis).norm()
+}
+
+/// The complex OTF of [`mtf`] (its phase relative to the grid's origin, the chief ray, so that
+/// bands add: OTF_poly = Σ w_b·OTF_b / Σ w_b).
+pub fn otf(
+    system: &System,
+    wavefront: &Wavefront,
+    wavelength_nm: f64,
+    freq_per_mm: f64,
+    axis: Axis,
+) -> Complex64 {
     if freq_per_mm == 0.0 {
-        return 1.0;
+        return Complex64::new(1.0, 0.0);
     }
     let d = system.aperture.diameter_mm;
     let shear_mm = wavelength_nm * 1e-6 * system.focal_length_mm * freq_per_mm.abs();
     if shear_mm >= d {
-        return 0.0;
+        return Complex64::new(0.0, 0.0);
     }
     let scale = system.reference_wavelength_nm / wavelength_nm;
     let a = &system.aperture;
@@ -264,7 +276,7 @@ pub fn mtf(
     }
 }
 
-fn mtf_clear(r: f64, wavefront: &Wavefront, scale: f64, shear_mm: f64, axis: Axis) -> f64 {
+fn mtf_clear(r: f64, wavefront: &Wavefront, scale: f64, shear_mm: f64, axis: Axis) -> Complex64 {
     use std::f64::consts::{FRAC_PI_2, PI, TAU};
     let terms = wavefront.compiled();
     let (nodes, weights) = crate::optics::gauss_legendre(96);
@@ -298,7 +310,7 @@ fn mtf_clear(r: f64, wavefront: &Wavefront, scale: f64, shear_mm: f64, axis: Axi
             acc += Complex64::from_polar(dv * len * wt, TAU * scale * dw);
         }
     }
-    acc.norm() / (PI * r * r)
+    acc / (PI * r * r)
 }
 
 fn mtf_sampled(
@@ -307,7 +319,7 @@ fn mtf_sampled(
     scale: f64,
     shear_mm: f64,
     axis: Axis,
-) -> f64 {
+) -> Complex64 {
     let d = system.aperture.diameter_mm;
     let k = (shear_mm / (d / 400.0)).ceil().max(1.0) as usize;
     let step = shear_mm / k as f64;
@@ -326,7 +338,7 @@ fn mtf_sampled(
             acc += p.field[r2 * n + c2] * p.field[r * n + c].conj();
         }
     }
-    acc.norm() / p.energy
+    acc / p.energy
 }
 
 /// The diffraction-limited MTF of a clear circular aperture: (2/π)(acos x − x·√(1 − x²)),

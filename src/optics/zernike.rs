@@ -21,14 +21,14 @@ pub fn noll_to_nm(j: usize) -> (u32, i32) {
         n += 1;
     }
     let k = j - n * (n + 1) / 2 - 1; // position within order n, 0..=n
-    let m_abs = if n % 2 == 0 {
+    let m_abs = if n.is_multiple_of(2) {
         2 * k.div_ceil(2)
     } else {
         2 * (k / 2) + 1
     };
     let m = if m_abs == 0 {
         0
-    } else if j % 2 == 0 {
+    } else if j.is_multiple_of(2) {
         m_abs as i32
     } else {
         -(m_abs as i32)

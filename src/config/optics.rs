@@ -1,0 +1,291 @@
+//! `[optics.collimator]`, `[optics.bands]`, `[optics.psf]`: the collimator's optical model
+//! (its pupil, its wavefront over the field, its distortion), the spectral bands of a
+//! polychromatic PSF and the PSF grid. The focal length is `rig.collimator_focal_length_mm`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{check_range, Error, Range, Result};
+use crate::optics::distortion::Distortion;
+use crate::optics::field::{self, FieldNode, FieldTable};
+use crate::optics::psf::{Band, Grid, System};
+use crate::optics::pupil::Aperture;
+use crate::optics::zernike::Wavefront;
+
+/// The collimator.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct CollimatorOpticsConfig {
+    /// Clear aperture, mm (the paper's largest element, 232).
+    pub aperture_mm: f64,
+    /// Central obscuration diameter over the aperture (0: none; the paper's is refractive).
+    pub obscuration_ratio: f64,
+    /// Spider vanes (0: none).
+    pub spider_count: u32,
+    /// Vane width, mm.
+    pub spider_width_mm: f64,
+    /// First vane's angle from +x, deg.
+    pub spider_angle_deg: f64,
+    /// Wavelength of the wavefront coefficients, nm (the paper's 632.8).
+    pub reference_wavelength_nm: f64,
+    /// Wavefront at field nodes on +y; empty: the default table (`optics::field::default_table`).
+    pub wavefront: Vec<FieldWavefrontConfig>,
+    /// Brown–Conrady distortion of plate position against f·tan θ.
+    pub distortion: Distortion,
+}
+
+/// One field node of the wavefront table.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct FieldWavefrontConfig {
+    /// Field angle, deg.
+    pub field_deg: f64,
+    /// Zernike terms as [[Noll j, waves], …].
+    pub zernike_noll_waves: Vec<[f64; 2]>,
+}
+
+impl Default for CollimatorOpticsConfig {
+    fn default() -> Self {
+        Self {
+            aperture_mm: 232.0,
+            obscuration_ratio: 0.0,
+            spider_count: 0,
+            spider_width_mm: 0.0,
+            spider_angle_deg: 0.0,
+            reference_wavelength_nm: 632.8,
+            wavefront: Vec::new(),
+            // Ours (the paper gives no figure): k1 = −0.005 puts −18.7 µm (−0.011 %) of barrel
+            // distortion at the 8.5° corner of the field.
+            distortion: Distortion {
+                k1: -0.005,
+                ..Distortion::default()
+            },
+        }
+    }
+}
+
+/// Spectral bands of the polychromatic PSF.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct BandsConfig {
+    /// Shortest wavelength, nm.
+    pub min_nm: f64,
+    /// Longest wavelength, nm.
+    pub max_nm: f64,
+    /// Number of equal-width bands, sampled at their centres.
+    pub count: usize,
+    /// Relative photon weight of each band (empty: flat in photon count, until the
+    /// radiometry chain supplies them).
+    pub weights: Vec<f64>,
+}
+
+impl Default for BandsConfig {
+    fn default() -> Self {
+        Self {
+            min_nm: 400.0,
+            max_nm: 1100.0,
+            count: 16,
+            weights: Vec::new(),
+        }
+    }
+}
+
+/// The PSF grid of the report.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct PsfGridConfig {
+    /// FFT side, samples (power of two, 64…4096).
+    pub grid_n: usize,
+    /// Focal-plane step, µm (0: Nyquist at the shortest band, λ_min·F#/2).
+    pub step_um: f64,
+    /// Field points of `optics report`, deg on +y.
+    pub report_field_deg: Vec<f64>,
+}
+
+impl Default for PsfGridConfig {
+    fn default() -> Self {
+        Self {
+            grid_n: 512,
+            step_um: 0.0,
+            report_field_deg: vec![0.0, 0.8, 1.6, 4.5, 6.0, 8.5],
+        }
+    }
+}
+
+/// The collimator's optics as the model uses them.
+#[derive(Clone, Debug)]
+pub struct CollimatorOptics {
+    /// Focal length and pupil.
+    pub system: System,
+    /// Wavefront over the field.
+    pub table: FieldTable,
+    /// Distortion.
+    pub distortion: Distortion,
+    /// Bands of the polychromatic PSF.
+    pub bands: Vec<Band>,
+    /// PSF grid.
+    pub grid: Grid,
+    /// Field points of the report, deg.
+    pub report_field_deg: Vec<f64>,
+}
+
+/// Checks the optics tables and builds the model (`focal_length_mm` from `[rig]`).
+pub fn collimator_optics(
+    c: &CollimatorOpticsConfig,
+    b: &BandsConfig,
+    g: &PsfGridConfig,
+    focal_length_mm: f64,
+) -> Result<CollimatorOptics> {
+    check_range(
+        "optics.collimator.aperture_mm",
+        c.aperture_mm,
+        Range::open_min(0.0, 1e4),
+    )?;
+    check_range(
+        "optics.collimator.obscuration_ratio",
+        c.obscuration_ratio,
+        Range::closed(0.0, 0.9),
+    )?;
+    check_range(
+        "optics.collimator.spider_count",
+        f64::from(c.spider_count),
+        Range::closed(0.0, 12.0),
+    )?;
+    check_range(
+        "optics.collimator.spider_width_mm",
+        c.spider_width_mm,
+        Range::closed(0.0, 0.2 * c.aperture_mm),
+    )?;
+    check_range(
+        "optics.collimator.spider_angle_deg",
+        c.spider_angle_deg,
+        Range::closed(-360.0, 360.0),
+    )?;
+    check_range(
+        "optics.collimator.reference_wavelength_nm",
+        c.reference_wavelength_nm,
+        Range::closed(200.0, 2000.0),
+    )?;
+    for (k, v) in [
+        ("k1", c.distortion.k1),
+        ("k2", c.distortion.k2),
+        ("k3", c.distortion.k3),
+        ("p1", c.distortion.p1),
+        ("p2", c.distortion.p2),
+    ] {
+        check_range(
+            &format!("optics.collimator.distortion.{k}"),
+            v,
+            Range::closed(-10.0, 10.0),
+        )?;
+    }
+    let table = if c.wavefront.is_empty() {
+        field::default_table()
+    } else {
+        let mut nodes = Vec::new();
+        for (i, node) in c.wavefront.iter().enumerate() {
+            let key = format!("optics.collimator.wavefront[{i}]");
+            check_range(
+                &format!("{key}.field_deg"),
+                node.field_deg,
+                Range::closed(0.0, 45.0),
+            )?;
+            let mut terms = Vec::new();
+            for (t, &[j, a]) in node.zernike_noll_waves.iter().enumerate() {
+                let tkey = format!("{key}.zernike_noll_waves[{t}]");
+                if j.fract() != 0.0 || !j.is_finite() || j < 1.0 {
+                    return Err(Error::Invalid {
+                        key: tkey,
+                        message: format!("the Noll index {j} is not a positive integer"),
+                    });
+                }
+                field::check_noll(&tkey, j as usize)?;
+                check_range(&tkey, a, Range::closed(-100.0, 100.0))?;
+                terms.push((j as usize, a));
+            }
+            nodes.push(FieldNode {
+                field_deg: node.field_deg,
+                wavefront: Wavefront { terms },
+            });
+        }
+        FieldTable::new(
+            c.reference_wavelength_nm,
+            nodes,
+            "optics.collimator.wavefront",
+        )?
+    };
+    check_range(
+        "optics.bands.min_nm",
+        b.min_nm,
+        Range::closed(200.0, 2000.0),
+    )?;
+    check_range(
+        "optics.bands.max_nm",
+        b.max_nm,
+        Range::closed(b.min_nm, 2000.0),
+    )?;
+    check_range(
+        "optics.bands.count",
+        b.count as f64,
+        Range::closed(1.0, 256.0),
+    )?;
+    let mut bands = crate::optics::psf::flat_bands(b.min_nm, b.max_nm, b.count);
+    if !b.weights.is_empty() {
+        if b.weights.len() != b.count {
+            return Err(Error::Invalid {
+                key: "optics.bands.weights".into(),
+                message: format!("has {} weights for {} bands", b.weights.len(), b.count),
+            });
+        }
+        for (i, (band, &w)) in bands.iter_mut().zip(&b.weights).enumerate() {
+            check_range(
+                &format!("optics.bands.weights[{i}]"),
+                w,
+                Range::closed(0.0, 1e12),
+            )?;
+            band.weight = w;
+        }
+        if b.weights.iter().sum::<f64>() <= 0.0 {
+            return Err(Error::Invalid {
+                key: "optics.bands.weights".into(),
+                message: "all weights are zero".into(),
+            });
+        }
+    }
+    let system = System {
+        focal_length_mm,
+        aperture: Aperture {
+            diameter_mm: c.aperture_mm,
+            obscuration_ratio: c.obscuration_ratio,
+            spider_count: c.spider_count,
+            spider_width_mm: c.spider_width_mm,
+            spider_angle_deg: c.spider_angle_deg,
+        },
+        reference_wavelength_nm: c.reference_wavelength_nm,
+    };
+    let step_um = if g.step_um == 0.0 {
+        0.5 * b.min_nm * 1e-3 * system.f_number()
+    } else {
+        check_range("optics.psf.step_um", g.step_um, Range::open_min(0.0, 1e3))?;
+        g.step_um
+    };
+    let grid = Grid {
+        n: g.grid_n,
+        step_um,
+    };
+    grid.check(&system, b.min_nm)?;
+    for (i, &h) in g.report_field_deg.iter().enumerate() {
+        check_range(
+            &format!("optics.psf.report_field_deg[{i}]"),
+            h,
+            Range::closed(0.0, table.max_field_deg()),
+        )?;
+    }
+    Ok(CollimatorOptics {
+        system,
+        table,
+        distortion: c.distortion,
+        bands,
+        grid,
+        report_field_deg: g.report_field_deg.clone(),
+    })
+}

@@ -1,0 +1,289 @@
+//! `starplate optics report`: the collimator against its specification, field point by field
+//! point (on +y) — wavefront PV and RMS, Strehl, the optical MTF at 38 lp/mm (no detector
+//! pixel, the full aperture, at the collimator's focal plane), the 80 % encircled-energy
+//! radius and the distortion — as JSON, CSV and PNG plots.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+
+use serde::Serialize;
+
+use crate::config::CollimatorOptics;
+use crate::error::Result;
+use crate::io::atomic::write_bytes_atomic;
+use crate::io::plot::{self, Chart, Series};
+use crate::optics::psf::{self, Axis, Band};
+use crate::optics::pupil;
+use crate::optics::zernike::Wavefront;
+
+/// The spatial frequency the paper specifies the MTF at: its detector's Nyquist frequency,
+/// 1/(2 × 13.16 µm), lp/mm.
+pub const NYQUIST_38_PER_MM: f64 = 38.0;
+
+/// Wavelengths reported one by one, nm.
+pub const REPORT_WAVELENGTHS_NM: [f64; 3] = [400.0, 650.0, 1100.0];
+
+/// Samples across the aperture for the wavefront's PV.
+const PV_SAMPLES: usize = 400;
+
+/// MTF at 38 lp/mm per wavelength: keys "400", "650", "1100" and "poly".
+pub type MtfSet = BTreeMap<String, f64>;
+
+/// One field point of the report.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct FieldReport {
+    /// Field angle, deg (on +y).
+    pub field_deg: f64,
+    /// Wavefront peak-to-valley, waves at the reference wavelength (632.8 nm).
+    pub wavefront_pv_waves: f64,
+    /// Wavefront RMS (chief-ray referenced: tilt included), waves at the reference wavelength.
+    pub wavefront_rms_waves: f64,
+    /// Wavefront RMS with tilt removed, waves.
+    pub wavefront_rms_untilted_waves: f64,
+    /// Strehl ratio at the reference wavelength (tilt removed).
+    pub strehl: f64,
+    /// MTF at 38 lp/mm, frequency along x (sagittal for a field on +y).
+    pub mtf38_sagittal: MtfSet,
+    /// MTF at 38 lp/mm, frequency along y (tangential).
+    pub mtf38_tangential: MtfSet,
+    /// Radius around the polychromatic PSF's centroid holding 80 % of its energy, µm.
+    pub ee80_radius_um: f64,
+    /// Distorted image height minus f·tan θ, µm.
+    pub distortion_um: f64,
+}
+
+/// The whole report.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct Report {
+    /// One entry per field point.
+    pub fields: Vec<FieldReport>,
+    /// Focal length, mm.
+    pub focal_length_mm: f64,
+    /// Working F-number.
+    pub f_number: f64,
+    /// The diffraction limit at 38 lp/mm of the unobstructed aperture, same keys as the MTFs.
+    pub diffraction_mtf38: MtfSet,
+    /// The polychromatic bands, [nm, weight].
+    pub bands: Vec<[f64; 2]>,
+    /// PSF grid: side (samples) and step (µm).
+    pub psf_grid_n: usize,
+    /// PSF grid step, µm.
+    pub psf_step_um: f64,
+}
+
+fn key(nm: f64) -> String {
+    format!("{nm:.0}")
+}
+
+/// |Σ w_b·OTF_b| / Σ w_b at `freq` along `axis`.
+fn poly_mtf(o: &CollimatorOptics, w: &Wavefront, bands: &[Band], freq: f64, axis: Axis) -> f64 {
+    let total: f64 = bands.iter().map(|b| b.weight).sum();
+    let sum: rustfft::num_complex::Complex64 = bands
+        .iter()
+        .map(|b| psf::otf(&o.system, w, b.wavelength_nm, freq, axis) * b.weight)
+        .sum();
+    sum.norm() / total
+}
+
+fn mtf_set(o: &CollimatorOptics, w: &Wavefront, freq: f64, axis: Axis) -> MtfSet {
+    let mut m: MtfSet = REPORT_WAVELENGTHS_NM
+        .iter()
+        .map(|&nm| (key(nm), psf::mtf(&o.system, w, nm, freq, axis)))
+        .collect();
+    m.insert("poly".into(), poly_mtf(o, w, &o.bands, freq, axis));
+    m
+}
+
+/// Computes the report (no files). Also returns each field's polychromatic PSF.
+pub fn compute(o: &CollimatorOptics) -> Result<(Report, Vec<Vec<f64>>)> {
+    let mut fields = Vec::new();
+    let mut psfs = Vec::new();
+    for &h in &o.report_field_deg {
+        let w = o.table.on_axis_y(h);
+        let (pv, rms) = pupil::wavefront_stats(&o.system.aperture, &w, PV_SAMPLES);
+        let untilted = Wavefront {
+            terms: w.terms.iter().copied().filter(|t| t.0 > 3).collect(),
+        };
+        let (_, rms_untilted) = pupil::wavefront_stats(&o.system.aperture, &untilted, PV_SAMPLES);
+        let poly = psf::polychromatic(&o.system, &w, &o.bands, o.grid)?;
+        fields.push(FieldReport {
+            field_deg: h,
+            wavefront_pv_waves: pv,
+            wavefront_rms_waves: rms,
+            wavefront_rms_untilted_waves: rms_untilted,
+            strehl: psf::strehl(&o.system, &w, o.system.reference_wavelength_nm),
+            mtf38_sagittal: mtf_set(o, &w, NYQUIST_38_PER_MM, Axis::X),
+            mtf38_tangential: mtf_set(o, &w, NYQUIST_38_PER_MM, Axis::Y),
+            ee80_radius_um: psf::encircled_radius_um(&poly, o.grid, 0.8),
+            distortion_um: o.distortion.radial_um(h, o.system.focal_length_mm),
+        });
+        psfs.push(poly);
+    }
+    let mut diffraction: MtfSet = REPORT_WAVELENGTHS_NM
+        .iter()
+        .map(|&nm| {
+            (
+                key(nm),
+                psf::diffraction_mtf(NYQUIST_38_PER_MM, o.system.cutoff_per_mm(nm)),
+            )
+        })
+        .collect();
+    let total: f64 = o.bands.iter().map(|b| b.weight).sum();
+    diffraction.insert(
+        "poly".into(),
+        o.bands
+            .iter()
+            .map(|b| {
+                b.weight
+                    * psf::diffraction_mtf(
+                        NYQUIST_38_PER_MM,
+                        o.system.cutoff_per_mm(b.wavelength_nm),
+                    )
+            })
+            .sum::<f64>()
+            / total,
+    );
+    Ok((
+        Report {
+            fields,
+            focal_length_mm: o.system.focal_length_mm,
+            f_number: o.system.f_number(),
+            diffraction_mtf38: diffraction,
+            bands: o
+                .bands
+                .iter()
+                .map(|b| [b.wavelength_nm, b.weight])
+                .collect(),
+            psf_grid_n: o.grid.n,
+            psf_step_um: o.grid.step_um,
+        },
+        psfs,
+    ))
+}
+
+/// CSV: one row per field point.
+pub fn csv(r: &Report) -> String {
+    let mut out = String::from(
+        "field_deg,wavefront_pv_waves,wavefront_rms_waves,wavefront_rms_untilted_waves,strehl",
+    );
+    let keys: Vec<String> = REPORT_WAVELENGTHS_NM
+        .iter()
+        .map(|&nm| key(nm))
+        .chain(std::iter::once("poly".into()))
+        .collect();
+    for dir in ["sagittal", "tangential"] {
+        for k in &keys {
+            out.push_str(&format!(",mtf38_{dir}_{k}"));
+        }
+    }
+    out.push_str(",ee80_radius_um,distortion_um\n");
+    for f in &r.fields {
+        out.push_str(&format!(
+            "{},{:.6},{:.6},{:.6},{:.6}",
+            f.field_deg,
+            f.wavefront_pv_waves,
+            f.wavefront_rms_waves,
+            f.wavefront_rms_untilted_waves,
+            f.strehl
+        ));
+        for set in [&f.mtf38_sagittal, &f.mtf38_tangential] {
+            for k in &keys {
+                out.push_str(&format!(",{:.6}", set[k]));
+            }
+        }
+        out.push_str(&format!(
+            ",{:.4},{:.4}\n",
+            f.ee80_radius_um, f.distortion_um
+        ));
+    }
+    out
+}
+
+/// Writes report.json, report.csv, mtf_sagittal.png, mtf_tangential.png and wavefront.png
+/// into `dir`; returns the report.
+pub fn write(o: &CollimatorOptics, dir: &Path) -> Result<Report> {
+    std::fs::create_dir_all(dir).map_err(|e| crate::error::Error::Io {
+        path: dir.to_owned(),
+        source: e,
+    })?;
+    let (report, psfs) = compute(o)?;
+    let json = serde_json::to_string_pretty(&report).expect("the report serialises");
+    write_bytes_atomic(&dir.join("report.json"), json.as_bytes())?;
+    write_bytes_atomic(&dir.join("report.csv"), csv(&report).as_bytes())?;
+    let max_freq = 150.0;
+    let limit = psf::polychromatic(&o.system, &Wavefront::default(), &o.bands, o.grid)?;
+    for (axis, name) in [(Axis::X, "sagittal"), (Axis::Y, "tangential")] {
+        let thin = |curve: Vec<(f64, f64)>| -> Vec<(f64, f64)> {
+            curve
+                .into_iter()
+                .filter(|p| p.0 <= max_freq)
+                .step_by(2)
+                .collect()
+        };
+        let mut series: Vec<Series> = report
+            .fields
+            .iter()
+            .zip(&psfs)
+            .map(|(f, p)| Series {
+                label: format!("{}°", f.field_deg),
+                points: thin(psf::grid_mtf(p, o.grid, axis)),
+                dashed: false,
+            })
+            .collect();
+        series.push(Series {
+            label: "diffraction limit".into(),
+            points: thin(psf::grid_mtf(&limit, o.grid, axis)),
+            dashed: true,
+        });
+        series.push(Series {
+            label: "0.8 at 38 lp/mm".into(),
+            points: vec![(0.0, 0.8), (max_freq, 0.8)],
+            dashed: true,
+        });
+        plot::write_chart(
+            &dir.join(format!("mtf_{name}.png")),
+            &Chart {
+                title: format!(
+                    "Collimator polychromatic MTF, {name} (bands at {:.0}–{:.0} nm, F/{:.2})",
+                    o.bands[0].wavelength_nm,
+                    o.bands[o.bands.len() - 1].wavelength_nm,
+                    o.system.f_number()
+                ),
+                x_label: "spatial frequency [lp/mm]".into(),
+                y_label: "MTF".into(),
+                log_x: false,
+                log_y: false,
+                series,
+            },
+        )?;
+    }
+    if let Some(&h) = o.report_field_deg.last() {
+        let w = o.table.on_axis_y(h);
+        let n = 128;
+        let r = o.system.aperture.radius_mm();
+        let step = 2.0 * r / n as f64;
+        let terms = w.compiled();
+        let values: Vec<f64> = (0..n * n)
+            .map(|i| {
+                let (row, col) = (i / n, i % n);
+                let u = (col as f64 + 0.5) * step - r;
+                let v = r - (row as f64 + 0.5) * step; // +v up in the picture
+                if o.system.aperture.transmits(u, v) {
+                    crate::optics::zernike::eval_compiled(&terms, u.hypot(v) / r, v.atan2(u))
+                } else {
+                    f64::NAN
+                }
+            })
+            .collect();
+        plot::write_map(
+            &dir.join("wavefront.png"),
+            &format!(
+                "Wavefront at {h}° (waves at {} nm; pupil, +y up)",
+                o.system.reference_wavelength_nm
+            ),
+            &values,
+            n,
+        )?;
+    }
+    Ok(report)
+}
