@@ -20,8 +20,8 @@ fn every_shader_validates() {
     let all = shaders::all();
     assert_eq!(
         all.len(),
-        7,
-        "star, and the detector (plain, column terms, column + sensor terms) with and without u64"
+        13,
+        "star, psf, the FFT at 5 sizes, and the detector (plain, column terms, column + sensor terms) with and without u64"
     );
     for s in &all {
         shaders::validate(s).unwrap_or_else(|e| panic!("{}: {e}", s.label));
@@ -58,6 +58,25 @@ fn pod_sizes_match_naga_layout() {
     assert_eq!(
         struct_size(&det, "DetectorParams") as usize,
         std::mem::size_of::<DetectorParams>()
+    );
+    let psf = shaders::validate(&shaders::psf()).unwrap();
+    use starplate::gpu::psf::{PsfJob, PsfParams, PsfTerm};
+    assert_eq!(
+        struct_size(&psf, "Params") as usize,
+        std::mem::size_of::<PsfParams>()
+    );
+    assert_eq!(
+        struct_size(&psf, "Job") as usize,
+        std::mem::size_of::<PsfJob>()
+    );
+    assert_eq!(
+        struct_size(&psf, "Term") as usize,
+        std::mem::size_of::<PsfTerm>()
+    );
+    let fft = shaders::validate(&shaders::fft(256)).unwrap();
+    assert_eq!(
+        struct_size(&fft, "FftParams") as usize,
+        std::mem::size_of::<starplate::gpu::psf::FftParams>()
     );
 }
 

@@ -4,6 +4,7 @@
 pub mod context;
 pub mod detector;
 pub mod pipeline;
+pub mod psf;
 pub mod renderer;
 pub mod shaders;
 pub mod star;

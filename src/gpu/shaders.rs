@@ -17,6 +17,37 @@ const MULHI_INT64: &str = include_str!("../../shaders/common/mulhi_int64.wgsl");
 const STAR: &str = include_str!("../../shaders/star.wgsl");
 const DETECTOR: &str = include_str!("../../shaders/detector.wgsl");
 const SENSOR_WGSL: &str = include_str!("../../shaders/sensor.wgsl");
+const FFT: &str = include_str!("../../shaders/fft.wgsl");
+const PSF: &str = include_str!("../../shaders/psf.wgsl");
+
+/// Sizes the FFT stage is built for.
+pub const FFT_SIZES: [u32; 5] = [64, 128, 256, 512, 1024];
+
+/// `shaders/fft.wgsl` for length `n` (a power of two, 64…1024).
+pub fn fft(n: u32) -> ShaderSource {
+    assert!(
+        FFT_SIZES.contains(&n),
+        "FFT length {n} not in {FFT_SIZES:?}"
+    );
+    let wg = (n / 2).min(256);
+    ShaderSource {
+        label: "starplate.fft",
+        source: format!(
+            "const N: u32 = {n}u;\nconst LOG2N: u32 = {}u;\nconst WG: u32 = {wg}u;\n{FFT}",
+            n.trailing_zeros()
+        ),
+        int64: false,
+    }
+}
+
+/// `shaders/psf.wgsl`.
+pub fn psf() -> ShaderSource {
+    ShaderSource {
+        label: "starplate.psf",
+        source: PSF.to_owned(),
+        int64: false,
+    }
+}
 
 /// `shaders/star.wgsl`.
 pub fn star() -> ShaderSource {
@@ -58,7 +89,8 @@ pub fn detector(caps: ShaderCaps, column_terms: bool, sensor: bool) -> ShaderSou
 
 /// Every stage, in every variant of [`ShaderCaps`].
 pub fn all() -> Vec<ShaderSource> {
-    let mut v = vec![star()];
+    let mut v = vec![star(), psf()];
+    v.extend(FFT_SIZES.iter().map(|&n| fft(n)));
     for int64 in [false, true] {
         for (columns, sensor) in [(false, false), (true, false), (true, true)] {
             v.push(detector(ShaderCaps { int64 }, columns, sensor));

@@ -16,7 +16,7 @@ use rustfft::num_complex::Complex64;
 use rustfft::FftPlanner;
 
 use crate::error::{Error, Result};
-use crate::optics::pupil::{self, Aperture};
+use crate::optics::pupil::{self, Aperture, PupilWavefront};
 use crate::optics::zernike::Wavefront;
 
 /// An imaging system: focal length and aperture stop.
@@ -140,10 +140,23 @@ pub fn add_monochromatic(
     weight: f64,
     out: &mut [f64],
 ) -> Result<()> {
+    let view = PupilWavefront::from(wavefront);
+    add_monochromatic_view(system, &view, wavelength_nm, grid, weight, out)
+}
+
+/// [`add_monochromatic`] of a [`PupilWavefront`].
+pub fn add_monochromatic_view(
+    system: &System,
+    wavefront: &PupilWavefront,
+    wavelength_nm: f64,
+    grid: Grid,
+    weight: f64,
+    out: &mut [f64],
+) -> Result<()> {
     grid.check(system, wavelength_nm)?;
     let step = grid.pupil_step_mm(system, wavelength_nm);
     let scale = system.reference_wavelength_nm / wavelength_nm;
-    let mut p = pupil::sample(&system.aperture, wavefront, scale, grid.n, step);
+    let mut p = pupil::sample_view(&system.aperture, wavefront, scale, grid.n, step);
     if p.energy == 0.0 {
         return Err(Error::Invalid {
             key: "optics.aperture".into(),
@@ -183,17 +196,21 @@ pub fn polychromatic(
     bands: &[Band],
     grid: Grid,
 ) -> Result<Vec<f64>> {
+    polychromatic_view(system, &PupilWavefront::from(wavefront), bands, grid)
+}
+
+/// [`polychromatic`] of a [`PupilWavefront`].
+pub fn polychromatic_view(
+    system: &System,
+    wavefront: &PupilWavefront,
+    bands: &[Band],
+    grid: Grid,
+) -> Result<Vec<f64>> {
     let total: f64 = bands.iter().map(|b| b.weight).sum();
     let mut out = vec![0.0; grid.n * grid.n];
     for b in bands {
-        add_monochromatic(
-            system,
-            wavefront,
-            b.wavelength_nm,
-            grid,
-            b.weight / total,
-            &mut out,
-        )?;
+        let w = b.weight / total;
+        add_monochromatic_view(system, wavefront, b.wavelength_nm, grid, w, &mut out)?;
     }
     Ok(out)
 }

@@ -111,7 +111,69 @@ pub struct PupilField {
     pub energy: f64,
 }
 
-/// Samples A·exp(i·2π·W·λ_ref/λ) with spacing `step_mm`.
+/// The wavefront a pupil sees, in waves at λ_ref, as a function of normalised pupil
+/// coordinates (x, y) = (u, v)/R: the lens's own terms over its pupil, plus an outer system's
+/// wavefront (the collimator's) over the sub-aperture this pupil takes of it:
+/// outer coordinates = offset + scale·(x, y).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PupilWavefront {
+    /// Terms over this pupil.
+    pub own: Wavefront,
+    /// Terms over the outer pupil.
+    pub outer: Wavefront,
+    /// Sub-aperture radius over the outer pupil's radius (1: the same pupil).
+    pub sub_scale: f64,
+    /// Sub-aperture centre in the outer pupil's normalised coordinates.
+    pub sub_offset: [f64; 2],
+}
+
+impl From<&Wavefront> for PupilWavefront {
+    fn from(w: &Wavefront) -> Self {
+        Self {
+            own: w.clone(),
+            outer: Wavefront::default(),
+            sub_scale: 1.0,
+            sub_offset: [0.0, 0.0],
+        }
+    }
+}
+
+/// [`PupilWavefront`] with its terms built, ready to evaluate.
+pub struct Phase {
+    own: Vec<(Term, f64)>,
+    outer: Vec<(Term, f64)>,
+    scale: f64,
+    offset: [f64; 2],
+}
+
+impl PupilWavefront {
+    /// Builds the terms.
+    pub fn compile(&self) -> Phase {
+        Phase {
+            own: self.own.compiled(),
+            outer: self.outer.compiled(),
+            scale: self.sub_scale,
+            offset: self.sub_offset,
+        }
+    }
+}
+
+impl Phase {
+    /// W at normalised pupil coordinates (x, y), waves at λ_ref (ρ clamped to 1 on each pupil).
+    pub fn waves(&self, x: f64, y: f64) -> f64 {
+        let mut w = wavefront_at(&self.own, x.hypot(y).min(1.0), y.atan2(x));
+        if !self.outer.is_empty() {
+            let (ox, oy) = (
+                self.offset[0] + self.scale * x,
+                self.offset[1] + self.scale * y,
+            );
+            w += wavefront_at(&self.outer, ox.hypot(oy).min(1.0), oy.atan2(ox));
+        }
+        w
+    }
+}
+
+/// Samples A·exp(i·2π·W·λ_ref/λ) with spacing `step_mm` (`wavefront_scale` = λ_ref/λ).
 pub fn sample(
     aperture: &Aperture,
     wavefront: &Wavefront,
@@ -119,7 +181,24 @@ pub fn sample(
     n: usize,
     step_mm: f64,
 ) -> PupilField {
-    let terms = wavefront.compiled();
+    sample_view(
+        aperture,
+        &PupilWavefront::from(wavefront),
+        wavefront_scale,
+        n,
+        step_mm,
+    )
+}
+
+/// [`sample`] of a [`PupilWavefront`].
+pub fn sample_view(
+    aperture: &Aperture,
+    wavefront: &PupilWavefront,
+    wavefront_scale: f64,
+    n: usize,
+    step_mm: f64,
+) -> PupilField {
+    let phase_of = wavefront.compile();
     let r = aperture.radius_mm();
     let mut field = vec![Complex64::new(0.0, 0.0); n * n];
     let mut energy = 0.0;
@@ -132,9 +211,7 @@ pub fn sample(
             if a == 0.0 {
                 continue;
             }
-            let phase = std::f64::consts::TAU
-                * wavefront_scale
-                * wavefront_at(&terms, (u / r).hypot(v / r).min(1.0), v.atan2(u));
+            let phase = std::f64::consts::TAU * wavefront_scale * phase_of.waves(u / r, v / r);
             *out = Complex64::from_polar(a, phase);
             energy += a * a;
         }

@@ -1,0 +1,361 @@
+//! `GpuPsf`, labels `starplate.fft` and `starplate.psf`: builds polychromatic PSFs (an atlas
+//! of field nodes) on the GPU — pupil fields, a 2-D FFT (rows, then columns), and the
+//! weighted sum of |F|² — from `shaders/psf.wgsl` and `shaders/fft.wgsl`. CPU twin:
+//! `optics::psf::polychromatic_view` (f64, rustfft).
+
+use bytemuck::{Pod, Zeroable};
+use rustfft::num_complex::Complex64;
+
+use crate::error::{Error, Result};
+use crate::gpu::context::GpuContext;
+use crate::gpu::pipeline::{read_back, uniform, Binding, Stage};
+use crate::gpu::shaders;
+use crate::optics::psf::{Band, Grid, System};
+use crate::optics::pupil::{self, PupilWavefront};
+use crate::optics::zernike::{Term, Wavefront};
+
+/// `Params` of `psf.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct PsfParams {
+    /// Grid side.
+    pub n: u32,
+    /// First job of the batch.
+    pub job_base: u32,
+    /// Jobs in the batch.
+    pub job_count: u32,
+    /// Vanes.
+    pub spider_count: u32,
+    /// Obscuration ratio.
+    pub obscuration: f32,
+    /// Half vane width over the radius.
+    pub spider_half_width: f32,
+    /// First vane's angle, rad.
+    pub spider_angle: f32,
+    /// Atlas slot.
+    pub out_slot: u32,
+}
+
+/// `Job` of `psf.wgsl`: one band of one field node.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct PsfJob {
+    /// λ_ref/λ.
+    pub scale: f32,
+    /// Pupil sample spacing over the radius.
+    pub step: f32,
+    /// weight/(Σw·n²·Σ|A|²).
+    pub gain: f32,
+    /// Sub-aperture scale.
+    pub sub_scale: f32,
+    /// Sub-aperture centre.
+    pub sub_offset: [f32; 2],
+    /// First own term.
+    pub own_first: u32,
+    /// Own terms.
+    pub own_count: u32,
+    /// First outer term.
+    pub outer_first: u32,
+    /// Outer terms.
+    pub outer_count: u32,
+    /// Padding.
+    pub pad: [u32; 2],
+}
+
+/// `Term` of `psf.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct PsfTerm {
+    /// Signed azimuthal order.
+    pub m: i32,
+    /// Radial coefficients in use.
+    pub count: u32,
+    /// Padding.
+    pub pad: [u32; 2],
+    /// amplitude × normalisation × radial coefficients, highest power first.
+    pub c: [f32; 8],
+}
+
+/// `FftParams` of `fft.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Pod, Zeroable)]
+pub struct FftParams {
+    /// Element step along a line.
+    pub stride: u32,
+    /// Step between lines.
+    pub line_step: u32,
+    /// Step between arrays.
+    pub array_step: u32,
+    /// Padding.
+    pub pad: u32,
+}
+
+/// Builds the GPU FFT and PSF stages for one grid size.
+pub struct GpuPsf {
+    n: u32,
+    fft: Stage,
+    pupil: Stage,
+    accumulate: Stage,
+    twiddles: wgpu::Buffer,
+}
+
+const STORAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
+    .union(wgpu::BufferUsages::COPY_SRC)
+    .union(wgpu::BufferUsages::COPY_DST);
+
+fn storage_init(ctx: &GpuContext, label: &str, bytes: &[u8]) -> wgpu::Buffer {
+    use wgpu::util::DeviceExt;
+    // A binding is never empty: pad to 256 bytes.
+    let mut v = bytes.to_vec();
+    v.resize(bytes.len().max(256), 0);
+    ctx.device
+        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
+            label: Some(label),
+            contents: &v,
+            usage: STORAGE,
+        })
+}
+
+fn gpu_err(message: String) -> Error {
+    Error::Gpu { frame: 0, message }
+}
+
+/// Packs `w`'s terms (amplitudes folded in) for the shader.
+fn pack_terms(w: &Wavefront, out: &mut Vec<PsfTerm>) -> Result<(u32, u32)> {
+    let first = out.len() as u32;
+    for (t, a) in w.compiled() {
+        let Term { m, radial, .. } = &t;
+        if radial.len() > 8 {
+            return Err(Error::Invalid {
+                key: "optics.collimator.wavefront".into(),
+                message: format!("Z{} has more than 8 radial coefficients for the GPU", t.j),
+            });
+        }
+        let mut c = [0f32; 8];
+        for (k, v) in radial.iter().enumerate() {
+            c[k] = (a * v) as f32;
+        }
+        out.push(PsfTerm {
+            m: *m,
+            count: radial.len() as u32,
+            pad: [0; 2],
+            c,
+        });
+    }
+    Ok((first, out.len() as u32 - first))
+}
+
+impl GpuPsf {
+    /// Compiles the stages for n × n grids (n a power of two, 64…1024).
+    pub fn new(ctx: &GpuContext, n: usize) -> Result<Self> {
+        let n32 = n as u32;
+        if !shaders::FFT_SIZES.contains(&n32) {
+            return Err(Error::Invalid {
+                key: "optics.psf.grid_n".into(),
+                message: format!("the GPU FFT takes {:?}, not {n}", shaders::FFT_SIZES),
+            });
+        }
+        use Binding::*;
+        let fft = Stage::new(
+            ctx,
+            &shaders::fft(n32),
+            &[Uniform, StorageRead, StorageReadWrite],
+        )?;
+        let psf_bindings = [
+            Uniform,
+            StorageRead,
+            StorageRead,
+            StorageReadWrite,
+            StorageReadWrite,
+        ];
+        let src = shaders::psf();
+        let pupil = Stage::with_entry(ctx, &src, &psf_bindings, "pupil")?;
+        let accumulate = Stage::with_entry(ctx, &src, &psf_bindings, "accumulate")?;
+        let tw: Vec<[f32; 2]> = (0..n / 2)
+            .map(|k| {
+                let a = -std::f64::consts::TAU * k as f64 / n as f64;
+                [a.cos() as f32, a.sin() as f32]
+            })
+            .collect();
+        let twiddles = storage_init(ctx, "starplate.fft.twiddles", bytemuck::cast_slice(&tw));
+        Ok(Self {
+            n: n32,
+            fft,
+            pupil,
+            accumulate,
+            twiddles,
+        })
+    }
+
+    fn record_fft2(
+        &self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        data: &wgpu::Buffer,
+        arrays: u32,
+    ) {
+        let n = self.n;
+        for (stride, line_step) in [(1, n), (n, 1)] {
+            let u = uniform(
+                ctx,
+                "starplate.fft.params",
+                &FftParams {
+                    stride,
+                    line_step,
+                    array_step: n * n,
+                    pad: 0,
+                },
+            );
+            let bg = self.fft.bind(ctx, &[&u, &self.twiddles, data]);
+            self.fft.dispatch(encoder, &bg, [n, arrays, 1]);
+        }
+    }
+
+    /// Forward 2-D FFTs of `arrays` n × n row-major complex arrays (the GPU twin of
+    /// `optics::psf::fft2`, in f32).
+    pub fn fft2(
+        &self,
+        ctx: &GpuContext,
+        input: &[Complex64],
+        arrays: usize,
+    ) -> Result<Vec<Complex64>> {
+        let nn = (self.n * self.n) as usize;
+        assert_eq!(input.len(), nn * arrays);
+        let host: Vec<[f32; 2]> = input.iter().map(|z| [z.re as f32, z.im as f32]).collect();
+        let data = storage_init(ctx, "starplate.fft.data", bytemuck::cast_slice(&host));
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        self.record_fft2(ctx, &mut enc, &data, arrays as u32);
+        let bytes = (host.len() * 8) as u64;
+        let out = self.read(ctx, enc, &data, bytes)?;
+        let v: &[[f32; 2]] = bytemuck::cast_slice(&out);
+        Ok(v.iter()
+            .map(|z| Complex64::new(f64::from(z[0]), f64::from(z[1])))
+            .collect())
+    }
+
+    fn read(
+        &self,
+        ctx: &GpuContext,
+        mut enc: wgpu::CommandEncoder,
+        src: &wgpu::Buffer,
+        bytes: u64,
+    ) -> Result<Vec<u8>> {
+        let staging = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("starplate.psf.readback"),
+            size: bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        enc.copy_buffer_to_buffer(src, 0, &staging, 0, bytes);
+        let scope = ctx.device.push_error_scope(wgpu::ErrorFilter::Validation);
+        ctx.queue.submit([enc.finish()]);
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(gpu_err(e.to_string()));
+        }
+        let mut out = vec![0u8; bytes as usize];
+        read_back(ctx, &staging, bytes, &mut out)?;
+        Ok(out)
+    }
+
+    /// The polychromatic PSF of each of `views` on `grid` (unit sum each; f32), as
+    /// `optics::psf::polychromatic_view` computes it in f64.
+    pub fn polychromatic(
+        &self,
+        ctx: &GpuContext,
+        system: &System,
+        views: &[PupilWavefront],
+        bands: &[Band],
+        grid: Grid,
+    ) -> Result<Vec<Vec<f32>>> {
+        if grid.n != self.n as usize {
+            return Err(Error::Invalid {
+                key: "optics.psf.grid_n".into(),
+                message: format!("the stages were built for {}, not {}", self.n, grid.n),
+            });
+        }
+        for b in bands {
+            grid.check(system, b.wavelength_nm)?;
+        }
+        let n = grid.n;
+        let nn = n * n;
+        let r = system.aperture.radius_mm();
+        let total: f64 = bands.iter().map(|b| b.weight).sum();
+        // Σ|A|² per band (it depends on the sampling only), in f64 as the CPU twin has it.
+        let energies: Vec<f64> = bands
+            .iter()
+            .map(|b| {
+                let step = grid.pupil_step_mm(system, b.wavelength_nm);
+                pupil::sample(&system.aperture, &Wavefront::default(), 1.0, n, step).energy
+            })
+            .collect();
+        let mut terms = Vec::new();
+        let mut jobs = Vec::new();
+        for v in views {
+            let (own_first, own_count) = pack_terms(&v.own, &mut terms)?;
+            let (outer_first, outer_count) = pack_terms(&v.outer, &mut terms)?;
+            for (b, e) in bands.iter().zip(&energies) {
+                jobs.push(PsfJob {
+                    scale: (system.reference_wavelength_nm / b.wavelength_nm) as f32,
+                    step: (grid.pupil_step_mm(system, b.wavelength_nm) / r) as f32,
+                    gain: (b.weight / (total * nn as f64 * e)) as f32,
+                    sub_scale: v.sub_scale as f32,
+                    sub_offset: [v.sub_offset[0] as f32, v.sub_offset[1] as f32],
+                    own_first,
+                    own_count,
+                    outer_first,
+                    outer_count,
+                    pad: [0; 2],
+                });
+            }
+        }
+        let a = &system.aperture;
+        let terms_buf = storage_init(ctx, "starplate.psf.terms", bytemuck::cast_slice(&terms));
+        let jobs_buf = storage_init(ctx, "starplate.psf.jobs", bytemuck::cast_slice(&jobs));
+        let nb = bands.len() as u64;
+        let field = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("starplate.psf.field"),
+            size: nb * nn as u64 * 8,
+            usage: STORAGE,
+            mapped_at_creation: false,
+        });
+        let atlas_bytes = (views.len() * nn * 4) as u64;
+        let atlas = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("starplate.psf.atlas"),
+            size: atlas_bytes.max(256),
+            usage: STORAGE,
+            mapped_at_creation: false,
+        });
+        let mut enc = ctx.device.create_command_encoder(&Default::default());
+        let groups = (n as u32).div_ceil(16);
+        for slot in 0..views.len() {
+            let params = uniform(
+                ctx,
+                "starplate.psf.params",
+                &PsfParams {
+                    n: n as u32,
+                    job_base: (slot * bands.len()) as u32,
+                    job_count: bands.len() as u32,
+                    spider_count: if a.spider_width_mm > 0.0 {
+                        a.spider_count
+                    } else {
+                        0
+                    },
+                    obscuration: a.obscuration_ratio as f32,
+                    spider_half_width: (0.5 * a.spider_width_mm / r) as f32,
+                    spider_angle: a.spider_angle_deg.to_radians() as f32,
+                    out_slot: slot as u32,
+                },
+            );
+            let bg = self
+                .pupil
+                .bind(ctx, &[&params, &jobs_buf, &terms_buf, &field, &atlas]);
+            self.pupil
+                .dispatch(&mut enc, &bg, [groups, groups, bands.len() as u32]);
+            self.record_fft2(ctx, &mut enc, &field, bands.len() as u32);
+            self.accumulate.dispatch(&mut enc, &bg, [groups, groups, 1]);
+        }
+        let out = self.read(ctx, enc, &atlas, atlas_bytes)?;
+        let all: &[f32] = bytemuck::cast_slice(&out);
+        Ok(all.chunks(nn).map(<[f32]>::to_vec).collect())
+    }
+}
