@@ -26,6 +26,7 @@ fn bench_render(c: &mut Criterion) {
     group.sample_size(10);
     let (cfg, stars) = scene(2048, 1000);
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: 2048,
         height_px: 2048,
         stars: &stars,
@@ -44,6 +45,7 @@ fn bench_render(c: &mut Criterion) {
     }
     let (cfg512, stars512) = scene(512, 62);
     let spec512 = FrameSpec {
+        psf_atlas: None,
         width_px: 512,
         height_px: 512,
         stars: &stars512,

@@ -450,6 +450,8 @@ pub fn run(
         poison: false,
     };
     let (backend, adapter) = (renderer.backend_name(), renderer.adapter());
+    // One atlas for the job (frames vary exposure, temperature and stars, not the optics).
+    let atlas = crate::render::build_atlas(cfg, renderer)?;
     let (tx, rx) = std::sync::mpsc::sync_channel::<Done>(2);
     let writer = {
         let (out, cfg, manifest) = (out.to_owned(), cfg.clone(), manifest.clone());
@@ -482,14 +484,14 @@ pub fn run(
         let p = &plan[k as usize];
         let fc = frame_config(cfg, p);
         let t = Instant::now();
-        let rendered = match fc_render(renderer, &fc, k, &opts) {
+        let rendered = match fc_render(renderer, &fc, k, &opts, atlas.as_ref()) {
             Ok(v) => Ok(v),
             Err(Error::Gpu { message, .. }) => {
                 eprintln!("frame {k}: GPU error ({message}); retrying once on a fresh device");
                 report.retried += 1;
                 reopen().and_then(|r| {
                     *renderer = r;
-                    fc_render(renderer, &fc, k, &opts)
+                    fc_render(renderer, &fc, k, &opts, atlas.as_ref())
                 })
             }
             Err(e) => Err(e),
@@ -564,9 +566,10 @@ fn fc_render(
     fc: &Config,
     k: u32,
     opts: &RenderOptions,
+    atlas: Option<&crate::optics::atlas::Atlas>,
 ) -> Result<Vec<ViewFrame>> {
     let stars = crate::scene::build(fc)?;
-    render_views(renderer, fc, &stars, &fc.batch.views, k, opts)
+    render_views(renderer, fc, &stars, &fc.batch.views, k, opts, atlas)
 }
 
 /// Joins the shard manifests under `out` into `manifest.jsonl` (sorted by frame, atomically).

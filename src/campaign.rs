@@ -205,6 +205,7 @@ impl Spot<'_> {
             sigma_px: self.p.spot_sigma_px,
         }];
         let spec = FrameSpec {
+            psf_atlas: None,
             width_px: side,
             height_px: side,
             stars: &star,
@@ -280,6 +281,7 @@ pub fn run(
         }
         let on_det: Vec<StarOnDetector> = moved.iter().map(|s| s.on_detector()).collect();
         let spec = FrameSpec {
+            psf_atlas: None,
             width_px: w,
             height_px: h,
             stars: &on_det,

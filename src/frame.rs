@@ -18,6 +18,8 @@ pub struct FrameSpec<'a> {
     pub seed: u64,
     /// Frame index (a counter word: frames are independent of each other).
     pub frame: u32,
+    /// The PSF atlas every star is drawn with (`None`: each star's Gaussian σ).
+    pub psf_atlas: Option<&'a crate::optics::atlas::Atlas>,
 }
 
 impl FrameSpec<'_> {

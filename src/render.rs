@@ -100,7 +100,12 @@ impl Renderer {
 /// The CPU reference of a whole frame (star pass and detector pass in f64).
 pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
     let t0 = Instant::now();
-    let expected = model::star::render_expected(spec.width_px, spec.height_px, spec.stars);
+    let expected = match spec.psf_atlas {
+        Some(atlas) => {
+            crate::optics::atlas::render_expected(atlas, spec.width_px, spec.height_px, spec.stars)
+        }
+        None => model::star::render_expected(spec.width_px, spec.height_px, spec.stars),
+    };
     let star_pass_ms = t0.elapsed().as_secs_f64() * 1e3;
     let t1 = Instant::now();
     let n = expected.len() as u32;
@@ -131,5 +136,35 @@ pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
             detector_pass_ms,
             readback_ms: 0.0,
         },
+    }
+}
+
+/// Builds the PSF atlas `cfg` asks for (`None`: the Gaussian PSF): on the renderer's GPU
+/// (`gpu::psf::GpuPsf`), or in f64 on the CPU.
+pub fn build_atlas(
+    cfg: &crate::config::Config,
+    renderer: &Renderer,
+) -> Result<Option<crate::optics::atlas::Atlas>> {
+    let Some(spec) = cfg.atlas_spec()? else {
+        return Ok(None);
+    };
+    match renderer {
+        Renderer::Cpu => spec.build_cpu().map(Some),
+        Renderer::Gpu(g) => {
+            let (_, grid) = spec.fine_grid()?;
+            let gpu = crate::gpu::psf::GpuPsf::new(&g.ctx, grid.n)?;
+            let views = spec.views()?;
+            // Views in groups whose PSFs fit 64 MiB of device memory at once.
+            let per = ((64 << 20) / (grid.n * grid.n * 4)).max(1);
+            let mut fine: Vec<Vec<f64>> = Vec::with_capacity(views.len());
+            for group in views.chunks(per) {
+                let psfs = gpu.polychromatic(&g.ctx, &spec.sensor, group, &spec.bands, grid)?;
+                fine.extend(
+                    psfs.into_iter()
+                        .map(|p| p.into_iter().map(f64::from).collect()),
+                );
+            }
+            spec.from_fine(&fine).map(Some)
+        }
     }
 }

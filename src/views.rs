@@ -250,7 +250,8 @@ pub fn fits_meta(
 }
 
 /// Renders `views` of frame `frame` from one truth: `stars` are the scene's stars at the
-/// rotations' zero (`scene::build`); `opts` apply to every view.
+/// rotations' zero (`scene::build`); `opts` apply to every view; `atlas` (from
+/// `render::build_atlas`) is the star sensor's PSF, if the configuration asks for one.
 pub fn render_views(
     renderer: &mut Renderer,
     cfg: &Config,
@@ -258,6 +259,7 @@ pub fn render_views(
     views: &[View],
     frame: u32,
     opts: &RenderOptions,
+    atlas: Option<&crate::optics::atlas::Atlas>,
 ) -> Result<Vec<ViewFrame>> {
     let ac = &cfg.autocollimator;
     let rotations = serde_json::json!({
@@ -306,6 +308,12 @@ pub fn render_views(
         };
         detector.adc_inl_adu = detector.defects.adc_inl_adu;
         let spec = FrameSpec {
+            // The atlas is the star sensor's PSF; the other views keep their Gaussian spots.
+            psf_atlas: if view == View::StarSensor {
+                atlas
+            } else {
+                None
+            },
             width_px: w,
             height_px: h,
             stars: &on_detector,

@@ -24,6 +24,7 @@ fn attitude_from_a_rendered_sky_frame_is_the_plates_pointing() {
     let on_det: Vec<_> = stars.iter().map(|s| s.on_detector()).collect();
     let (w, h) = (cfg.frame.width_px, cfg.frame.height_px);
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: w,
         height_px: h,
         stars: &on_det,

@@ -90,6 +90,7 @@ fn centroids_of_gpu_frames_agree_with_the_truth_within_the_cramer_rao_bound() {
     let det = bench_detector();
     let (stars, flux) = grid(100.0, 5);
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: 384,
         height_px: 384,
         stars: &stars,
@@ -142,6 +143,7 @@ fn every_method_finds_every_star_of_a_gpu_frame() {
     let det = bench_detector();
     let (stars, flux) = grid(50.0, 6);
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: 384,
         height_px: 384,
         stars: &stars,
@@ -177,6 +179,7 @@ fn tail(k: f64) -> f64 {
 fn star_free_gpu_frame_stays_within_the_false_alarm_rate() {
     let Some(mut gpu) = common::gpu() else { return };
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: 1024,
         height_px: 1024,
         stars: &[],

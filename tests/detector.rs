@@ -17,6 +17,7 @@ const POISONED: RenderOptions = RenderOptions {
 
 fn flat(w: u32, h: u32, det: Detector, seed: u64, frame: u32) -> FrameSpec<'static> {
     FrameSpec {
+        psf_atlas: None,
         width_px: w,
         height_px: h,
         stars: &[],
@@ -168,6 +169,7 @@ fn gpu_shot_noise_is_poisson_shaped() {
 fn scene_spec(stars: &[StarOnDetector], seed: u64, frame: u32) -> FrameSpec<'_> {
     let det = starplate::config::Config::default().detector();
     FrameSpec {
+        psf_atlas: None,
         width_px: 96,
         height_px: 80,
         stars,
@@ -243,6 +245,7 @@ fn gpu_and_cpu_draw_the_same_noise() {
     let Some(mut g) = gpu() else { return };
     let stars = random_stars(8, 400, 256, 256);
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: 256,
         height_px: 256,
         ..scene_spec(&stars, 11, 2)
@@ -256,6 +259,7 @@ fn gpu_and_cpu_draw_the_same_noise() {
     // And a different seed on one side must disagree nearly everywhere (self-test).
     let other = render_cpu(
         &FrameSpec {
+            psf_atlas: None,
             seed: 12,
             ..spec.clone()
         },

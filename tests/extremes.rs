@@ -36,6 +36,7 @@ fn extreme_magnitudes_and_exposures_render_valid_frames() {
             star(300.0, 300.0, e(faint_mag)),
         ];
         let spec = FrameSpec {
+            psf_atlas: None,
             width_px: 512,
             height_px: 512,
             stars: &stars,
@@ -84,6 +85,7 @@ fn two_hundred_thousand_stars_and_an_8192_frame_render() {
     // 200,000 stars over 2048²: ~5 per 100 px², blended everywhere.
     let stars = common::random_stars(3, 200_000, 2048, 2048);
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: 2048,
         height_px: 2048,
         stars: &stars,
@@ -109,6 +111,7 @@ fn two_hundred_thousand_stars_and_an_8192_frame_render() {
         star(4096.0, 4096.0, 1e5),
     ];
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: 8192,
         height_px: 8192,
         stars: &few,
@@ -159,6 +162,7 @@ fn nan_and_infinity_are_refused_with_the_field_named_never_rendered() {
         for (bad, key) in &cases {
             let stars = [good[0], *bad];
             let spec = FrameSpec {
+                psf_atlas: None,
                 width_px: 32,
                 height_px: 32,
                 stars: &stars,
@@ -172,6 +176,7 @@ fn nan_and_infinity_are_refused_with_the_field_named_never_rendered() {
         let mut det = cfg.detector();
         det.gain_e_per_adu = f64::NAN;
         let spec = FrameSpec {
+            psf_atlas: None,
             width_px: 32,
             height_px: 32,
             stars: &good,
@@ -183,6 +188,7 @@ fn nan_and_infinity_are_refused_with_the_field_named_never_rendered() {
         assert!(e.contains("detector.gain_e_per_adu"), "{e}");
         // Self-test: the good star alone renders.
         let ok = FrameSpec {
+            psf_atlas: None,
             detector: cfg.detector(),
             ..spec
         };

@@ -53,6 +53,7 @@ fn moments(img: &[f32]) -> (f64, f64, f64, f64, f64) {
 
 fn render(stars: &[StarOnDetector]) -> Vec<f32> {
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: W,
         height_px: H,
         stars,

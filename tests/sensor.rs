@@ -40,6 +40,7 @@ fn all_defects() -> Defects {
 
 fn spec<'a>(stars: &'a [StarOnDetector], det: Detector, seed: u64, frame: u32) -> FrameSpec<'a> {
     FrameSpec {
+        psf_atlas: None,
         width_px: 160,
         height_px: 128,
         stars,

@@ -20,8 +20,8 @@ fn every_shader_validates() {
     let all = shaders::all();
     assert_eq!(
         all.len(),
-        13,
-        "star, psf, the FFT at 5 sizes, and the detector (plain, column terms, column + sensor terms) with and without u64"
+        14,
+        "star, star_atlas, psf, the FFT at 5 sizes, and the detector (plain, column terms, column + sensor terms) with and without u64"
     );
     for s in &all {
         shaders::validate(s).unwrap_or_else(|e| panic!("{}: {e}", s.label));
@@ -72,6 +72,16 @@ fn pod_sizes_match_naga_layout() {
     assert_eq!(
         struct_size(&psf, "Term") as usize,
         std::mem::size_of::<PsfTerm>()
+    );
+    let sa = shaders::validate(&shaders::star_atlas()).unwrap();
+    use starplate::gpu::star_atlas::{AtlasParams, AtlasStar};
+    assert_eq!(
+        struct_size(&sa, "AtlasParams") as usize,
+        std::mem::size_of::<AtlasParams>()
+    );
+    assert_eq!(
+        struct_size(&sa, "AtlasStar") as usize,
+        std::mem::size_of::<AtlasStar>()
     );
     let fft = shaders::validate(&shaders::fft(256)).unwrap();
     assert_eq!(

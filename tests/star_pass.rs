@@ -8,6 +8,7 @@ use starplate::model::star::{render_expected, StarOnDetector};
 
 fn spec<'a>(w: u32, h: u32, stars: &'a [StarOnDetector]) -> FrameSpec<'a> {
     FrameSpec {
+        psf_atlas: None,
         width_px: w,
         height_px: h,
         stars,

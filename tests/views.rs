@@ -63,7 +63,7 @@ fn render(r: &mut Renderer, cfg: &Config, view: View) -> ViewFrame {
         want_expected: true,
         poison: false,
     };
-    render_views(r, cfg, &[], &[view], 0, &opts)
+    render_views(r, cfg, &[], &[view], 0, &opts, None)
         .unwrap()
         .remove(0)
 }
@@ -142,12 +142,12 @@ fn the_star_sensor_view_turns_with_prism_b_and_the_boresight() {
         poison: false,
     };
     let mut r = Renderer::Cpu;
-    let still = render_views(&mut r, &cfg, &stars, &[View::StarSensor], 0, &opts).unwrap();
+    let still = render_views(&mut r, &cfg, &stars, &[View::StarSensor], 0, &opts, None).unwrap();
     // 10″ of prism B (m⊗s) about Z plus 5″ of boresight about Z: the stars move ≈ f·15″ along
     // −x (the frame turns by +15″ about its down axis; `model::motion`'s sign).
     cfg.autocollimator.prism_b_arcsec = [0.0, 0.0, 10.0];
     cfg.autocollimator.boresight_arcsec = [0.0, 0.0, 5.0];
-    let all = render_views(&mut r, &cfg, &stars, &View::ALL, 0, &opts).unwrap();
+    let all = render_views(&mut r, &cfg, &stars, &View::ALL, 0, &opts, None).unwrap();
     assert_eq!(all.len(), 3);
     let f_px = cfg.sensor.focal_length_mm * 1e3 / cfg.sensor.pixel_pitch_um;
     let want = f_px * (15.0 * ARCSEC).tan();

@@ -220,6 +220,7 @@ fn render_adu(
     frame: u32,
 ) -> Result<Vec<u16>> {
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: w,
         height_px: h,
         stars,
@@ -328,6 +329,7 @@ fn scurve(r: &mut Renderer, bp: &BenchParams, sigma: f64, out: &mut Vec<ScurveRo
         .collect();
     let (w, h) = ((SPACING_PX as usize * m) as u32, SPACING_PX as u32);
     let spec = FrameSpec {
+        psf_atlas: None,
         width_px: w,
         height_px: h,
         stars: &stars,

@@ -88,9 +88,11 @@ pub fn run(args: &BenchRenderArgs) -> Result<()> {
     if let Some(w) = warning {
         eprintln!("{w}");
     }
+    let atlas = starplate::render::build_atlas(&cfg, &renderer)?;
     let mut timings: Vec<StageTimings> = Vec::new();
     for frame in 0..=cfg.render.frames {
         let spec = FrameSpec {
+            psf_atlas: atlas.as_ref(),
             width_px: args.width,
             height_px: args.height,
             stars: &stars,

@@ -71,6 +71,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         renderer.adapter(),
         renderer.backend_name()
     );
+    let atlas = starplate::render::build_atlas(&cfg, &renderer)?;
     let views = &args.view.0;
     let dir_of = |v: View| match v {
         View::StarSensor => args.out.clone(),
@@ -86,8 +87,16 @@ pub fn run(args: &RenderArgs) -> Result<()> {
             want_expected: true,
             poison: false,
         };
-        let rendered = render_views(&mut renderer, &cfg, &stars, views, frame, &opts)
-            .with_context(|| format!("rendering frame {frame}"))?;
+        let rendered = render_views(
+            &mut renderer,
+            &cfg,
+            &stars,
+            views,
+            frame,
+            &opts,
+            atlas.as_ref(),
+        )
+        .with_context(|| format!("rendering frame {frame}"))?;
         for vf in rendered {
             let meta = starplate::views::fits_meta(
                 &cfg,

@@ -11,7 +11,8 @@ use crate::model::detector::Detector;
 pub mod optics;
 pub mod sky;
 pub use optics::{
-    BandsConfig, CollimatorOptics, CollimatorOpticsConfig, FieldWavefrontConfig, PsfGridConfig,
+    AtlasConfig, BandsConfig, CollimatorOptics, CollimatorOpticsConfig, FieldWavefrontConfig,
+    PsfGridConfig, PsfModel,
 };
 pub use sky::{
     PlateConfig, PlateKind, PointingConfig, RigConfig, SensorConfig, SkySource, ThermalConfig,
@@ -416,6 +417,10 @@ pub struct OpticsConfig {
     pub bands: BandsConfig,
     /// The PSF grid.
     pub psf: PsfGridConfig,
+    /// `gaussian` (each star's σ) or `atlas` (the diffraction PSF of `[optics.atlas]`).
+    pub psf_model: PsfModel,
+    /// The PSF atlas.
+    pub atlas: AtlasConfig,
 }
 
 impl Default for OpticsConfig {
@@ -425,6 +430,8 @@ impl Default for OpticsConfig {
             collimator: CollimatorOpticsConfig::default(),
             bands: BandsConfig::default(),
             psf: PsfGridConfig::default(),
+            psf_model: PsfModel::default(),
+            atlas: AtlasConfig::default(),
         }
     }
 }
@@ -742,6 +749,7 @@ impl Config {
         self.validate_defects()?;
         sky::validate(&self.pointing, &self.sensor, &self.rig)?;
         self.collimator_optics()?;
+        self.atlas_spec()?;
         sky::validate_plate(&self.plate)?;
         self.thermal.validate()?;
         let s = &self.scene;

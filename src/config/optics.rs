@@ -289,3 +289,162 @@ pub fn collimator_optics(
         report_field_deg: g.report_field_deg.clone(),
     })
 }
+
+/// Which PSF the star pass draws.
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum PsfModel {
+    /// A circular Gaussian of each star's σ (`optics.psf_sigma_px`).
+    #[default]
+    Gaussian,
+    /// The diffraction PSF atlas (`[optics.atlas]`).
+    Atlas,
+}
+
+/// The PSF atlas of the star sensor looking through the collimator (`optics::atlas`).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct AtlasConfig {
+    /// Field nodes across the frame's width (≥ 2).
+    pub nodes_x: usize,
+    /// Field nodes across its height (≥ 2).
+    pub nodes_y: usize,
+    /// Atlas samples per pixel (4…8).
+    pub oversample: usize,
+    /// Footprint side, px.
+    pub footprint_px: usize,
+    /// FFT side of the fine grid (64…1024).
+    pub grid_n: usize,
+    /// The sensor lens's own wavefront as [[Noll j, waves], …] (waves at 632.8 nm).
+    pub sensor_zernike_noll_waves: Vec<[f64; 2]>,
+    /// Deliberate defocus, Z4 waves (star sensors spread a star over 3×3 to 5×5 px).
+    pub defocus_waves: f64,
+    /// Distance of the sensor's pupil from the collimator's exit pupil, mm.
+    pub pupil_offset_mm: f64,
+    /// Whether the collimator's wavefront is seen (false: the sensor lens alone).
+    pub through_collimator: bool,
+}
+
+impl Default for AtlasConfig {
+    fn default() -> Self {
+        Self {
+            nodes_x: 9,
+            nodes_y: 9,
+            oversample: 4,
+            footprint_px: 12,
+            grid_n: 256,
+            sensor_zernike_noll_waves: Vec::new(),
+            defocus_waves: 0.0,
+            pupil_offset_mm: 0.0,
+            through_collimator: true,
+        }
+    }
+}
+
+fn parse_terms(list: &[[f64; 2]], key: &str) -> Result<Vec<(usize, f64)>> {
+    let mut terms = Vec::new();
+    for (t, &[j, a]) in list.iter().enumerate() {
+        let tkey = format!("{key}[{t}]");
+        if j.fract() != 0.0 || !j.is_finite() || j < 1.0 {
+            return Err(Error::Invalid {
+                key: tkey,
+                message: format!("the Noll index {j} is not a positive integer"),
+            });
+        }
+        field::check_noll(&tkey, j as usize)?;
+        check_range(&tkey, a, Range::closed(-100.0, 100.0))?;
+        terms.push((j as usize, a));
+    }
+    Ok(terms)
+}
+
+impl super::Config {
+    /// The atlas this configuration asks for (`None` for the Gaussian PSF), checked.
+    pub fn atlas_spec(&self) -> Result<Option<crate::optics::atlas::AtlasSpec>> {
+        if self.optics.psf_model != PsfModel::Atlas {
+            return Ok(None);
+        }
+        let a = &self.optics.atlas;
+        check_range(
+            "optics.atlas.nodes_x",
+            a.nodes_x as f64,
+            Range::closed(2.0, 64.0),
+        )?;
+        check_range(
+            "optics.atlas.nodes_y",
+            a.nodes_y as f64,
+            Range::closed(2.0, 64.0),
+        )?;
+        check_range(
+            "optics.atlas.oversample",
+            a.oversample as f64,
+            Range::closed(4.0, 8.0),
+        )?;
+        check_range(
+            "optics.atlas.footprint_px",
+            a.footprint_px as f64,
+            Range::closed(2.0, 64.0),
+        )?;
+        if !crate::gpu::shaders::FFT_SIZES.contains(&(a.grid_n as u32)) {
+            return Err(Error::Invalid {
+                key: "optics.atlas.grid_n".into(),
+                message: format!(
+                    "{} is not one of {:?}",
+                    a.grid_n,
+                    crate::gpu::shaders::FFT_SIZES
+                ),
+            });
+        }
+        check_range(
+            "optics.atlas.defocus_waves",
+            a.defocus_waves,
+            Range::closed(-50.0, 50.0),
+        )?;
+        check_range(
+            "optics.atlas.pupil_offset_mm",
+            a.pupil_offset_mm,
+            Range::closed(-1e4, 1e4),
+        )?;
+        let mut own = parse_terms(
+            &a.sensor_zernike_noll_waves,
+            "optics.atlas.sensor_zernike_noll_waves",
+        )?;
+        if a.defocus_waves != 0.0 {
+            own.push((4, a.defocus_waves));
+        }
+        let c = self.collimator_optics()?;
+        if self.sensor.aperture_diameter_mm > c.system.aperture.diameter_mm {
+            return Err(Error::Invalid {
+                key: "sensor.aperture_diameter_mm".into(),
+                message: format!(
+                    "the sensor's {} mm pupil is wider than the collimator's {} mm beam",
+                    self.sensor.aperture_diameter_mm, c.system.aperture.diameter_mm
+                ),
+            });
+        }
+        let spec = crate::optics::atlas::AtlasSpec {
+            sensor: crate::optics::atlas::circular(
+                self.sensor.focal_length_mm,
+                self.sensor.aperture_diameter_mm,
+            ),
+            sensor_wavefront: Wavefront { terms: own },
+            collimator: a
+                .through_collimator
+                .then(|| (c.table.clone(), c.system.aperture.diameter_mm)),
+            pupil_offset_mm: a.pupil_offset_mm,
+            bands: c.bands.clone(),
+            pixel_pitch_um: self.sensor.pixel_pitch_um,
+            width_px: self.frame.width_px,
+            height_px: self.frame.height_px,
+            nodes: [a.nodes_x, a.nodes_y],
+            oversample: a.oversample,
+            footprint_px: a.footprint_px,
+            grid_n: a.grid_n,
+        };
+        spec.fine_grid()?;
+        // The corner nodes see the widest sub-aperture offset.
+        spec.view(0, 0)?;
+        spec.view(a.nodes_x - 1, a.nodes_y - 1)?;
+        Ok(Some(spec))
+    }
+}

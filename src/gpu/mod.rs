@@ -8,6 +8,7 @@ pub mod psf;
 pub mod renderer;
 pub mod shaders;
 pub mod star;
+pub mod star_atlas;
 
 pub use context::{GpuBackend, GpuContext};
 pub use renderer::GpuRenderer;

@@ -12,6 +12,7 @@ use crate::gpu::context::GpuContext;
 use crate::gpu::detector::{extra_words, DetectorPipeline, SensorTerms};
 use crate::gpu::pipeline::{read_back, GrowBuffer};
 use crate::gpu::star::{StarBuffers, StarPipeline};
+use crate::gpu::star_atlas::{self, AtlasParams, StarAtlasPipeline};
 use crate::model::sensor::{self, SensorBand};
 use crate::model::star::to_gpu;
 use crate::tiling::{bin_stars, chunk_stars, TileBins};
@@ -22,6 +23,7 @@ pub struct GpuRenderer {
     /// The device.
     pub ctx: GpuContext,
     star: StarPipeline,
+    star_atlas: Option<StarAtlasPipeline>,
     detector: DetectorPipeline,
     stars: GrowBuffer,
     tile_offsets: GrowBuffer,
@@ -50,6 +52,7 @@ impl GpuRenderer {
         Ok(Self {
             ctx,
             star,
+            star_atlas: None,
             detector,
             stars: GrowBuffer::new("starplate.star.stars", U::STORAGE | U::COPY_DST),
             tile_offsets: GrowBuffer::new("starplate.star.tile_offsets", U::STORAGE | U::COPY_DST),
@@ -168,8 +171,42 @@ impl GpuRenderer {
         let (w, h) = (spec.width_px, spec.height_px);
         let mut t = StageTimings::default();
         let t0 = Instant::now();
-        let gstars: Vec<GpuStar> = spec.stars.iter().filter_map(|s| to_gpu(s, w, h)).collect();
-        let chunks = chunk_stars(&gstars, self.max_entries());
+        // Through the atlas: the stars, their tile lists and the table, uploaded once a frame.
+        let atlas_pass = match spec.psf_atlas {
+            Some(atlas) => {
+                if self.star_atlas.is_none() {
+                    self.star_atlas = Some(StarAtlasPipeline::new(&self.ctx)?);
+                }
+                let pipe = self.star_atlas.as_mut().expect("compiled above");
+                let table = pipe.table(&self.ctx, atlas);
+                let prepared = star_atlas::prepare(atlas, spec.stars, w, h);
+                let (stars, tiles, entries_at) =
+                    pipe.upload(&self.ctx, &prepared, self.max_band_bytes)?;
+                let params = AtlasParams {
+                    width_px: w,
+                    height_px: h,
+                    tiles_x: prepared.bins.tiles_x,
+                    entries_at,
+                    nodes_x: atlas.nodes[0] as u32,
+                    side: atlas.side as u32,
+                    oversample: atlas.oversample as f32,
+                    origin_px: atlas.origin_px as f32,
+                    ..AtlasParams::default()
+                };
+                Some((params, stars, tiles, table))
+            }
+            None => None,
+        };
+        let gstars: Vec<GpuStar> = if atlas_pass.is_some() {
+            Vec::new()
+        } else {
+            spec.stars.iter().filter_map(|s| to_gpu(s, w, h)).collect()
+        };
+        let chunks = if atlas_pass.is_some() {
+            Vec::new()
+        } else {
+            chunk_stars(&gstars, self.max_entries())
+        };
         let bins: Vec<TileBins> = chunks
             .iter()
             .map(|c| bin_stars(&gstars[c.clone()], w, h))
@@ -212,6 +249,26 @@ impl GpuRenderer {
 
             // Star pass: each chunk of stars in turn, the later ones accumulating.
             let ts = Instant::now();
+            if let Some((params, stars, tiles, table)) = &atlas_pass {
+                let params = AtlasParams {
+                    band_row0: row0,
+                    band_rows: rows,
+                    ..*params
+                };
+                let mut enc = self.encoder("starplate.star_atlas");
+                let expected_e = self.expected.get(&self.ctx, 0).clone();
+                let pipe = self.star_atlas.as_ref().expect("compiled with the stars");
+                pipe.encode(
+                    &self.ctx,
+                    &mut enc,
+                    &params,
+                    stars,
+                    tiles,
+                    table,
+                    &expected_e,
+                );
+                self.submit_wait(enc)?;
+            }
             for (ci, (chunk, bin)) in chunks.iter().zip(&bins).enumerate() {
                 if chunks.len() > 1 {
                     self.upload_chunk(&gstars[chunk.clone()], bin);

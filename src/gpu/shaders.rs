@@ -19,6 +19,7 @@ const DETECTOR: &str = include_str!("../../shaders/detector.wgsl");
 const SENSOR_WGSL: &str = include_str!("../../shaders/sensor.wgsl");
 const FFT: &str = include_str!("../../shaders/fft.wgsl");
 const PSF: &str = include_str!("../../shaders/psf.wgsl");
+const STAR_ATLAS: &str = include_str!("../../shaders/star_atlas.wgsl");
 
 /// Sizes the FFT stage is built for.
 pub const FFT_SIZES: [u32; 5] = [64, 128, 256, 512, 1024];
@@ -36,6 +37,15 @@ pub fn fft(n: u32) -> ShaderSource {
             "const N: u32 = {n}u;\nconst LOG2N: u32 = {}u;\nconst WG: u32 = {wg}u;\n{FFT}",
             n.trailing_zeros()
         ),
+        int64: false,
+    }
+}
+
+/// `shaders/star_atlas.wgsl`.
+pub fn star_atlas() -> ShaderSource {
+    ShaderSource {
+        label: "starplate.star_atlas",
+        source: STAR_ATLAS.to_owned(),
         int64: false,
     }
 }
@@ -89,7 +99,7 @@ pub fn detector(caps: ShaderCaps, column_terms: bool, sensor: bool) -> ShaderSou
 
 /// Every stage, in every variant of [`ShaderCaps`].
 pub fn all() -> Vec<ShaderSource> {
-    let mut v = vec![star(), psf()];
+    let mut v = vec![star(), star_atlas(), psf()];
     v.extend(FFT_SIZES.iter().map(|&n| fft(n)));
     for int64 in [false, true] {
         for (columns, sensor) in [(false, false), (true, false), (true, true)] {

@@ -2,6 +2,7 @@
 //! Fraunhofer diffraction ([`psf`], the f64 reference), lens distortion ([`distortion`]) and
 //! the collimator's report ([`report`]).
 
+pub mod atlas;
 pub mod distortion;
 pub mod field;
 pub mod psf;

@@ -1,0 +1,256 @@
+//! The PSF atlas: unit-sum nodes, flux conservation, continuity across field nodes (with a
+//! nearest-node self-test that must fail), the GPU build and the GPU star pass against their
+//! f64 twins, and the configuration path end to end.
+
+mod common;
+
+use starplate::config::{Config, PsfModel};
+use starplate::frame::{FrameSpec, RenderOptions};
+use starplate::model::star::StarOnDetector;
+use starplate::optics::atlas::{self, Atlas, AtlasSpec};
+use starplate::optics::field::{FieldNode, FieldTable};
+use starplate::optics::psf;
+use starplate::optics::zernike::Wavefront;
+use starplate::render::Renderer;
+
+const W: u32 = 128;
+const H: u32 = 96;
+
+/// A small atlas whose nodes differ visibly: the sensor (f = 53.6 mm, 30 mm pupil, 5.5 µm)
+/// defocused by 0.5 wave, behind a collimator whose astigmatism and coma grow strongly with
+/// field, its pupil 1.2 m from the exit pupil so the sub-aperture wanders across the beam.
+fn spec() -> AtlasSpec {
+    let nodes = [0.0, 0.5, 1.0]
+        .iter()
+        .map(|&h: &f64| FieldNode {
+            field_deg: h,
+            wavefront: Wavefront {
+                terms: vec![(6, 3.0 * h * h), (7, 2.0 * h), (11, 0.3)],
+            },
+        })
+        .collect();
+    AtlasSpec {
+        sensor: atlas::circular(53.6, 30.0),
+        sensor_wavefront: Wavefront {
+            terms: vec![(4, 0.5)],
+        },
+        collimator: Some((FieldTable::new(632.8, nodes, "t").unwrap(), 232.0)),
+        pupil_offset_mm: 1200.0,
+        bands: psf::flat_bands(400.0, 1100.0, 4),
+        pixel_pitch_um: 5.5,
+        width_px: W,
+        height_px: H,
+        nodes: [3, 3],
+        oversample: 4,
+        footprint_px: 10,
+        grid_n: 256,
+    }
+}
+
+fn star(x: f64, y: f64) -> StarOnDetector {
+    StarOnDetector {
+        x_px: x,
+        y_px: y,
+        electrons_e: 1e5,
+        sigma_px: 1.0,
+    }
+}
+
+#[test]
+fn nodes_sum_to_one_and_flux_is_conserved() {
+    let a = spec().build_cpu().unwrap();
+    let stride = a.side + 1;
+    for node in 0..9 {
+        let last = a.sat[node * stride * stride + stride * stride - 1];
+        assert!((last - 1.0).abs() < 1e-12, "node {node}: {last}");
+    }
+    for (x, y) in [(20.3, 30.7), (64.0, 48.0), (101.9, 70.2), (33.5, 81.25)] {
+        let img = atlas::render_expected(&a, W, H, &[star(x, y)]);
+        let sum: f64 = img.iter().sum();
+        assert!((sum / 1e5 - 1.0).abs() < 1e-12, "({x}, {y}): {sum}");
+    }
+}
+
+/// With the sensor lens alone (defocus and spherical: no tilt, no coma), the image centroid
+/// sits on the star within 0.005 px anywhere: the table's origin, the k × k binning's
+/// half-sample offset and the pixel integration are consistent. (Behind this test's strongly
+/// comatic collimator the image moves by a tenth of a pixel: coma near the pupil's centre is
+/// locally a tilt, and the sub-aperture sees it; that is physics, not tested here.)
+#[test]
+fn the_image_sits_on_the_star() {
+    let a = AtlasSpec {
+        collimator: None,
+        ..spec()
+    }
+    .build_cpu()
+    .unwrap();
+    for (x, y) in [(64.2, 48.7), (20.5, 20.5), (100.37, 75.81)] {
+        let img = atlas::render_expected(&a, W, H, &[star(x, y)]);
+        let (mut s, mut sx, mut sy) = (0.0, 0.0, 0.0);
+        for (i, v) in img.iter().enumerate() {
+            s += v;
+            sx += v * (i % W as usize) as f64;
+            sy += v * (i / W as usize) as f64;
+        }
+        let (cx, cy) = (sx / s, sy / s);
+        assert!(
+            (cx - x).abs() < 0.005 && (cy - y).abs() < 0.005,
+            "({cx}, {cy}) vs ({x}, {y})"
+        );
+    }
+}
+
+/// Across the field node at the frame's centre column, the image changes continuously: a
+/// star 1e-6 px either side of it renders the same within 1e-5 of the peak. A nearest-node
+/// atlas (the self-test) jumps there by far more.
+#[test]
+fn interpolation_is_continuous_across_nodes() {
+    let a = spec().build_cpu().unwrap();
+    let node_x = a.centre_px[0];
+    let y = 20.0;
+    let left = atlas::render_expected(&a, W, H, &[star(node_x - 1e-6, y)]);
+    let right = atlas::render_expected(&a, W, H, &[star(node_x + 1e-6, y)]);
+    let peak = left.iter().fold(0f64, |m, &v| m.max(v));
+    let jump = left
+        .iter()
+        .zip(&right)
+        .map(|(l, r)| (l - r).abs())
+        .fold(0.0, f64::max);
+    assert!(jump < 1e-5 * peak, "jump {jump} of peak {peak}");
+    // Self-test: the two neighbouring cells' own node PSFs differ, so snapping to the nearest
+    // node (here: the nodes at the cell's two ends) would show.
+    let nearest = |a: &Atlas, fx: f64| {
+        let mut b = a.clone();
+        let (i0, i1) = (0usize, 1usize);
+        let stride = (b.side + 1) * (b.side + 1);
+        // Replace every node of column i1 by column i0's (or the reverse): a hard switch.
+        for j in 0..b.nodes[1] {
+            let (from, to) = if fx < 0.5 { (i0, i1) } else { (i1, i0) };
+            let src = (j * b.nodes[0] + from) * stride;
+            let dst = (j * b.nodes[0] + to) * stride;
+            let row: Vec<f64> = b.sat[src..src + stride].to_vec();
+            b.sat[dst..dst + stride].copy_from_slice(&row);
+        }
+        b
+    };
+    let x_mid = a.centre_px[0] - 0.5 * (a.centre_px[0] + 0.5);
+    let l = atlas::render_expected(&nearest(&a, 0.49), W, H, &[star(x_mid - 1e-6, y)]);
+    let r = atlas::render_expected(&nearest(&a, 0.51), W, H, &[star(x_mid + 1e-6, y)]);
+    let snap = l
+        .iter()
+        .zip(&r)
+        .map(|(l, r)| (l - r).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        snap > 1e-3 * peak,
+        "nearest-node switch {snap} should show, peak {peak}"
+    );
+}
+
+/// The GPU build (f32 pupil, FFT, sum) gives the f64 tables within 2e-6: a table entry is a
+/// partial sum ≤ 1 of PSF values whose relative L2 error is ~2e-7 (tests/optics_gpu.rs).
+#[test]
+fn gpu_build_matches_the_cpu_build() {
+    let Some(g) = common::gpu() else { return };
+    let s = spec();
+    let cpu = s.build_cpu().unwrap();
+    let (_, grid) = s.fine_grid().unwrap();
+    let gpu = starplate::gpu::psf::GpuPsf::new(&g.ctx, grid.n).unwrap();
+    let fine: Vec<Vec<f64>> = gpu
+        .polychromatic(&g.ctx, &s.sensor, &s.views().unwrap(), &s.bands, grid)
+        .unwrap()
+        .into_iter()
+        .map(|p| p.into_iter().map(f64::from).collect())
+        .collect();
+    let built = s.from_fine(&fine).unwrap();
+    let worst = cpu
+        .sat
+        .iter()
+        .zip(&built.sat)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0, f64::max);
+    eprintln!("GPU atlas build: worst table difference {worst:.2e}");
+    assert!(worst < 2e-6, "worst {worst}");
+}
+
+/// The GPU star pass through the atlas against the f64 twin, on a frame of 60 stars, edges
+/// and corners included: within 2e-5 of the peak. A pixel is a difference of four f32 table
+/// reads per corner (each ≤ 1, rounded to 6e-8), weighted over four nodes: ≲ 1e-6 of the
+/// star's electrons, ≲ 1e-5 of a peak pixel holding ≥ 10 % of them.
+#[test]
+fn gpu_star_pass_matches_the_f64_twin() {
+    let Some(mut g) = common::gpu() else { return };
+    let a = spec().build_cpu().unwrap();
+    let mut stars = common::random_stars(5, 60, W, H);
+    stars.push(star(0.1, 0.2));
+    stars.push(star(f64::from(W) - 0.7, f64::from(H) - 0.2));
+    let spec = FrameSpec {
+        width_px: W,
+        height_px: H,
+        stars: &stars,
+        detector: common::noiseless_detector(),
+        seed: 1,
+        frame: 0,
+        psf_atlas: Some(&a),
+    };
+    let opts = RenderOptions {
+        want_expected: true,
+        poison: true,
+    };
+    let got = g.render(&spec, &opts).unwrap().expected_e.unwrap();
+    let want = atlas::render_expected(&a, W, H, &stars);
+    let r = common::compare_images(W as usize, &want, &got, 2e-5);
+    assert!(r.is_ok(), "{r:?}");
+    // The comparison fails for the Gaussian pass of the same stars.
+    let gauss = FrameSpec {
+        psf_atlas: None,
+        ..spec
+    };
+    let other = g.render(&gauss, &opts).unwrap().expected_e.unwrap();
+    assert!(common::compare_images(W as usize, &want, &other, 2e-5).is_err());
+}
+
+/// `optics.psf_model = "atlas"` end to end: the configuration builds an atlas on the backend
+/// under test and a frame's expected electrons keep every interior star's flux.
+#[test]
+fn config_atlas_renders_with_flux_kept() {
+    let mut cfg = Config::default_scene();
+    cfg.scene.kind = starplate::config::SceneKind::Random;
+    cfg.frame.width_px = 160;
+    cfg.frame.height_px = 160;
+    cfg.optics.psf_model = PsfModel::Atlas;
+    cfg.optics.atlas.nodes_x = 3;
+    cfg.optics.atlas.nodes_y = 3;
+    cfg.optics.atlas.defocus_waves = 0.6;
+    cfg.optics.bands.count = 4;
+    cfg.validate().unwrap();
+    let renderer = match common::gpu() {
+        Some(g) => Renderer::Gpu(Box::new(g)),
+        None => Renderer::Cpu,
+    };
+    let mut renderer = renderer;
+    let a = starplate::render::build_atlas(&cfg, &renderer)
+        .unwrap()
+        .unwrap();
+    let stars = [star(40.3, 50.6), star(120.5, 100.25)];
+    let spec = FrameSpec {
+        width_px: 160,
+        height_px: 160,
+        stars: &stars,
+        detector: common::noiseless_detector(),
+        seed: 1,
+        frame: 0,
+        psf_atlas: Some(&a),
+    };
+    let opts = RenderOptions {
+        want_expected: true,
+        poison: false,
+    };
+    let e = renderer.render(&spec, &opts).unwrap().expected_e.unwrap();
+    let sum: f64 = e.iter().map(|&v| f64::from(v)).sum();
+    // f32 sums of ~10⁴ pixels: 1e-5.
+    assert!((sum / 2e5 - 1.0).abs() < 1e-5, "sum {sum}");
+    // A 0.6-wave defocus spreads a star: its peak pixel holds well under half of it.
+    let peak = e.iter().fold(0f32, |m, &v| m.max(v));
+    assert!(peak < 0.5e5, "peak {peak}");
+}
