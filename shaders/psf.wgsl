@@ -18,6 +18,12 @@ struct Params {
     spider_angle: f32,
     // Atlas slot the batch's sum goes to.
     out_slot: u32,
+    // First row and column of the square the pupils lie in (the rest of the field buffer is
+    // cleared by the host and stays zero).
+    box_lo: u32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 struct Job {
@@ -58,25 +64,30 @@ const TAU: f32 = 6.283185307179586;
 // Sub-samples per side on the aperture's edges (`optics::pupil::EDGE_SUBSAMPLES`).
 const EDGE: u32 = 4u;
 
-fn zernike_sum(first: u32, count: u32, x: f32, y: f32) -> f32 {
-    let rho = min(length(vec2<f32>(x, y)), 1.0);
-    let theta = atan2(y, x);
-    let rho2 = rho * rho;
+// Σ_j a_j·Z_j at (x, y) (units of the radius). ρ^|m|·cos(|m|θ) and ρ^|m|·sin(|m|θ) are the
+// real and imaginary parts of (x + iy)^|m|: no trigonometry per sample.
+fn zernike_sum(first: u32, count: u32, x_in: f32, y_in: f32) -> f32 {
+    // ρ clamped to 1, as the CPU twin does.
+    let r = length(vec2<f32>(x_in, y_in));
+    let k = select(1.0, 1.0 / r, r > 1.0);
+    let x = x_in * k;
+    let y = y_in * k;
+    let rho2 = x * x + y * y;
     var w = 0.0;
     for (var i = 0u; i < count; i++) {
         let t = terms[first + i];
         var acc = 0.0;
-        for (var k = 0u; k < t.count; k++) {
-            acc = acc * rho2 + t.c[k >> 2u][k & 3u];
+        for (var c = 0u; c < t.count; c++) {
+            acc = acc * rho2 + t.c[c >> 2u][c & 3u];
         }
-        let ma = abs(t.m);
-        for (var e = 0; e < ma; e++) {
-            acc *= rho;
+        var z = vec2<f32>(1.0, 0.0);
+        for (var e = 0; e < abs(t.m); e++) {
+            z = vec2<f32>(z.x * x - z.y * y, z.x * y + z.y * x);
         }
         if t.m > 0 {
-            acc *= cos(f32(ma) * theta);
+            acc *= z.x;
         } else if t.m < 0 {
-            acc *= sin(f32(ma) * theta);
+            acc *= z.y;
         }
         w += acc;
     }
@@ -124,9 +135,10 @@ fn cell_fraction(x: f32, y: f32, cell: f32) -> f32 {
 }
 
 @compute @workgroup_size(16, 16)
-fn pupil(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn pupil(@builtin(global_invocation_id) gid_in: vec3<u32>) {
     let n = p.n;
-    if gid.x >= n || gid.y >= n {
+    let gid = vec3<u32>(gid_in.x + p.box_lo, gid_in.y + p.box_lo, gid_in.z);
+    if gid.x >= n - p.box_lo || gid.y >= n - p.box_lo {
         return;
     }
     let job = jobs[p.job_base + gid.z];

@@ -87,6 +87,10 @@ fn main(
     let end = tiles[tile + 1u];
     for (var entry = tiles[tile]; entry < end; entry = entry + 1u) {
         let s = stars[tiles[params.entries_at + entry]];
+        // A block that misses the star's footprint gets exactly 0 from it: skip it.
+        if (i32(col0) > s.box_x1 || i32(col0 + BLOCK) <= s.box_x0 || i32(row0) > s.box_y1 || i32(row0 + BLOCK) <= s.box_y0) {
+            continue;
+        }
         // Table coordinates of the block's pixel edges (edge k of column col0 + k is col − ½).
         var ex: array<f32, 5>;
         var ey: array<f32, 5>;

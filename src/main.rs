@@ -22,6 +22,7 @@ fn main() -> std::process::ExitCode {
         cli::Command::Bench(cli::bench::BenchCommand::Render(a)) => cli::bench::run(a),
         cli::Command::Bench(cli::bench::BenchCommand::Centroid(a)) => cli::bench_centroid::run(a),
         cli::Command::Bench(cli::bench::BenchCommand::Sky(a)) => cli::bench_sky::run(a),
+        cli::Command::Bench(cli::bench::BenchCommand::Atlas(a)) => cli::bench::run_atlas(a),
         cli::Command::Bench(cli::bench::BenchCommand::Batch(a)) => cli::batch::run_bench(a),
         cli::Command::Batch(a) => cli::batch::run(a),
         cli::Command::Optics(cli::optics::OpticsCommand::Report(a)) => cli::optics::run(a),

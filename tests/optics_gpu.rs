@@ -44,8 +44,23 @@ fn noise(seed: u64, len: usize) -> Vec<f64> {
 #[test]
 fn gpu_fft_matches_rustfft() {
     let Some(g) = common::gpu() else { return };
-    for n in [64usize, 128, 256, 512, 1024] {
-        let fft = GpuPsf::new(&g.ctx, n).unwrap();
+    // Each size on the adapter's own schedule, and both schedules at two sizes.
+    let runs = [
+        (64usize, None),
+        (64, Some(true)),
+        (64, Some(false)),
+        (128, None),
+        (256, None),
+        (256, Some(false)),
+        (512, None),
+        (1024, None),
+    ];
+    for (n, schedule) in runs {
+        let fft = match schedule {
+            None => GpuPsf::new(&g.ctx, n),
+            Some(per_line) => GpuPsf::with_schedule(&g.ctx, n, per_line),
+        }
+        .unwrap();
         let re = noise(n as u64, 2 * n * n);
         let im = noise(n as u64 + 99, 2 * n * n);
         let input: Vec<Complex64> = re
@@ -59,7 +74,7 @@ fn gpu_fft_matches_rustfft() {
             psf::fft2(a, n);
         }
         let e = rel_l2_complex(&got, &want);
-        eprintln!("FFT {n}²: relative L2 {e:.2e}");
+        eprintln!("FFT {n}² ({schedule:?}): relative L2 {e:.2e}");
         assert!(e <= 1e-5, "FFT {n}²: relative L2 {e}");
         if n == 64 {
             // Self-test: the conjugate transform (wrong sign) is far off.

@@ -20,6 +20,71 @@ pub enum BenchCommand {
     Sky(super::bench_sky::BenchSkyArgs),
     /// A throw-away batch: frames per second and peak memory.
     Batch(super::batch::BenchBatchArgs),
+    /// The PSF atlas build (`[optics.atlas]`): pupils, FFTs and the polychromatic sums.
+    Atlas(BenchAtlasArgs),
+}
+
+/// Arguments of `bench atlas`.
+#[derive(Args, Debug)]
+pub struct BenchAtlasArgs {
+    /// Builds timed (the median is reported; a first, untimed build compiles the stages).
+    #[arg(long, default_value_t = 3)]
+    pub repeats: u32,
+    /// Backend: auto, vulkan, gl or cpu.
+    #[arg(long, env = "STARPLATE_BACKEND", default_value = "auto", value_parser = super::parse_backend)]
+    pub backend: BackendChoice,
+    /// Configuration (its `[optics.atlas]` is used; `psf_model` is forced to `atlas`).
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
+    /// Print JSON: {"adapter","backend","nodes","bands","grid_n","build_ms"}.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// Runs `bench atlas`.
+pub fn run_atlas(args: &BenchAtlasArgs) -> Result<()> {
+    let mut cfg = match &args.config {
+        Some(p) => Config::load(p)?,
+        None => Config::default(),
+    };
+    cfg.optics.psf_model = starplate::config::PsfModel::Atlas;
+    cfg.validate()?;
+    let (renderer, warning) = Renderer::open(args.backend)?;
+    if let Some(w) = warning {
+        eprintln!("{w}");
+    }
+    let mut times = Vec::new();
+    for i in 0..=args.repeats.max(1) {
+        let t0 = std::time::Instant::now();
+        let _ = starplate::render::build_atlas(&cfg, &renderer)?;
+        if i > 0 {
+            times.push(t0.elapsed().as_secs_f64() * 1e3);
+        }
+    }
+    let a = &cfg.optics.atlas;
+    let r = serde_json::json!({
+        "adapter": renderer.adapter(),
+        "backend": renderer.backend_name(),
+        "nodes": a.nodes_x * a.nodes_y,
+        "bands": cfg.optics.bands.count,
+        "grid_n": a.grid_n,
+        "build_ms": median(times),
+    });
+    if args.json {
+        println!("{r}");
+    } else {
+        println!(
+            "atlas: {} nodes x {} bands, {}^2 FFTs: {:.1} ms (median of {}) on {} [{}]",
+            r["nodes"],
+            r["bands"],
+            a.grid_n,
+            r["build_ms"].as_f64().unwrap_or(0.0),
+            args.repeats.max(1),
+            r["adapter"],
+            r["backend"]
+        );
+    }
+    Ok(())
 }
 
 /// Arguments of `bench render`.

@@ -34,6 +34,10 @@ pub struct PsfParams {
     pub spider_angle: f32,
     /// Atlas slot.
     pub out_slot: u32,
+    /// First row and column of the pupils' square.
+    pub box_lo: u32,
+    /// Padding.
+    pub pad: [u32; 3],
 }
 
 /// `Job` of `psf.wgsl`: one band of one field node.
@@ -86,13 +90,18 @@ pub struct FftParams {
     pub line_step: u32,
     /// Step between arrays.
     pub array_step: u32,
+    /// Line length (as a run-time value).
+    pub n: u32,
+    /// First line transformed; lines [first_line, n − first_line) are.
+    pub first_line: u32,
     /// Padding.
-    pub pad: u32,
+    pub pad: [u32; 3],
 }
 
 /// Builds the GPU FFT and PSF stages for one grid size.
 pub struct GpuPsf {
     n: u32,
+    per_line: bool,
     fft: Stage,
     pupil: Stage,
     accumulate: Stage,
@@ -148,6 +157,15 @@ fn pack_terms(w: &Wavefront, out: &mut Vec<PsfTerm>) -> Result<(u32, u32)> {
 impl GpuPsf {
     /// Compiles the stages for n × n grids (n a power of two, 64…1024).
     pub fn new(ctx: &GpuContext, n: usize) -> Result<Self> {
+        // CPU adapters (lavapipe) pay more for the barriers than for a line's butterflies, up
+        // to 256 points: beyond, LLVM takes minutes to compile the private array.
+        let per_line = ctx.info.device_type == wgpu::DeviceType::Cpu && n <= 256;
+        Self::with_schedule(ctx, n, per_line)
+    }
+
+    /// [`Self::new`] with the FFT's schedule chosen: `per_line` runs the `line` entry (one
+    /// invocation per line), else `main` (one workgroup per line). Both compute the same.
+    pub fn with_schedule(ctx: &GpuContext, n: usize, per_line: bool) -> Result<Self> {
         let n32 = n as u32;
         if !shaders::FFT_SIZES.contains(&n32) {
             return Err(Error::Invalid {
@@ -156,10 +174,12 @@ impl GpuPsf {
             });
         }
         use Binding::*;
-        let fft = Stage::new(
+        let entry = if per_line { "line" } else { "main" };
+        let fft = Stage::with_entry(
             ctx,
             &shaders::fft(n32),
             &[Uniform, StorageRead, StorageReadWrite],
+            entry,
         )?;
         let psf_bindings = [
             Uniform,
@@ -180,6 +200,7 @@ impl GpuPsf {
         let twiddles = storage_init(ctx, "starplate.fft.twiddles", bytemuck::cast_slice(&tw));
         Ok(Self {
             n: n32,
+            per_line,
             fft,
             pupil,
             accumulate,
@@ -193,9 +214,11 @@ impl GpuPsf {
         encoder: &mut wgpu::CommandEncoder,
         data: &wgpu::Buffer,
         arrays: u32,
+        box_lo: u32,
     ) {
         let n = self.n;
-        for (stride, line_step) in [(1, n), (n, 1)] {
+        // Rows outside the pupils' square are zero and stay zero: the row pass skips them.
+        for (stride, line_step, first_line) in [(1, n, box_lo), (n, 1, 0)] {
             let u = uniform(
                 ctx,
                 "starplate.fft.params",
@@ -203,11 +226,19 @@ impl GpuPsf {
                     stride,
                     line_step,
                     array_step: n * n,
-                    pad: 0,
+                    n,
+                    first_line,
+                    pad: [0; 3],
                 },
             );
             let bg = self.fft.bind(ctx, &[&u, &self.twiddles, data]);
-            self.fft.dispatch(encoder, &bg, [n, arrays, 1]);
+            let count = n - 2 * first_line;
+            let lines = if self.per_line {
+                count.div_ceil(64)
+            } else {
+                count
+            };
+            self.fft.dispatch(encoder, &bg, [lines, arrays, 1]);
         }
     }
 
@@ -224,7 +255,7 @@ impl GpuPsf {
         let host: Vec<[f32; 2]> = input.iter().map(|z| [z.re as f32, z.im as f32]).collect();
         let data = storage_init(ctx, "starplate.fft.data", bytemuck::cast_slice(&host));
         let mut enc = ctx.device.create_command_encoder(&Default::default());
-        self.record_fft2(ctx, &mut enc, &data, arrays as u32);
+        self.record_fft2(ctx, &mut enc, &data, arrays as u32, 0);
         let bytes = (host.len() * 8) as u64;
         let out = self.read(ctx, enc, &data, bytes)?;
         let v: &[[f32; 2]] = bytemuck::cast_slice(&out);
@@ -325,8 +356,15 @@ impl GpuPsf {
             usage: STORAGE,
             mapped_at_creation: false,
         });
+        // The square around the centre that holds every band's pupil (the shortest
+        // wavelength's is the widest: its samples are the finest), with a sample to spare.
+        let min_step = jobs.iter().map(|j| j.step).fold(f32::INFINITY, f32::min);
+        let half_box = ((1.0 / min_step).ceil() as u32 + 2).min(n as u32 / 2);
+        let box_lo = n as u32 / 2 - half_box;
+        let box_side = n as u32 - 2 * box_lo;
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         let groups = (n as u32).div_ceil(16);
+        let box_groups = box_side.div_ceil(16);
         for slot in 0..views.len() {
             let params = uniform(
                 ctx,
@@ -344,14 +382,18 @@ impl GpuPsf {
                     spider_half_width: (0.5 * a.spider_width_mm / r) as f32,
                     spider_angle: a.spider_angle_deg.to_radians() as f32,
                     out_slot: slot as u32,
+                    box_lo,
+                    pad: [0; 3],
                 },
             );
             let bg = self
                 .pupil
                 .bind(ctx, &[&params, &jobs_buf, &terms_buf, &field, &atlas]);
+            enc.clear_buffer(&field, 0, None);
+            let z = bands.len() as u32;
             self.pupil
-                .dispatch(&mut enc, &bg, [groups, groups, bands.len() as u32]);
-            self.record_fft2(ctx, &mut enc, &field, bands.len() as u32);
+                .dispatch(&mut enc, &bg, [box_groups, box_groups, z]);
+            self.record_fft2(ctx, &mut enc, &field, z, box_lo);
             self.accumulate.dispatch(&mut enc, &bg, [groups, groups, 1]);
         }
         let out = self.read(ctx, enc, &atlas, atlas_bytes)?;
