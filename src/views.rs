@@ -330,6 +330,12 @@ pub fn render_views(
             "pixel_pitch_um": if view == View::StarSensor { cfg.sensor.pixel_pitch_um } else { ac.pixel_pitch_um },
             "reticle": ac.reticle,
             "returns": returns,
+            // What drew the stars: each star's Gaussian σ (the star rows), or the atlas.
+            "psf": if view == View::StarSensor && atlas.is_some() {
+                serde_json::json!({ "model": "atlas", "atlas": cfg.optics.atlas, "bands": cfg.optics.bands })
+            } else {
+                serde_json::json!({ "model": "gaussian" })
+            },
         });
         out.push(ViewFrame {
             view,

@@ -44,6 +44,7 @@ fn spec() -> AtlasSpec {
         oversample: 4,
         footprint_px: 10,
         grid_n: 256,
+        pinhole_um: 0.0,
     }
 }
 
@@ -253,4 +254,78 @@ fn config_atlas_renders_with_flux_kept() {
     // A 0.6-wave defocus spreads a star: its peak pixel holds well under half of it.
     let peak = e.iter().fold(0f32, |m, &v| m.max(v));
     assert!(peak < 0.5e5, "peak {peak}");
+}
+
+/// The pinhole: a uniform disk of diameter d adds d²/16 to a distribution's variance along
+/// each axis and moves nothing. On a Gaussian spot (no cut, no wings) that holds to 1e-6
+/// relative; through the atlas (a 4.4-µm disk, 0.8 px: a 92-µm pinhole seen through f_s/f_c)
+/// the image's variance grows by 0.04 px² within 15 %: the footprint's 10-px cut weighs the
+/// Airy wings the disk moves across it by x² ≈ 25 px² (measured: +9.7 %). The centroid stays
+/// within the 5e-3 px the cut allows (`the_image_sits_on_the_star`).
+#[test]
+fn the_pinhole_adds_its_disk_variance() {
+    // A Gaussian of σ = 3 µm on a 1-µm grid, convolved with an 8-µm disk: σ² + d²/16 = 13 µm².
+    let g = psf::Grid {
+        n: 128,
+        step_um: 1.0,
+    };
+    let gauss: Vec<f64> = (0..128 * 128)
+        .map(|i| {
+            let (x, y) = (g.coord_um(i % 128) - 0.3, g.coord_um(i / 128) + 0.2);
+            (-(x * x + y * y) / 18.0).exp()
+        })
+        .collect();
+    let total: f64 = gauss.iter().sum();
+    let gauss: Vec<f64> = gauss.iter().map(|v| v / total).collect();
+    let conv = atlas::convolve_disk(&gauss, g, 8.0);
+    let (mut s, mut sx, mut sxx) = (0.0, 0.0, 0.0);
+    for (i, v) in conv.iter().enumerate() {
+        let x = g.coord_um(i % 128);
+        s += v;
+        sx += v * x;
+        sxx += v * x * x;
+    }
+    let var = sxx / s - (sx / s).powi(2);
+    assert!(
+        (s - 1.0).abs() < 1e-12 && (sx / s - 0.3).abs() < 1e-9,
+        "sum {s}, mean {}",
+        sx / s
+    );
+    assert!(
+        (var / 13.0 - 1.0).abs() < 1e-6,
+        "variance {var} µm², want 13"
+    );
+
+    let base = AtlasSpec {
+        collimator: None,
+        ..spec()
+    };
+    let d_um = 4.4;
+    let plain = base.build_cpu().unwrap();
+    let holed = AtlasSpec {
+        pinhole_um: d_um,
+        ..base
+    }
+    .build_cpu()
+    .unwrap();
+    let moments = |a: &Atlas| {
+        let img = atlas::render_expected(a, W, H, &[star(64.3, 48.6)]);
+        let (mut s, mut sx, mut sxx) = (0.0, 0.0, 0.0);
+        for (i, v) in img.iter().enumerate() {
+            let x = (i % W as usize) as f64;
+            s += v;
+            sx += v * x;
+            sxx += v * x * x;
+        }
+        (sx / s, sxx / s - (sx / s).powi(2))
+    };
+    let (c0, v0) = moments(&plain);
+    let (c1, v1) = moments(&holed);
+    let want = (d_um / 5.5).powi(2) / 16.0;
+    assert!((c1 - c0).abs() < 5e-3, "centroid moved {c0} → {c1}");
+    assert!(
+        ((v1 - v0) / want - 1.0).abs() < 0.15,
+        "variance +{} px², disk {want}",
+        v1 - v0
+    );
 }

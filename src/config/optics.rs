@@ -323,6 +323,9 @@ pub struct AtlasConfig {
     pub pupil_offset_mm: f64,
     /// Whether the collimator's wavefront is seen (false: the sensor lens alone).
     pub through_collimator: bool,
+    /// Whether the star plate's pinhole (`rig.pinhole_diameter_um`, seen at d·f_s/f_c) is
+    /// convolved in.
+    pub pinhole: bool,
 }
 
 impl Default for AtlasConfig {
@@ -337,6 +340,7 @@ impl Default for AtlasConfig {
             defocus_waves: 0.0,
             pupil_offset_mm: 0.0,
             through_collimator: true,
+            pinhole: true,
         }
     }
 }
@@ -440,6 +444,12 @@ impl super::Config {
             oversample: a.oversample,
             footprint_px: a.footprint_px,
             grid_n: a.grid_n,
+            pinhole_um: if a.pinhole {
+                self.rig.pinhole_diameter_um * self.sensor.focal_length_mm
+                    / self.rig.collimator_focal_length_mm
+            } else {
+                0.0
+            },
         };
         spec.fine_grid()?;
         // The corner nodes see the widest sub-aperture offset.

@@ -62,6 +62,9 @@ pub struct AtlasSpec {
     pub footprint_px: usize,
     /// FFT side of the fine grid.
     pub grid_n: usize,
+    /// The star plate's pinhole as the sensor sees it: a uniform disk of this diameter in the
+    /// sensor's focal plane (d·f_s/f_c), µm; 0: a point source.
+    pub pinhole_um: f64,
 }
 
 /// A built atlas.
@@ -189,10 +192,21 @@ impl AtlasSpec {
         self.from_fine(&fine)
     }
 
-    /// Bins, cuts and integrates fine-grid PSFs (one per node, in [`Self::views`] order).
+    /// Bins, cuts and integrates fine-grid PSFs (one per node, in [`Self::views`] order),
+    /// after convolving them with the pinhole's disk.
     pub fn from_fine(&self, fine: &[Vec<f64>]) -> Result<Atlas> {
         let (k, grid) = self.fine_grid()?;
         let n = grid.n;
+        let convolved: Vec<Vec<f64>>;
+        let fine = if self.pinhole_um > 0.0 {
+            convolved = fine
+                .par_iter()
+                .map(|p| convolve_disk(p, grid, self.pinhole_um))
+                .collect();
+            &convolved[..]
+        } else {
+            fine
+        };
         let side = self.footprint_px * self.oversample;
         let s0 = n / 2 - side * k / 2;
         let stride = side + 1;
@@ -356,4 +370,30 @@ pub fn circular(focal_length_mm: f64, diameter_mm: f64) -> System {
         aperture: Aperture::circular(diameter_mm),
         reference_wavelength_nm: 632.8,
     }
+}
+
+/// `psf` (n × n on `grid`) convolved with a uniform disk of diameter `d_um`: its spectrum times
+/// the disk's transfer function 2·J1(π·d·ν)/(π·d·ν) (circular convolution; the disk is a few
+/// samples wide against a grid of hundreds).
+pub fn convolve_disk(psf: &[f64], grid: Grid, d_um: f64) -> Vec<f64> {
+    use rustfft::num_complex::Complex64;
+    let n = grid.n;
+    let mut z: Vec<Complex64> = psf.iter().map(|&v| Complex64::new(v, 0.0)).collect();
+    psf::fft2(&mut z, n);
+    let df = 1.0 / (n as f64 * grid.step_um);
+    let freq = |k: usize| if k < n / 2 { k as f64 } else { k as f64 - n as f64 } * df;
+    for (r, line) in z.chunks_mut(n).enumerate() {
+        for (c, v) in line.iter_mut().enumerate() {
+            let a = std::f64::consts::PI * d_um * freq(r).hypot(freq(c));
+            let h = if a < 1e-8 { 1.0 } else { 2.0 * libm::j1(a) / a };
+            *v *= h;
+        }
+    }
+    // Inverse by conjugation: IFFT(X) = conj(FFT(conj(X)))/n².
+    for v in z.iter_mut() {
+        *v = v.conj();
+    }
+    psf::fft2(&mut z, n);
+    let nn = (n * n) as f64;
+    z.iter().map(|v| v.re / nn).collect()
 }
