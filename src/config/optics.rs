@@ -189,19 +189,10 @@ pub fn collimator_optics(
                 node.field_deg,
                 Range::closed(0.0, 45.0),
             )?;
-            let mut terms = Vec::new();
-            for (t, &[j, a]) in node.zernike_noll_waves.iter().enumerate() {
-                let tkey = format!("{key}.zernike_noll_waves[{t}]");
-                if j.fract() != 0.0 || !j.is_finite() || j < 1.0 {
-                    return Err(Error::Invalid {
-                        key: tkey,
-                        message: format!("the Noll index {j} is not a positive integer"),
-                    });
-                }
-                field::check_noll(&tkey, j as usize)?;
-                check_range(&tkey, a, Range::closed(-100.0, 100.0))?;
-                terms.push((j as usize, a));
-            }
+            let terms = parse_terms(
+                &node.zernike_noll_waves,
+                &format!("{key}.zernike_noll_waves"),
+            )?;
             nodes.push(FieldNode {
                 field_deg: node.field_deg,
                 wavefront: Wavefront { terms },

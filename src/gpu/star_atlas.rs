@@ -5,7 +5,7 @@ use bytemuck::{Pod, Zeroable};
 
 use crate::error::{Error, Result};
 use crate::gpu::context::GpuContext;
-use crate::gpu::pipeline::{uniform, Binding, Stage};
+use crate::gpu::pipeline::{uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::shaders;
 use crate::model::star::StarOnDetector;
 use crate::optics::atlas::{self, Atlas};
@@ -74,6 +74,8 @@ pub struct AtlasStar {
 pub struct StarAtlasPipeline {
     stage: Stage,
     table: Option<(u64, wgpu::Buffer)>,
+    stars: GrowBuffer,
+    tiles: GrowBuffer,
 }
 
 /// A frame's stars prepared for the pass.
@@ -135,7 +137,13 @@ impl StarAtlasPipeline {
                 StorageReadWrite,
             ],
         )?;
-        Ok(Self { stage, table: None })
+        use wgpu::BufferUsages as U;
+        Ok(Self {
+            stage,
+            table: None,
+            stars: GrowBuffer::new("starplate.star_atlas.stars", U::STORAGE | U::COPY_DST),
+            tiles: GrowBuffer::new("starplate.star_atlas.tiles", U::STORAGE | U::COPY_DST),
+        })
     }
 
     /// The atlas's table on the device (uploaded once per atlas).
@@ -158,12 +166,11 @@ impl StarAtlasPipeline {
     /// Uploads a frame's stars and tile lists: (stars, tiles) buffers and where the entries
     /// start; refuses lists larger than one binding.
     pub fn upload(
-        &self,
+        &mut self,
         ctx: &GpuContext,
         p: &PreparedStars,
         max_binding_bytes: u64,
     ) -> Result<(wgpu::Buffer, wgpu::Buffer, u32)> {
-        use wgpu::util::DeviceExt;
         let mut tiles = p.bins.offsets.clone();
         let entries_at = tiles.len() as u32;
         tiles.extend_from_slice(&p.bins.entries);
@@ -176,24 +183,15 @@ impl StarAtlasPipeline {
                 ),
             });
         }
-        let pad = |mut v: Vec<u8>| {
-            v.resize(v.len().max(256), 0);
-            v
-        };
-        let stars = ctx
-            .device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("starplate.star_atlas.stars"),
-                contents: &pad(bytemuck::cast_slice(&p.stars).to_vec()),
-                usage: wgpu::BufferUsages::STORAGE,
-            });
-        let tiles_buf = ctx
-            .device
-            .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some("starplate.star_atlas.tiles"),
-                contents: &pad(bytemuck::cast_slice(&tiles).to_vec()),
-                usage: wgpu::BufferUsages::STORAGE,
-            });
+        // Reused across frames; `GrowBuffer` keeps every binding at least 256 bytes.
+        let q = &ctx.queue;
+        let stars = self
+            .stars
+            .get(ctx, std::mem::size_of_val(p.stars.as_slice()) as u64)
+            .clone();
+        q.write_buffer(&stars, 0, bytemuck::cast_slice(&p.stars));
+        let tiles_buf = self.tiles.get(ctx, (tiles.len() * 4) as u64).clone();
+        q.write_buffer(&tiles_buf, 0, bytemuck::cast_slice(&tiles));
         Ok((stars, tiles_buf, entries_at))
     }
 

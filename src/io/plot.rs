@@ -149,14 +149,22 @@ pub fn write_chart(path: &Path, chart: &Chart) -> Result<()> {
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    let mut png = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut png)
-        .write_image(&buf, w, h, image::ExtendedColorType::Rgb8)
-        .map_err(|e| err(e.to_string()))?;
-    write_bytes_atomic(path, &png)
+    write_png_rgb(path, &buf, w, h)
 }
 
 use image::ImageEncoder;
+
+/// Encodes an RGB8 buffer as PNG and writes it atomically.
+fn write_png_rgb(path: &Path, buf: &[u8], w: u32, h: u32) -> Result<()> {
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(buf, w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|e| Error::Format {
+            path: path.to_owned(),
+            message: e.to_string(),
+        })?;
+    write_bytes_atomic(path, &png)
+}
 
 /// A diverging blue–white–red colour for t ∈ [−1, 1].
 fn diverging(t: f64) -> RGBColor {
@@ -223,11 +231,7 @@ pub fn write_map(path: &Path, title: &str, values: &[f64], n: usize) -> Result<(
         }
         root.present().map_err(|e| err(e.to_string()))?;
     }
-    let mut png = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut png)
-        .write_image(&buf, w, h, image::ExtendedColorType::Rgb8)
-        .map_err(|e| err(e.to_string()))?;
-    write_bytes_atomic(path, &png)
+    write_png_rgb(path, &buf, w, h)
 }
 
 #[cfg(test)]
