@@ -382,10 +382,48 @@ fn write_done(
     })
 }
 
+/// Faults a batch provokes on purpose, to test its fault handling on a real device
+/// (`starplate batch --inject-device-loss K[:always]`, hidden from `--help`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Faults {
+    /// Lose the GPU device just before rendering this frame.
+    pub lose_device_at: Option<u32>,
+    /// Lose the fresh device of the retry as well, so that the run must stop.
+    pub persistent: bool,
+}
+
+impl Faults {
+    /// Parses `K` or `K:always`.
+    pub fn parse_device_loss(s: &str) -> Result<Self> {
+        let (k, persistent) = match s.strip_suffix(":always") {
+            Some(k) => (k, true),
+            None => (s, false),
+        };
+        let k = k.parse::<u32>().map_err(|_| Error::Invalid {
+            key: "--inject-device-loss".into(),
+            message: format!("`{s}`: expected a frame index K or K:always"),
+        })?;
+        Ok(Self {
+            lose_device_at: Some(k),
+            persistent,
+        })
+    }
+
+    fn inject(&self, renderer: &Renderer, frame: u32, retry: bool) {
+        if self.lose_device_at == Some(frame) && (!retry || self.persistent) {
+            if let Renderer::Gpu(g) = renderer {
+                g.ctx.lose_device();
+            }
+        }
+    }
+}
+
 /// Runs the shard `shard` of the job `cfg` into `out`. `reopen` gives a fresh renderer after
-/// a GPU error (the frame is retried once on it, then the run stops with the error).
+/// a GPU error (the frame is retried once on it, then the run stops with the error; the
+/// manifest then lists exactly the frames whose files are in place, so `--resume` goes on).
 /// `progress(done, total)` follows every frame. Rendering overlaps writing: a writer thread
-/// takes finished frames through a queue of two.
+/// takes finished frames through a queue of two. `faults` provokes device losses (tests).
+#[allow(clippy::too_many_arguments, reason = "the CLI's options, one each")]
 pub fn run(
     renderer: &mut Renderer,
     mut reopen: impl FnMut() -> Result<Renderer>,
@@ -393,8 +431,15 @@ pub fn run(
     out: &Path,
     shard: Shard,
     resume: bool,
+    faults: Faults,
     mut progress: impl FnMut(u32, u32),
 ) -> Result<BatchReport> {
+    if faults.lose_device_at.is_some() && matches!(renderer, Renderer::Cpu) {
+        return Err(Error::Invalid {
+            key: "--inject-device-loss".into(),
+            message: "needs a GPU backend (the CPU reference has no device to lose)".into(),
+        });
+    }
     let t0 = Instant::now();
     let plan = plan(cfg)?;
     let mine: Vec<u32> = shard.frames(cfg.batch.frames).collect();
@@ -484,15 +529,28 @@ pub fn run(
         let p = &plan[k as usize];
         let fc = frame_config(cfg, p);
         let t = Instant::now();
+        faults.inject(renderer, k, false);
         let rendered = match fc_render(renderer, &fc, k, &opts, atlas.as_ref()) {
             Ok(v) => Ok(v),
             Err(Error::Gpu { message, .. }) => {
                 eprintln!("frame {k}: GPU error ({message}); retrying once on a fresh device");
                 report.retried += 1;
-                reopen().and_then(|r| {
-                    *renderer = r;
-                    fc_render(renderer, &fc, k, &opts, atlas.as_ref())
-                })
+                reopen()
+                    .and_then(|r| {
+                        *renderer = r;
+                        faults.inject(renderer, k, true);
+                        fc_render(renderer, &fc, k, &opts, atlas.as_ref())
+                    })
+                    .map_err(|e| match e {
+                        Error::Gpu { message, .. } => Error::Gpu {
+                            frame: k,
+                            message: format!(
+                                "{message} (again after a retry on a fresh device: stopping; \
+                                 the manifest lists every frame written, `--resume` goes on)"
+                            ),
+                        },
+                        other => other,
+                    })
             }
             Err(e) => Err(e),
         };

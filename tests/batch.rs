@@ -226,3 +226,100 @@ fn a_job_with_a_bad_frame_is_refused_before_anything_is_rendered() {
     assert!(!r.status.success() && String::from_utf8_lossy(&r.stderr).contains("--shard"));
     assert!(!out.exists());
 }
+
+/// The GPU backend the device-loss test needs: `vulkan` (lavapipe in CI). Without an adapter:
+/// a failure under CI=true, else a skip.
+fn gpu_backend() -> Option<&'static str> {
+    match starplate::gpu::GpuContext::new(starplate::gpu::GpuBackend::Vulkan) {
+        Ok(_) => Some("vulkan"),
+        Err(e) if std::env::var("CI").as_deref() == Ok("true") => {
+            panic!("CI=true and no GPU adapter: {e} (install mesa-vulkan-drivers)")
+        }
+        Err(e) => {
+            eprintln!("SKIPPING the device-loss test, no adapter: {e}");
+            None
+        }
+    }
+}
+
+#[test]
+fn a_lost_device_is_retried_on_a_fresh_one_and_a_persistent_loss_stops_with_a_consistent_manifest()
+{
+    let Some(backend) = gpu_backend() else { return };
+    let gpu = || {
+        let mut c = starplate();
+        c.env("STARPLATE_BACKEND", backend);
+        c
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let n = 6;
+    let j = job(dir.path(), n, 96, "");
+    let clean = dir.path().join("clean");
+    ok(gpu().arg("batch").arg(&j).arg("--out").arg(&clean));
+    ok(gpu().args(["batch", "merge"]).arg(&clean));
+    let reference = files(&clean);
+
+    // One loss (wgpu's Device::destroy before frame 2): retried on a fresh device, and the
+    // job's bytes are those of the run that lost nothing.
+    let once = dir.path().join("once");
+    let r = gpu()
+        .arg("batch")
+        .arg(&j)
+        .args(["--inject-device-loss", "2", "--json", "--out"])
+        .arg(&once)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(
+        err.contains("frame 2: GPU error (device lost"),
+        "the loss was not met: {err}"
+    );
+    let report: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(report["retried"], 1, "{report}");
+    assert_eq!(report["rendered"], n, "{report}");
+    ok(gpu().args(["batch", "merge"]).arg(&once));
+    assert_eq!(files(&once), reference, "the retried job's files differ");
+
+    // A loss that comes back on the fresh device: the run stops naming the frame, the
+    // manifest lists exactly the frames before it (each verifies), and --resume completes.
+    let stuck = dir.path().join("stuck");
+    let r = gpu()
+        .arg("batch")
+        .arg(&j)
+        .args(["--inject-device-loss", "3:always", "--out"])
+        .arg(&stuck)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success(), "a persistent loss did not stop the run");
+    assert!(
+        err.contains("GPU error in frame 3") && err.contains("fresh device"),
+        "{err}"
+    );
+    let listed = read_manifest(&stuck.join("manifest").join("shard-0-of-1.jsonl")).unwrap();
+    let frames: Vec<u32> = listed.iter().map(|e| e.frame).collect();
+    assert_eq!(frames, vec![0, 1, 2], "the manifest after the stop");
+    assert!(listed.iter().all(|e| starplate::batch::verify(&stuck, e)));
+    let report: serde_json::Value = serde_json::from_str(&ok(gpu()
+        .arg("batch")
+        .arg(&j)
+        .args(["--resume", "--json", "--out"])
+        .arg(&stuck)))
+    .unwrap();
+    assert_eq!((report["skipped"].as_u64(), report["rendered"].as_u64()), (Some(3), Some(3)));
+    ok(gpu().args(["batch", "merge"]).arg(&stuck));
+    assert_eq!(files(&stuck), reference);
+
+    // The injection needs a device: on the CPU reference it is refused by name.
+    let r = starplate()
+        .env("STARPLATE_BACKEND", "cpu")
+        .arg("batch")
+        .arg(&j)
+        .args(["--inject-device-loss", "1", "--out"])
+        .arg(dir.path().join("cpu"))
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("--inject-device-loss"));
+}

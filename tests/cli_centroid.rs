@@ -276,3 +276,142 @@ fn a_fuzzed_exr_declaring_a_huge_window_is_refused_before_any_allocation() {
     let e = starplate::io::read::read_frame(&p).unwrap_err().to_string();
     assert!(e.contains("exceeds the limit"), "{e}");
 }
+
+/// CRC-32 (ISO-HDLC, PNG's), bit by bit.
+fn crc32(bytes: &[u8]) -> u32 {
+    let mut c = !0u32;
+    for &b in bytes {
+        c ^= u32::from(b);
+        for _ in 0..8 {
+            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+        }
+    }
+    !c
+}
+
+#[test]
+fn headers_that_declare_more_pixels_than_their_file_can_hold_are_refused_before_decoding() {
+    let dir = tempfile::tempdir().unwrap();
+    // FITS: one 2880-byte header block declaring 30,000² f32 (3.6 GB) and no data. Below the
+    // 2^30-pixel cap, so only the budget tied to the file's size stops it.
+    let mut h = String::new();
+    for card in [
+        "SIMPLE  =                    T",
+        "BITPIX  =                  -32",
+        "NAXIS   =                    2",
+        "NAXIS1  =                30000",
+        "NAXIS2  =                30000",
+        "END",
+    ] {
+        h.push_str(&format!("{card:<80}"));
+    }
+    let fits = dir.path().join("liar.fits");
+    std::fs::write(&fits, format!("{h:<2880}")).unwrap();
+    // PNG: a valid signature and IHDR declaring 12,000² 16-bit grey (288 MB: under the image crate's own 512 MiB default, over our budget), one byte of data.
+    let mut png = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut ihdr = b"IHDR".to_vec();
+    ihdr.extend(12_000u32.to_be_bytes());
+    ihdr.extend(12_000u32.to_be_bytes());
+    ihdr.extend([16, 0, 0, 0, 0]);
+    png.extend(13u32.to_be_bytes());
+    png.extend(&ihdr);
+    png.extend(crc32(&ihdr).to_be_bytes());
+    // One IDAT (zlib of a single zero byte): the decoder reads its header up to here.
+    let mut idat = b"IDAT".to_vec();
+    idat.extend([0x78, 0x9c, 0x63, 0x00, 0x00, 0x00, 0x01, 0x00, 0x01]);
+    png.extend(9u32.to_be_bytes());
+    png.extend(&idat);
+    png.extend(crc32(&idat).to_be_bytes());
+    let png_path = dir.path().join("liar.png");
+    std::fs::write(&png_path, png).unwrap();
+    for (p, want) in [(&fits, "more than a file of this size"), (&png_path, "imit")] {
+        let t = std::time::Instant::now();
+        let e = starplate::io::read::read_frame(p).unwrap_err().to_string();
+        let name = p.file_name().unwrap().to_string_lossy();
+        assert!(e.contains(&*name) && e.contains(want), "{e}");
+        // Refused from the header: no gigabytes touched.
+        assert!(t.elapsed().as_secs_f64() < 1.0, "{name}: {:?}", t.elapsed());
+    }
+    // The budget: 4096 × the file's size, at least 64 MiB.
+    assert_eq!(starplate::io::read::decoded_budget_bytes(&fits), 64 << 20);
+    // A real frame passes it: the renderer's 512² FITS and PNG read back.
+    let out = render(dir.path());
+    for f in ["frame_0000.fits", "frame_0000.png"] {
+        starplate::io::read::read_frame(&out.join(f)).unwrap();
+    }
+}
+
+/// Writes `data` (row-major, `h` rows of `w`) as a 32-bit float FITS image.
+fn write_f32_fits(path: &Path, w: usize, h: usize, data: &[f32]) {
+    use fitsio::images::{ImageDescription, ImageType};
+    let desc = ImageDescription {
+        data_type: ImageType::Float,
+        dimensions: &[h, w],
+    };
+    let mut f = fitsio::FitsFile::create(path)
+        .with_custom_primary(&desc)
+        .open()
+        .unwrap();
+    let hdu = f.primary_hdu().unwrap();
+    hdu.write_image(&mut f, data).unwrap();
+}
+
+#[test]
+fn a_float_frame_with_nan_and_infinite_pixels_centroids_the_rest_and_an_all_nan_one_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = render(dir.path());
+    let frame = starplate::io::read::read_frame(&out.join("frame_0000.fits")).unwrap();
+    let starplate::io::read::FrameData::U16(adu) = frame.data else {
+        panic!("the renderer's FITS is u16")
+    };
+    let (w, h) = (frame.width, frame.height);
+    // Dead columns 300..306 as NaN, a row of +∞ (a hot readout glitch) and scattered −∞.
+    let mut v: Vec<f32> = adu.iter().map(|&a| f32::from(a)).collect();
+    for y in 0..h {
+        for x in 300..306 {
+            v[y * w + x] = f32::NAN;
+        }
+    }
+    for x in 0..w {
+        v[100 * w + x] = f32::INFINITY;
+    }
+    for k in (7..w * h).step_by(9973) {
+        v[k] = f32::NEG_INFINITY;
+    }
+    let holed = dir.path().join("holed.fits");
+    write_f32_fits(&holed, w, h, &v);
+    let r = starplate()
+        .arg("centroid")
+        .arg(&holed)
+        .args(["--json", "--truth"])
+        .arg(out.join("frame_0000_truth.csv"))
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    let stars = j["stars"].as_array().unwrap();
+    for s in stars {
+        for k in ["x", "y", "flux", "snr", "background"] {
+            assert!(s[k].as_f64().is_some_and(f64::is_finite), "{k} of {s}");
+        }
+        let (x, y) = (s["x"].as_f64().unwrap(), s["y"].as_f64().unwrap());
+        assert!(!(299.5..306.5).contains(&x), "a star on the NaN columns: {s}");
+        assert!((y - 100.0).abs() > 0.5, "a star on the infinite row: {s}");
+    }
+    // Missing pixels may lose the stars on them, never invent one: a star cut in two by the
+    // infinite row is one estimate (flagged split), not two.
+    let m = &j["match"];
+    assert!(
+        stars.iter().any(|s| s["flags"].as_u64().unwrap() & 32 != 0),
+        "no star was cut apart: the test lost its point"
+    );
+    assert_eq!(m["false_positives"].as_u64(), Some(0), "{m}");
+    assert!(m["completeness"].as_f64().unwrap() >= 0.85, "{m}");
+    // Nothing finite: an error naming the file.
+    let blank = dir.path().join("blank.fits");
+    write_f32_fits(&blank, 64, 64, &vec![f32::NAN; 64 * 64]);
+    let r = starplate().arg("centroid").arg(&blank).output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success());
+    assert!(err.contains("blank.fits") && err.contains("no finite pixel"), "{err}");
+}

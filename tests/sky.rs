@@ -259,6 +259,21 @@ fn a_plate_csv_round_trips_into_the_same_scene() {
     ));
     let e = starplate::scene::build(&cfg).unwrap_err().to_string();
     assert!(e.contains("bad.csv") && e.contains("x_mm"), "{e}");
+    // NaN, infinity or text in a number column is refused with its file, line and column,
+    // never turned into a star (issue #9's NaN audit).
+    for (row, column) in [
+        ("nan,0.0,5.0", "x_mm"),
+        ("0.0,inf,5.0", "y_mm"),
+        ("0.0,0.0,-inf", "v_mag"),
+        ("0.0,0.0,five", "v_mag"),
+    ] {
+        std::fs::write(&bad, format!("x_mm,y_mm,v_mag\n1.0,2.0,4.0\n{row}\n")).unwrap();
+        let e = starplate::scene::build(&cfg).unwrap_err().to_string();
+        assert!(
+            e.contains("bad.csv") && e.contains("line 3") && e.contains(column),
+            "{row}: {e}"
+        );
+    }
 }
 
 #[test]

@@ -247,7 +247,9 @@ impl BackgroundMap {
 /// outer centres: the maps are flat beyond them).
 fn locate(centres: &[f64], x: f64) -> (usize, f64) {
     let n = centres.len();
-    if n == 1 || x <= centres[0] {
+    // NaN (never produced by the pipeline's own positions) reads the first centre rather
+    // than indexing before it.
+    if n == 1 || x <= centres[0] || x.is_nan() {
         return (0, 0.0);
     }
     if x >= centres[n - 1] {

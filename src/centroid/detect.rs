@@ -26,6 +26,9 @@ pub const FLAG_BLENDED: u32 = 4;
 pub const FLAG_NOT_CONVERGED: u32 = 8;
 /// The fit failed; the position is that of the method it started from.
 pub const FLAG_FIT_FAILED: u32 = 16;
+/// One star seen as several components (cut apart by missing pixels: a dead column, a row of
+/// NaN); the estimates that landed on one position were merged into this one.
+pub const FLAG_SPLIT: u32 = 32;
 
 /// How sources are detected.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -127,8 +130,10 @@ fn threshold_runs<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64) -> Vec<R
                             continue;
                         }
                     }
-                    // NaN compares false: missing pixels are never above threshold.
-                    let above = row[x].value() > bg.threshold_at(&cols, x);
+                    // Missing pixels (NaN, ±∞) are never above threshold: a +∞ one would
+                    // make its component's moments ∞/∞.
+                    let v = row[x].value();
+                    let above = v.is_finite() && v > bg.threshold_at(&cols, x);
                     match (above, start) {
                         (true, None) => start = Some(x),
                         (false, Some(s)) => {

@@ -196,7 +196,7 @@ pub fn centroid_frame<T: Pixel>(
     let t1 = Instant::now();
     let sources = detect::detect(img, &bg, &p.detect);
     let t2 = Instant::now();
-    let stars = measure(img, &bg, &sources, p, psf);
+    let stars = merge_split(measure(img, &bg, &sources, p, psf));
     let t3 = Instant::now();
     let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
     Ok(CentroidReport {
@@ -209,6 +209,44 @@ pub fn centroid_frame<T: Pixel>(
             measure_ms: ms(t2, t3),
         },
     })
+}
+
+/// Estimates closer than this, px, are one star. Two components of one star cut apart by
+/// missing pixels both converge on it (the windows skip the gap), to within their noise
+/// (≲ 0.1 px at the SNR that detects both halves); two real stars this close are not
+/// resolved by any of the methods and give one estimate already.
+pub const SPLIT_MERGE_PX: f64 = 0.5;
+
+/// Keeps one estimate (the higher SNR, flagged [`detect::FLAG_SPLIT`]) of each set closer
+/// than [`SPLIT_MERGE_PX`]; the others are dropped. Order is kept.
+fn merge_split(mut stars: Vec<Centroid>) -> Vec<Centroid> {
+    let mut order: Vec<usize> = (0..stars.len()).collect();
+    order.sort_by(|&a, &b| stars[a].x.total_cmp(&stars[b].x));
+    let mut dropped = vec![false; stars.len()];
+    for (k, &i) in order.iter().enumerate() {
+        for &j in &order[k + 1..] {
+            if dropped[i] || stars[j].x - stars[i].x > SPLIT_MERGE_PX {
+                break;
+            }
+            let (dx, dy) = (stars[j].x - stars[i].x, stars[j].y - stars[i].y);
+            if dropped[j] || dx.hypot(dy) > SPLIT_MERGE_PX {
+                continue;
+            }
+            let (keep, lose) = if stars[j].snr > stars[i].snr {
+                (j, i)
+            } else {
+                (i, j)
+            };
+            dropped[lose] = true;
+            stars[keep].flags |= detect::FLAG_SPLIT;
+        }
+    }
+    let mut k = 0;
+    stars.retain(|_| {
+        k += 1;
+        !dropped[k - 1]
+    });
+    stars
 }
 
 /// The window σ for a source: the given PSF σ, else the moment width of a first IWC pass

@@ -247,3 +247,34 @@ fn psf_fit_with_a_sampled_psf_image_recovers_noiseless_stars() {
         );
     }
 }
+
+#[test]
+fn estimates_closer_than_the_merge_distance_are_one_star_and_farther_ones_stay_two() {
+    let c = |x: f64, y: f64, snr: f64| Centroid {
+        x,
+        y,
+        flux: 1.0,
+        background: 0.0,
+        snr,
+        fwhm_px: 2.0,
+        sigma_x_px: 0.01,
+        sigma_y_px: 0.01,
+        area_px: 9,
+        peak: 1.0,
+        flags: 0,
+    };
+    // (10, 10) and (10.3, 10.2) are one star; the higher SNR stays, flagged. (12, 10) is
+    // another star 2 px away; (12.3, 10.45) is 0.54 px from it: two stars.
+    let out = merge_split(vec![
+        c(10.0, 10.0, 50.0),
+        c(12.0, 10.0, 40.0),
+        c(10.3, 10.2, 80.0),
+        c(12.3, 10.45, 30.0),
+    ]);
+    let got: Vec<(f64, u32)> = out.iter().map(|s| (s.x, s.flags)).collect();
+    assert_eq!(
+        got,
+        vec![(12.0, 0), (10.3, detect::FLAG_SPLIT), (12.3, 0)],
+        "merge at < {SPLIT_MERGE_PX} px only"
+    );
+}

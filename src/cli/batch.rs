@@ -36,6 +36,10 @@ pub struct BatchArgs {
     /// Print one JSON report; no progress bar.
     #[arg(long)]
     pub json: bool,
+    /// Fault injection for tests: lose the GPU device before frame K (K:always: on the
+    /// retry as well).
+    #[arg(long, hide = true, value_name = "K[:always]")]
+    pub inject_device_loss: Option<String>,
 }
 
 /// `batch` subcommands.
@@ -99,6 +103,10 @@ pub fn run(args: &BatchArgs) -> Result<()> {
     };
     // Every frame's parameters are checked before anything is rendered.
     batch::plan(&cfg)?;
+    let faults = match &args.inject_device_loss {
+        Some(s) => batch::Faults::parse_device_loss(s)?,
+        None => batch::Faults::default(),
+    };
     let mut renderer = open(args.backend)?;
     let total = shard.frames(cfg.batch.frames).count() as u64;
     let pb = bar(total, args.json);
@@ -109,6 +117,7 @@ pub fn run(args: &BatchArgs) -> Result<()> {
         &args.out,
         shard,
         args.resume,
+        faults,
         |done, _| pb.set_position(u64::from(done)),
     )?;
     pb.finish_and_clear();
@@ -202,6 +211,7 @@ pub fn run_bench(args: &BenchBatchArgs) -> Result<()> {
         dir.path(),
         Shard::ALL,
         false,
+        batch::Faults::default(),
         |_, _| {},
     )?;
     let out = BenchReport {

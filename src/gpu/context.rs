@@ -2,6 +2,7 @@
 //! device with only the limits starplate uses.
 
 use std::fmt;
+use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
 
@@ -38,6 +39,9 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// What the shaders may use on this device.
     pub caps: crate::gpu::shaders::ShaderCaps,
+    /// Set once the device is lost (driver reset, `destroy`), with wgpu's reason, and for
+    /// errors outside any error scope: read by [`GpuContext::fault`].
+    fault: Arc<Mutex<Option<String>>>,
 }
 
 impl GpuContext {
@@ -114,7 +118,32 @@ impl GpuContext {
             })
             .await
             .map_err(|e| no_adapter(format!("device request failed: {e}")))?;
+        // A lost device or an error outside an error scope is recorded, never a panic in
+        // wgpu's default handler: the frame that meets it returns `Error::Gpu`.
+        let fault = Arc::new(Mutex::new(None));
+        let record = |fault: &Arc<Mutex<Option<String>>>, message: String| {
+            let mut f = fault.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            f.get_or_insert(message);
+        };
+        {
+            let fault = fault.clone();
+            device.set_device_lost_callback(move |reason, message| {
+                let m = if message.is_empty() {
+                    format!("device lost ({reason:?})")
+                } else {
+                    format!("device lost ({reason:?}): {message}")
+                };
+                record(&fault, m);
+            });
+        }
+        {
+            let fault = fault.clone();
+            device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+                record(&fault, format!("uncaptured GPU error: {e}"));
+            }));
+        }
         Ok(Self {
+            fault,
             device,
             queue,
             info,
@@ -144,6 +173,21 @@ impl GpuContext {
             self.info.backend,
             if self.caps.int64 { ", int64" } else { "" }
         )
+    }
+
+    /// The first device loss or uncaptured error on this device, if any. A device that has
+    /// one is not used again: a batch reopens a fresh one.
+    pub fn fault(&self) -> Option<String> {
+        self.fault
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .clone()
+    }
+
+    /// Loses the device on purpose (wgpu's `Device::destroy`, the same path a driver reset
+    /// takes): the fault-injection tests use it.
+    pub fn lose_device(&self) {
+        self.device.destroy();
     }
 
     /// Blocks until all submitted work is done.

@@ -174,15 +174,40 @@ impl GrowBuffer {
     }
 }
 
+/// A buffer holding `bytes` (padded to a multiple of 4), written through the queue. Not
+/// `create_buffer_init`: its mapped-at-creation path panics inside wgpu once the device is
+/// lost, where a queue write becomes an error the frame's error scope reports.
+pub fn buffer_init(
+    ctx: &GpuContext,
+    label: &str,
+    usage: wgpu::BufferUsages,
+    bytes: &[u8],
+) -> wgpu::Buffer {
+    let size = (bytes.len() as u64).max(4).next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT);
+    let b = ctx.device.create_buffer(&wgpu::BufferDescriptor {
+        label: Some(label),
+        size,
+        usage: usage | wgpu::BufferUsages::COPY_DST,
+        mapped_at_creation: false,
+    });
+    if bytes.len() as u64 == size {
+        ctx.queue.write_buffer(&b, 0, bytes);
+    } else {
+        let mut v = bytes.to_vec();
+        v.resize(size as usize, 0);
+        ctx.queue.write_buffer(&b, 0, &v);
+    }
+    b
+}
+
 /// A uniform buffer holding `value`.
 pub fn uniform<T: bytemuck::Pod>(ctx: &GpuContext, label: &str, value: &T) -> wgpu::Buffer {
-    use wgpu::util::DeviceExt;
-    ctx.device
-        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents: bytemuck::bytes_of(value),
-            usage: wgpu::BufferUsages::UNIFORM,
-        })
+    buffer_init(
+        ctx,
+        label,
+        wgpu::BufferUsages::UNIFORM,
+        bytemuck::bytes_of(value),
+    )
 }
 
 /// Workgroup counts for `n` one-dimensional workgroups, folded into x·y so that neither exceeds

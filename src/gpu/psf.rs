@@ -113,16 +113,10 @@ const STORAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
     .union(wgpu::BufferUsages::COPY_DST);
 
 fn storage_init(ctx: &GpuContext, label: &str, bytes: &[u8]) -> wgpu::Buffer {
-    use wgpu::util::DeviceExt;
     // A binding is never empty: pad to 256 bytes.
     let mut v = bytes.to_vec();
     v.resize(bytes.len().max(256), 0);
-    ctx.device
-        .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-            label: Some(label),
-            contents: &v,
-            usage: STORAGE,
-        })
+    crate::gpu::pipeline::buffer_init(ctx, label, STORAGE, &v)
 }
 
 fn gpu_err(message: String) -> Error {

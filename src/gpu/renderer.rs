@@ -141,6 +141,13 @@ impl GpuRenderer {
     /// Renders one frame.
     pub fn render(&mut self, spec: &FrameSpec, opts: &RenderOptions) -> Result<RenderedFrame> {
         spec.check()?;
+        let fault = |message: String| Error::Gpu {
+            frame: spec.frame,
+            message,
+        };
+        if let Some(m) = self.ctx.fault() {
+            return Err(fault(m));
+        }
         let scope_oom = self
             .ctx
             .device
@@ -152,11 +159,13 @@ impl GpuRenderer {
         let result = self.render_inner(spec, opts);
         let val = pollster::block_on(scope_val.pop());
         let oom = pollster::block_on(scope_oom.pop());
+        // A loss during the frame: its reason first (the scopes then hold its aftermath,
+        // "invalid buffer" and the like).
+        if let Some(m) = self.ctx.fault() {
+            return Err(fault(m));
+        }
         if let Some(e) = val.or(oom) {
-            return Err(Error::Gpu {
-                frame: spec.frame,
-                message: e.to_string(),
-            });
+            return Err(fault(e.to_string()));
         }
         result.map_err(|e| match e {
             Error::Gpu { message, .. } => Error::Gpu {

@@ -149,15 +149,13 @@ impl StarAtlasPipeline {
     /// The atlas's table on the device (uploaded once per atlas).
     pub fn table(&mut self, ctx: &GpuContext, atlas: &Atlas) -> wgpu::Buffer {
         if self.table.as_ref().is_none_or(|(id, _)| *id != atlas.id) {
-            use wgpu::util::DeviceExt;
             let v: Vec<f32> = atlas.sat.iter().map(|&x| x as f32).collect();
-            let b = ctx
-                .device
-                .create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                    label: Some("starplate.star_atlas.sat"),
-                    contents: bytemuck::cast_slice(&v),
-                    usage: wgpu::BufferUsages::STORAGE,
-                });
+            let b = crate::gpu::pipeline::buffer_init(
+                ctx,
+                "starplate.star_atlas.sat",
+                wgpu::BufferUsages::STORAGE,
+                bytemuck::cast_slice(&v),
+            );
             self.table = Some((atlas.id, b));
         }
         self.table.as_ref().expect("set above").1.clone()

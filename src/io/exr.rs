@@ -48,6 +48,8 @@ pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<f32>)> {
                 crate::centroid::image::MAX_PIXELS
             )));
         }
+        // Decoded as f32: 4 bytes a sample.
+        crate::io::read::check_declared(path, w, hh, h.channels.list.len(), 4)?;
     }
     let image = read_first_flat_layer_from_file(path).map_err(|e| err(e.to_string()))?;
     let layer = image.layer_data;

@@ -42,6 +42,42 @@ fn format_err(path: &Path, message: impl Into<String>) -> Error {
     }
 }
 
+/// The most bytes of decoded pixels a file may declare: 4096 × its own size, and never less
+/// than 64 MiB. Deflate, the strongest coder these formats use on frames, packs at most
+/// ~1032:1 (RFC 1951's 258-byte matches in 2-bit codes); cfitsio's Rice and HCompress stay
+/// below that on any frame with noise. So a header that asks for more is lying about its
+/// size (a fuzzed 1.7 kB EXR asked for 34 GB), and is refused before anything is allocated.
+pub fn decoded_budget_bytes(path: &Path) -> u64 {
+    let file = std::fs::metadata(path).map_or(0, |m| m.len());
+    file.saturating_mul(4096).max(64 << 20)
+}
+
+/// Refuses a `width` × `height` image of `samples` of `bytes` each that the file `path`
+/// cannot hold: more than [`MAX_PIXELS`] pixels, or more than [`decoded_budget_bytes`].
+pub fn check_declared(
+    path: &Path,
+    width: usize,
+    height: usize,
+    samples: usize,
+    bytes: usize,
+) -> Result<()> {
+    let need = (width as u64)
+        .saturating_mul(height as u64)
+        .saturating_mul(samples.max(1) as u64)
+        .saturating_mul(bytes as u64);
+    let budget = decoded_budget_bytes(path);
+    if need > budget {
+        return Err(format_err(
+            path,
+            format!(
+                "the header declares {width} x {height} px ({samples} sample(s) of {bytes} \
+                 bytes): {need} bytes, more than a file of this size can hold ({budget})"
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn check_size(path: &Path, width: usize, height: usize) -> Result<()> {
     if width == 0 || height == 0 {
         return Err(format_err(
@@ -118,7 +154,9 @@ pub fn read_fits(path: &Path) -> Result<ReadFrame> {
         }
         let (height, width) = (dims[0], dims[1]);
         check_size(path, width, height)?;
-        let data = if *image_type == ImageType::UnsignedShort {
+        let u16_data = *image_type == ImageType::UnsignedShort;
+        check_declared(path, width, height, 1, if u16_data { 2 } else { 4 })?;
+        let data = if u16_data {
             FrameData::U16(hdu.read_image(&mut f).map_err(err)?)
         } else {
             FrameData::F32(hdu.read_image(&mut f).map_err(err)?)
@@ -136,7 +174,22 @@ pub fn read_fits(path: &Path) -> Result<ReadFrame> {
 }
 
 fn read_png(path: &Path) -> Result<ReadFrame> {
-    let img = image::open(path).map_err(|e| format_err(path, e.to_string()))?;
+    let e = |e: image::ImageError| format_err(path, e.to_string());
+    let mut reader = image::ImageReader::open(path)
+        .map_err(|source| Error::Io {
+            path: path.to_owned(),
+            source,
+        })?
+        .with_guessed_format()
+        .map_err(|source| Error::Io {
+            path: path.to_owned(),
+            source,
+        })?;
+    // The decoder's buffer plus the 16-bit grey copy: at most twice the budget.
+    let mut limits = image::Limits::default();
+    limits.max_alloc = Some(decoded_budget_bytes(path));
+    reader.limits(limits);
+    let img = reader.decode().map_err(e)?;
     let (width, height) = (img.width() as usize, img.height() as usize);
     check_size(path, width, height)?;
     let sixteen = matches!(
