@@ -243,7 +243,7 @@ pub fn run(
     let t0 = Instant::now();
     let stars = crate::scene::build(cfg)?;
     let (w, h) = (cfg.frame.width_px, cfg.frame.height_px);
-    let cam = Camera::centred(cfg.sensor.focal_length_mm, cfg.sensor.pixel_pitch_um, w, h);
+    let cam = Camera::from_config(cfg);
     // Reference directions: single-star pinholes only (merged ones sit between two stars).
     let reference: Vec<(usize, [f64; 3])> = stars
         .iter()

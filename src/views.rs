@@ -186,12 +186,7 @@ pub fn turned_stars(cfg: &Config, stars: &[TruthStar]) -> Vec<TruthStar> {
     if total.xyz().length() == 0.0 {
         return stars.to_vec();
     }
-    let cam = Camera::centred(
-        cfg.sensor.focal_length_mm,
-        cfg.sensor.pixel_pitch_um,
-        cfg.frame.width_px,
-        cfg.frame.height_px,
-    );
+    let cam = Camera::from_config(cfg);
     let inv = total.inverse();
     let mut out = stars.to_vec();
     for s in out.iter_mut() {
@@ -207,20 +202,43 @@ pub fn turned_stars(cfg: &Config, stars: &[TruthStar]) -> Vec<TruthStar> {
 /// The celestial WCS of the star-sensor view of a `sky` scene (None for other scenes): the
 /// pointing (quaternion or RA, Dec, roll) on the frame's centre. The view's rotations m⊗s⊗b
 /// turn the sensor relative to the rig; the WCS describes the sky as planned, without them.
+/// The rig's optics (the collimator's distortion unless the plate precompensates it, the
+/// sensor's principal point, rotation and distortion) go into CRPIX, CD and SIP terms
+/// ([`crate::io::fits::Wcs::with_distortion`]): a pixel's sky position is the catalogue
+/// position of the star whose pinhole lands there.
 pub fn star_sensor_wcs(cfg: &Config) -> Option<crate::io::fits::Wcs> {
     if cfg.scene.kind != crate::config::SceneKind::Sky {
         return None;
     }
     let (ra, dec, roll) = cfg.pointing.attitude().ra_dec_roll();
-    let f_px = cfg.sensor.focal_length_mm * 1e3 / cfg.sensor.pixel_pitch_um;
-    Some(crate::io::fits::Wcs::for_sensor(
-        f_px,
-        0.5 * (f64::from(cfg.frame.width_px) - 1.0),
-        0.5 * (f64::from(cfg.frame.height_px) - 1.0),
-        ra,
-        dec,
-        roll,
-    ))
+    let geo = crate::optics::geometry::RigGeometry::from_config(cfg);
+    let (w, h) = (cfg.frame.width_px, cfg.frame.height_px);
+    let f_px = geo.camera.focal_px;
+    let (cx, cy) = (0.5 * (f64::from(w) - 1.0), 0.5 * (f64::from(h) - 1.0));
+    let plain = crate::io::fits::Wcs::for_sensor(f_px, cx, cy, ra, dec, roll);
+    let precompensated = cfg.rig.plate_precompensated;
+    let collimator_bends = !precompensated && !geo.collimator.distortion.is_none();
+    let offset = cfg.sensor.principal_offset_px != [0.0, 0.0];
+    if geo.camera.is_ideal() && !collimator_bends && !offset {
+        return Some(plain);
+    }
+    // The ideal offset of what pixel (x, y) sees: its star's intended tangents × f/p.
+    let f_c = geo.collimator.focal_length_mm;
+    let ideal = |x: f64, y: f64| {
+        let s = geo.camera.unit_vector(x, y);
+        let (tx, ty) = if collimator_bends {
+            let (px, py) = geo.collimator.plate_of_direction(s).unwrap_or((0.0, 0.0));
+            (px / f_c, -py / f_c)
+        } else {
+            (s[1] / s[0], s[2] / s[0])
+        };
+        (f_px * tx, f_px * ty)
+    };
+    let (mut wcs, _) = plain.with_distortion(ideal, w, h);
+    if geo.camera.distortion.is_none() && !collimator_bends {
+        wcs.sip = None; // rotation and offset alone are affine: CRPIX and CD hold them
+    }
+    Some(wcs)
 }
 
 /// The FITS header values of view `view` of frame `frame` under `cfg`: the detector's, the

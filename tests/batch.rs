@@ -292,7 +292,10 @@ fn a_lost_device_is_retried_on_a_fresh_one_and_a_persistent_loss_stops_with_a_co
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&r.stderr);
-    assert!(!r.status.success(), "a persistent loss did not stop the run");
+    assert!(
+        !r.status.success(),
+        "a persistent loss did not stop the run"
+    );
     assert!(
         err.contains("GPU error in frame 3") && err.contains("fresh device"),
         "{err}"
@@ -307,7 +310,10 @@ fn a_lost_device_is_retried_on_a_fresh_one_and_a_persistent_loss_stops_with_a_co
         .args(["--resume", "--json", "--out"])
         .arg(&stuck)))
     .unwrap();
-    assert_eq!((report["skipped"].as_u64(), report["rendered"].as_u64()), (Some(3), Some(3)));
+    assert_eq!(
+        (report["skipped"].as_u64(), report["rendered"].as_u64()),
+        (Some(3), Some(3))
+    );
     ok(gpu().args(["batch", "merge"]).arg(&stuck));
     assert_eq!(files(&stuck), reference);
 

@@ -332,25 +332,55 @@ fn config_default_prints_a_config_that_validates_and_validate_names_errors() {
     );
 }
 
+/// How [`wcs_worst_arcsec`] reads the header: as written, with CD1_1 negated (the
+/// comparator's self-test), or without its SIP terms (they must matter).
+#[derive(Clone, Copy, PartialEq)]
+enum WcsRead {
+    AsWritten,
+    FlipCd11,
+    NoSip,
+}
+
 /// The largest separation, ″, between each single star's catalogue position and where the FITS
-/// WCS of `fits` puts its truth pixel; `flip` negates CD1_1 (the comparator's self-test).
-fn wcs_worst_arcsec(fits: &Path, truth: &Path, epoch: f64, flip: bool) -> (usize, f64) {
+/// WCS of `fits` puts its truth pixel, and whether the header has SIP terms.
+fn wcs_worst_arcsec(fits: &Path, truth: &Path, epoch: f64, read: WcsRead) -> (usize, f64, bool) {
     use starplate::sky::catalog::Catalog;
     let mut f = fitsio::FitsFile::open(fits).unwrap();
     let hdu = f.primary_hdu().unwrap();
     let s = |f: &mut fitsio::FitsFile, k: &str| -> String { hdu.read_key(f, k).unwrap() };
-    assert_eq!(s(&mut f, "CTYPE1"), "RA---TAN");
-    assert_eq!(s(&mut f, "CTYPE2"), "DEC--TAN");
+    let (c1, c2) = (s(&mut f, "CTYPE1"), s(&mut f, "CTYPE2"));
+    let has_sip = c1.ends_with("-SIP");
+    assert_eq!(c1, if has_sip { "RA---TAN-SIP" } else { "RA---TAN" });
+    assert_eq!(c2, if has_sip { "DEC--TAN-SIP" } else { "DEC--TAN" });
+    // SIP (Shupe et al. 2005): A_p_q, B_p_q for 2 ≤ p + q ≤ A_ORDER.
+    let mut sip: Vec<(i32, i32, f64, f64)> = Vec::new();
+    if has_sip && read != WcsRead::NoSip {
+        let order: i64 = hdu.read_key(&mut f, "A_ORDER").unwrap();
+        for n in 2..=order as i32 {
+            for q in 0..=n {
+                let p = n - q;
+                let a: f64 = hdu.read_key(&mut f, &format!("A_{p}_{q}")).unwrap();
+                let b: f64 = hdu.read_key(&mut f, &format!("B_{p}_{q}")).unwrap();
+                sip.push((p, q, a, b));
+            }
+        }
+    }
     let mut k = |name: &str| -> f64 { hdu.read_key(&mut f, name).unwrap() };
     let (crpix, crval) = ([k("CRPIX1"), k("CRPIX2")], [k("CRVAL1"), k("CRVAL2")]);
     let mut cd = [[k("CD1_1"), k("CD1_2")], [k("CD2_1"), k("CD2_2")]];
-    if flip {
+    if read == WcsRead::FlipCd11 {
         cd[0][0] = -cd[0][0];
     }
     // FITS WCS Paper II's TAN with LONPOLE 180, written as the gnomonic inverse of the
-    // standard coordinates (ξ, η) = CD·(p − CRPIX) (independently of the writer's code).
+    // standard coordinates (ξ, η) = CD·(u + A, v + B), (u, v) = p − CRPIX (independently of
+    // the writer's code).
     let sky_of = |x0: f64, y0: f64| -> [f64; 3] {
-        let (px, py) = (x0 + 1.0 - crpix[0], y0 + 1.0 - crpix[1]);
+        let (u, v) = (x0 + 1.0 - crpix[0], y0 + 1.0 - crpix[1]);
+        let (mut px, mut py) = (u, v);
+        for &(p, q, a, b) in &sip {
+            px += a * u.powi(p) * v.powi(q);
+            py += b * u.powi(p) * v.powi(q);
+        }
         let xi = (cd[0][0] * px + cd[0][1] * py).to_radians();
         let eta = (cd[1][0] * px + cd[1][1] * py).to_radians();
         let (a0, d0) = (crval[0].to_radians(), crval[1].to_radians());
@@ -384,28 +414,55 @@ fn wcs_worst_arcsec(fits: &Path, truth: &Path, epoch: f64, flip: bool) -> (usize
         worst = worst.max(sep);
         n += 1;
     }
-    (n, worst)
+    (n, worst, has_sip)
 }
 
 #[test]
-fn the_star_sensor_fits_carries_a_tan_wcs_that_puts_each_star_on_its_catalogue_position() {
+fn the_star_sensor_fits_carries_a_tan_sip_wcs_that_puts_each_star_on_its_catalogue_position() {
     let dir = tempfile::tempdir().unwrap();
     let epoch = starplate::config::Config::default_scene()
         .pointing
         .epoch_jyear;
-    // The default pointing (roll 0) and a rolled, higher one through the same rig.
-    let rolled = dir.path().join("rolled.toml");
-    std::fs::write(
-        &rolled,
-        format!(
-            "{}\n",
-            starplate::config::DEFAULT_SCENE_TOML
-                .replace("roll_deg = 0.0", "roll_deg = 33.0")
-                .replace("dec_deg = -1.0", "dec_deg = 41.0")
-        ),
-    )
-    .unwrap();
-    for (name, cfg) in [("default", None), ("rolled", Some(&rolled))] {
+    let scene = |name: &str, edit: &dyn Fn(String) -> String| {
+        let p = dir.path().join(format!("{name}.toml"));
+        std::fs::write(&p, edit(starplate::config::DEFAULT_SCENE_TOML.to_owned())).unwrap();
+        p
+    };
+    // The default rig (the collimator's barrel distortion bends the beams: SIP); a rolled,
+    // higher pointing through a sensor with its own distortion, rotation and principal-point
+    // offset (SIP); and a precompensated plate seen by an ideal sensor (plain TAN, exact).
+    let rolled = scene("rolled", &|t| {
+        t.replace("roll_deg = 0.0", "roll_deg = 33.0")
+            .replace("dec_deg = -1.0", "dec_deg = 41.0")
+            .replace("rotation_deg = 0.0", "rotation_deg = 2.5")
+            .replace(
+                "principal_offset_px = [0.0, 0.0]",
+                "principal_offset_px = [3.2, -1.7]",
+            )
+            .replace(
+                "distortion = { k1 = 0.0, k2 = 0.0, k3 = 0.0, p1 = 0.0, p2 = 0.0 }",
+                "distortion = { k1 = -0.02, k2 = 0.004, k3 = 0.0, p1 = 1e-4, p2 = -5e-5 }",
+            )
+    });
+    let compensated = scene("compensated", &|t| {
+        t.replace(
+            "plate_precompensated = false",
+            "plate_precompensated = true",
+        )
+    });
+    for (name, p) in [("rolled", &rolled), ("compensated", &compensated)] {
+        let t = std::fs::read_to_string(p).unwrap();
+        assert_ne!(
+            t,
+            starplate::config::DEFAULT_SCENE_TOML,
+            "{name}: no edit took"
+        );
+    }
+    for (name, cfg, want_sip) in [
+        ("default", None, true),
+        ("rolled", Some(&rolled), true),
+        ("compensated", Some(&compensated), false),
+    ] {
         let out = dir.path().join(name);
         let mut c = starplate();
         c.args(["render", "--out"]).arg(&out);
@@ -418,15 +475,22 @@ fn the_star_sensor_fits_carries_a_tan_wcs_that_puts_each_star_on_its_catalogue_p
             out.join("frame_0000.fits"),
             out.join("frame_0000_truth.json"),
         );
-        let (n, worst) = wcs_worst_arcsec(&fits, &truth, epoch, false);
-        eprintln!("{name}: WCS vs catalogue, {n} stars, worst {worst:.6}″");
-        // The plate and the rig are exact; 0.5″ is far below a pixel (21″).
-        assert!(n > 10 && worst < 0.5, "{name}: {n} stars, worst {worst}″");
-        // Self-test: a wrong sign in the CD matrix (east and west swapped) must show.
-        let (_, bad) = wcs_worst_arcsec(&fits, &truth, epoch, true);
+        let (n, worst, sip) = wcs_worst_arcsec(&fits, &truth, epoch, WcsRead::AsWritten);
+        eprintln!("{name}: WCS vs catalogue, {n} stars, worst {worst:.2e}″");
+        assert_eq!(sip, want_sip, "{name}: SIP terms");
+        // SIP of order 5 leaves < 1e-6 px (io::fits::SIP_ORDER) and the header holds 15
+        // digits: 1e-4″ (5e-6 px at 21″/px) is a wide bound on both.
+        assert!(n > 10 && worst < 1e-4, "{name}: {n} stars, worst {worst}″");
+        // Self-tests: a wrong sign in the CD matrix (east and west swapped) must show, and
+        // so must the distortion when its SIP terms are ignored (0.16 px at the corners).
+        let (_, bad, _) = wcs_worst_arcsec(&fits, &truth, epoch, WcsRead::FlipCd11);
         assert!(
             bad > 10.0,
             "{name}: the comparator missed a flipped CD1_1 ({bad}″)"
         );
+        if want_sip {
+            let (_, plain, _) = wcs_worst_arcsec(&fits, &truth, epoch, WcsRead::NoSip);
+            assert!(plain > 0.5, "{name}: without SIP only {plain}″ off");
+        }
     }
 }

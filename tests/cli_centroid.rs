@@ -283,7 +283,11 @@ fn crc32(bytes: &[u8]) -> u32 {
     for &b in bytes {
         c ^= u32::from(b);
         for _ in 0..8 {
-            c = if c & 1 != 0 { (c >> 1) ^ 0xEDB8_8320 } else { c >> 1 };
+            c = if c & 1 != 0 {
+                (c >> 1) ^ 0xEDB8_8320
+            } else {
+                c >> 1
+            };
         }
     }
     !c
@@ -324,7 +328,10 @@ fn headers_that_declare_more_pixels_than_their_file_can_hold_are_refused_before_
     png.extend(crc32(&idat).to_be_bytes());
     let png_path = dir.path().join("liar.png");
     std::fs::write(&png_path, png).unwrap();
-    for (p, want) in [(&fits, "more than a file of this size"), (&png_path, "imit")] {
+    for (p, want) in [
+        (&fits, "more than a file of this size"),
+        (&png_path, "imit"),
+    ] {
         let t = std::time::Instant::now();
         let e = starplate::io::read::read_frame(p).unwrap_err().to_string();
         let name = p.file_name().unwrap().to_string_lossy();
@@ -395,7 +402,10 @@ fn a_float_frame_with_nan_and_infinite_pixels_centroids_the_rest_and_an_all_nan_
             assert!(s[k].as_f64().is_some_and(f64::is_finite), "{k} of {s}");
         }
         let (x, y) = (s["x"].as_f64().unwrap(), s["y"].as_f64().unwrap());
-        assert!(!(299.5..306.5).contains(&x), "a star on the NaN columns: {s}");
+        assert!(
+            !(299.5..306.5).contains(&x),
+            "a star on the NaN columns: {s}"
+        );
         assert!((y - 100.0).abs() > 0.5, "a star on the infinite row: {s}");
     }
     // Missing pixels may lose the stars on them, never invent one: a star cut in two by the
@@ -413,5 +423,8 @@ fn a_float_frame_with_nan_and_infinite_pixels_centroids_the_rest_and_an_all_nan_
     let r = starplate().arg("centroid").arg(&blank).output().unwrap();
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success());
-    assert!(err.contains("blank.fits") && err.contains("no finite pixel"), "{err}");
+    assert!(
+        err.contains("blank.fits") && err.contains("no finite pixel"),
+        "{err}"
+    );
 }

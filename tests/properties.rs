@@ -71,8 +71,8 @@ proptest! {
     #[test]
     fn distortion_round_trip(k1 in -0.1..0.1f64, k2 in -0.05..0.05f64, x in 0.0..2047.0f64, y in 0.0..2047.0f64) {
         let mut cam = Camera::centred(53.6, 5.5, 2048, 2048);
-        cam.k1 = k1;
-        cam.k2 = k2;
+        cam.distortion.k1 = k1;
+        cam.distortion.k2 = k2;
         let (px, py) = cam.project(cam.unit_vector(x, y)).unwrap();
         prop_assert!((px - x).abs() < 1e-9 && (py - y).abs() < 1e-9);
     }

@@ -749,6 +749,7 @@ impl Config {
         self.validate_defects()?;
         sky::validate(&self.pointing, &self.sensor, &self.rig)?;
         self.collimator_optics()?;
+        self.validate_geometry()?;
         self.atlas_spec()?;
         sky::validate_plate(&self.plate)?;
         self.thermal.validate()?;
@@ -779,6 +780,21 @@ impl Config {
             Range::closed(1.0, 1e7),
         )?;
         Ok(())
+    }
+
+    /// Both distortions one-to-one where they are used: the collimator's over its field
+    /// (5 % margin), the sensor's over the frame (`optics::geometry`).
+    fn validate_geometry(&self) -> Result<()> {
+        let half = (0.5 * self.rig.collimator_field_deg).to_radians().tan() * 1.05;
+        self.optics
+            .collimator
+            .distortion
+            .check_over(half, half, "optics.collimator.distortion")?;
+        let cam = crate::optics::geometry::Camera::from_config(self);
+        let (hx, hy) = cam.frame_half_tangents(self.frame.width_px, self.frame.height_px);
+        self.sensor
+            .distortion
+            .check_over(hx, hy, "sensor.distortion")
     }
 
     fn validate_defects(&self) -> Result<()> {

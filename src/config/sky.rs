@@ -173,6 +173,12 @@ pub struct SensorConfig {
     /// Quantum efficiency as [[nm, QE], …] (default: a front-illuminated CCD,
     /// `sky::photometry::DEFAULT_QE`).
     pub qe_table: Option<Vec<[f64; 2]>>,
+    /// Principal point minus the frame's centre ((W − 1)/2, (H − 1)/2), [column, row] px.
+    pub principal_offset_px: [f64; 2],
+    /// The detector's rotation about the boresight, deg (from +Y towards +Z).
+    pub rotation_deg: f64,
+    /// The lens's Brown–Conrady distortion (`optics::geometry`; zero: none).
+    pub distortion: crate::optics::distortion::Distortion,
 }
 
 impl Default for SensorConfig {
@@ -187,6 +193,9 @@ impl Default for SensorConfig {
             optics_transmission: 0.85,
             bands: 10,
             qe_table: None,
+            principal_offset_px: [0.0, 0.0],
+            rotation_deg: 0.0,
+            distortion: crate::optics::distortion::Distortion::default(),
         }
     }
 }
@@ -217,6 +226,10 @@ pub struct RigConfig {
     pub pinhole_diameter_um: f64,
     /// Closest pinhole separation, mm (closer stars are merged).
     pub min_separation_mm: f64,
+    /// Whether the plate maker moved each pinhole by the collimator's distortion
+    /// (`optics.collimator.distortion`) so that its beam leaves along its star. false: the
+    /// pinholes sit at f·tan θ and the distortion deflects the beams (the truth records it).
+    pub plate_precompensated: bool,
     /// LED relative photon spectrum as [[nm, value], …] (default: `sky::rig::white_led`).
     pub led_table: Option<Vec<[f64; 2]>>,
 }
@@ -236,6 +249,7 @@ impl Default for RigConfig {
             instability: r.instability,
             pinhole_diameter_um: 25.0,
             min_separation_mm: 0.25,
+            plate_precompensated: false,
             led_table: None,
         }
     }
@@ -330,6 +344,32 @@ pub fn validate(p: &PointingConfig, s: &SensorConfig, r: &RigConfig) -> Result<(
         Range::open_min(0.0, 1.0),
     )?;
     check_range("sensor.bands", s.bands as f64, Range::closed(1.0, 700.0))?;
+    check_range(
+        "sensor.rotation_deg",
+        s.rotation_deg,
+        Range::closed(-360.0, 360.0),
+    )?;
+    for (i, v) in s.principal_offset_px.iter().enumerate() {
+        check_range(
+            &format!("sensor.principal_offset_px[{i}]"),
+            *v,
+            Range::closed(-1e4, 1e4),
+        )?;
+    }
+    let d = &s.distortion;
+    for (k, v) in [
+        ("k1", d.k1),
+        ("k2", d.k2),
+        ("k3", d.k3),
+        ("p1", d.p1),
+        ("p2", d.p2),
+    ] {
+        check_range(
+            &format!("sensor.distortion.{k}"),
+            v,
+            Range::closed(-10.0, 10.0),
+        )?;
+    }
     check_range(
         "rig.collimator_focal_length_mm",
         r.collimator_focal_length_mm,

@@ -122,7 +122,9 @@ impl GpuContext {
         // wgpu's default handler: the frame that meets it returns `Error::Gpu`.
         let fault = Arc::new(Mutex::new(None));
         let record = |fault: &Arc<Mutex<Option<String>>>, message: String| {
-            let mut f = fault.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            let mut f = fault
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner);
             f.get_or_insert(message);
         };
         {

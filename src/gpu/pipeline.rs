@@ -183,7 +183,9 @@ pub fn buffer_init(
     usage: wgpu::BufferUsages,
     bytes: &[u8],
 ) -> wgpu::Buffer {
-    let size = (bytes.len() as u64).max(4).next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT);
+    let size = (bytes.len() as u64)
+        .max(4)
+        .next_multiple_of(wgpu::COPY_BUFFER_ALIGNMENT);
     let b = ctx.device.create_buffer(&wgpu::BufferDescriptor {
         label: Some(label),
         size,

@@ -36,16 +36,47 @@ pub struct FitsMeta {
 
 /// A FITS celestial WCS, gnomonic (`RA---TAN`, `DEC--TAN`; Calabretta & Greisen 2002, A&A 395,
 /// 1077): pixel p (1-based) → intermediate (x, y) = CD·(p − CRPIX), degrees, which are the
-/// standard coordinates ξ (east) and η (north) of the tangent plane at CRVAL.
-#[derive(Clone, Copy, Debug, PartialEq)]
+/// standard coordinates ξ (east) and η (north) of the tangent plane at CRVAL. With [`Sip`]
+/// terms (`RA---TAN-SIP`; Shupe et al. 2005, ADASS XIV, 491) the offsets u = p − CRPIX are
+/// first moved by the distortion polynomials: (x, y) = CD·(u + A(u, v), v + B(u, v)).
+#[derive(Clone, Debug, PartialEq)]
 pub struct Wcs {
-    /// Reference pixel, 1-based (the principal point + 1).
+    /// Reference pixel, 1-based.
     pub crpix: [f64; 2],
     /// Boresight (RA, Dec), deg.
     pub crval_deg: [f64; 2],
     /// Rows: ∂(ξ, η)/∂(column, row), deg/px.
     pub cd: [[f64; 2]; 2],
+    /// The distortion polynomials, if the optics have any.
+    pub sip: Option<Sip>,
 }
+
+/// SIP forward polynomials: A(u, v) = Σ a_pq·u^p·v^q over 2 ≤ p + q ≤ order, B likewise.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Sip {
+    /// Highest total degree.
+    pub order: usize,
+    /// ((p, q), a_pq), px^(1 − p − q).
+    pub a: Vec<((usize, usize), f64)>,
+    /// ((p, q), b_pq).
+    pub b: Vec<((usize, usize), f64)>,
+}
+
+impl Sip {
+    /// (A(u, v), B(u, v)), px.
+    pub fn eval(&self, u: f64, v: f64) -> (f64, f64) {
+        let f = |c: &[((usize, usize), f64)]| -> f64 {
+            c.iter()
+                .map(|&((p, q), k)| k * u.powi(p as i32) * v.powi(q as i32))
+                .sum()
+        };
+        (f(&self.a), f(&self.b))
+    }
+}
+
+/// SIP's order for the rig's optics: the first term left out of a Brown–Conrady inverse of
+/// order 5 is ~3k²r⁴ of k r² (k ≤ 0.05, r ≤ 0.15 normalised), under 1e-6 px on 2048 px.
+pub const SIP_ORDER: usize = 5;
 
 impl Wcs {
     /// The WCS of a sensor of focal length `focal_px` (px) with its principal point at
@@ -53,7 +84,7 @@ impl Wcs {
     /// +x is the sensor's +Y, right = −east·cos φ + north·sin φ, and +y its +Z, down = −up).
     /// A pixel offset (dx, dy) is the tangent-plane point t_y·right + t_z·down with
     /// (t_y, t_z) = (dx, dy)/f, so ξ = −(dx cos φ + dy sin φ)/f and η = (dx sin φ − dy cos φ)/f.
-    /// Exact for the renderer's pinhole camera (it has no distortion yet; SIP terms come with it).
+    /// Exact for an ideal camera; [`Wcs::with_distortion`] adds the real optics.
     pub fn for_sensor(focal_px: f64, cx: f64, cy: f64, ra: f64, dec: f64, roll: f64) -> Self {
         let k = 180.0 / std::f64::consts::PI / focal_px;
         let (s, c) = roll.sin_cos();
@@ -61,7 +92,107 @@ impl Wcs {
             crpix: [cx + 1.0, cy + 1.0],
             crval_deg: [ra.to_degrees().rem_euclid(360.0), dec.to_degrees()],
             cd: [[-c * k, -s * k], [s * k, -c * k]],
+            sip: None,
         }
+    }
+
+    /// This WCS for optics whose pixel (x, y) (0-based) shows the point that the plain
+    /// WCS puts at `ideal(x, y)` + CRPIX − 1: the ideal pixel offset of what the real pixel
+    /// sees. The affine part goes into CRPIX and CD (the reference pixel moves to where the
+    /// ideal offset is zero, CD takes the Jacobian there), the rest into SIP polynomials of
+    /// [`SIP_ORDER`], fitted by least squares on a 33 × 33 grid over the `w` × `h` frame.
+    /// Returns the worst residual of the fit on the grid, px.
+    pub fn with_distortion(
+        &self,
+        ideal: impl Fn(f64, f64) -> (f64, f64),
+        w: u32,
+        h: u32,
+    ) -> (Self, f64) {
+        use nalgebra::{DMatrix, DVector, Matrix2, Vector2};
+        let jac = |x: f64, y: f64| {
+            let e = 1e-3;
+            let (a, b) = (ideal(x + e, y), ideal(x - e, y));
+            let (c, d) = (ideal(x, y + e), ideal(x, y - e));
+            Matrix2::new(
+                (a.0 - b.0) / (2.0 * e),
+                (c.0 - d.0) / (2.0 * e),
+                (a.1 - b.1) / (2.0 * e),
+                (c.1 - d.1) / (2.0 * e),
+            )
+        };
+        // The reference pixel: ideal(p0) = 0, by Newton from the plain CRPIX.
+        let mut p0 = Vector2::new(self.crpix[0] - 1.0, self.crpix[1] - 1.0);
+        for _ in 0..50 {
+            let r = ideal(p0.x, p0.y);
+            let step = jac(p0.x, p0.y)
+                .try_inverse()
+                .map_or(Vector2::zeros(), |j| j * Vector2::new(r.0, r.1));
+            p0 -= step;
+            if step.norm() < 1e-12 {
+                break;
+            }
+        }
+        let m = jac(p0.x, p0.y);
+        let m_inv = m.try_inverse().unwrap_or_else(Matrix2::identity);
+        // S(q) = M⁻¹·ideal(p0 + q) − q: no constant or linear part at q = 0.
+        let terms: Vec<(usize, usize)> = (2..=SIP_ORDER)
+            .flat_map(|n| (0..=n).map(move |q| (n - q, q)))
+            .collect();
+        let scale = 0.5 * f64::from(w.max(h));
+        let n = 33;
+        let mut rows = Vec::new();
+        let mut sa = Vec::new();
+        let mut sb = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                let x = -0.5 + f64::from(w) * i as f64 / (n - 1) as f64;
+                let y = -0.5 + f64::from(h) * j as f64 / (n - 1) as f64;
+                let q = Vector2::new(x - p0.x, y - p0.y);
+                let id = ideal(x, y);
+                let s = m_inv * Vector2::new(id.0, id.1) - q;
+                let (zu, zv) = (q.x / scale, q.y / scale);
+                rows.extend(
+                    terms
+                        .iter()
+                        .map(|&(p, qq)| zu.powi(p as i32) * zv.powi(qq as i32)),
+                );
+                sa.push(s.x);
+                sb.push(s.y);
+            }
+        }
+        let design = DMatrix::from_row_slice(n * n, terms.len(), &rows);
+        let svd = design.clone().svd(true, true);
+        let solve = |t: &[f64]| -> DVector<f64> {
+            svd.solve(&DVector::from_column_slice(t), 1e-14)
+                .unwrap_or_else(|_| DVector::zeros(terms.len()))
+        };
+        let (ca, cb) = (solve(&sa), solve(&sb));
+        let fa = &design * &ca;
+        let fb = &design * &cb;
+        let worst = (0..n * n)
+            .map(|k| (fa[k] - sa[k]).hypot(fb[k] - sb[k]))
+            .fold(0.0, f64::max);
+        let coef = |c: &DVector<f64>| -> Vec<((usize, usize), f64)> {
+            terms
+                .iter()
+                .zip(c.iter())
+                .map(|(&(p, q), &k)| ((p, q), k / scale.powi((p + q) as i32)))
+                .collect()
+        };
+        let cd = Matrix2::new(self.cd[0][0], self.cd[0][1], self.cd[1][0], self.cd[1][1]) * m;
+        (
+            Self {
+                crpix: [p0.x + 1.0, p0.y + 1.0],
+                crval_deg: self.crval_deg,
+                cd: [[cd[(0, 0)], cd[(0, 1)]], [cd[(1, 0)], cd[(1, 1)]]],
+                sip: Some(Sip {
+                    order: SIP_ORDER,
+                    a: coef(&ca),
+                    b: coef(&cb),
+                }),
+            },
+            worst,
+        )
     }
 }
 
@@ -169,9 +300,14 @@ pub fn write_fits(
             ];
             hdu.write_key(&mut f, "WCSAXES", (2i64, "celestial WCS"))
                 .map_err(err)?;
+            let (ct1, ct2) = if w.sip.is_some() {
+                ("RA---TAN-SIP", "DEC--TAN-SIP")
+            } else {
+                ("RA---TAN", "DEC--TAN")
+            };
             for (k, v, c) in [
-                ("CTYPE1", "RA---TAN", "gnomonic"),
-                ("CTYPE2", "DEC--TAN", "gnomonic"),
+                ("CTYPE1", ct1, "gnomonic"),
+                ("CTYPE2", ct2, "gnomonic"),
                 ("CUNIT1", "deg", ""),
                 ("CUNIT2", "deg", ""),
                 ("RADESYS", "ICRS", "reference frame"),
@@ -180,6 +316,20 @@ pub fn write_fits(
             }
             for (k, v, c) in keys_f {
                 hdu.write_key(&mut f, k, (v, c)).map_err(err)?;
+            }
+            if let Some(sip) = &w.sip {
+                for (name, terms) in [("A", &sip.a), ("B", &sip.b)] {
+                    hdu.write_key(
+                        &mut f,
+                        &format!("{name}_ORDER"),
+                        (sip.order as i64, "SIP polynomial order"),
+                    )
+                    .map_err(err)?;
+                    for &((p, q), k) in terms.iter() {
+                        hdu.write_key(&mut f, &format!("{name}_{p}_{q}"), (k, ""))
+                            .map_err(err)?;
+                    }
+                }
             }
         }
         Ok(())

@@ -94,6 +94,38 @@ impl Distortion {
         })
     }
 
+    /// Checks that the mapping is one-to-one over the normalised box |x| ≤ `half_x`,
+    /// |y| ≤ `half_y` (a 33 × 33 grid and its edges): the Jacobian stays positive and the
+    /// inverse returns each point within [`INVERSE_TOLERANCE`]·10³. `key` names the
+    /// coefficients in the error.
+    pub fn check_over(&self, half_x: f64, half_y: f64, key: &str) -> Result<()> {
+        if self.is_none() {
+            return Ok(());
+        }
+        let n = 32;
+        for i in 0..=n {
+            for j in 0..=n {
+                let x = half_x * (2.0 * i as f64 / n as f64 - 1.0);
+                let y = half_y * (2.0 * j as f64 / n as f64 - 1.0);
+                let jac = self.jacobian(x, y);
+                let det = jac[0][0] * jac[1][1] - jac[0][1] * jac[1][0];
+                let (xd, yd) = self.distort(x, y);
+                let back = self.undistort(xd, yd, key)?;
+                let err = (back.0 - x).hypot(back.1 - y);
+                if !(det > 0.0) || !(err <= 1e3 * INVERSE_TOLERANCE) {
+                    return Err(Error::Invalid {
+                        key: key.to_owned(),
+                        message: format!(
+                            "the distortion folds over inside the field (at normalised \
+                             ({x:.4}, {y:.4}): Jacobian {det:.3e}, inverse off by {err:.1e})"
+                        ),
+                    });
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// Radial distortion at field angle `field_deg` on +y for focal length `f_mm`: the
     /// distorted image height minus f·tan θ, µm.
     pub fn radial_um(&self, field_deg: f64, f_mm: f64) -> f64 {

@@ -1,10 +1,12 @@
 //! Optics: the pupil and its wavefront ([`zernike`], [`field`], [`pupil`]), the PSF by
-//! Fraunhofer diffraction ([`psf`], the f64 reference), lens distortion ([`distortion`]) and
-//! the collimator's report ([`report`]).
+//! Fraunhofer diffraction ([`psf`], the f64 reference), lens distortion ([`distortion`]), the
+//! rig's geometric chain plate → beam → pixel ([`geometry`]) and the collimator's report
+//! ([`report`]).
 
 pub mod atlas;
 pub mod distortion;
 pub mod field;
+pub mod geometry;
 pub mod psf;
 pub mod pupil;
 pub mod report;

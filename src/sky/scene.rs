@@ -1,11 +1,11 @@
 //! A `sky` scene: the Hipparcos field of a pointing, drilled into the star plate, lit by the
 //! rig (or by the stars themselves), seen by the star sensor.
 //!
-//! Geometry: a pinhole at plate (x, y) mm is seen at tan θ = (x/f_c, −y/f_c) and lands at
-//! detector pixel ((W − 1)/2 + F·tan θ_x, (H − 1)/2 + F·tan θ_y), F = f_s/pitch (sensor frame
-//! of [`crate::sky::attitude`]: image x right, y down; the rig's sensor looks straight down the
-//! collimator, boresight on the frame's centre). The field is the collimator's, clipped to the
-//! detector's. Electrons: the spectrum at the sensor (rig or star) × collimator, window and
+//! Geometry ([`crate::optics::geometry`]): a pinhole at plate (x, y) mm leaves the collimator
+//! along the beam of its distorted field angle and lands on the pixel the star sensor's camera
+//! (principal point, rotation, distortion) gives that direction. The sensor looks straight down
+//! the collimator. The field is the collimator's, clipped to the
+//! //! detector's. Electrons: the spectrum at the sensor (rig or star) × collimator, window and
 //! lens transmission × QE × pupil area × exposure, in `sensor.bands` bands.
 
 use serde::Serialize;
@@ -32,9 +32,10 @@ pub struct SkyTruth {
     pub plate_x_mm: f64,
     /// Plate y, mm.
     pub plate_y_mm: f64,
-    /// Field angle along the image's x, deg.
+    /// The beam's field angle along the rig's Y (image x with an unrotated sensor), deg: the
+    /// collimator's distortion included.
     pub field_x_deg: f64,
-    /// Field angle along the image's y (down), deg.
+    /// The beam's field angle along the rig's Z (down), deg.
     pub field_y_deg: f64,
     /// Band-pass filter (rig).
     pub filter: String,
@@ -62,16 +63,30 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     let (p, s, r) = (&cfg.pointing, &cfg.sensor, &cfg.rig);
     let cat = Catalog::shared();
     let att = p.attitude();
-    let f_px = s.focal_length_mm * 1000.0 / s.pixel_pitch_um;
+    let geo = crate::optics::geometry::RigGeometry::from_config(cfg);
     let (w, h) = (
         f64::from(cfg.frame.width_px),
         f64::from(cfg.frame.height_px),
     );
+    // The frame's extent in rig tangents: its edges (every 1/8) through the camera. Stars
+    // outside the frame are dropped below.
+    let (mut tx, mut ty): (f64, f64) = (0.0, 0.0);
+    for k in 0..=8 {
+        let f = f64::from(k) / 8.0;
+        for (x, y) in [
+            (-0.5 + f * w, -0.5),
+            (-0.5 + f * w, h - 0.5),
+            (-0.5, -0.5 + f * h),
+            (w - 0.5, -0.5 + f * h),
+        ] {
+            let u = geo.camera.unit_vector(x, y);
+            tx = tx.max((u[1] / u[0]).abs());
+            ty = ty.max((u[2] / u[0]).abs());
+        }
+    }
     let half_c = (r.collimator_field_deg / 2.0).to_radians();
-    let (hx, hy) = (
-        half_c.min((0.5 * w / f_px).atan()),
-        half_c.min((0.5 * h / f_px).atan()),
-    );
+    // Beams leave up to ~1e-4 rad off f·tan θ (the collimator's distortion): a margin.
+    let (hx, hy) = (half_c.min(tx.atan() + 1e-3), half_c.min(ty.atan() + 1e-3));
     let stars = match cfg.plate.synthetic() {
         None => query(
             cat,
@@ -85,7 +100,7 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
         ),
         Some(kind) => synthetic_stars(&kind, &att, r.collimator_focal_length_mm, hx, hy)?,
     };
-    let plate = make_plate(
+    let mut plate = make_plate(
         &stars,
         &PlateParams {
             focal_length_mm: r.collimator_focal_length_mm,
@@ -94,6 +109,11 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
             merge: true,
         },
     );
+    if r.plate_precompensated {
+        for ph in plate.pinholes.iter_mut() {
+            (ph.x_mm, ph.y_mm) = geo.collimator.precompensate(ph.x_mm, ph.y_mm);
+        }
+    }
     let qe = s.qe();
     let rig = r.params(qe.clone());
     let band_edges = bands(s.bands);
@@ -101,20 +121,20 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     let t = r.collimator_transmission * r.window_transmission * s.optics_transmission;
     let throughput = |l: f64| t * interp(&qe, l);
     let exposure = cfg.detector.exposure_s;
-    Ok(plate
-        .pinholes
-        .iter()
-        .enumerate()
-        .map(|(i, ph)| {
+    let on_frame = |x: f64, y: f64| (-0.5..w - 0.5).contains(&x) && (-0.5..h - 0.5).contains(&y);
+    let mut out = Vec::with_capacity(plate.pinholes.len());
+    for ph in &plate.pinholes {
+        let ((x_px, y_px), dir) = geo.plate_to_pixel(ph.x_mm, ph.y_mm)?;
+        if !on_frame(x_px, y_px) {
+            continue;
+        }
+        out.push({
             let teff = teff_from_bv(ph.b_v);
             let star = StarSpectrum::new(ph.v_mag, teff);
             let star_bands =
                 electrons_per_band(|l| star.at(l), throughput, area_m2, exposure, &band_edges);
             let star_e: f64 = star_bands.iter().sum();
-            let (tx, ty) = (
-                ph.x_mm / r.collimator_focal_length_mm,
-                -ph.y_mm / r.collimator_focal_length_mm,
-            );
+            let (tx, ty) = (dir[1] / dir[0], dir[2] / dir[0]);
             let (report, band_e) = match p.source {
                 SkySource::Rig => {
                     let (rep, spec) = rig.star(ph.v_mag, teff);
@@ -125,9 +145,9 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
             };
             let electrons: f64 = band_e.iter().sum();
             TruthStar {
-                id: i as u32 + 1,
-                x_px: 0.5 * (w - 1.0) + f_px * tx,
-                y_px: 0.5 * (h - 1.0) + f_px * ty,
+                id: out.len() as u32 + 1,
+                x_px,
+                y_px,
                 mag: Some(ph.v_mag),
                 electrons_e: electrons,
                 sigma_px: cfg.optics.psf_sigma_px,
@@ -153,8 +173,9 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
                     merged_hip: ph.merged_hip.clone(),
                 })),
             }
-        })
-        .collect())
+        });
+    }
+    Ok(out)
 }
 
 /// The stars of frame `frame`: a rig scene's electrons scaled by the source's seeded jitter.
