@@ -63,17 +63,35 @@ fn a_campaign_without_deformation_reports_no_drift() {
         ..Default::default()
     };
     let rep = run(&mut r, &Config::default_scene(), &p, |_, _| {}).unwrap();
+    // The truth is zero at every temperature, so each axis's per-frame scatter σ is the RMS
+    // of its five angles (5 degrees of freedom). A range's slope through its three
+    // temperatures (−20, 0, 20 or 20, 40, 60 °C: Σ(T − T̄)² = 800 °C²) then has the standard
+    // error σ/√800; zero within 4 of them, plus 1e-5 ″/°C for a scatter that is all
+    // quantisation. (The fit's own standard error has 1 degree of freedom: |t| > 4 happens
+    // 16 % of the time by chance, which is why it is not the yardstick here.)
+    let rms = |f: &dyn Fn(&starplate::campaign::TemperatureRow) -> [f64; 3], k: usize| {
+        let n = rep.temperatures.len() as f64;
+        (rep.temperatures
+            .iter()
+            .map(|t| f(t)[k].powi(2))
+            .sum::<f64>()
+            / n)
+            .sqrt()
+    };
     for x in &rep.rates {
-        // Zero within 4 standard errors (plus 1e-5 ″/°C for a fit whose scatter is all
-        // quantisation); a 0.01 ″/°C drift would be 100× its standard error.
+        let k = ["x", "y", "z"].iter().position(|a| *a == x.axis).unwrap();
+        let raw_se = rms(&|t| t.raw_arcsec, k) / 800f64.sqrt();
+        let dec_se = rms(&|t| t.decoupled_arcsec, k) / 800f64.sqrt();
         assert!(
-            x.decoupled_arcsec_per_c.abs() < 4.0 * x.stderr_arcsec_per_c + 1e-5,
-            "{x:?}"
+            x.decoupled_arcsec_per_c.abs() < 4.0 * dec_se + 1e-5,
+            "{x:?}: decoupled, standard error {dec_se}"
         );
         assert!(
-            x.raw_arcsec_per_c.abs() < 4.0 * x.raw_stderr_arcsec_per_c + 1e-4,
-            "{x:?}"
+            x.raw_arcsec_per_c.abs() < 4.0 * raw_se + 1e-4,
+            "{x:?}: raw, standard error {raw_se}"
         );
+        // The decoupled rate's yardstick is small: a 0.01 ″/°C drift would stand out.
+        assert!(4.0 * dec_se < 0.002, "{dec_se}");
     }
 }
 

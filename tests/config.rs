@@ -50,6 +50,12 @@ fn out_of_range_values_name_the_key_and_the_range() {
         ("[scene]\nkind = \"list\"\n[[scene.stars]]\nx_px = nan\ny_px = 1.0\nmag = 3.0", "`scene.stars[0].x_px` = NaN is out of range"),
         ("[scene]\nkind = \"list\"\n[[scene.stars]]\nx_px = 1.0\ny_px = 1.0\nmag = 3.0\nelectrons_e = 5.0", "`scene.stars[0]`: give exactly one of `mag` and `electrons_e`"),
         ("[scene]\nkind = \"list\"\n[[scene.stars]]\nx_px = 1.0\ny_px = 1.0\nelectrons_e = 5.0\nsigma_px = 0.0", "`scene.stars[0].sigma_px` = 0 is out of range"),
+        ("[sensor]\nrotation_deg = 400.0", "`sensor.rotation_deg` = 400 is out of range"),
+        ("[sensor]\ndistortion = { k1 = 11.0 }", "`sensor.distortion.k1` = 11 is out of range"),
+        // Distortions that fold over inside their field (r(1 − 2r²) turns at r = 0.41): a
+        // 10 mm sensor lens (corner r ≈ 0.8) and a 40° collimator (corner r ≈ 0.5).
+        ("[sensor]\nfocal_length_mm = 10.0\ndistortion = { k1 = -2.0 }", "`sensor.distortion`: the distortion folds over inside the field"),
+        ("[rig]\ncollimator_field_deg = 40.0\n[optics.collimator]\ndistortion = { k1 = -2.0 }", "`optics.collimator.distortion`: the distortion folds over"),
     ];
     for (toml, want) in cases {
         let e = err(toml);

@@ -48,8 +48,10 @@ fn plate_right_and_up_are_image_right_and_up() {
     let dir = tempfile::tempdir().unwrap();
     let csv = dir.path().join("p.csv");
     std::fs::write(&csv, "x_mm,y_mm,v_mag\n10.0,5.0,4.0\n").unwrap();
+    // The collimator without distortion: the axes alone (optics::geometry tests the rest).
     let text = format!(
-        "[scene]\nkind = \"sky\"\n[plate]\nkind = \"csv\"\ncsv_path = \"{}\"\n",
+        "[scene]\nkind = \"sky\"\n[plate]\nkind = \"csv\"\ncsv_path = \"{}\"\n\
+         [optics.collimator]\ndistortion = {{ k1 = 0.0 }}\n",
         csv.display()
     );
     let cfg = starplate::config::Config::from_toml(&text, std::path::Path::new("t.toml")).unwrap();

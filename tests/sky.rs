@@ -176,7 +176,11 @@ fn sky_config(extra: &str) -> starplate::config::Config {
 fn synthetic_plates_land_where_their_geometry_says() {
     // A 3×3 grid over the 12° field: the centre star on the frame's centre, the others
     // symmetric about it.
-    let cfg = sky_config("[plate]\nkind = \"grid\"\ngrid_n = 3\nv_mag = 4.0\n");
+    // The collimator without distortion first; its default k1 = −0.005 below.
+    let grid = "[plate]\nkind = \"grid\"\ngrid_n = 3\nv_mag = 4.0\n";
+    let cfg = sky_config(&format!(
+        "{grid}[optics.collimator]\ndistortion = {{ k1 = 0.0 }}\n"
+    ));
     let stars = starplate::scene::build(&cfg).unwrap();
     assert_eq!(stars.len(), 9);
     let c = 0.5 * 2047.0;
@@ -194,6 +198,22 @@ fn synthetic_plates_land_where_their_geometry_says() {
     let want = 2.0 / 3.0 * (f_px * 6f64.to_radians().tan()).min(1024.0);
     let max = stars.iter().map(|s| (s.x_px - c).abs()).fold(0.0, f64::max);
     assert!((max - want).abs() < 1e-6 * want, "{max} vs {want}");
+    // The default collimator's barrel distortion sends the beam of the pinhole at
+    // x/f = t further out: a·(1 + k1·a²) = t (by fixed point here, Newton in the code).
+    let bent = starplate::scene::build(&sky_config(grid)).unwrap();
+    let edge = bent
+        .iter()
+        .filter(|s| (s.y_px - c).abs() < 1e-9)
+        .map(|s| s.x_px - c)
+        .fold(0.0, f64::max);
+    let t = want / f_px;
+    let mut a = t;
+    for _ in 0..50 {
+        a = t / (1.0 - 0.005 * a * a);
+    }
+    assert!((edge - f_px * a).abs() < 1e-8, "{edge} vs {}", f_px * a);
+    // Self-test: the distortion moved it by more than the tolerance (0.034 px here).
+    assert!((edge - want).abs() > 0.01, "{edge} vs {want}");
     // Random: the count and V range hold.
     let cfg = sky_config("[plate]\nkind = \"random\"\ncount = 40\nv_min = 3.0\nv_max = 6.0\n");
     let stars = starplate::scene::build(&cfg).unwrap();

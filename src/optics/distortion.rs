@@ -112,7 +112,9 @@ impl Distortion {
                 let (xd, yd) = self.distort(x, y);
                 let back = self.undistort(xd, yd, key)?;
                 let err = (back.0 - x).hypot(back.1 - y);
-                if !(det > 0.0) || !(err <= 1e3 * INVERSE_TOLERANCE) {
+                // NaN fails both (a non-finite Jacobian or inverse is a fold too).
+                let fine = det > 0.0 && err <= 1e3 * INVERSE_TOLERANCE;
+                if !fine {
                     return Err(Error::Invalid {
                         key: key.to_owned(),
                         message: format!(

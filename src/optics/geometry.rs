@@ -271,25 +271,26 @@ mod tests {
             },
             camera: Camera::centred(50.0, 5.0, 101, 101),
         };
-        let ((x, y), _) = g.plate_to_pixel(10.0, 0.0).unwrap();
+        // 1 mm on the plate: 1e-3 rad, 10 px at f/p = 10,000 px.
+        let ((x, y), _) = g.plate_to_pixel(1.0, 0.0).unwrap();
         assert!(
             (x - 60.0).abs() < 1e-9 && (y - 50.0).abs() < 1e-12,
             "{x} {y}"
         );
-        let ((x, y), _) = g.plate_to_pixel(0.0, 10.0).unwrap();
+        let ((x, y), _) = g.plate_to_pixel(0.0, 1.0).unwrap();
         assert!(
             (x - 50.0).abs() < 1e-12 && (y - 40.0).abs() < 1e-9,
             "{x} {y}"
         );
         g.camera.rotation_rad = std::f64::consts::FRAC_PI_2;
-        let ((x, y), _) = g.plate_to_pixel(10.0, 0.0).unwrap();
+        let ((x, y), _) = g.plate_to_pixel(1.0, 0.0).unwrap();
         assert!(
             (x - 50.0).abs() < 1e-9 && (y - 40.0).abs() < 1e-9,
             "{x} {y}"
         );
         // Self-test: the comparison sees a sign error in the rotation.
         g.camera.rotation_rad = -std::f64::consts::FRAC_PI_2;
-        let ((_, y), _) = g.plate_to_pixel(10.0, 0.0).unwrap();
+        let ((_, y), _) = g.plate_to_pixel(1.0, 0.0).unwrap();
         assert!((y - 40.0).abs() > 1.0);
     }
 

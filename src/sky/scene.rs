@@ -85,15 +85,18 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
         }
     }
     let half_c = (r.collimator_field_deg / 2.0).to_radians();
-    // Beams leave up to ~1e-4 rad off f·tan θ (the collimator's distortion): a margin.
-    let (hx, hy) = (half_c.min(tx.atan() + 1e-3), half_c.min(ty.atan() + 1e-3));
+    let (hx, hy) = (half_c.min(tx.atan()), half_c.min(ty.atan()));
+    // The catalogue is queried with a margin: the collimator's distortion bends beams by up
+    // to ~1e-4 rad, so stars just outside the box may land on the frame. (Synthetic plates
+    // are laid out over the box itself.)
+    let margin = 1e-3;
     let stars = match cfg.plate.synthetic() {
         None => query(
             cat,
             &att,
             &FieldParams {
-                half_width_x_rad: hx,
-                half_width_y_rad: hy,
+                half_width_x_rad: half_c.min(hx + margin),
+                half_width_y_rad: half_c.min(hy + margin),
                 v_limit: p.v_limit,
                 epoch_jyear: p.epoch_jyear,
             },
