@@ -428,3 +428,51 @@ fn a_float_frame_with_nan_and_infinite_pixels_centroids_the_rest_and_an_all_nan_
         "{err}"
     );
 }
+
+#[test]
+fn npy_frames_round_trip_and_keep_numpy_s_layout() {
+    let dir = tempfile::tempdir().unwrap();
+    let (w, h) = (5u32, 3u32);
+    let adu: Vec<u16> = (0..w * h).map(|k| (k * 4099) as u16).collect();
+    let p = dir.path().join("f.npy");
+    starplate::io::npy::write_npy(&p, w, h, &adu).unwrap();
+    // NEP 1 by hand: magic, version 1.0, a header dict, then C-order little-endian u16.
+    let bytes = std::fs::read(&p).unwrap();
+    assert_eq!(&bytes[..8], b"\x93NUMPY\x01\x00");
+    let hlen = u16::from_le_bytes([bytes[8], bytes[9]]) as usize;
+    let header = std::str::from_utf8(&bytes[10..10 + hlen]).unwrap();
+    assert!(header.contains("'descr': '<u2'"), "{header}");
+    assert!(header.contains("'fortran_order': False"), "{header}");
+    let compact: String = header.chars().filter(|c| *c != ' ').collect();
+    assert!(
+        compact.contains("'shape':(3,5)") || compact.contains("'shape':(3,5,)"),
+        "{header}"
+    );
+    assert_eq!((10 + hlen) % 64, 0, "the data start is 64-byte aligned");
+    let data: Vec<u16> = bytes[10 + hlen..]
+        .chunks(2)
+        .map(|c| u16::from_le_bytes([c[0], c[1]]))
+        .collect();
+    assert_eq!(
+        data, adu,
+        "row-major: a[row, column] = adu[row * width + column]"
+    );
+    // The centroider's reader takes it back as the same u16 frame.
+    let f = starplate::io::read::read_frame(&p).unwrap();
+    assert_eq!((f.width, f.height), (5, 3));
+    assert_eq!(f.data, starplate::io::read::FrameData::U16(adu));
+    // A 3-D array is refused by name.
+    let bad = dir.path().join("cube.npy");
+    let mut b = bytes.clone();
+    let open = header.find("'shape': (").unwrap() + "'shape': (".len();
+    let close = open + header[open..].find(')').unwrap();
+    // One character longer: take one of the padding spaces after the dict.
+    let h3 = format!("{}3, 5, 1{}", &header[..open], &header[close..]).replacen("} ", "}", 1);
+    assert_eq!(h3.len(), hlen);
+    b.splice(10..10 + hlen, h3.bytes());
+    std::fs::write(&bad, &b).unwrap();
+    let e = starplate::io::read::read_frame(&bad)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("cube.npy") && e.contains("2-D"), "{e}");
+}

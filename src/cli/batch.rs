@@ -200,7 +200,8 @@ pub fn run_bench(args: &BenchBatchArgs) -> Result<()> {
         "fits" => Format::Fits,
         "png16" => Format::Png16,
         "exr" => Format::Exr,
-        other => anyhow::bail!("--format `{other}`: expected fits, png16 or exr"),
+        "npy" => Format::Npy,
+        other => anyhow::bail!("--format `{other}`: expected fits, png16, exr or npy"),
     }];
     let dir = tempfile::tempdir().context("creating a temporary folder")?;
     let mut renderer = open(args.backend)?;

@@ -251,6 +251,8 @@ pub enum Format {
     Png16,
     /// The noiseless expected image, OpenEXR f32.
     Exr,
+    /// NumPy `.npy`, a (height, width) `<u2` array (`io::npy`).
+    Npy,
     /// An 8-bit asinh-stretched PNG for people (`io::preview`); a batch also tiles the first
     /// 64 of each view into `contact-sheet-<view>-shard-I-of-N.png`.
     Preview,

@@ -4,6 +4,7 @@
 pub mod atomic;
 pub mod exr;
 pub mod fits;
+pub mod npy;
 pub mod plot;
 pub mod png;
 pub mod preview;
@@ -99,6 +100,11 @@ pub fn write_frame_formats(
             Format::Png16 => {
                 png::write_png16(&paths.png, w, h, &out.adu)?;
                 written.push(paths.png.clone());
+            }
+            Format::Npy => {
+                let p = dir.join(format!("frame_{:04}.npy", meta.frame));
+                npy::write_npy(&p, w, h, &out.adu)?;
+                written.push(p);
             }
             Format::Preview => {
                 let p = dir.join(format!("frame_{:04}_preview.png", meta.frame));

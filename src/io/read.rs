@@ -95,7 +95,7 @@ fn check_size(path: &Path, width: usize, height: usize) -> Result<()> {
 }
 
 /// Reads a frame, choosing the reader by the file's extension (`.fits`, `.fit`, `.fts`,
-/// `.png`, `.exr`).
+/// `.png`, `.exr`, `.npy`).
 pub fn read_frame(path: &Path) -> Result<ReadFrame> {
     let ext = path
         .extension()
@@ -105,6 +105,17 @@ pub fn read_frame(path: &Path) -> Result<ReadFrame> {
     match ext.as_str() {
         "fits" | "fit" | "fts" => read_fits(path),
         "png" => read_png(path),
+        "npy" => {
+            let (width, height, data) = crate::io::npy::read_npy(path)?;
+            check_size(path, width, height)?;
+            Ok(ReadFrame {
+                width,
+                height,
+                data,
+                gain_e_per_adu: None,
+                saturate_adu: None,
+            })
+        }
         "exr" => {
             let (w, h, v) = crate::io::exr::read_exr(path)?;
             check_size(path, w as usize, h as usize)?;
@@ -118,7 +129,7 @@ pub fn read_frame(path: &Path) -> Result<ReadFrame> {
         }
         _ => Err(format_err(
             path,
-            format!("unknown frame format `.{ext}` (fits, fit, fts, png, exr)"),
+            format!("unknown frame format `.{ext}` (fits, fit, fts, png, exr, npy)"),
         )),
     }
 }
