@@ -261,6 +261,7 @@ pub fn fits_meta(
         frame,
         backend,
         adapter,
+        compression: cfg.batch.fits_compression,
         wcs: (view == View::StarSensor)
             .then(|| star_sensor_wcs(cfg))
             .flatten(),

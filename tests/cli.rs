@@ -494,3 +494,58 @@ fn the_star_sensor_fits_carries_a_tan_sip_wcs_that_puts_each_star_on_its_catalog
         }
     }
 }
+
+#[test]
+fn tile_compressed_fits_frames_read_back_to_the_same_pixels() {
+    let dir = tempfile::tempdir().unwrap();
+    let render = |name: &str, compression: &str| {
+        let cfg = dir.path().join(format!("{name}.toml"));
+        std::fs::write(
+            &cfg,
+            format!(
+                "[frame]\nwidth_px = 256\nheight_px = 256\n[scene]\nkind = \"random\"\n\
+                 star_count = 30\n[batch]\nfits_compression = \"{compression}\"\n"
+            ),
+        )
+        .unwrap();
+        let out = dir.path().join(name);
+        let r = starplate()
+            .args(["render", "--backend", "cpu", "--config"])
+            .arg(&cfg)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        out.join("frame_0000.fits")
+    };
+    let plain = render("plain", "none");
+    let reference = starplate::io::read::read_frame(&plain).unwrap();
+    let plain_bytes = std::fs::metadata(&plain).unwrap().len();
+    for c in ["rice", "gzip", "hcompress"] {
+        let p = render(c, c);
+        let f = starplate::io::read::read_frame(&p).unwrap();
+        assert_eq!(f.data, reference.data, "{c}: lossless");
+        assert_eq!(f.gain_e_per_adu, reference.gain_e_per_adu, "{c}: header");
+        // The image sits in a compressed binary table (ZIMAGE = T) behind an empty primary.
+        let mut ff = fitsio::FitsFile::open(&p).unwrap();
+        let hdu = ff.hdu(1).unwrap();
+        let z: bool = hdu.read_key(&mut ff, "ZIMAGE").unwrap();
+        assert!(z, "{c}: no ZIMAGE");
+        let bytes = std::fs::metadata(&p).unwrap().len();
+        eprintln!("{c}: {bytes} bytes against {plain_bytes}");
+        assert!(bytes < plain_bytes, "{c}: {bytes} ≥ {plain_bytes}");
+    }
+    // A misspelt compression is named.
+    let cfg = dir.path().join("bad.toml");
+    std::fs::write(&cfg, "[batch]\nfits_compression = \"zip\"\n").unwrap();
+    let r = starplate()
+        .args(["render", "--config"])
+        .arg(&cfg)
+        .arg("--out")
+        .arg(dir.path().join("bad"))
+        .output()
+        .unwrap();
+    assert!(!r.status.success());
+    assert!(String::from_utf8_lossy(&r.stderr).contains("fits_compression"));
+}

@@ -241,6 +241,22 @@ fn edit_distance(a: &str, b: &str) -> usize {
     row[b.len()]
 }
 
+/// Tile compression of FITS frames (cfitsio's; the image then sits in a compressed
+/// extension after an empty primary HDU, which astropy, ds9 and cfitsio read transparently).
+#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[serde(rename_all = "lowercase")]
+pub enum FitsCompression {
+    /// Uncompressed primary image.
+    #[default]
+    None,
+    /// Rice (lossless for integers; ~2× on noisy frames).
+    Rice,
+    /// GZIP of each tile (lossless).
+    Gzip,
+    /// H-compress, lossless (scale 0).
+    Hcompress,
+}
+
 /// A file format a batch writes per frame (truth CSV and JSON are always written).
 #[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
 #[serde(rename_all = "lowercase")]
@@ -299,6 +315,8 @@ pub struct BatchConfig {
     pub views: Vec<crate::views::View>,
     /// Files per frame and view, beside the truth.
     pub formats: Vec<Format>,
+    /// Tile compression of the FITS files (`render` uses it too).
+    pub fits_compression: FitsCompression,
     /// Exposure drawn uniformly from [lo, hi] per frame, s (absent: the detector's).
     pub exposure_s: Option<[f64; 2]>,
     /// Detector temperature drawn uniformly from [lo, hi] per frame, °C.
@@ -318,6 +336,7 @@ impl Default for BatchConfig {
             seed: 1,
             views: vec![crate::views::View::StarSensor],
             formats: vec![Format::Fits],
+            fits_compression: FitsCompression::None,
             exposure_s: None,
             temperature_c: None,
             mag_max: None,

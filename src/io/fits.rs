@@ -32,6 +32,8 @@ pub struct FitsMeta {
     pub adapter: String,
     /// The celestial WCS of a star-sensor frame of the sky, if it has one.
     pub wcs: Option<Wcs>,
+    /// Tile compression of the file.
+    pub compression: crate::config::FitsCompression,
 }
 
 /// A FITS celestial WCS, gnomonic (`RA---TAN`, `DEC--TAN`; Calabretta & Greisen 2002, A&A 395,
@@ -218,11 +220,32 @@ pub fn write_fits(
             data_type: ImageType::UnsignedShort,
             dimensions: &[height as usize, width as usize],
         };
-        let mut f = FitsFile::create(tmp)
-            .with_custom_primary(&desc)
-            .open()
-            .map_err(err)?;
-        let hdu = f.primary_hdu().map_err(err)?;
+        use crate::config::FitsCompression as C;
+        // cfitsio's extended file name asks for tile compression (one row a tile); the
+        // image then goes into a compressed extension behind an empty primary HDU.
+        let spec = match meta.compression {
+            C::None => None,
+            C::Rice => Some("[compress R]"),
+            C::Gzip => Some("[compress G]"),
+            C::Hcompress => Some("[compress H]"),
+        };
+        let (mut f, hdu) = match spec {
+            None => {
+                let mut f = FitsFile::create(tmp)
+                    .with_custom_primary(&desc)
+                    .open()
+                    .map_err(err)?;
+                let hdu = f.primary_hdu().map_err(err)?;
+                (f, hdu)
+            }
+            Some(spec) => {
+                let mut f = FitsFile::create(format!("{}{spec}", tmp.display()))
+                    .open()
+                    .map_err(err)?;
+                let hdu = f.create_image("FRAME", &desc).map_err(err)?;
+                (f, hdu)
+            }
+        };
         hdu.write_image(&mut f, adu).map_err(err)?;
         hdu.write_key(&mut f, "EXPTIME", (meta.exposure_s, "exposure time [s]"))
             .map_err(err)?;
