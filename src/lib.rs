@@ -36,6 +36,7 @@ pub mod decouple;
 pub mod error;
 pub mod frame;
 pub mod gpu;
+pub mod inject;
 pub mod io;
 pub mod model;
 pub mod optics;

@@ -24,6 +24,8 @@ pub struct TruthStar {
     pub sigma_px: f64,
     /// Catalogue, plate and rig truth of a `sky` scene's star.
     pub sky: Option<Box<crate::sky::scene::SkyTruth>>,
+    /// What an injected error (`[inject]`) drew instead of this star, if any.
+    pub injected: Option<crate::inject::Injected>,
 }
 
 impl TruthStar {
@@ -106,6 +108,7 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
                     electrons_e: electrons_of_mag(cfg, mag),
                     sigma_px: sigma,
                     sky: None,
+                    injected: None,
                 }
             })
             .collect(),
@@ -123,6 +126,7 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
                     .unwrap_or_else(|| electrons_of_mag(cfg, e.mag.unwrap_or(0.0))),
                 sigma_px: e.sigma_px.unwrap_or(sigma),
                 sky: None,
+                injected: None,
             })
             .collect(),
         SceneKind::Sky => crate::sky::scene::build(cfg)?,

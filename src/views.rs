@@ -293,10 +293,12 @@ pub fn render_views(
         let (w, h, truth_stars, on_detector, mut detector, returns) = match view {
             View::StarSensor => {
                 let moved = crate::sky::scene::for_frame(cfg, &turned_stars(cfg, stars), frame);
-                let still: Vec<_> = moved.iter().map(|s| s.on_detector()).collect();
+                // Injected errors: the truth keeps the stars, the frame shows `drawn`.
+                let (truth, drawn) = crate::inject::apply(cfg, &moved, frame);
+                let still: Vec<_> = drawn.iter().map(|s| s.on_detector()).collect();
                 let on = cfg.motion().apply(&still);
                 let (w, h) = (cfg.frame.width_px, cfg.frame.height_px);
-                (w, h, moved, on, cfg.detector(), Vec::new())
+                (w, h, truth, on, cfg.detector(), Vec::new())
             }
             View::Autocollimator | View::XCcd => {
                 let r = returns(cfg, view);
@@ -312,6 +314,7 @@ pub fn render_views(
                         electrons_e: ac.return_electrons_e,
                         sigma_px: sigma,
                         sky: None,
+                        injected: None,
                     })
                     .collect();
                 let on: Vec<_> = r
@@ -348,6 +351,11 @@ pub fn render_views(
             "collimator_focal_length_mm": cfg.rig.collimator_focal_length_mm,
             "pixel_pitch_um": if view == View::StarSensor { cfg.sensor.pixel_pitch_um } else { ac.pixel_pitch_um },
             "reticle": ac.reticle,
+            "inject": if view == View::StarSensor && cfg.inject.is_active() {
+                serde_json::to_value(&cfg.inject).unwrap_or_default()
+            } else {
+                serde_json::Value::Null
+            },
             "returns": returns,
             // What drew the stars: each star's Gaussian σ (the star rows), or the atlas.
             "psf": if view == View::StarSensor && atlas.is_some() {

@@ -67,6 +67,8 @@ pub struct Config {
     pub thermal: ThermalConfig,
     /// Seeds and frame count.
     pub render: RenderConfig,
+    /// Errors drawn into the star sensor's frames for algorithm tests (`crate::inject`).
+    pub inject: crate::inject::InjectConfig,
 }
 
 /// Frame geometry.
@@ -774,6 +776,7 @@ impl Config {
         self.atlas_spec()?;
         sky::validate_plate(&self.plate)?;
         self.thermal.validate()?;
+        self.inject.validate()?;
         let s = &self.scene;
         check_range(
             "scene.star_count",

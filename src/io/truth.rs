@@ -80,6 +80,18 @@ pub struct TruthRow {
     /// HIP numbers merged into this pinhole, `;`-separated.
     #[serde(default)]
     pub merged_hip: Option<String>,
+    /// Injected error (`[inject]`): perturbed, missing or false; empty when none.
+    #[serde(default)]
+    pub injected: Option<crate::inject::InjectedKind>,
+    /// Where the frame shows the star, px (a missing star: its nominal place).
+    #[serde(default)]
+    pub rendered_x_px: Option<f64>,
+    /// Where the frame shows the star, row, px.
+    #[serde(default)]
+    pub rendered_y_px: Option<f64>,
+    /// Electrons the frame shows of the star.
+    #[serde(default)]
+    pub rendered_electrons_e: Option<f64>,
 }
 
 /// The truth rows of `stars` on a `width` × `height` frame.
@@ -121,6 +133,10 @@ pub fn truth_rows(stars: &[TruthStar], width: u32, height: u32) -> Vec<TruthRow>
                         .join(";")
                 }),
                 merged_hip: k.map(|k| k.merged_hip.clone()),
+                injected: s.injected.map(|i| i.kind),
+                rendered_x_px: s.injected.map(|i| i.rendered_x_px),
+                rendered_y_px: s.injected.map(|i| i.rendered_y_px),
+                rendered_electrons_e: s.injected.map(|i| i.rendered_electrons_e),
             }
         })
         .collect()

@@ -29,6 +29,10 @@ pub enum Purpose {
     Cosmic = 18,
     /// A batch frame's parameters, indexed by frame (key: the job seed).
     Batch = 19,
+    /// Injected per-star errors (missing, position, brightness), indexed by star id.
+    Inject = 20,
+    /// Injected false stars, indexed by false star.
+    Ghost = 21,
     /// The sensor's fixed pattern, indexed by pixel (key: the sensor seed, frame 0).
     FixedPattern = 32,
     /// The sensor's column defects, indexed by column (key: the sensor seed, frame 0).

@@ -175,6 +175,7 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
                     band_electrons_e: band_e,
                     merged_hip: ph.merged_hip.clone(),
                 })),
+                injected: None,
             }
         });
     }

@@ -1,0 +1,233 @@
+//! Error injection for algorithm tests (`[inject]`): what users of peer tools ask for to test
+//! star identification and attitude solvers against imperfect frames. Each error changes what
+//! the star sensor's frame *shows*; the truth keeps the nominal star and records what was drawn
+//! instead (`injected`, `rendered_x_px`, `rendered_y_px`, `rendered_electrons_e`):
+//!
+//! - false stars (ghosts, reflections): `false_stars` a frame, uniform over the frame, V
+//!   uniform in `false_star_mag`, PSF σ × `false_star_sigma_factor` (reflections are
+//!   defocused); truth rows of kind `false`, ids after the real stars';
+//! - missing stars: each star is left out of the frame with probability `missing_probability`
+//!   (kind `missing`: 0 electrons drawn at its nominal place);
+//! - position and brightness errors: each drawn star moves by N(0, `centroid_sigma_px`²) per
+//!   axis and its electrons scale by max(0, 1 + N(0, `brightness_sigma`²)) (kind `perturbed`);
+//! - a wrong focal length: the frame is drawn with f·(1 + `focal_length_error`), i.e. every
+//!   star's offset from the principal point scaled by 1 + e (exact for the camera of
+//!   `optics::geometry`: its distortion acts on normalised coordinates before f), while the
+//!   truth, the WCS and the headers keep the nominal f.
+//!
+//! Every draw comes from Philox keyed by the render seed, the frame and the star id
+//! ([`Purpose::Inject`], [`Purpose::Ghost`]): a frame's errors are reproducible on their own.
+
+use serde::{Deserialize, Serialize};
+
+use crate::config::Config;
+use crate::error::{check_range, Range, Result};
+use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+use crate::scene::TruthStar;
+
+/// `[inject]`: the errors drawn into the star sensor's frames (all off by default).
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[serde(deny_unknown_fields, default)]
+pub struct InjectConfig {
+    /// False stars a frame.
+    pub false_stars: u32,
+    /// Their V range [lo, hi].
+    pub false_star_mag: [f64; 2],
+    /// Their PSF σ over the scene's.
+    pub false_star_sigma_factor: f64,
+    /// Probability that a star is left out of the frame.
+    pub missing_probability: f64,
+    /// Per-axis rms of a drawn star's position error, px.
+    pub centroid_sigma_px: f64,
+    /// Rms of a drawn star's relative brightness error.
+    pub brightness_sigma: f64,
+    /// Relative error of the focal length the frame is drawn with.
+    pub focal_length_error: f64,
+}
+
+impl Default for InjectConfig {
+    fn default() -> Self {
+        Self {
+            false_stars: 0,
+            false_star_mag: [5.0, 7.0],
+            false_star_sigma_factor: 1.5,
+            missing_probability: 0.0,
+            centroid_sigma_px: 0.0,
+            brightness_sigma: 0.0,
+            focal_length_error: 0.0,
+        }
+    }
+}
+
+impl InjectConfig {
+    /// Whether any error is asked for.
+    pub fn is_active(&self) -> bool {
+        self.false_stars > 0
+            || self.missing_probability > 0.0
+            || self.centroid_sigma_px > 0.0
+            || self.brightness_sigma > 0.0
+            || self.focal_length_error != 0.0
+    }
+
+    /// Checks every key's range.
+    pub fn validate(&self) -> Result<()> {
+        check_range(
+            "inject.false_stars",
+            f64::from(self.false_stars),
+            Range::closed(0.0, 10_000.0),
+        )?;
+        check_range(
+            "inject.false_star_mag[0]",
+            self.false_star_mag[0],
+            Range::closed(-2.0, 30.0),
+        )?;
+        check_range(
+            "inject.false_star_mag[1]",
+            self.false_star_mag[1],
+            Range::closed(self.false_star_mag[0], 30.0),
+        )?;
+        check_range(
+            "inject.false_star_sigma_factor",
+            self.false_star_sigma_factor,
+            Range::closed(0.1, 20.0),
+        )?;
+        check_range(
+            "inject.missing_probability",
+            self.missing_probability,
+            Range::closed(0.0, 1.0),
+        )?;
+        check_range(
+            "inject.centroid_sigma_px",
+            self.centroid_sigma_px,
+            Range::closed(0.0, 100.0),
+        )?;
+        check_range(
+            "inject.brightness_sigma",
+            self.brightness_sigma,
+            Range::closed(0.0, 10.0),
+        )?;
+        check_range(
+            "inject.focal_length_error",
+            self.focal_length_error,
+            Range::closed(-0.5, 0.5),
+        )
+    }
+}
+
+/// What an injected error did to a truth star.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum InjectedKind {
+    /// Drawn, moved or scaled (or at another focal length).
+    Perturbed,
+    /// Not drawn.
+    Missing,
+    /// Drawn, not a real star.
+    False,
+}
+
+/// What the frame shows of a truth star.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct Injected {
+    /// What happened.
+    pub kind: InjectedKind,
+    /// Where it was drawn, px (missing: its nominal place, with no electrons).
+    pub rendered_x_px: f64,
+    /// Where it was drawn, row, px.
+    pub rendered_y_px: f64,
+    /// Electrons drawn (0 when missing).
+    pub rendered_electrons_e: f64,
+}
+
+/// Two standard normals from one Philox word pair (Box–Muller).
+fn normals(w0: u32, w1: u32) -> (f64, f64) {
+    let r = (-2.0 * uniform_open01(w0).ln()).sqrt();
+    let (s, c) = (std::f64::consts::TAU * uniform_open01(w1)).sin_cos();
+    (r * c, r * s)
+}
+
+/// The truth (nominal stars, each with what was drawn of it, then the false stars) and the
+/// stars to draw, for frame `frame` of `cfg`. Without active errors: the stars, twice.
+pub fn apply(cfg: &Config, stars: &[TruthStar], frame: u32) -> (Vec<TruthStar>, Vec<TruthStar>) {
+    let p = &cfg.inject;
+    if !p.is_active() {
+        return (stars.to_vec(), stars.to_vec());
+    }
+    let seed = cfg.render.seed;
+    let cam = crate::optics::geometry::Camera::from_config(cfg);
+    let scale = 1.0 + p.focal_length_error;
+    let mut truth = Vec::with_capacity(stars.len() + p.false_stars as usize);
+    let mut drawn = Vec::with_capacity(stars.len() + p.false_stars as usize);
+    for s in stars {
+        let c = |d: u32| Counter {
+            index: s.id,
+            frame,
+            purpose: Purpose::Inject,
+            draw: d,
+        };
+        let (a, b) = (draw(seed, c(0)), draw(seed, c(1)));
+        let (dx, dy) = normals(a[1], a[2]);
+        let (dm, _) = normals(a[3], b[0]);
+        let mut t = s.clone();
+        let missing = uniform_open01(a[0]) < p.missing_probability;
+        if missing {
+            t.injected = Some(Injected {
+                kind: InjectedKind::Missing,
+                rendered_x_px: s.x_px,
+                rendered_y_px: s.y_px,
+                rendered_electrons_e: 0.0,
+            });
+        } else {
+            let mut d = s.clone();
+            d.x_px = cam.cx_px + scale * (s.x_px - cam.cx_px) + p.centroid_sigma_px * dx;
+            d.y_px = cam.cy_px + scale * (s.y_px - cam.cy_px) + p.centroid_sigma_px * dy;
+            d.electrons_e = s.electrons_e * (1.0 + p.brightness_sigma * dm).max(0.0);
+            t.injected = Some(Injected {
+                kind: InjectedKind::Perturbed,
+                rendered_x_px: d.x_px,
+                rendered_y_px: d.y_px,
+                rendered_electrons_e: d.electrons_e,
+            });
+            drawn.push(d);
+        }
+        truth.push(t);
+    }
+    let first_id = stars.iter().map(|s| s.id).max().unwrap_or(0) + 1;
+    let (w, h) = (
+        f64::from(cfg.frame.width_px),
+        f64::from(cfg.frame.height_px),
+    );
+    for k in 0..p.false_stars {
+        let u = draw(
+            seed,
+            Counter {
+                index: k,
+                frame,
+                purpose: Purpose::Ghost,
+                draw: 0,
+            },
+        );
+        let mag = p.false_star_mag[0]
+            + (p.false_star_mag[1] - p.false_star_mag[0]) * uniform_open01(u[2]);
+        let ghost = TruthStar {
+            id: first_id + k,
+            x_px: uniform_open01(u[0]) * w - 0.5,
+            y_px: uniform_open01(u[1]) * h - 0.5,
+            mag: Some(mag),
+            electrons_e: crate::scene::electrons_of_mag(cfg, mag),
+            sigma_px: cfg.optics.psf_sigma_px * p.false_star_sigma_factor,
+            sky: None,
+            injected: None,
+        };
+        let mut t = ghost.clone();
+        t.injected = Some(Injected {
+            kind: InjectedKind::False,
+            rendered_x_px: ghost.x_px,
+            rendered_y_px: ghost.y_px,
+            rendered_electrons_e: ghost.electrons_e,
+        });
+        truth.push(t);
+        drawn.push(ghost);
+    }
+    (truth, drawn)
+}
