@@ -26,7 +26,7 @@ use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
 use crate::scene::TruthStar;
 
 /// `[inject]`: the errors drawn into the star sensor's frames (all off by default).
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct InjectConfig {
     /// False stars a frame.
@@ -115,7 +115,7 @@ impl InjectConfig {
 }
 
 /// What an injected error did to a truth star.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum InjectedKind {
     /// Drawn, moved or scaled (or at another focal length).

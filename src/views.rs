@@ -36,7 +36,9 @@ use crate::render::Renderer;
 use crate::scene::TruthStar;
 
 /// One of the rig's views.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Serialize, serde::Deserialize, schemars::JsonSchema,
+)]
 #[serde(rename_all = "kebab-case")]
 pub enum View {
     /// The star sensor's frame of the star plate.

@@ -90,3 +90,53 @@ fn a_list_scene_round_trips() {
     assert!((stars[0].electrons_e - want).abs() < 1e-9 * want);
     assert_eq!((stars[1].electrons_e, stars[1].sigma_px), (1234.0, 2.0));
 }
+
+#[test]
+fn the_committed_config_reference_is_the_one_the_code_generates() {
+    let generated = starplate::config::reference::markdown();
+    let committed = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("docs/config-reference.md"),
+    )
+    .unwrap();
+    assert!(
+        generated == committed,
+        "docs/config-reference.md is stale: run `starplate config reference > docs/config-reference.md`"
+    );
+    // Every key of the full default configuration has a row (tables and lists of tables by
+    // their headers), so the reference misses nothing the parser takes.
+    let all: toml::Table = toml::from_str(&starplate::config::Config::default_toml()).unwrap();
+    fn walk(t: &toml::Table, path: &str, doc: &str, n: &mut usize) {
+        for (k, v) in t {
+            let key = if path.is_empty() {
+                k.clone()
+            } else {
+                format!("{path}.{k}")
+            };
+            match v {
+                toml::Value::Table(sub) => {
+                    assert!(
+                        doc.contains(&format!("## `[{key}]`")),
+                        "no section for [{key}]"
+                    );
+                    walk(sub, &key, doc, n);
+                }
+                _ => {
+                    let section = doc
+                        .find(&format!("## `[{path}]`"))
+                        .or_else(|| path.is_empty().then_some(0))
+                        .unwrap_or_else(|| panic!("no section for [{path}]"));
+                    let rest = &doc[section..];
+                    let end = rest[3..].find("\n## ").map_or(rest.len(), |e| e + 3);
+                    assert!(
+                        rest[..end].contains(&format!("| `{k}` |")),
+                        "no row for {key}"
+                    );
+                    *n += 1;
+                }
+            }
+        }
+    }
+    let mut n = 0;
+    walk(&all, "", &generated, &mut n);
+    assert!(n > 120, "only {n} keys checked");
+}

@@ -11,6 +11,9 @@ use starplate::config::Config;
 pub enum ConfigCommand {
     /// Print the full default configuration, commented (every key is optional).
     Default,
+    /// Print the reference of every key (type, default, meaning) as Markdown, generated
+    /// from the code (docs/config-reference.md).
+    Reference,
 }
 
 /// Arguments of `validate`.
@@ -24,6 +27,7 @@ pub struct ValidateArgs {
 pub fn run(c: &ConfigCommand) -> Result<()> {
     match c {
         ConfigCommand::Default => print!("{}", Config::default_toml()),
+        ConfigCommand::Reference => print!("{}", starplate::config::reference::markdown()),
     }
     Ok(())
 }

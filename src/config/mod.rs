@@ -9,6 +9,7 @@ use crate::error::{check_range, Error, Range, Result};
 use crate::model::detector::Detector;
 
 pub mod optics;
+pub mod reference;
 pub mod sky;
 pub use optics::{
     AtlasConfig, BandsConfig, CollimatorOptics, CollimatorOpticsConfig, FieldWavefrontConfig,
@@ -31,7 +32,7 @@ pub const MAX_SIGMA_PX: f64 = 64.0;
 pub const MAX_BATCH_FRAMES: u32 = 10_000_000;
 
 /// A whole run.
-#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct Config {
     /// A sensor preset (`assets/presets/NAME.toml`) whose values stand in for every key this
@@ -72,7 +73,7 @@ pub struct Config {
 }
 
 /// Frame geometry.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FrameConfig {
     /// Columns, px.
@@ -91,7 +92,7 @@ impl Default for FrameConfig {
 }
 
 /// Detector v1.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DetectorConfig {
     /// Exposure time, s.
@@ -155,7 +156,7 @@ impl Default for DetectorConfig {
 
 /// The sensor's defects and response (`model::sensor` states the model). Every term is off by
 /// default.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DefectsConfig {
     /// Seed of the fixed patterns: one sensor, the same map in every frame.
@@ -245,7 +246,9 @@ fn edit_distance(a: &str, b: &str) -> usize {
 
 /// Tile compression of FITS frames (cfitsio's; the image then sits in a compressed
 /// extension after an empty primary HDU, which astropy, ds9 and cfitsio read transparently).
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(
+    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum FitsCompression {
     /// Uncompressed primary image.
@@ -260,7 +263,7 @@ pub enum FitsCompression {
 }
 
 /// A file format a batch writes per frame (truth CSV and JSON are always written).
-#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema)]
 #[serde(rename_all = "lowercase")]
 pub enum Format {
     /// FITS (cfitsio), 16-bit.
@@ -277,7 +280,9 @@ pub enum Format {
 }
 
 /// How a batch points the star sensor from frame to frame.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(
+    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum AttitudeMode {
     /// The configured pointing in every frame.
@@ -288,7 +293,7 @@ pub enum AttitudeMode {
 }
 
 /// One frame's explicit values in a batch (they replace the drawn ones).
-#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct FrameOverride {
     /// The frame index.
@@ -306,7 +311,7 @@ pub struct FrameOverride {
 }
 
 /// `[batch]`: N frames whose parameters derive only from (seed, frame index).
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct BatchConfig {
     /// Frames in the job.
@@ -349,7 +354,9 @@ impl Default for BatchConfig {
 }
 
 /// The autocollimator's reticle, as its return images it.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(
+    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum Reticle {
     /// A pinhole: one spot a return.
@@ -363,7 +370,7 @@ pub enum Reticle {
 
 /// The error-measurement path (DESIGN.md §1–2): the autocollimator CCD and the X-CCD at the
 /// collimator's focus, the prisms' tilts they see, and the boresight's, for `render --view`.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct AutocollimatorConfig {
     /// Width of the autocollimator CCD and of the X-CCD, px.
@@ -418,7 +425,7 @@ impl Default for AutocollimatorConfig {
 }
 
 /// The sensor's motion during an exposure.
-#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct MotionConfig {
     /// Attitude rate about the sensor's X (boresight), Y, Z axes, rad/s.
@@ -429,7 +436,7 @@ pub struct MotionConfig {
 
 /// The PSF the star pass draws (a circular Gaussian), and the collimator's optical model
 /// (`optics report`).
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct OpticsConfig {
     /// Gaussian σ of every star without its own, px.
@@ -472,7 +479,7 @@ impl Config {
 }
 
 /// Photometry v1: electrons = zero point × 10^(−0.4·mag) × exposure.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhotometryConfig {
     /// Electrons per second collected from a magnitude-0 star.
@@ -493,7 +500,9 @@ impl Default for PhotometryConfig {
 }
 
 /// How the scene's stars are made.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(
+    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum SceneKind {
     /// Uniform positions, magnitudes from a power law.
@@ -507,7 +516,7 @@ pub enum SceneKind {
 }
 
 /// The scene.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SceneConfig {
     /// `random`, `list` or `sky`.
@@ -542,7 +551,7 @@ impl Default for SceneConfig {
 }
 
 /// One star of a `list` scene: position and either a magnitude or electrons.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct StarEntry {
     /// Column, px (0-based, DESIGN.md §4).
@@ -558,7 +567,7 @@ pub struct StarEntry {
 }
 
 /// Seeds and frame count.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RenderConfig {
     /// Noise seed.

@@ -12,7 +12,7 @@ use crate::optics::pupil::Aperture;
 use crate::optics::zernike::Wavefront;
 
 /// The collimator.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct CollimatorOpticsConfig {
     /// Clear aperture, mm (the paper's largest element, 232).
@@ -34,7 +34,7 @@ pub struct CollimatorOpticsConfig {
 }
 
 /// One field node of the wavefront table.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields)]
 pub struct FieldWavefrontConfig {
     /// Field angle, deg.
@@ -64,7 +64,7 @@ impl Default for CollimatorOpticsConfig {
 }
 
 /// Spectral bands of the polychromatic PSF.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct BandsConfig {
     /// Shortest wavelength, nm.
@@ -90,7 +90,7 @@ impl Default for BandsConfig {
 }
 
 /// The PSF grid of the report.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PsfGridConfig {
     /// FFT side, samples (power of two, 64…4096).
@@ -282,7 +282,9 @@ pub fn collimator_optics(
 }
 
 /// Which PSF the star pass draws.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(
+    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum PsfModel {
     /// A circular Gaussian of each star's σ (`optics.psf_sigma_px`).
@@ -293,7 +295,7 @@ pub enum PsfModel {
 }
 
 /// The PSF atlas of the star sensor looking through the collimator (`optics::atlas`).
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct AtlasConfig {
     /// Field nodes across the frame's width (≥ 2).

@@ -6,7 +6,9 @@ use crate::error::{check_range, Range, Result};
 use crate::sky::rig::RigParams;
 
 /// Which source sets a sky scene's electrons.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(
+    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum SkySource {
     /// The rig: LED → sphere → band-pass → ND → pinhole → collimator (what the sensor on the
@@ -18,7 +20,9 @@ pub enum SkySource {
 }
 
 /// Where a `sky` scene's plate comes from.
-#[derive(Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq)]
+#[derive(
+    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
+)]
 #[serde(rename_all = "lowercase")]
 pub enum PlateKind {
     /// The Hipparcos field of the pointing.
@@ -35,7 +39,7 @@ pub enum PlateKind {
 }
 
 /// The plate of a `sky` scene.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PlateConfig {
     /// `sky`, `single`, `grid`, `random` or `csv`.
@@ -106,7 +110,7 @@ impl PlateConfig {
 }
 
 /// The pointing of a `sky` scene.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PointingConfig {
     /// Boresight right ascension, deg.
@@ -157,7 +161,7 @@ impl Default for PointingConfig {
 }
 
 /// The star sensor's optics.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct SensorConfig {
     /// Focal length, mm.
@@ -201,7 +205,7 @@ impl Default for SensorConfig {
 }
 
 /// The rig.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct RigConfig {
     /// Collimator focal length, mm (the paper's 1122.5).
@@ -453,7 +457,7 @@ fn check_table(key: &str, t: &[[f64; 2]], max: f64) -> Result<()> {
 }
 
 /// The campaign's thermal model (″/°C per axis X, Y, Z, below and above `t_ref_c`).
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq)]
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct ThermalConfig {
     /// Reference temperature, °C.
