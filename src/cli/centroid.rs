@@ -20,7 +20,8 @@ use starplate::scene::Placement;
 /// Arguments of `centroid`.
 #[derive(Args, Debug)]
 pub struct CentroidArgs {
-    /// The frame: FITS (any 2-D integer or float image), PNG (8/16-bit grey) or EXR.
+    /// The frame: FITS (any 2-D integer or float image, tile-compressed too), PNG (8/16-bit
+    /// grey), EXR or NPY (2-D u16 or float).
     pub frame: PathBuf,
     /// cog | iwc | gauss | psf.
     #[arg(long, default_value = "iwc", value_parser = parse_method)]

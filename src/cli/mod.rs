@@ -28,7 +28,7 @@ pub struct Cli {
 pub enum Command {
     /// Render frames (the embedded default scene unless --config is given).
     Render(render::RenderArgs),
-    /// Detect and measure the stars of a frame (FITS, PNG or EXR).
+    /// Detect and measure the stars of a frame (FITS, PNG, EXR or NPY).
     Centroid(centroid::CentroidArgs),
     /// The star plate for a pointing: pinhole positions (mm) from the Hipparcos catalogue.
     Plate(plate::PlateArgs),
