@@ -15,6 +15,8 @@ secs=${1:-60}
 command -v cargo-fuzz >/dev/null 2>&1 || cargo install cargo-fuzz --locked
 # cargo-fuzz passes -Z sanitizer flags; the machine's one toolchain is stable, so let it accept them.
 export RUSTC_BOOTSTRAP=1
+# LeakSanitizer's one known false positive (a glibc thread-local destructor node): fuzz/lsan.supp.
+export LSAN_OPTIONS="suppressions=$PWD/fuzz/lsan.supp${LSAN_OPTIONS:+:$LSAN_OPTIONS}"
 scratch=$(mktemp -d)
 trap 'rm -rf "$scratch"' EXIT
 # AddressSanitizer where C code runs (cfitsio, behind the `read` target); the Rust-only targets

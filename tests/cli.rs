@@ -549,3 +549,55 @@ fn tile_compressed_fits_frames_read_back_to_the_same_pixels() {
     assert!(!r.status.success());
     assert!(String::from_utf8_lossy(&r.stderr).contains("fits_compression"));
 }
+
+#[test]
+fn validate_reports_every_error_at_once_with_its_place() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(
+        &bad,
+        "[frame]\nwidth_px = 0\nheigth_px = 512\n\n[detector]\nexposure_s = -1.0\n\
+         gain_e_per_adu = 2.0\nread_noize_e = 3.0\n\n[sensor]\n\
+         distortion = { k1 = 0.0, k9 = 1.0 }\nrotation_deg = 500.0\n\n[[scene.stars]]\n\
+         x_px = 1.0\ny_px = 2.0\nmag = 3.0\ncolour = \"red\"\n\n[inject]\n\
+         missing_probability = 2.0\n",
+    )
+    .unwrap();
+    let r = starplate().arg("validate").arg(&bad).output().unwrap();
+    assert!(!r.status.success());
+    let err = String::from_utf8_lossy(&r.stderr);
+    let want = [
+        "bad.toml:2:12: key `frame.width_px`: = 0 is out of range",
+        "bad.toml:3:1: unknown key `heigth_px` in `[frame]` (did you mean `height_px`?)",
+        "bad.toml:6:14: key `detector.exposure_s`: = -1 is out of range",
+        "bad.toml:8:1: unknown key `read_noize_e` in `[detector]` (did you mean `read_noise_e`?)",
+        "bad.toml:11:26: unknown key `k9` in `[sensor.distortion]`",
+        "bad.toml:12:16: key `sensor.rotation_deg`: = 500 is out of range",
+        "bad.toml:18:1: unknown key `colour` in `[scene.stars[0]]`",
+        "bad.toml:21:23: key `inject.missing_probability`: = 2 is out of range",
+        "bad.toml: 8 error(s)",
+    ];
+    let mut at = 0;
+    for w in want {
+        let k = err[at..]
+            .find(w)
+            .unwrap_or_else(|| panic!("missing or out of order: {w}\n{err}"));
+        at += k + w.len();
+    }
+    // The same checks accept a valid file, and a bad batch frame is still named.
+    assert!(
+        starplate::config::check::check(starplate::config::DEFAULT_SCENE_TOML, &bad).is_empty()
+    );
+    let job = dir.path().join("job.toml");
+    std::fs::write(
+        &job,
+        "[batch]\nframes = 8\n[[batch.overrides]]\nframe = 5\nexposure_s = -1.0\n",
+    )
+    .unwrap();
+    let r = starplate().arg("validate").arg(&job).output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(
+        !r.status.success() && err.contains("frame 5") && err.contains("exposure_s"),
+        "{err}"
+    );
+}

@@ -32,8 +32,18 @@ pub fn run(c: &ConfigCommand) -> Result<()> {
     Ok(())
 }
 
-/// Runs `validate`: parses, checks every value and, for a batch job, every frame's.
+/// Runs `validate`: parses, checks every value and, for a batch job, every frame's; reports
+/// every error at once, each with its file:line:column where the file gives the key.
 pub fn validate(a: &ValidateArgs) -> Result<()> {
+    let text = std::fs::read_to_string(&a.file)
+        .map_err(|e| anyhow::anyhow!("{}: {e}", a.file.display()))?;
+    let errors = starplate::config::check::check(&text, &a.file);
+    if !errors.is_empty() {
+        for e in &errors {
+            eprintln!("error: {e}");
+        }
+        anyhow::bail!("{}: {} error(s)", a.file.display(), errors.len());
+    }
     let cfg = Config::load(&a.file)?;
     let frames = starplate::batch::plan(&cfg)?.len();
     println!(

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{check_range, Error, Range, Result};
 use crate::model::detector::Detector;
 
+pub mod check;
 pub mod optics;
 pub mod reference;
 pub mod sky;
@@ -623,9 +624,15 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
 impl Config {
     /// Parses TOML `text` (from `path`, for messages) and validates it.
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
+        let cfg = Self::parse_with_preset(text, path)?;
+        cfg.validate()?;
+        Ok(cfg)
+    }
+
+    /// Parses TOML `text` and merges its preset under it, without validating.
+    fn parse_with_preset(text: &str, path: &Path) -> Result<Self> {
         let cfg = Self::parse_toml(text, path)?;
         let Some(name) = cfg.preset.clone() else {
-            cfg.validate()?;
             return Ok(cfg);
         };
         let preset = PRESETS
@@ -648,9 +655,7 @@ impl Config {
         let mine: toml::Table = toml::from_str(text).map_err(|e| invalid(e.to_string()))?;
         merge(&mut merged, mine);
         let text = toml::to_string(&merged).map_err(|e| invalid(e.to_string()))?;
-        let cfg = Self::parse_toml(&text, path)?;
-        cfg.validate()?;
-        Ok(cfg)
+        Self::parse_toml(&text, path)
     }
 
     fn parse_toml(text: &str, path: &Path) -> Result<Self> {
@@ -705,11 +710,59 @@ impl Config {
         )
     }
 
-    /// Checks every value against its valid range.
+    /// Checks every value against its valid range: the first error, if any.
     pub fn validate(&self) -> Result<()> {
+        match self.validation_errors().into_iter().next() {
+            Some(e) => Err(e),
+            None => Ok(()),
+        }
+    }
+
+    /// Every validation error, one per independent part: the frame and detector, the defects,
+    /// the optical chain (sensor and rig → collimator → geometry → atlas, each step needing
+    /// the ones before it), the plate, the thermal model, the injected errors, the scene. The
+    /// parts that need a valid frame and detector are skipped when those fail.
+    pub fn validation_errors(&self) -> Vec<Error> {
+        let mut errors = Vec::new();
+        let mut keep = |r: Result<()>| {
+            if let Err(e) = r {
+                errors.push(e);
+            }
+        };
+        let frame = self.validate_frame();
+        let frame_ok = frame.is_ok();
+        keep(frame);
+        let basics = self.validate_basics();
+        let basics_ok = basics.is_ok();
+        keep(basics);
+        keep(self.validate_defects());
+        keep((|| {
+            sky::validate(&self.pointing, &self.sensor, &self.rig)?;
+            self.collimator_optics()?;
+            if frame_ok {
+                self.validate_geometry()?;
+                self.atlas_spec()?;
+            }
+            Ok(())
+        })());
+        keep(sky::validate_plate(&self.plate));
+        keep(self.thermal.validate());
+        keep(self.inject.validate());
+        if frame_ok && basics_ok {
+            keep(self.validate_scene());
+        }
+        errors
+    }
+
+    /// The frame's size.
+    fn validate_frame(&self) -> Result<()> {
         let side = Range::closed(1.0, f64::from(MAX_SIDE_PX));
         check_range("frame.width_px", f64::from(self.frame.width_px), side)?;
-        check_range("frame.height_px", f64::from(self.frame.height_px), side)?;
+        check_range("frame.height_px", f64::from(self.frame.height_px), side)
+    }
+
+    /// The detector, the Gaussian PSF and the photometry.
+    fn validate_basics(&self) -> Result<()> {
         let d = &self.detector;
         check_range(
             "detector.exposure_s",
@@ -778,14 +831,11 @@ impl Config {
             self.photometry.zero_point_e_per_s,
             Range::open_min(0.0, 1e15),
         )?;
-        self.validate_defects()?;
-        sky::validate(&self.pointing, &self.sensor, &self.rig)?;
-        self.collimator_optics()?;
-        self.validate_geometry()?;
-        self.atlas_spec()?;
-        sky::validate_plate(&self.plate)?;
-        self.thermal.validate()?;
-        self.inject.validate()?;
+        Ok(())
+    }
+
+    /// The scene, its star list and the render settings.
+    fn validate_scene(&self) -> Result<()> {
         let s = &self.scene;
         check_range(
             "scene.star_count",
