@@ -13,6 +13,40 @@
 //! Upstream, [`sky`] turns a pointing into the star plate and the rig's photometry; downstream,
 //! [`centroid`] measures the frames (CPU) and [`benchmark`] scores it against the Cramér–Rao bound.
 //!
+//! ## Example: render a frame and centroid it
+//! The CPU reference runs anywhere; [`render::BackendChoice::Auto`] takes a GPU when there is
+//! one, with the same result within the tolerances `tests/` state.
+//! ```
+//! use starplate::config::Config;
+//! use starplate::frame::{FrameSpec, RenderOptions};
+//! use starplate::render::{BackendChoice, Renderer};
+//!
+//! let toml = "[frame]\nwidth_px = 128\nheight_px = 128\n\
+//!             [scene]\nkind = \"random\"\nstar_count = 6\nmag_max = 6.0\n";
+//! let cfg = Config::from_toml(toml, std::path::Path::new("example.toml"))?;
+//! let stars = starplate::scene::build(&cfg)?;
+//! let on_detector: Vec<_> = stars.iter().map(|s| s.on_detector()).collect();
+//! let (mut renderer, _warning) = Renderer::open(BackendChoice::Cpu)?;
+//! let spec = FrameSpec {
+//!     psf_atlas: None,
+//!     width_px: 128,
+//!     height_px: 128,
+//!     stars: &on_detector,
+//!     detector: cfg.detector(),
+//!     seed: cfg.render.seed,
+//!     frame: 0,
+//! };
+//! let frame = renderer.render(&spec, &RenderOptions::default())?;
+//! let image = starplate::centroid::image::Image::new(128, 128, &frame.adu)?;
+//! let found = starplate::centroid::centroid_frame(&image, &Default::default(), None)?;
+//! // Every detection sits on a star of the truth.
+//! assert!(!found.stars.is_empty());
+//! for c in &found.stars {
+//!     assert!(stars.iter().any(|s| (s.x_px - c.x).hypot(s.y_px - c.y) < 0.5));
+//! }
+//! # Ok::<(), starplate::error::Error>(())
+//! ```
+//!
 //! ## Conventions (DESIGN.md §4, tested in `tests/conventions.rs`)
 //! | what | convention |
 //! |---|---|

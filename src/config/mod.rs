@@ -622,7 +622,20 @@ fn line_column(text: &str, offset: usize) -> (usize, usize) {
 }
 
 impl Config {
-    /// Parses TOML `text` (from `path`, for messages) and validates it.
+    /// Parses TOML `text` (from `path`, for messages) and validates it. Every key is
+    /// optional; an error names the file, line, column and key.
+    ///
+    /// ```
+    /// use starplate::config::Config;
+    /// use std::path::Path;
+    ///
+    /// let cfg = Config::from_toml("[detector]\nexposure_s = 0.2\n", Path::new("a.toml"))?;
+    /// assert_eq!(cfg.detector.exposure_s, 0.2);
+    /// let e = Config::from_toml("[detector]\nexposure = 0.2\n", Path::new("b.toml"));
+    /// let message = e.unwrap_err().to_string();
+    /// assert!(message.starts_with("b.toml:2:1") && message.contains("did you mean `exposure_s`?"));
+    /// # Ok::<(), starplate::error::Error>(())
+    /// ```
     pub fn from_toml(text: &str, path: &Path) -> Result<Self> {
         let cfg = Self::parse_with_preset(text, path)?;
         cfg.validate()?;

@@ -1,6 +1,20 @@
 //! Frame readers for the centroider: FITS (any 2-D integer or float image, through cfitsio),
 //! 16- or 8-bit grey PNG, and EXR (the renderer's `Y` channel). Unsigned 16-bit data stay
-//! u16; everything else is read as f32 (cfitsio applies BSCALE/BZERO).
+//! u16; everything else is read as f32 (cfitsio applies BSCALE/BZERO). NumPy `.npy` too
+//! ([`crate::io::npy`]).
+//!
+//! ```
+//! use starplate::io::read::{read_frame, FrameData};
+//!
+//! let dir = tempfile::tempdir().unwrap();
+//! let path = dir.path().join("f.npy");
+//! starplate::io::npy::write_npy(&path, 3, 2, &[1, 2, 3, 4, 5, 6])?;
+//! let f = read_frame(&path)?;
+//! assert_eq!((f.width, f.height), (3, 2));
+//! assert_eq!(f.data, FrameData::U16(vec![1, 2, 3, 4, 5, 6]));
+//! assert!(read_frame(&dir.path().join("f.jpeg")).is_err()); // named in the error
+//! # Ok::<(), starplate::error::Error>(())
+//! ```
 
 use std::path::Path;
 

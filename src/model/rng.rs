@@ -76,7 +76,18 @@ pub fn key_of_seed(seed: u64) -> [u32; 2] {
     [seed as u32, (seed >> 32) as u32]
 }
 
-/// Four random words for `counter` under `seed`.
+/// Four random words for `counter` under `seed`: the same words on any machine, whatever
+/// was drawn before.
+///
+/// ```
+/// use starplate::model::rng::{draw, uniform_open01, Counter, Purpose};
+///
+/// let c = Counter { index: 7, frame: 3, purpose: Purpose::Scene, draw: 0 };
+/// assert_eq!(draw(42, c), draw(42, c));
+/// assert_ne!(draw(42, c), draw(42, Counter { frame: 4, ..c }));
+/// let u = uniform_open01(draw(42, c)[0]);
+/// assert!(u > 0.0 && u < 1.0);
+/// ```
 pub fn draw(seed: u64, counter: Counter) -> [u32; 4] {
     philox4x32_10(
         [

@@ -18,6 +18,20 @@
 //!
 //! Both distortions are checked to be one-to-one over the field they serve
 //! ([`Distortion::check_over`]) when the configuration is validated, so the inverses exist.
+//!
+//! ```
+//! use starplate::optics::geometry::RigGeometry;
+//!
+//! let cfg = starplate::config::Config::default_scene();
+//! let geo = RigGeometry::from_config(&cfg);
+//! // A pinhole 50 mm right of and 20 mm above the collimator's axis…
+//! let ((x, y), beam) = geo.plate_to_pixel(50.0, 20.0)?;
+//! assert!(x > 1023.5 && y < 1023.5 && beam[0] > 0.99);
+//! // …and back from its pixel, within a nanometre.
+//! let (px, py) = geo.pixel_to_plate(x, y);
+//! assert!((px - 50.0).abs() < 1e-6 && (py - 20.0).abs() < 1e-6);
+//! # Ok::<(), starplate::error::Error>(())
+//! ```
 
 use crate::config::Config;
 use crate::error::Result;
