@@ -390,6 +390,8 @@ pub struct Faults {
     pub lose_device_at: Option<u32>,
     /// Lose the fresh device of the retry as well, so that the run must stop.
     pub persistent: bool,
+    /// Submit one invalid command in this frame (a validation error; the retry is clean).
+    pub validation_error_at: Option<u32>,
 }
 
 impl Faults {
@@ -406,15 +408,23 @@ impl Faults {
         Ok(Self {
             lose_device_at: Some(k),
             persistent,
+            validation_error_at: None,
         })
     }
 
-    fn inject(&self, renderer: &Renderer, frame: u32, retry: bool) {
-        if self.lose_device_at == Some(frame) && (!retry || self.persistent) {
-            if let Renderer::Gpu(g) = renderer {
+    fn inject(&self, renderer: &mut Renderer, frame: u32, retry: bool) {
+        if let Renderer::Gpu(g) = renderer {
+            if self.lose_device_at == Some(frame) && (!retry || self.persistent) {
                 g.ctx.lose_device();
             }
+            if self.validation_error_at == Some(frame) && !retry {
+                g.inject_validation_error();
+            }
         }
+    }
+
+    fn any(&self) -> bool {
+        self.lose_device_at.is_some() || self.validation_error_at.is_some()
     }
 }
 
@@ -434,10 +444,10 @@ pub fn run(
     faults: Faults,
     mut progress: impl FnMut(u32, u32),
 ) -> Result<BatchReport> {
-    if faults.lose_device_at.is_some() && matches!(renderer, Renderer::Cpu) {
+    if faults.any() && matches!(renderer, Renderer::Cpu) {
         return Err(Error::Invalid {
             key: "--inject-device-loss".into(),
-            message: "needs a GPU backend (the CPU reference has no device to lose)".into(),
+            message: "needs a GPU backend (the CPU reference has no device to fault)".into(),
         });
     }
     let t0 = Instant::now();

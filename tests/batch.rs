@@ -243,7 +243,7 @@ fn gpu_backend() -> Option<&'static str> {
 }
 
 #[test]
-fn a_lost_device_is_retried_on_a_fresh_one_and_a_persistent_loss_stops_with_a_consistent_manifest()
+fn gpu_faults_are_retried_on_a_fresh_device_and_a_persistent_one_stops_with_a_consistent_manifest()
 {
     let Some(backend) = gpu_backend() else { return };
     let gpu = || {
@@ -316,6 +316,27 @@ fn a_lost_device_is_retried_on_a_fresh_one_and_a_persistent_loss_stops_with_a_co
     );
     ok(gpu().args(["batch", "merge"]).arg(&stuck));
     assert_eq!(files(&stuck), reference);
+
+    // A validation error (an invalid copy submitted inside frame 4's error scopes) is a
+    // typed GPU error of that frame too: retried on a fresh device, the same bytes.
+    let invalid = dir.path().join("invalid");
+    let r = gpu()
+        .arg("batch")
+        .arg(&j)
+        .args(["--inject-validation-error", "4", "--json", "--out"])
+        .arg(&invalid)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(
+        err.contains("frame 4: GPU error (Validation Error") && err.contains("Copy at offset"),
+        "the validation error was not met: {err}"
+    );
+    let report: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(report["retried"], 1, "{report}");
+    ok(gpu().args(["batch", "merge"]).arg(&invalid));
+    assert_eq!(files(&invalid), reference, "the retried job's files differ");
 
     // The injection needs a device: on the CPU reference it is refused by name.
     let r = starplate()

@@ -40,6 +40,9 @@ pub struct BatchArgs {
     /// retry as well).
     #[arg(long, hide = true, value_name = "K[:always]")]
     pub inject_device_loss: Option<String>,
+    /// Fault injection for tests: submit one invalid command in frame K.
+    #[arg(long, hide = true, value_name = "K")]
+    pub inject_validation_error: Option<u32>,
 }
 
 /// `batch` subcommands.
@@ -103,10 +106,11 @@ pub fn run(args: &BatchArgs) -> Result<()> {
     };
     // Every frame's parameters are checked before anything is rendered.
     batch::plan(&cfg)?;
-    let faults = match &args.inject_device_loss {
+    let mut faults = match &args.inject_device_loss {
         Some(s) => batch::Faults::parse_device_loss(s)?,
         None => batch::Faults::default(),
     };
+    faults.validation_error_at = args.inject_validation_error;
     let mut renderer = open(args.backend)?;
     let total = shard.frames(cfg.batch.frames).count() as u64;
     let pb = bar(total, args.json);

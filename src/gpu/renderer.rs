@@ -33,6 +33,8 @@ pub struct GpuRenderer {
     readback_frame: GrowBuffer,
     readback_expected: GrowBuffer,
     max_band_bytes: u64,
+    /// Fault injection: the next frame submits one invalid command (tests).
+    inject_validation_error: bool,
 }
 
 fn ms_since(t: Instant) -> f64 {
@@ -71,7 +73,29 @@ impl GpuRenderer {
                 U::MAP_READ | U::COPY_DST,
             ),
             max_band_bytes,
+            inject_validation_error: false,
         })
+    }
+
+    /// Makes the next frame submit one invalid command (a copy past a buffer's end) inside
+    /// its error scopes: the fault-injection tests' validation error.
+    pub fn inject_validation_error(&mut self) {
+        self.inject_validation_error = true;
+    }
+
+    fn submit_invalid_copy(&self) {
+        let b = |label: &str, size: u64| {
+            self.ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some(label),
+                size,
+                usage: wgpu::BufferUsages::COPY_SRC | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            })
+        };
+        let (src, dst) = (b("starplate.fault.src", 256), b("starplate.fault.dst", 256));
+        let mut e = self.encoder("starplate.fault");
+        e.copy_buffer_to_buffer(&src, 0, &dst, 0, 512);
+        self.ctx.queue.submit([e.finish()]);
     }
 
     /// Caps the bytes of one band's f32 image below the device limit (tests use this to force
@@ -156,6 +180,9 @@ impl GpuRenderer {
             .ctx
             .device
             .push_error_scope(wgpu::ErrorFilter::Validation);
+        if std::mem::take(&mut self.inject_validation_error) {
+            self.submit_invalid_copy();
+        }
         let result = self.render_inner(spec, opts);
         let val = pollster::block_on(scope_val.pop());
         let oom = pollster::block_on(scope_oom.pop());
