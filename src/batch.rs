@@ -446,7 +446,7 @@ pub fn run(
 ) -> Result<BatchReport> {
     if faults.any() && matches!(renderer, Renderer::Cpu) {
         return Err(Error::Invalid {
-            key: "--inject-device-loss".into(),
+            key: "--inject-device-loss / --inject-validation-error".into(),
             message: "needs a GPU backend (the CPU reference has no device to fault)".into(),
         });
     }

@@ -5,7 +5,8 @@
 //!
 //! - false stars (ghosts, reflections): `false_stars` a frame, uniform over the frame, V
 //!   uniform in `false_star_mag`, PSF σ × `false_star_sigma_factor` (reflections are
-//!   defocused); truth rows of kind `false`, ids after the real stars';
+//!   defocused; through the PSF atlas they take the atlas's PSF instead); truth rows of kind
+//!   `false`, ids after the real stars';
 //! - missing stars: each star is left out of the frame with probability `missing_probability`
 //!   (kind `missing`: 0 electrons drawn at its nominal place);
 //! - position and brightness errors: each drawn star moves by N(0, `centroid_sigma_px`²) per
@@ -182,7 +183,9 @@ pub fn apply(cfg: &Config, stars: &[TruthStar], frame: u32) -> (Vec<TruthStar>, 
             d.x_px = cam.cx_px + scale * (s.x_px - cam.cx_px) + p.centroid_sigma_px * dx;
             d.y_px = cam.cy_px + scale * (s.y_px - cam.cy_px) + p.centroid_sigma_px * dy;
             d.electrons_e = s.electrons_e * (1.0 + p.brightness_sigma * dm).max(0.0);
-            t.injected = Some(Injected {
+            // Only a star the frame shows otherwise is marked.
+            let changed = d.x_px != s.x_px || d.y_px != s.y_px || d.electrons_e != s.electrons_e;
+            t.injected = changed.then_some(Injected {
                 kind: InjectedKind::Perturbed,
                 rendered_x_px: d.x_px,
                 rendered_y_px: d.y_px,

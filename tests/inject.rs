@@ -88,6 +88,15 @@ fn injected_errors_have_their_statistics_and_are_recorded() {
         assert!((d.x_px - c - 0.98 * (t.x_px - c)).abs() < 1e-12);
         assert!((d.y_px - c - 0.98 * (t.y_px - c)).abs() < 1e-12);
     }
+    // False stars alone leave the real stars unmarked.
+    let ghosts = config("[inject]\nfalse_stars = 3\n");
+    let s = starplate::scene::build(&ghosts).unwrap();
+    let (t, d) = apply(&ghosts, &s, 0);
+    assert_eq!((t.len(), d.len()), (s.len() + 3, s.len() + 3));
+    assert!(t[..s.len()].iter().all(|t| t.injected.is_none()));
+    assert!(t[s.len()..]
+        .iter()
+        .all(|t| t.injected.unwrap().kind == InjectedKind::False));
     // Nothing asked: nothing changed, nothing recorded (the comparisons above can fail).
     let plain = config("");
     let s = starplate::scene::build(&plain).unwrap();

@@ -279,6 +279,14 @@ fn a_plate_csv_round_trips_into_the_same_scene() {
     ));
     let e = starplate::scene::build(&cfg).unwrap_err().to_string();
     assert!(e.contains("bad.csv") && e.contains("x_mm"), "{e}");
+    // A pinhole absurdly far off the axis is simply not seen (it once panicked).
+    std::fs::write(
+        &bad,
+        "x_mm,y_mm,v_mag\n1.0,2.0,4.0\n1e308,0.0,5.0\n9000.0,0.0,5.0\n",
+    )
+    .unwrap();
+    let far = starplate::scene::build(&cfg).unwrap();
+    assert_eq!(far.len(), 1, "{far:?}");
     // NaN, infinity or text in a number column is refused with its file, line and column,
     // never turned into a star (issue #9's NaN audit).
     for (row, column) in [

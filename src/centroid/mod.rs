@@ -217,10 +217,13 @@ pub fn centroid_frame<T: Pixel>(
 /// resolved by any of the methods and give one estimate already.
 pub const SPLIT_MERGE_PX: f64 = 0.5;
 
-/// Keeps one estimate (the higher SNR, flagged [`detect::FLAG_SPLIT`]) of each set closer
-/// than [`SPLIT_MERGE_PX`]; the others are dropped. Order is kept.
+/// Merges each estimate into a higher-SNR one closer than [`SPLIT_MERGE_PX`] (kept, flagged
+/// [`detect::FLAG_SPLIT`]); estimates with a non-finite position are never merged. Order is
+/// kept.
 fn merge_split(mut stars: Vec<Centroid>) -> Vec<Centroid> {
-    let mut order: Vec<usize> = (0..stars.len()).collect();
+    let mut order: Vec<usize> = (0..stars.len())
+        .filter(|&i| stars[i].x.is_finite() && stars[i].y.is_finite())
+        .collect();
     order.sort_by(|&a, &b| stars[a].x.total_cmp(&stars[b].x));
     let mut dropped = vec![false; stars.len()];
     for (k, &i) in order.iter().enumerate() {

@@ -277,4 +277,12 @@ fn estimates_closer_than_the_merge_distance_are_one_star_and_farther_ones_stay_t
         vec![(12.0, 0), (10.3, detect::FLAG_SPLIT), (12.3, 0)],
         "merge at < {SPLIT_MERGE_PX} px only"
     );
+    // A non-finite estimate merges with nothing (a −NaN sorts first and once swallowed all).
+    let out = merge_split(vec![
+        c(-f64::NAN, 10.0, 90.0),
+        c(10.0, 10.0, 50.0),
+        c(12.0, 10.0, 40.0),
+    ]);
+    assert_eq!(out.len(), 3);
+    assert!(out.iter().all(|s| s.flags == 0));
 }

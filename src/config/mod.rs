@@ -881,16 +881,19 @@ impl Config {
     /// Both distortions one-to-one where they are used: the collimator's over its field
     /// (5 % margin), the sensor's over the frame (`optics::geometry`).
     fn validate_geometry(&self) -> Result<()> {
+        // Both distortions map ideal tangents to the distorted side (the plate, the pixels):
+        // every point of the plate's field and of the frame must have an inverse.
         let half = (0.5 * self.rig.collimator_field_deg).to_radians().tan() * 1.05;
-        self.optics
-            .collimator
-            .distortion
-            .check_over(half, half, "optics.collimator.distortion")?;
+        self.optics.collimator.distortion.check_distorted_box(
+            half,
+            half,
+            "optics.collimator.distortion",
+        )?;
         let cam = crate::optics::geometry::Camera::from_config(self);
         let (hx, hy) = cam.frame_half_tangents(self.frame.width_px, self.frame.height_px);
         self.sensor
             .distortion
-            .check_over(hx, hy, "sensor.distortion")
+            .check_distorted_box(hx, hy, "sensor.distortion")
     }
 
     fn validate_defects(&self) -> Result<()> {

@@ -62,6 +62,8 @@ pub struct Sip {
     pub a: Vec<((usize, usize), f64)>,
     /// ((p, q), b_pq).
     pub b: Vec<((usize, usize), f64)>,
+    /// The fit's worst residual on its grid, px (written as `SIPRESID`).
+    pub residual_px: f64,
 }
 
 impl Sip {
@@ -78,6 +80,7 @@ impl Sip {
 
 /// SIP's order for the rig's optics: the first term left out of a Brown–Conrady inverse of
 /// order 5 is ~3k²r⁴ of k r² (k ≤ 0.05, r ≤ 0.15 normalised), under 1e-6 px on 2048 px.
+/// Stronger lenses fit worse: each header states its fit's worst residual (`SIPRESID`).
 pub const SIP_ORDER: usize = 5;
 
 impl Wcs {
@@ -191,6 +194,7 @@ impl Wcs {
                     order: SIP_ORDER,
                     a: coef(&ca),
                     b: coef(&cb),
+                    residual_px: worst,
                 }),
             },
             worst,
@@ -341,6 +345,15 @@ pub fn write_fits(
                 hdu.write_key(&mut f, k, (v, c)).map_err(err)?;
             }
             if let Some(sip) = &w.sip {
+                hdu.write_key(
+                    &mut f,
+                    "SIPRESID",
+                    (
+                        sip.residual_px,
+                        "worst SIP fit residual on a 33x33 grid [px]",
+                    ),
+                )
+                .map_err(err)?;
                 for (name, terms) in [("A", &sip.a), ("B", &sip.b)] {
                     hdu.write_key(
                         &mut f,

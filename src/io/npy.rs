@@ -63,14 +63,21 @@ pub fn read_npy(path: &Path) -> Result<(usize, usize, crate::io::read::FrameData
         )));
     };
     let (w, h) = (w as usize, h as usize);
-    crate::io::read::check_declared(path, w, h, 1, 4)?;
     let fortran = npy.order() == npyz::Order::Fortran;
     let type_str = match npy.dtype() {
         npyz::DType::Plain(t) => t.to_string(),
         other => return Err(fmt(format!("unsupported dtype {other:?}"))),
     };
+    // Refused from the header, before any pixel is read: the pixel cap, then the bytes
+    // the decoded values take (f64 read as such before narrowing).
+    crate::io::read::check_size(path, w, h)?;
+    let bytes = if type_str == "<f8" { 8 } else { 4 };
+    crate::io::read::check_declared(path, w, h, 1, bytes)?;
     let err = |e: std::io::Error| fmt(e.to_string());
     let transpose = |v: Vec<f32>| -> Vec<f32> {
+        if v.len() != w * h {
+            return v; // refused below by the length check
+        }
         let mut t = vec![0.0; v.len()];
         for c in 0..w {
             for r in 0..h {

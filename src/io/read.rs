@@ -92,7 +92,8 @@ pub fn check_declared(
     Ok(())
 }
 
-fn check_size(path: &Path, width: usize, height: usize) -> Result<()> {
+/// Refuses an empty image or one above [`MAX_PIXELS`], naming the file.
+pub fn check_size(path: &Path, width: usize, height: usize) -> Result<()> {
     if width == 0 || height == 0 {
         return Err(format_err(
             path,

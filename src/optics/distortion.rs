@@ -137,6 +137,27 @@ impl Distortion {
         Ok(())
     }
 
+    /// Checks that every point of the *distorted* box |x_d| ≤ `half_x`, |y_d| ≤ `half_y` (a
+    /// frame, a plate) has an inverse, and that the mapping is one-to-one over the ideal box
+    /// holding those inverses (with a 2 % margin): [`Self::check_over`] on the preimage.
+    pub fn check_distorted_box(&self, half_x: f64, half_y: f64, key: &str) -> Result<()> {
+        if self.is_none() {
+            return Ok(());
+        }
+        let n = 32;
+        let (mut ix, mut iy): (f64, f64) = (0.0, 0.0);
+        for i in 0..=n {
+            for j in 0..=n {
+                let xd = half_x * (2.0 * i as f64 / n as f64 - 1.0);
+                let yd = half_y * (2.0 * j as f64 / n as f64 - 1.0);
+                let (x, y) = self.undistort(xd, yd, key)?;
+                ix = ix.max(x.abs());
+                iy = iy.max(y.abs());
+            }
+        }
+        self.check_over(1.02 * ix, 1.02 * iy, key)
+    }
+
     /// Radial distortion at field angle `field_deg` on +y for focal length `f_mm`: the
     /// distorted image height minus f·tan θ, µm.
     pub fn radial_um(&self, field_deg: f64, f_mm: f64) -> f64 {

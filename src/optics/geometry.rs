@@ -25,7 +25,7 @@
 //! let cfg = starplate::config::Config::default_scene();
 //! let geo = RigGeometry::from_config(&cfg);
 //! // A pinhole 50 mm right of and 20 mm above the collimator's axis…
-//! let ((x, y), beam) = geo.plate_to_pixel(50.0, 20.0)?;
+//! let ((x, y), beam) = geo.plate_to_pixel(50.0, 20.0)?.expect("in front of the sensor");
 //! assert!(x > 1023.5 && y < 1023.5 && beam[0] > 0.99);
 //! // …and back from its pixel, within a nanometre.
 //! let (px, py) = geo.pixel_to_plate(x, y);
@@ -166,8 +166,8 @@ impl Camera {
         [1.0 / n, ty / n, tz / n]
     }
 
-    /// The half-widths (normalised, detector axes) of a `w` × `h` frame seen through the
-    /// lens, with a 5 % margin: the box the distortion must be one-to-one over.
+    /// The half-widths (normalised distorted coordinates, detector axes) of a `w` × `h` frame,
+    /// with a 5 % margin: the box whose every point needs an inverse.
     pub fn frame_half_tangents(&self, w: u32, h: u32) -> (f64, f64) {
         let hx = (self.cx_px + 0.5).max(f64::from(w) - 0.5 - self.cx_px);
         let hy = (self.cy_px + 0.5).max(f64::from(h) - 0.5 - self.cy_px);
@@ -201,15 +201,12 @@ impl RigGeometry {
         }
     }
 
-    /// Plate (x, y) mm → pixel, with the beam's direction. The sensor is aligned with the rig
-    /// here; the views turn directions by their rotations afterwards.
-    pub fn plate_to_pixel(&self, x_mm: f64, y_mm: f64) -> Result<((f64, f64), [f64; 3])> {
+    /// Plate (x, y) mm → pixel, with the beam's direction; `None` for a beam that misses the
+    /// sensor's front (a pinhole absurdly far off the axis). The sensor is aligned with the
+    /// rig here; the views turn directions by their rotations afterwards.
+    pub fn plate_to_pixel(&self, x_mm: f64, y_mm: f64) -> Result<Option<((f64, f64), [f64; 3])>> {
         let s = self.collimator.direction_of_plate(x_mm, y_mm)?;
-        let p = self
-            .camera
-            .project(s)
-            .expect("a collimated beam within 90° of the axis is in front of the sensor");
-        Ok((p, s))
+        Ok(self.camera.project(s).map(|p| (p, s)))
     }
 
     /// Pixel → plate (x, y) mm: the inverse of [`Self::plate_to_pixel`].
@@ -261,13 +258,13 @@ mod tests {
         for i in 0..=20 {
             for j in 0..=20 {
                 let (x, y) = (-117.0 + 11.7 * i as f64, -117.0 + 11.7 * j as f64);
-                let ((px, py), _) = g.plate_to_pixel(x, y).unwrap();
+                let ((px, py), _) = g.plate_to_pixel(x, y).unwrap().unwrap();
                 let (bx, by) = g.pixel_to_plate(px, py);
                 // 1 px is 5.5 µm / 53.6 mm · 1122.5 mm = 0.115 mm on the plate.
                 worst = worst.max((bx - x).hypot(by - y) / 0.115);
                 let (qx, qy) = (20.0 + 100.0 * i as f64, 20.0 + 100.0 * j as f64);
                 let (mx, my) = g.pixel_to_plate(qx, qy);
-                let ((rx, ry), _) = g.plate_to_pixel(mx, my).unwrap();
+                let ((rx, ry), _) = g.plate_to_pixel(mx, my).unwrap().unwrap();
                 worst = worst.max((rx - qx).hypot(ry - qy));
             }
         }
@@ -286,25 +283,25 @@ mod tests {
             camera: Camera::centred(50.0, 5.0, 101, 101),
         };
         // 1 mm on the plate: 1e-3 rad, 10 px at f/p = 10,000 px.
-        let ((x, y), _) = g.plate_to_pixel(1.0, 0.0).unwrap();
+        let ((x, y), _) = g.plate_to_pixel(1.0, 0.0).unwrap().unwrap();
         assert!(
             (x - 60.0).abs() < 1e-9 && (y - 50.0).abs() < 1e-12,
             "{x} {y}"
         );
-        let ((x, y), _) = g.plate_to_pixel(0.0, 1.0).unwrap();
+        let ((x, y), _) = g.plate_to_pixel(0.0, 1.0).unwrap().unwrap();
         assert!(
             (x - 50.0).abs() < 1e-12 && (y - 40.0).abs() < 1e-9,
             "{x} {y}"
         );
         g.camera.rotation_rad = std::f64::consts::FRAC_PI_2;
-        let ((x, y), _) = g.plate_to_pixel(1.0, 0.0).unwrap();
+        let ((x, y), _) = g.plate_to_pixel(1.0, 0.0).unwrap().unwrap();
         assert!(
             (x - 50.0).abs() < 1e-9 && (y - 40.0).abs() < 1e-9,
             "{x} {y}"
         );
         // Self-test: the comparison sees a sign error in the rotation.
         g.camera.rotation_rad = -std::f64::consts::FRAC_PI_2;
-        let ((_, y), _) = g.plate_to_pixel(1.0, 0.0).unwrap();
+        let ((_, y), _) = g.plate_to_pixel(1.0, 0.0).unwrap().unwrap();
         assert!((y - 40.0).abs() > 1.0);
     }
 

@@ -86,10 +86,18 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     }
     let half_c = (r.collimator_field_deg / 2.0).to_radians();
     let (hx, hy) = (half_c.min(tx.atan()), half_c.min(ty.atan()));
-    // The catalogue is queried with a margin: the collimator's distortion bends beams by up
-    // to ~1e-4 rad, so stars just outside the box may land on the frame. (Synthetic plates
-    // are laid out over the box itself.)
-    let margin = 1e-3;
+    // The catalogue is queried with a margin: the collimator's distortion bends beams (by
+    // ~1e-4 rad at the default's corners), so stars just outside the box may land on the
+    // frame. (Synthetic plates are laid out over the box itself.)
+    let (ex, ey) = (hx.tan(), hy.tan());
+    let bend = [(ex, 0.0), (0.0, ey), (ex, ey)]
+        .iter()
+        .filter_map(|&(x, y)| {
+            let (a, b) = geo.collimator.distortion.undistort(x, y, "").ok()?;
+            Some((a - x).abs().max((b - y).abs()))
+        })
+        .fold(0.0, f64::max);
+    let margin = 1e-3 + 1.5 * bend;
     let stars = match cfg.plate.synthetic() {
         None => query(
             cat,
@@ -126,8 +134,16 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     let exposure = cfg.detector.exposure_s;
     let on_frame = |x: f64, y: f64| (-0.5..w - 0.5).contains(&x) && (-0.5..h - 0.5).contains(&y);
     let mut out = Vec::with_capacity(plate.pinholes.len());
+    // Pinholes outside the collimator's field (a CSV may hold any finite position) cannot
+    // reach the sensor; the distortion is only checked, and invertible, inside it.
+    let reach = 1.1 * half_c.tan() * std::f64::consts::SQRT_2 * r.collimator_focal_length_mm;
     for ph in &plate.pinholes {
-        let ((x_px, y_px), dir) = geo.plate_to_pixel(ph.x_mm, ph.y_mm)?;
+        if ph.x_mm.hypot(ph.y_mm) > reach {
+            continue;
+        }
+        let Some(((x_px, y_px), dir)) = geo.plate_to_pixel(ph.x_mm, ph.y_mm)? else {
+            continue;
+        };
         if !on_frame(x_px, y_px) {
             continue;
         }
