@@ -183,6 +183,9 @@ impl Camera {
     }
 }
 
+/// A pixel position (column, row) and the beam's unit direction that lands there.
+pub type PixelAndBeam = ((f64, f64), [f64; 3]);
+
 /// The whole chain of a configuration: plate → beam → pixel.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RigGeometry {
@@ -204,7 +207,7 @@ impl RigGeometry {
     /// Plate (x, y) mm → pixel, with the beam's direction; `None` for a beam that misses the
     /// sensor's front (a pinhole absurdly far off the axis). The sensor is aligned with the
     /// rig here; the views turn directions by their rotations afterwards.
-    pub fn plate_to_pixel(&self, x_mm: f64, y_mm: f64) -> Result<Option<((f64, f64), [f64; 3])>> {
+    pub fn plate_to_pixel(&self, x_mm: f64, y_mm: f64) -> Result<Option<PixelAndBeam>> {
         let s = self.collimator.direction_of_plate(x_mm, y_mm)?;
         Ok(self.camera.project(s).map(|p| (p, s)))
     }
