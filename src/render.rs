@@ -148,8 +148,14 @@ pub fn build_atlas(
     let Some(spec) = cfg.atlas_spec()? else {
         return Ok(None);
     };
+    // Stars pick their field nodes through the configuration's camera.
+    let camera = crate::optics::geometry::Camera::from_config(cfg);
+    let with_camera = |mut a: crate::optics::atlas::Atlas| {
+        a.camera = camera;
+        Some(a)
+    };
     match renderer {
-        Renderer::Cpu => spec.build_cpu().map(Some),
+        Renderer::Cpu => spec.build_cpu().map(with_camera),
         Renderer::Gpu(g) => {
             let (_, grid) = spec.fine_grid()?;
             let gpu = crate::gpu::psf::GpuPsf::new(&g.ctx, grid.n)?;
@@ -164,7 +170,7 @@ pub fn build_atlas(
                         .map(|p| p.into_iter().map(f64::from).collect()),
                 );
             }
-            spec.from_fine(&fine).map(Some)
+            spec.from_fine(&fine).map(with_camera)
         }
     }
 }

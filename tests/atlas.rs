@@ -329,3 +329,25 @@ fn the_pinhole_adds_its_disk_variance() {
         v1 - v0
     );
 }
+
+/// A star picks its field nodes through the camera: with the principal point moved 7 px right,
+/// a star 7 px right of the frame's centre is on the axis and takes the centre node's PSF, as
+/// a star on the centre does with the centred camera. (The same star under the centred camera
+/// sits 7 px off the axis: its weights differ, so the comparison can fail.)
+#[test]
+fn node_weights_follow_the_camera_s_principal_point() {
+    let mut a = spec().build_cpu().unwrap();
+    let c = a.centre_px;
+    let centred = a.node_weights(c[0], c[1]);
+    let off_axis = a.node_weights(c[0] + 7.0, c[1]);
+    assert_ne!(centred, off_axis);
+    a.camera.cx_px += 7.0;
+    let moved = a.node_weights(c[0] + 7.0, c[1]);
+    assert!(
+        moved.i == centred.i
+            && moved.j == centred.j
+            && (moved.fx - centred.fx).abs() < 1e-12
+            && (moved.fy - centred.fy).abs() < 1e-12,
+        "{moved:?} vs {centred:?}"
+    );
+}

@@ -91,6 +91,11 @@ pub struct Atlas {
     pub origin_px: f64,
     /// Summed-area tables, (side + 1)² per node, node (i, j) at index j·nodes_x + i.
     pub sat: Vec<f64>,
+    /// The camera that turns a star's pixel into its field tangents for the node weights
+    /// (built: the centred ideal camera of `centre_px` and `tan_per_px`; `render::build_atlas`
+    /// sets the configuration's, with its principal point and distortion). The PSF images are
+    /// not rotated with the detector.
+    pub camera: crate::optics::geometry::Camera,
 }
 
 static NEXT_ID: AtomicU64 = AtomicU64::new(1);
@@ -241,6 +246,12 @@ impl AtlasSpec {
                 0.5 * (f64::from(self.height_px) - 1.0),
             ],
             tan_per_px: self.pixel_pitch_um * 1e-3 / self.sensor.focal_length_mm,
+            camera: crate::optics::geometry::Camera::centred(
+                self.sensor.focal_length_mm,
+                self.pixel_pitch_um,
+                self.width_px,
+                self.height_px,
+            ),
             oversample: self.oversample,
             side,
             origin_px: -((side / 2) as f64 + 0.5 / k as f64) / self.oversample as f64,
@@ -268,16 +279,18 @@ impl Atlas {
         self.side as f64 / self.oversample as f64
     }
 
-    /// Node weights of a star at (x, y) px (clamped to the node grid).
+    /// Node weights of a star at (x, y) px (clamped to the node grid): its field tangents
+    /// through [`Atlas::camera`].
     pub fn node_weights(&self, x_px: f64, y_px: f64) -> NodeWeights {
-        let g = |p: f64, c: f64, h: f64, n: usize| {
-            let t = (p - c) * self.tan_per_px;
+        let g = |t: f64, h: f64, n: usize| {
             let u = ((t + h) / (2.0 * h) * (n - 1) as f64).clamp(0.0, (n - 1) as f64);
+            let u = if u.is_finite() { u } else { 0.0 };
             let i = (u.floor() as usize).min(n - 2);
             (i, u - i as f64)
         };
-        let (i, fx) = g(x_px, self.centre_px[0], self.half_tan[0], self.nodes[0]);
-        let (j, fy) = g(y_px, self.centre_px[1], self.half_tan[1], self.nodes[1]);
+        let s = self.camera.unit_vector(x_px, y_px);
+        let (i, fx) = g(s[1] / s[0], self.half_tan[0], self.nodes[0]);
+        let (j, fy) = g(s[2] / s[0], self.half_tan[1], self.nodes[1]);
         NodeWeights { i, j, fx, fy }
     }
 
