@@ -7,22 +7,15 @@
 
 use std::path::Path;
 
+use super::reference::resolve;
 use serde_json::Value;
 use toml_edit::{ImDocument, Item, Table};
 
 use crate::error::Error;
 
-/// The 1-based line and column of byte `offset` of `text`.
-fn position(text: &str, offset: usize) -> (usize, usize) {
-    super::line_column(text, offset)
-}
-
 /// The object schema of `p` ($ref and Option's anyOf resolved), if it is one.
 fn object<'a>(p: &'a Value, defs: &'a Value) -> Option<&'a Value> {
-    let r = match p.get("$ref").and_then(Value::as_str) {
-        Some(r) => defs.get(r.strip_prefix("#/$defs/")?)?,
-        None => p,
-    };
+    let r = resolve(p, defs);
     if r.get("properties").is_some() {
         return Some(r);
     }
@@ -34,11 +27,7 @@ fn object<'a>(p: &'a Value, defs: &'a Value) -> Option<&'a Value> {
 
 /// The schema of the elements of an array property `p`.
 fn items<'a>(p: &'a Value, defs: &'a Value) -> Option<&'a Value> {
-    let r = match p.get("$ref").and_then(Value::as_str) {
-        Some(r) => defs.get(r.strip_prefix("#/$defs/")?)?,
-        None => p,
-    };
-    r.get("items").and_then(|i| object(i, defs))
+    resolve(p, defs).get("items").and_then(|i| object(i, defs))
 }
 
 struct Walk<'a> {
@@ -57,7 +46,7 @@ impl Walk<'_> {
         span: Option<std::ops::Range<usize>>,
         allowed: &[&str],
     ) {
-        let (line, column) = span.map_or((1, 1), |s| position(self.text, s.start));
+        let (line, column) = span.map_or((1, 1), |s| super::line_column(self.text, s.start));
         let best = allowed
             .iter()
             .map(|c| (super::edit_distance(key, c), *c))
@@ -199,7 +188,9 @@ pub fn check(text: &str, path: &Path) -> Vec<Error> {
     let doc = match ImDocument::parse(text.to_owned()) {
         Ok(d) => d,
         Err(e) => {
-            let (line, column) = e.span().map_or((1, 1), |s| position(text, s.start));
+            let (line, column) = e
+                .span()
+                .map_or((1, 1), |s| super::line_column(text, s.start));
             return vec![Error::Config {
                 path: path.to_owned(),
                 line,
@@ -210,15 +201,15 @@ pub fn check(text: &str, path: &Path) -> Vec<Error> {
         }
     };
     let schema = super::reference::schema();
-    let defs = schema.get("$defs").cloned().unwrap_or(Value::Null);
+    let defs = schema.get("$defs").unwrap_or(&Value::Null);
     let mut walk = Walk {
         text,
         path,
-        defs: &defs,
+        defs,
         errors: Vec::new(),
         unknown: Vec::new(),
     };
-    walk.table(&[], entries(doc.as_table()), &schema);
+    walk.table(&[], entries(doc.as_table()), schema);
     let mut errors = walk.errors;
     // The rest without the unknown keys: parsed, then validated part by part.
     let mut clean = match toml::from_str::<toml::Table>(text) {
@@ -245,7 +236,7 @@ pub fn check(text: &str, path: &Path) -> Vec<Error> {
                     ..
                 } if walk.unknown.is_empty() || span_of(&doc, &k).is_some() => {
                     let (line, column) =
-                        span_of(&doc, &k).map_or((1, 1), |s| position(text, s.start));
+                        span_of(&doc, &k).map_or((1, 1), |s| super::line_column(text, s.start));
                     Error::Config {
                         path: path.to_owned(),
                         line,
@@ -261,7 +252,7 @@ pub fn check(text: &str, path: &Path) -> Vec<Error> {
     };
     let place = |key: String, message: String| match span_of(&doc, &key) {
         Some(s) => {
-            let (line, column) = position(text, s.start);
+            let (line, column) = super::line_column(text, s.start);
             Error::Config {
                 path: path.to_owned(),
                 line,
@@ -277,16 +268,11 @@ pub fn check(text: &str, path: &Path) -> Vec<Error> {
     };
     for e in cfg.validation_errors() {
         errors.push(match e {
-            Error::OutOfRange { ref key, .. } => {
-                let k = key.clone();
-                // The key leads the placed error already.
-                let text = e.to_string();
-                let m = text
-                    .strip_prefix(&format!("`{k}` "))
-                    .unwrap_or(&text)
-                    .to_owned();
-                place(k, m)
-            }
+            // The key leads the placed error already.
+            Error::OutOfRange { key, value, range } => place(
+                key,
+                format!("= {value} is out of range: valid values are {range}"),
+            ),
             Error::Invalid { key, message } => place(key, message),
             other => other,
         });

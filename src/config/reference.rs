@@ -5,13 +5,16 @@
 
 use serde_json::Value;
 
-/// The JSON Schema of [`super::Config`].
-pub fn schema() -> Value {
-    serde_json::to_value(schemars::schema_for!(super::Config)).expect("a schema is JSON")
+/// The JSON Schema of [`super::Config`], built once.
+pub fn schema() -> &'static Value {
+    static SCHEMA: std::sync::OnceLock<Value> = std::sync::OnceLock::new();
+    SCHEMA.get_or_init(|| {
+        serde_json::to_value(schemars::schema_for!(super::Config)).expect("a schema is JSON")
+    })
 }
 
 /// `p` with a `$ref` resolved against `defs` (its own description and default kept).
-fn resolve<'a>(p: &'a Value, defs: &'a Value) -> &'a Value {
+pub(super) fn resolve<'a>(p: &'a Value, defs: &'a Value) -> &'a Value {
     p.get("$ref")
         .and_then(Value::as_str)
         .and_then(|r| r.strip_prefix("#/$defs/"))
@@ -182,7 +185,7 @@ fn row(k: &str, p: &Value, defs: &Value, note: &str) -> String {
 /// The reference as Markdown: a table of keys (type, default, meaning) per TOML table.
 pub fn markdown() -> String {
     let s = schema();
-    let defs = s.get("$defs").cloned().unwrap_or(Value::Null);
+    let defs = s.get("$defs").unwrap_or(&Value::Null);
     let mut out = String::from(
         "# Configuration reference\n\nGenerated from the code by `starplate config reference` \
          (the configuration types' doc comments, types and defaults); `tests/config.rs` checks \
@@ -191,6 +194,6 @@ pub fn markdown() -> String {
          and in the meanings. `starplate config default` prints the same defaults as a \
          commented TOML file.\n",
     );
-    section("", "top level (before any table)", &s, &defs, &mut out);
+    section("", "top level (before any table)", s, defs, &mut out);
     out
 }
