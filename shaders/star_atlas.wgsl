@@ -1,15 +1,24 @@
 // star_atlas.wgsl: the star pass through the PSF atlas. Expected electrons per pixel from a
 // list of stars, each drawn with the atlas PSF of its field (bilinear between the four nearest
 // field nodes), integrated exactly over each pixel from the nodes' summed-area tables.
-// CPU twin: src/optics/atlas.rs `render_expected`. Pipeline: gpu::StarAtlasPipeline, label
-// "starplate.star_atlas".
+// CPU twin: src/optics/atlas.rs `render_expected`. Pipelines: gpu::StarAtlasPipeline, label
+// "starplate.star_atlas", entry points `stamp` then `main`.
 //
-// Work as in star.wgsl: one 4x4 workgroup per 16x16 tile, each invocation a 4x4 pixel block,
-// gathering the stars binned to its tile. A block's 5 x 5 pixel corners are shared: the
-// node-weighted table integral F is evaluated there once (4 reads per node per corner), and a
-// pixel is F(x1,y1) − F(x0,y1) − F(x1,y0) + F(x0,y0). Outside a star's footprint both edges
-// clamp to the table's border and the difference is exactly 0.
-// Bindings: 0 params (uniform), 1 stars, 2 tiles (CSR offsets, then entries), 3 sat, 4 expected_e.
+// `stamp`, one invocation a star: the star's pixel values over the 4x4-pixel blocks its
+// footprint touches, written block by block (4 vec4 rows a block) at `stamp_at`. The
+// node-weighted table integral F is evaluated once at each pixel corner (walking the rows and
+// keeping the previous row's corners), and a pixel is (F(x1,y1) − F(x0,y1)) − (F(x1,y0) −
+// F(x0,y0)). Outside the footprint the edges clamp to the table's border, so both brackets are
+// exactly 0.
+// `main`, as in star.wgsl: one 4x4 workgroup per 16x16 tile, each invocation a 4x4 pixel block,
+// gathering the stars binned to its tile and adding their stamps' block (4 reads a star).
+// Evaluating F once per corner and star instead of once per corner, block and star halves the
+// table lookups, and no lane of `main` idles through another block's lookups (BENCHMARKS.md).
+// The table is stored as quads: entry (x, y) of a node's side × side quads holds its
+// summed-area table's four samples (x, y), (x+1, y), (x, y+1), (x+1, y+1), so that a bilinear
+// lookup is one 16-byte read (lavapipe pays per access, not per byte).
+// Bindings: 0 params (uniform), 1 stars, 2 tiles (CSR offsets, then entries), 3 quads,
+// 4 expected_e, 5 stamps.
 
 struct AtlasParams {
     width_px: u32,
@@ -27,7 +36,7 @@ struct AtlasParams {
     oversample: f32,
     // Coordinate of the table's index-0 edge, px from the star.
     origin_px: f32,
-    _pad: u32,
+    star_count: u32,
 }
 
 struct AtlasStar {
@@ -42,20 +51,26 @@ struct AtlasStar {
     node: u32,
     fx: f32,
     fy: f32,
-    _pad0: u32,
-    _pad1: u32,
+    // Where the star's stamp starts in `stamps` (vec4 rows).
+    stamp_at: u32,
+    _pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: AtlasParams;
 @group(0) @binding(1) var<storage, read> stars: array<AtlasStar>;
 @group(0) @binding(2) var<storage, read> tiles: array<u32>;
-@group(0) @binding(3) var<storage, read> sat: array<f32>;
+@group(0) @binding(3) var<storage, read> quads: array<vec4<f32>>;
 @group(0) @binding(4) var<storage, read_write> expected_e: array<f32>;
+@group(0) @binding(5) var<storage, read_write> stamps: array<vec4<f32>>;
 
 const TILE: u32 = 16u;
 const BLOCK: u32 = 4u;
+// Corners a stamp row can have: a footprint of at most 64 px touches 65 columns, which with
+// their offset in the first block span at most 17 blocks (68 px, 69 corners). The host checks.
+const MAX_STAMP_CORNERS: u32 = 69u;
 
-// ∫ of a node's PSF over [0, tx) x [0, ty) (table units): the SAT, bilinearly.
+// ∫ of a node's PSF over [0, tx) x [0, ty) (table units): the SAT, bilinearly, from the quad
+// of the cell holding (tx, ty).
 fn integral(base: u32, tx_in: f32, ty_in: f32) -> f32 {
     let s = f32(params.side);
     let tx = clamp(tx_in, 0.0, s);
@@ -64,13 +79,62 @@ fn integral(base: u32, tx_in: f32, ty_in: f32) -> f32 {
     let y0 = min(u32(floor(ty)), params.side - 1u);
     let ax = tx - f32(x0);
     let ay = ty - f32(y0);
-    let stride = params.side + 1u;
-    let i = base + y0 * stride + x0;
-    let a = sat[i];
-    let b = sat[i + 1u];
-    let c = sat[i + stride];
-    let d = sat[i + stride + 1u];
-    return (1.0 - ay) * ((1.0 - ax) * a + ax * b) + ay * ((1.0 - ax) * c + ax * d);
+    let q = quads[base + y0 * params.side + x0];
+    return (1.0 - ay) * ((1.0 - ax) * q.x + ax * q.y) + ay * ((1.0 - ax) * q.z + ax * q.w);
+}
+
+// The star's blocks, [first block column, first block row, blocks across, blocks down].
+fn stamp_blocks(s: AtlasStar) -> vec4<u32> {
+    let b0 = vec2<u32>(u32(s.box_x0), u32(s.box_y0)) / BLOCK;
+    let b1 = vec2<u32>(u32(s.box_x1), u32(s.box_y1)) / BLOCK;
+    return vec4<u32>(b0, b1 - b0 + 1u);
+}
+
+// The node-weighted integral F at the pixel corner (col − ½, row − ½).
+fn corner(s: AtlasStar, w: vec4<f32>, bases: vec4<u32>, col: i32, row: i32) -> f32 {
+    let ex = (f32(col - s.box_x0) - 0.5 - s.dx_px - params.origin_px) * params.oversample;
+    let ey = (f32(row - s.box_y0) - 0.5 - s.dy_px - params.origin_px) * params.oversample;
+    return w.x * integral(bases.x, ex, ey) + w.y * integral(bases.y, ex, ey)
+        + w.z * integral(bases.z, ex, ey) + w.w * integral(bases.w, ex, ey);
+}
+
+@compute @workgroup_size(64, 1, 1)
+fn stamp(
+    @builtin(global_invocation_id) gid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+) {
+    let i = gid.y * nwg.x * 64u + gid.x;
+    if (i >= params.star_count) {
+        return;
+    }
+    let s = stars[i];
+    let blocks = stamp_blocks(s);
+    let col0 = i32(blocks.x * BLOCK);
+    let row0 = i32(blocks.y * BLOCK);
+    let cols = blocks.z * BLOCK;
+    let rows = blocks.w * BLOCK;
+    let w = vec4<f32>((1.0 - s.fx) * (1.0 - s.fy), s.fx * (1.0 - s.fy), (1.0 - s.fx) * s.fy, s.fx * s.fy);
+    let table = params.side * params.side;
+    let bases = vec4<u32>(s.node, s.node + 1u, s.node + params.nodes_x, s.node + params.nodes_x + 1u) * table;
+    // The corners of the row above the current pixel row.
+    var above: array<f32, MAX_STAMP_CORNERS>;
+    for (var c = 0u; c <= cols; c = c + 1u) {
+        above[c] = corner(s, w, bases, col0 + i32(c), row0);
+    }
+    for (var r = 0u; r < rows; r = r + 1u) {
+        var left = corner(s, w, bases, col0, row0 + i32(r) + 1);
+        var v: vec4<f32>;
+        for (var c = 0u; c < cols; c = c + 1u) {
+            let right = corner(s, w, bases, col0 + i32(c) + 1, row0 + i32(r) + 1);
+            v[c % BLOCK] = s.electrons_e * ((right - left) - (above[c + 1u] - above[c]));
+            above[c] = left;
+            left = right;
+            if (c % BLOCK == BLOCK - 1u) {
+                stamps[s.stamp_at + ((r / BLOCK) * blocks.z + c / BLOCK) * BLOCK + r % BLOCK] = v;
+            }
+        }
+        above[cols] = left;
+    }
 }
 
 @compute @workgroup_size(4, 4, 1)
@@ -82,45 +146,23 @@ fn main(
     let tile = tile_row * params.tiles_x + wg.x;
     let col0 = wg.x * TILE + lid.x * BLOCK;
     let row0 = tile_row * TILE + lid.y * BLOCK;
-    let table = (params.side + 1u) * (params.side + 1u);
+    let block = vec2<u32>(col0, row0) / BLOCK;
     var acc: array<vec4<f32>, 4>;
     let end = tiles[tile + 1u];
     for (var entry = tiles[tile]; entry < end; entry = entry + 1u) {
         let s = stars[tiles[params.entries_at + entry]];
-        // A block that misses the star's footprint gets exactly 0 from it: skip it.
-        if (i32(col0) > s.box_x1 || i32(col0 + BLOCK) <= s.box_x0 || i32(row0) > s.box_y1 || i32(row0 + BLOCK) <= s.box_y0) {
+        let blocks = stamp_blocks(s);
+        // A block outside the star's stamp gets exactly 0 from it: skip it (a block before
+        // the stamp's first wraps to a large d).
+        let d = block - blocks.xy;
+        if (d.x >= blocks.z || d.y >= blocks.w) {
             continue;
         }
-        // Table coordinates of the block's pixel edges (edge k of column col0 + k is col − ½).
-        var ex: array<f32, 5>;
-        var ey: array<f32, 5>;
-        for (var k = 0; k < 5; k = k + 1) {
-            ex[k] = (f32(i32(col0) - s.box_x0 + k) - 0.5 - s.dx_px - params.origin_px) * params.oversample;
-            ey[k] = (f32(i32(row0) - s.box_y0 + k) - 0.5 - s.dy_px - params.origin_px) * params.oversample;
-        }
-        let w = array<f32, 4>((1.0 - s.fx) * (1.0 - s.fy), s.fx * (1.0 - s.fy), (1.0 - s.fx) * s.fy, s.fx * s.fy);
-        let nodes = array<u32, 4>(s.node, s.node + 1u, s.node + params.nodes_x, s.node + params.nodes_x + 1u);
-        var f: array<array<f32, 5>, 5>;
-        for (var n = 0; n < 4; n = n + 1) {
-            if (w[n] == 0.0) {
-                continue;
-            }
-            let base = nodes[n] * table;
-            for (var r = 0; r < 5; r = r + 1) {
-                for (var c = 0; c < 5; c = c + 1) {
-                    f[r][c] = f[r][c] + w[n] * integral(base, ex[c], ey[r]);
-                }
-            }
-        }
-        for (var r = 0; r < 4; r = r + 1) {
-            let v = vec4<f32>(
-                f[r + 1][1] - f[r][1] - f[r + 1][0] + f[r][0],
-                f[r + 1][2] - f[r][2] - f[r + 1][1] + f[r][1],
-                f[r + 1][3] - f[r][3] - f[r + 1][2] + f[r][2],
-                f[r + 1][4] - f[r][4] - f[r + 1][3] + f[r][3],
-            );
-            acc[r] = acc[r] + s.electrons_e * v;
-        }
+        let at = s.stamp_at + (d.y * blocks.z + d.x) * BLOCK;
+        acc[0] = acc[0] + stamps[at];
+        acc[1] = acc[1] + stamps[at + 1u];
+        acc[2] = acc[2] + stamps[at + 2u];
+        acc[3] = acc[3] + stamps[at + 3u];
     }
 
     let band_end = min(params.band_row0 + params.band_rows, params.height_px);

@@ -38,6 +38,7 @@ fn spec() -> AtlasSpec {
         pupil_offset_mm: 1200.0,
         bands: psf::flat_bands(400.0, 1100.0, 4),
         pixel_pitch_um: 5.5,
+        rotation_rad: 0.0,
         width_px: W,
         height_px: H,
         nodes: [3, 3],
@@ -211,6 +212,51 @@ fn gpu_star_pass_matches_the_f64_twin() {
     assert!(common::compare_images(W as usize, &want, &other, 2e-5).is_err());
 }
 
+/// Bands and chunks: with one binding capped at 4 KiB, the frame is drawn in bands of 16 rows
+/// and its 40 stars in chunks whose stamps fit 4 KiB (64 B a 4×4 block), each chunk uploaded
+/// and stamped again for every band. The image equals the one-band, one-chunk frame to f32
+/// rounding (1e-6 of the peak: a pixel adds a few stars' values in another order, each add
+/// rounding by 6e-8 of it) and the f64 twin as closely as that frame does.
+#[test]
+fn atlas_bands_and_star_chunks_give_the_same_image() {
+    let Some(mut g) = common::gpu() else { return };
+    let a = spec().build_cpu().unwrap();
+    let stars = common::random_stars(11, 40, W, H);
+    let spec = FrameSpec {
+        width_px: W,
+        height_px: H,
+        stars: &stars,
+        detector: common::noiseless_detector(),
+        seed: 1,
+        frame: 0,
+        psf_atlas: Some(&a),
+    };
+    let opts = RenderOptions {
+        want_expected: true,
+        poison: true,
+    };
+    let whole = g.render(&spec, &opts).unwrap().expected_e.unwrap();
+    let prepared = starplate::gpu::star_atlas::prepare(&a, &stars, W, H, 4096).unwrap();
+    assert!(prepared.len() >= 4, "{} chunks", prepared.len());
+    let on_frame = stars
+        .iter()
+        .filter(|s| atlas::footprint(&a, s, W, H).is_some())
+        .count();
+    assert_eq!(
+        prepared.iter().map(|c| c.stars.len()).sum::<usize>(),
+        on_frame
+    );
+    assert_eq!(g.set_max_band_bytes(4096), 4096);
+    assert!(g.band_rows(W, H) < H);
+    let split = g.render(&spec, &opts).unwrap().expected_e.unwrap();
+    let want = atlas::render_expected(&a, W, H, &stars);
+    let as_f64 = |v: &[f32]| v.iter().map(|&x| f64::from(x)).collect::<Vec<f64>>();
+    let r = common::compare_images(W as usize, &as_f64(&whole), &split, 1e-6);
+    assert!(r.is_ok(), "{r:?}");
+    let r = common::compare_images(W as usize, &want, &split, 2e-5);
+    assert!(r.is_ok(), "{r:?}");
+}
+
 /// `optics.psf_model = "atlas"` end to end: the configuration builds an atlas on the backend
 /// under test and a frame's expected electrons keep every interior star's flux.
 #[test]
@@ -350,4 +396,97 @@ fn node_weights_follow_the_camera_s_principal_point() {
             && (moved.fy - centred.fy).abs() < 1e-12,
         "{moved:?} vs {centred:?}"
     );
+}
+
+/// Orientation of a node's PSF, rad (the major axis's angle from +x towards +y, in
+/// (−π/2, π/2]), from its table cells' second moments.
+fn orientation(a: &Atlas, node: usize) -> f64 {
+    let (side, stride) = (a.side, a.side + 1);
+    let t = &a.sat[node * stride * stride..(node + 1) * stride * stride];
+    let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
+    let mut cells = Vec::new();
+    for y in 0..side {
+        for x in 0..side {
+            let c = t[(y + 1) * stride + x + 1] - t[y * stride + x + 1] - t[(y + 1) * stride + x]
+                + t[y * stride + x];
+            cells.push((x as f64, y as f64, c));
+            m += c;
+            mx += c * x as f64;
+            my += c * y as f64;
+        }
+    }
+    let (cx, cy) = (mx / m, my / m);
+    let (mut xx, mut yy, mut xy) = (0.0, 0.0, 0.0);
+    for (x, y, c) in cells {
+        xx += c * (x - cx) * (x - cx);
+        yy += c * (y - cy) * (y - cy);
+        xy += c * (x - cx) * (y - cy);
+    }
+    0.5 * (2.0 * xy).atan2(xx - yy)
+}
+
+/// The difference of two orientations, folded into (−π/2, π/2].
+fn turn(from: f64, to: f64) -> f64 {
+    let pi = std::f64::consts::PI;
+    let d = (to - from).rem_euclid(pi);
+    if d > 0.5 * pi {
+        d - pi
+    } else {
+        d
+    }
+}
+
+/// `sensor.rotation_deg`: the PSF images are in the detector's axes. The collimator's
+/// astigmatism (a rig-frame wavefront) turns by −ρ in them when the detector turns by ρ, and
+/// the sensor lens's own astigmatism, fixed to the detector, does not turn at all. Measured on
+/// the centre node (field 0, where the collimator's table is not turned by any azimuth) of
+/// a defocused, astigmatic PSF, from its second moments, within 0.5°; the wrong sense of
+/// rotation (the self-test) is 60° off.
+#[test]
+fn psf_images_turn_with_the_detector() {
+    let astigmatic = |h: f64| FieldNode {
+        field_deg: h,
+        wavefront: Wavefront {
+            terms: vec![(5, 0.25), (6, 0.15)],
+        },
+    };
+    let table = FieldTable::new(632.8, vec![astigmatic(0.0), astigmatic(1.0)], "t").unwrap();
+    let rig = AtlasSpec {
+        collimator: Some((table, 232.0)),
+        pupil_offset_mm: 0.0,
+        // A fine node grid is not needed: the centre node is node 4 of 3 × 3.
+        ..spec()
+    };
+    let own = AtlasSpec {
+        collimator: None,
+        sensor_wavefront: Wavefront {
+            terms: vec![(4, 0.5), (5, 0.25), (6, 0.15)],
+        },
+        ..spec()
+    };
+    let rho = 30f64.to_radians();
+    for (what, spec, want) in [("collimator", rig, -rho), ("sensor lens", own, 0.0)] {
+        let at = |r: f64| {
+            AtlasSpec {
+                rotation_rad: r,
+                ..spec.clone()
+            }
+            .build_cpu()
+            .unwrap()
+        };
+        let (a0, a1) = (at(0.0), at(rho));
+        let (o0, o1) = (orientation(&a0, 4), orientation(&a1, 4));
+        let got = turn(o0, o1);
+        assert!(
+            (got - want).abs() < 0.5f64.to_radians(),
+            "{what}: turned by {:.2}° (from {:.2}°), want {:.2}°",
+            got.to_degrees(),
+            o0.to_degrees(),
+            want.to_degrees()
+        );
+        if want != 0.0 {
+            // Self-test: the wrong sense is seen.
+            assert!((got + want).abs() > 50f64.to_radians());
+        }
+    }
 }

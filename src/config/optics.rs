@@ -431,6 +431,7 @@ impl super::Config {
             pupil_offset_mm: a.pupil_offset_mm,
             bands: c.bands.clone(),
             pixel_pitch_um: self.sensor.pixel_pitch_um,
+            rotation_rad: self.sensor.rotation_deg.to_radians(),
             width_px: self.frame.width_px,
             height_px: self.frame.height_px,
             nodes: [a.nodes_x, a.nodes_y],

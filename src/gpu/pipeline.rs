@@ -24,6 +24,8 @@ pub struct Stage {
     pub layout: wgpu::BindGroupLayout,
     /// The stage's label.
     pub label: &'static str,
+    /// Binding numbers of group 0, in the order `bind` takes its buffers.
+    bindings: Vec<u32>,
 }
 
 impl Stage {
@@ -39,13 +41,25 @@ impl Stage {
         bindings: &[Binding],
         entry: &str,
     ) -> Result<Self> {
+        let numbered: Vec<(u32, Binding)> = (0..).zip(bindings.iter().copied()).collect();
+        Self::with_bindings(ctx, src, &numbered, entry)
+    }
+
+    /// Compiles entry point `entry` of `src` with bind group 0 holding just `bindings`
+    /// (number, kind): entry points of one module that use different subsets of its
+    /// variables (downlevel adapters allow 4 storage buffers a stage).
+    pub fn with_bindings(
+        ctx: &GpuContext,
+        src: &ShaderSource,
+        bindings: &[(u32, Binding)],
+        entry: &str,
+    ) -> Result<Self> {
         let device = &ctx.device;
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupLayoutEntry {
-                binding: i as u32,
+            .map(|&(i, b)| wgpu::BindGroupLayoutEntry {
+                binding: i,
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: wgpu::BindingType::Buffer {
                     ty: match b {
@@ -94,16 +108,23 @@ impl Stage {
             pipeline,
             layout,
             label: src.label,
+            bindings: bindings.iter().map(|b| b.0).collect(),
         })
     }
 
-    /// A bind group of `buffers`, whole, in binding order.
+    /// A bind group of `buffers`, whole, in the order of the stage's bindings.
     pub fn bind(&self, ctx: &GpuContext, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+        assert_eq!(
+            buffers.len(),
+            self.bindings.len(),
+            "{}: buffers",
+            self.label
+        );
         let entries: Vec<wgpu::BindGroupEntry> = buffers
             .iter()
-            .enumerate()
-            .map(|(i, b)| wgpu::BindGroupEntry {
-                binding: i as u32,
+            .zip(&self.bindings)
+            .map(|(b, &i)| wgpu::BindGroupEntry {
+                binding: i,
                 resource: b.as_entire_binding(),
             })
             .collect();

@@ -214,22 +214,21 @@ impl GpuRenderer {
                     self.star_atlas = Some(StarAtlasPipeline::new(&self.ctx)?);
                 }
                 let pipe = self.star_atlas.as_mut().expect("compiled above");
-                let table = pipe.table(&self.ctx, atlas);
-                let prepared = star_atlas::prepare(atlas, spec.stars, w, h);
-                let (stars, tiles, entries_at) =
-                    pipe.upload(&self.ctx, &prepared, self.max_band_bytes)?;
+                let table = pipe.table(&self.ctx, atlas)?;
+                let prepared = star_atlas::prepare(atlas, spec.stars, w, h, self.max_band_bytes)?;
+                // One chunk (the usual case) is uploaded and stamped once for every band.
+                let uploaded = (prepared.len() == 1).then(|| pipe.upload(&self.ctx, &prepared[0]));
                 let params = AtlasParams {
                     width_px: w,
                     height_px: h,
-                    tiles_x: prepared.bins.tiles_x,
-                    entries_at,
+                    tiles_x: w.div_ceil(TILE_PX),
                     nodes_x: atlas.nodes[0] as u32,
                     side: atlas.side as u32,
                     oversample: atlas.oversample as f32,
                     origin_px: atlas.origin_px as f32,
                     ..AtlasParams::default()
                 };
-                Some((params, stars, tiles, table))
+                Some((params, prepared, uploaded, table))
             }
             None => None,
         };
@@ -285,25 +284,28 @@ impl GpuRenderer {
 
             // Star pass: each chunk of stars in turn, the later ones accumulating.
             let ts = Instant::now();
-            if let Some((params, stars, tiles, table)) = &atlas_pass {
-                let params = AtlasParams {
-                    band_row0: row0,
-                    band_rows: rows,
-                    ..*params
-                };
-                let mut enc = self.encoder("starplate.star_atlas");
+            if let Some((params, prepared, uploaded, table)) = &atlas_pass {
                 let expected_e = self.expected.get(&self.ctx, 0).clone();
-                let pipe = self.star_atlas.as_ref().expect("compiled with the stars");
-                pipe.encode(
-                    &self.ctx,
-                    &mut enc,
-                    &params,
-                    stars,
-                    tiles,
-                    table,
-                    &expected_e,
-                );
-                self.submit_wait(enc)?;
+                for (ci, chunk) in prepared.iter().enumerate() {
+                    let params = AtlasParams {
+                        band_row0: row0,
+                        band_rows: rows,
+                        accumulate: u32::from(ci > 0),
+                        ..*params
+                    };
+                    let mut enc = self.encoder("starplate.star_atlas");
+                    let pipe = self.star_atlas.as_mut().expect("compiled with the stars");
+                    let fresh;
+                    let (up, stamps) = match uploaded {
+                        Some(up) => (up, row0 == 0),
+                        None => {
+                            fresh = pipe.upload(&self.ctx, chunk);
+                            (&fresh, true)
+                        }
+                    };
+                    pipe.encode(&self.ctx, &mut enc, &params, up, table, &expected_e, stamps);
+                    self.submit_wait(enc)?;
+                }
             }
             for (ci, (chunk, bin)) in chunks.iter().zip(&bins).enumerate() {
                 if chunks.len() > 1 {

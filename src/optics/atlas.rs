@@ -50,6 +50,10 @@ pub struct AtlasSpec {
     pub bands: Vec<Band>,
     /// Pixel pitch, µm.
     pub pixel_pitch_um: f64,
+    /// The detector's rotation about the boresight, rad (`sensor.rotation_deg`). The nodes
+    /// and the PSF images are in the detector's axes: the sensor lens's own terms turn with
+    /// it, the collimator's (a rig-frame wavefront) are turned by −ρ into them.
+    pub rotation_rad: f64,
     /// Frame size, px (the principal point is its centre, ((W−1)/2, (H−1)/2)).
     pub width_px: u32,
     /// Frame height, px.
@@ -91,10 +95,10 @@ pub struct Atlas {
     pub origin_px: f64,
     /// Summed-area tables, (side + 1)² per node, node (i, j) at index j·nodes_x + i.
     pub sat: Vec<f64>,
-    /// The camera that turns a star's pixel into its field tangents for the node weights
-    /// (built: the centred ideal camera of `centre_px` and `tan_per_px`; `render::build_atlas`
-    /// sets the configuration's, with its principal point and distortion). The PSF images are
-    /// not rotated with the detector.
+    /// The camera that turns a star's pixel into its field tangents, in the detector's axes,
+    /// for the node weights (built: the centred ideal camera of `centre_px` and `tan_per_px`;
+    /// `render::build_atlas` sets the configuration's, with its principal point and
+    /// distortion).
     pub camera: crate::optics::geometry::Camera,
 }
 
@@ -137,25 +141,28 @@ impl AtlasSpec {
         ]
     }
 
-    /// Field angle (tan θx, tan θy) of node (i, j).
+    /// Field tangents of node (i, j) in the detector's axes (along its columns and rows).
     pub fn node_tan(&self, i: usize, j: usize) -> [f64; 2] {
         let h = self.half_tan();
         let f = |k: usize, n: usize, h: f64| -h + 2.0 * h * k as f64 / (n - 1) as f64;
         [f(i, self.nodes[0], h[0]), f(j, self.nodes[1], h[1])]
     }
 
-    /// The pupil wavefront of node (i, j); checks the sub-aperture stays in the beam.
+    /// The pupil wavefront of node (i, j), in the detector's axes; checks the sub-aperture
+    /// stays in the beam. The node's tangents (u, v) are the rig frame's (t_y, t_z) turned by
+    /// the detector's rotation ρ ([`crate::optics::geometry`]), so the collimator's wavefront
+    /// is looked up at the rig-frame field and turned by −ρ, and the sub-aperture's centre is
+    /// Δz·(u, v)/R_c in the detector's axes.
     pub fn view(&self, i: usize, j: usize) -> Result<PupilWavefront> {
-        let [tx, ty] = self.node_tan(i, j);
+        let [u, v] = self.node_tan(i, j);
         let Some((table, diameter_mm)) = &self.collimator else {
             return Ok(PupilWavefront::from(&self.sensor_wavefront));
         };
+        let (sr, cr) = self.rotation_rad.sin_cos();
+        let (tx, ty) = (cr * u - sr * v, sr * u + cr * v);
         let rc = 0.5 * diameter_mm;
         let scale = self.sensor.aperture.diameter_mm / diameter_mm;
-        let offset = [
-            self.pupil_offset_mm * tx / rc,
-            self.pupil_offset_mm * ty / rc,
-        ];
+        let offset = [self.pupil_offset_mm * u / rc, self.pupil_offset_mm * v / rc];
         if scale + offset[0].hypot(offset[1]) > 1.0 + 1e-12 {
             return Err(Error::Invalid {
                 key: "optics.atlas.pupil_offset_mm".into(),
@@ -169,7 +176,9 @@ impl AtlasSpec {
         }
         Ok(PupilWavefront {
             own: self.sensor_wavefront.clone(),
-            outer: table.at(tx.atan().to_degrees(), ty.atan().to_degrees()),
+            outer: table
+                .at(tx.atan().to_degrees(), ty.atan().to_degrees())
+                .rotated(-self.rotation_rad),
             sub_scale: scale,
             sub_offset: offset,
         })
@@ -279,8 +288,8 @@ impl Atlas {
         self.side as f64 / self.oversample as f64
     }
 
-    /// Node weights of a star at (x, y) px (clamped to the node grid): its field tangents
-    /// through [`Atlas::camera`].
+    /// Node weights of a star at (x, y) px (clamped to the node grid): its field tangents in
+    /// the detector's axes through [`Atlas::camera`].
     pub fn node_weights(&self, x_px: f64, y_px: f64) -> NodeWeights {
         let g = |t: f64, h: f64, n: usize| {
             let u = ((t + h) / (2.0 * h) * (n - 1) as f64).clamp(0.0, (n - 1) as f64);
@@ -288,9 +297,9 @@ impl Atlas {
             let i = (u.floor() as usize).min(n - 2);
             (i, u - i as f64)
         };
-        let s = self.camera.unit_vector(x_px, y_px);
-        let (i, fx) = g(s[1] / s[0], self.half_tan[0], self.nodes[0]);
-        let (j, fy) = g(s[2] / s[0], self.half_tan[1], self.nodes[1]);
+        let (u, v) = self.camera.detector_tangents(x_px, y_px);
+        let (i, fx) = g(u, self.half_tan[0], self.nodes[0]);
+        let (j, fy) = g(v, self.half_tan[1], self.nodes[1]);
         NodeWeights { i, j, fx, fy }
     }
 

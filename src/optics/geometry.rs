@@ -152,18 +152,23 @@ impl Camera {
     /// where the lens folds over (refused for the frame by validation) keeps its distorted
     /// tangents.
     pub fn unit_vector(&self, x_px: f64, y_px: f64) -> [f64; 3] {
-        let (ud, vd) = (
-            (x_px - self.cx_px) / self.focal_px,
-            (y_px - self.cy_px) / self.focal_px,
-        );
-        let (u, v) = self
-            .distortion
-            .undistort(ud, vd, "sensor.distortion")
-            .unwrap_or((ud, vd));
+        let (u, v) = self.detector_tangents(x_px, y_px);
         let (sr, cr) = self.rotation_rad.sin_cos();
         let (ty, tz) = (cr * u - sr * v, sr * u + cr * v);
         let n = (1.0 + ty * ty + tz * tz).sqrt();
         [1.0 / n, ty / n, tz / n]
+    }
+
+    /// The field tangents (u, v) of pixel position (x, y) in the detector's axes, distortion
+    /// removed (not yet turned back by the rotation): the first step of [`Self::unit_vector`].
+    pub fn detector_tangents(&self, x_px: f64, y_px: f64) -> (f64, f64) {
+        let (ud, vd) = (
+            (x_px - self.cx_px) / self.focal_px,
+            (y_px - self.cy_px) / self.focal_px,
+        );
+        self.distortion
+            .undistort(ud, vd, "sensor.distortion")
+            .unwrap_or((ud, vd))
     }
 
     /// The half-widths (normalised distorted coordinates, detector axes) of a `w` × `h` frame,
