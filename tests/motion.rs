@@ -7,6 +7,7 @@ use common::{gpu, noiseless_detector};
 use starplate::frame::{FrameSpec, RenderOptions};
 use starplate::model::motion::Motion;
 use starplate::model::star::StarOnDetector;
+use starplate::optics::geometry::Camera;
 use starplate::render::render_cpu;
 
 const W: u32 = 192;
@@ -18,9 +19,7 @@ fn motion(rate: [f64; 3], row_time_s: f64) -> Motion {
         rate_rad_per_s: rate,
         exposure_s: 0.2,
         row_time_s,
-        focal_length_px: F_PX,
-        width_px: W,
-        height_px: H,
+        camera: Camera::centred(F_PX / 1000.0, 1.0, W, H),
     }
 }
 

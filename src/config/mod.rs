@@ -1030,10 +1030,19 @@ impl Config {
         // The rolling shutter's fixed point t = τ + y(t)·t_row contracts only while a star
         // crosses fewer rows than one per row time; the fastest star is at the frame's corner,
         // where a turn moves it at up to f·|ω|·(1 + (r/f)²) px/s.
+        // (r is the farthest corner from the principal point; a lens's distortion changes the
+        // local scale by a few per cent at most, inside the factor 2 of the 0.5 limit.)
         let m = self.motion();
         let w = m.rate_rad_per_s.iter().map(|x| x * x).sum::<f64>().sqrt();
-        let r = 0.5 * f64::from(self.frame.width_px).hypot(f64::from(self.frame.height_px));
-        let f = m.focal_length_px;
+        let c = &m.camera;
+        let (fw, fh) = (
+            f64::from(self.frame.width_px),
+            f64::from(self.frame.height_px),
+        );
+        let r = (c.cx_px + 0.5)
+            .max(fw - 0.5 - c.cx_px)
+            .hypot((c.cy_px + 0.5).max(fh - 0.5 - c.cy_px));
+        let f = c.focal_px;
         let rows_per_row_time = f * w * (1.0 + (r / f).powi(2) + r / f) * m.row_time_s;
         if rows_per_row_time >= 0.5 {
             return Err(Error::Invalid {
@@ -1092,15 +1101,13 @@ impl Config {
     }
 
     /// The sensor's motion during an exposure (`model::motion`): the `[motion]` table, the
-    /// exposure, and the focal length in pixels of the `[sensor]`.
+    /// exposure, and the `[sensor]`'s camera.
     pub fn motion(&self) -> crate::model::motion::Motion {
         crate::model::motion::Motion {
             rate_rad_per_s: self.motion.attitude_rate_rad_per_s,
             exposure_s: self.detector.exposure_s,
             row_time_s: self.motion.row_time_s,
-            focal_length_px: self.sensor.focal_length_mm * 1e3 / self.sensor.pixel_pitch_um,
-            width_px: self.frame.width_px,
-            height_px: self.frame.height_px,
+            camera: crate::optics::geometry::Camera::from_config(self),
         }
     }
 

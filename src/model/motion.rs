@@ -2,9 +2,11 @@
 //! sub-stars (host side; both backends render the same list, so there is no shader twin).
 //!
 //! Geometry (DESIGN.md §4 rig axes, `sky::attitude`): the sensor frame S has +X the boresight,
-//! +Y the detector's +x (columns), +Z its +y (rows). A pixel (x, y) is the direction
-//! s ∝ (1, (x − c_x)/f, (y − c_y)/f), with f the focal length in pixels and (c_x, c_y) the
-//! frame's centre, the principal point.
+//! +Y right, +Z down. A pixel (x, y) is the direction s of the configuration's camera
+//! ([`Camera::unit_vector`]: principal point, the detector's rotation about the boresight, the
+//! lens's distortion), and a direction goes back to its pixel through [`Camera::project`]. For
+//! the ideal centred camera that is s ∝ (1, (x − c_x)/f, (y − c_y)/f), f the focal length in
+//! pixels and (c_x, c_y) the frame's centre.
 //!
 //! The sensor turns at a constant body rate ω (rad/s, components in S). A fixed direction then
 //! has, in S, s(t) = R(−ω t) s(0): the rotation by the angle |ω|·t about −ω̂, exactly (Rodrigues),
@@ -26,6 +28,7 @@
 use glam::{DQuat, DVec3};
 
 use crate::model::star::StarOnDetector;
+use crate::optics::geometry::Camera;
 
 /// Largest distance between successive sub-stars, px.
 pub const MAX_STEP_PX: f64 = 0.25;
@@ -41,12 +44,8 @@ pub struct Motion {
     pub exposure_s: f64,
     /// Delay between the exposures of consecutive rows, s (0: global shutter).
     pub row_time_s: f64,
-    /// Focal length, px.
-    pub focal_length_px: f64,
-    /// Frame width, px.
-    pub width_px: u32,
-    /// Frame height, px.
-    pub height_px: u32,
+    /// The star sensor's camera (pixel ↔ direction in S).
+    pub camera: Camera,
 }
 
 impl Motion {
@@ -55,18 +54,9 @@ impl Motion {
         self.rate_rad_per_s.iter().all(|w| *w == 0.0) && self.row_time_s == 0.0
     }
 
-    fn centre(&self) -> (f64, f64) {
-        (
-            0.5 * (f64::from(self.width_px) - 1.0),
-            0.5 * (f64::from(self.height_px) - 1.0),
-        )
-    }
-
     /// The direction of pixel (x, y) in S (unit).
     pub fn direction(&self, x_px: f64, y_px: f64) -> DVec3 {
-        let (cx, cy) = self.centre();
-        let f = self.focal_length_px;
-        DVec3::new(1.0, (x_px - cx) / f, (y_px - cy) / f).normalize()
+        DVec3::from_array(self.camera.unit_vector(x_px, y_px))
     }
 
     /// Where the star at (x, y) at t = 0 is at time t, px (`None` once it is behind the sensor).
@@ -81,9 +71,7 @@ impl Motion {
         if s.x <= 1e-9 {
             return None;
         }
-        let (cx, cy) = self.centre();
-        let f = self.focal_length_px;
-        Some((cx + f * s.y / s.x, cy + f * s.z / s.x))
+        self.camera.project(s.to_array())
     }
 
     /// The time at which the star is recorded at offset `tau_s` of its row's window: the fixed
@@ -151,9 +139,7 @@ mod tests {
             rate_rad_per_s: rate,
             exposure_s: 0.1,
             row_time_s,
-            focal_length_px: 2000.0,
-            width_px: 1025,
-            height_px: 1025,
+            camera: Camera::centred(2.0, 1.0, 1025, 1025),
         }
     }
 
@@ -218,6 +204,35 @@ mod tests {
         let len_g =
             g.position_at(512.0, y0, 0.05).unwrap().1 - g.position_at(512.0, y0, -0.05).unwrap().1;
         assert!((len_g - v * 0.1).abs() < 1e-4 * v * 0.1 && (len - len_g).abs() > 1e-3);
+    }
+
+    /// With the configuration's camera: a roll about the boresight turns a star about the
+    /// principal point (here 40 px right of the frame's centre), not the centre, and through a
+    /// rotated detector its circle stays a circle; with a barrel lens the trail follows the
+    /// lens (each sub-star is the camera's projection of the turned direction).
+    #[test]
+    fn trails_go_through_the_camera() {
+        let mut m = motion([0.02, 0.0, 0.0], 0.0);
+        m.camera.cx_px += 40.0;
+        m.camera.rotation_rad = 0.4;
+        let (cx, cy) = (m.camera.cx_px, m.camera.cy_px);
+        // 0.1 rad of roll.
+        let (x, y) = m.position_at(cx + 300.0, cy, 5.0).unwrap();
+        assert!(((x - cx).hypot(y - cy) - 300.0).abs() < 1e-9, "{x} {y}");
+        // Self-test: the centred camera turns the same pixel about the frame's centre, 40 px
+        // away, and puts it 0.1 · 40 = 4 px elsewhere.
+        let centred = motion([0.02, 0.0, 0.0], 0.0);
+        let (x0, y0) = centred.position_at(cx + 300.0, cy, 5.0).unwrap();
+        assert!(((x0 - x).hypot(y0 - y) - 4.0).abs() < 0.1, "{x0} {y0}");
+        m.camera.distortion.k1 = -0.05;
+        let s0 = m.direction(cx + 400.0, cy + 250.0);
+        let turned = DQuat::from_axis_angle(-DVec3::X, 0.02 * 0.05) * s0;
+        let want = m.camera.project(turned.to_array()).unwrap();
+        let got = m.position_at(cx + 400.0, cy + 250.0, 0.05).unwrap();
+        assert!((got.0 - want.0).abs() < 1e-9 && (got.1 - want.1).abs() < 1e-9);
+        // The pixel's own direction round-trips through the distorted camera.
+        let back = m.position_at(cx + 400.0, cy + 250.0, 0.0).unwrap();
+        assert!((back.0 - cx - 400.0).abs() < 1e-9 && (back.1 - cy - 250.0).abs() < 1e-9);
     }
 
     #[test]
