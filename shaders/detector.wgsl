@@ -16,10 +16,15 @@
 // COLUMN_TERMS (a const the host prepends, `gpu::shaders::detector`): the column bias offsets
 // and the ADC's nonlinearity are compiled in only when a frame has them, because lavapipe pays
 // for code under a branch even when no lane takes it (22 ms a 2048^2 frame; BENCHMARKS.md).
+// UNIFORM_COLUMNS (also the host's): the offsets are read from a uniform block (frames up to
+// MAX_UNIFORM_COLUMNS wide) instead of storage; on lavapipe a storage gather a pixel cost ~17
+// ms a 2048^2 frame more than the uniform one.
 // Bindings: 0 params (uniform), 1 expected_e (band, f32), 2 frame_adu (band, packed u16 pairs),
 // 3 ptrs (the list's length, atomic, then band-local pair indices), 4 column_offset_adu (per
-// column bias offsets of the fixed pattern, f32), 5 bg_cdf (uniform: Poisson CDF of the background mean, 64 entries, padded with 2.0): pixels without
-// signal (most of a frame) invert it by a 6-step binary search instead of a ~lambda-step loop.
+// column bias offsets of the fixed pattern, f32), 5 bg_cdf (uniform: Poisson CDF of the
+// background mean, 64 entries, padded with 2.0): pixels without signal (most of a frame) invert
+// it by a 6-step binary search instead of a ~lambda-step loop; 6 columns (uniform: the column
+// offsets again, for UNIFORM_COLUMNS).
 
 struct DetectorParams {
     band_pixel0: u32,
@@ -58,7 +63,18 @@ struct DetectorParams {
 // the fixed pattern and the deposits (sensor.wgsl).
 @group(0) @binding(4) var<storage, read> sensor_words: array<vec2<u32>>;
 
+// The uniform copy of the column offsets: 16 KiB, the smallest uniform binding an adapter
+// may offer.
+const MAX_UNIFORM_COLUMNS: u32 = 4096u;
+struct ColumnOffsets {
+    v: array<vec4<f32>, 1024>,
+}
+@group(0) @binding(6) var<uniform> columns: ColumnOffsets;
+
 fn column_offset_adu(c: u32) -> f32 {
+    if (UNIFORM_COLUMNS) {
+        return columns.v[c >> 2u][c & 3u];
+    }
     return bitcast<f32>(sensor_words[c >> 1u][c & 1u]);
 }
 // A uniform block (storage bindings are limited to 4 a stage on downlevel adapters): 64 f32

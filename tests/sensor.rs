@@ -173,6 +173,44 @@ fn gpu_and_cpu_draw_the_same_noise_with_every_defect() {
     assert!(differ * 500 <= a.len(), "{differ} differ");
 }
 
+/// Frames wider than `MAX_UNIFORM_COLUMNS` read their column offsets from storage instead of
+/// the uniform block: a 4,100 × 24 frame with every defect, noiseless and noisy, against the
+/// CPU twin as in the tests above (and the column offsets visibly there: the self-test of
+/// the same frame without them differs in most codes).
+#[test]
+fn frames_wider_than_the_uniform_column_block_keep_their_column_offsets() {
+    let Some(mut g) = gpu() else { return };
+    let (w, h) = (starplate::gpu::shaders::MAX_UNIFORM_COLUMNS + 4, 24);
+    let stars = random_stars(23, 60, w, h);
+    let noisy = Detector {
+        defects: all_defects(),
+        adc_inl_adu: 4.0,
+        ..starplate::config::Config::default().detector()
+    };
+    for det in [noiseless_with(all_defects(), 1e5), noisy] {
+        let s = FrameSpec {
+            width_px: w,
+            height_px: h,
+            ..spec(&stars, det, 6, 1)
+        };
+        let a = g.render(&s, &POISONED).unwrap().adu;
+        let c = render_cpu(&s, &POISONED).adu;
+        let differ = a.iter().zip(&c).filter(|(x, y)| x != y).count();
+        assert!(differ * 500 <= a.len(), "{differ} of {} differ", a.len());
+        let flat = Detector {
+            defects: Defects {
+                column_offset_sigma_adu: 0.0,
+                bad_column_fraction: 0.0,
+                ..det.defects
+            },
+            ..det
+        };
+        let without = render_cpu(&FrameSpec { detector: flat, ..s }, &POISONED).adu;
+        let changed = without.iter().zip(&a).filter(|(x, y)| x != y).count();
+        assert!(changed * 2 > a.len(), "only {changed} codes carry column offsets");
+    }
+}
+
 #[test]
 fn bands_of_16_rows_give_the_same_frame_with_every_defect_but_blooming() {
     // The GPU's blooming walk stops at a band's edge (a band is one binding; frames taller than

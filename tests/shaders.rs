@@ -20,8 +20,8 @@ fn every_shader_validates() {
     let all = shaders::all();
     assert_eq!(
         all.len(),
-        14,
-        "star, star_atlas, psf, the FFT at 5 sizes, and the detector (plain, column terms, column + sensor terms) with and without u64"
+        20,
+        "star, star_atlas, psf, the FFT at 5 sizes, and the detector (plain, column terms, column + sensor terms) with and without u64, each with its column offsets in uniform or storage memory"
     );
     for s in &all {
         shaders::validate(s).unwrap_or_else(|e| panic!("{}: {e}", s.label));
@@ -53,6 +53,7 @@ fn pod_sizes_match_naga_layout() {
         shaders::ShaderCaps { int64: false },
         true,
         true,
+        false,
     ))
     .unwrap();
     assert_eq!(
@@ -94,7 +95,7 @@ fn pod_sizes_match_naga_layout() {
 fn the_u64_philox_variant_needs_its_capability() {
     // The validator must refuse u64 without SHADER_INT64, so that the fallback is the one an
     // adapter without the feature gets.
-    let mut src = shaders::detector(shaders::ShaderCaps { int64: true }, true, true);
+    let mut src = shaders::detector(shaders::ShaderCaps { int64: true }, true, true, true);
     assert!(shaders::validate(&src).is_ok());
     src.int64 = false;
     assert!(shaders::validate(&src).is_err());

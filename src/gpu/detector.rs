@@ -47,14 +47,17 @@ pub struct SensorTerms<'a> {
 /// The detector pass: `deposit` (sensor), `main` over every pair, `ptrs` over the pairs it
 /// listed, then with blooming `bloom_columns` and `redo`.
 pub struct DetectorPipeline {
-    /// Compiled on first use, by (column terms, sensor terms).
-    variants: Vec<((bool, bool), Variant)>,
+    /// Compiled on first use, by (column terms, sensor terms, uniform column offsets).
+    variants: Vec<((bool, bool, bool), Variant)>,
     lists: GrowBuffer,
     words: GrowBuffer,
     /// What `words` holds: (pattern, first row) with sensor terms, or (None, 0) for zero
     /// column offsets; and the width.
     resident: Option<(Option<Arc<FixedPattern>>, u32, u32)>,
     cdf: GrowBuffer,
+    /// The column offsets as a uniform block ([`shaders::MAX_UNIFORM_COLUMNS`] f32), written
+    /// with `words`.
+    columns: wgpu::Buffer,
 }
 
 impl DetectorPipeline {
@@ -68,12 +71,18 @@ impl DetectorPipeline {
             words: GrowBuffer::new("starplate.detector.sensor_words", usage),
             resident: None,
             cdf: GrowBuffer::new("starplate.detector.bg_cdf", uniform_usage),
+            columns: ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("starplate.detector.columns"),
+                size: 4 * u64::from(shaders::MAX_UNIFORM_COLUMNS),
+                usage: uniform_usage,
+                mapped_at_creation: false,
+            }),
         };
-        p.variant(ctx, (false, false))?;
+        p.variant(ctx, (false, false, false))?;
         Ok(p)
     }
 
-    fn variant(&mut self, ctx: &GpuContext, key: (bool, bool)) -> Result<&Variant> {
+    fn variant(&mut self, ctx: &GpuContext, key: (bool, bool, bool)) -> Result<&Variant> {
         if let Some(i) = self.variants.iter().position(|(k, _)| *k == key) {
             return Ok(&self.variants[i].1);
         }
@@ -85,8 +94,9 @@ impl DetectorPipeline {
             StorageReadWrite,
             StorageRead,
             Uniform,
+            Uniform,
         ];
-        let src = shaders::detector(ctx.caps, key.0, key.1);
+        let src = shaders::detector(ctx.caps, key.0, key.1, key.2);
         let stage = |e: &str| Stage::with_entry(ctx, &src, &bindings, e);
         let v = Variant {
             main: stage("main")?,
@@ -163,6 +173,13 @@ impl DetectorPipeline {
             }
             ctx.queue
                 .write_buffer(&words, 0, bytemuck::cast_slice(&head));
+            if width <= shaders::MAX_UNIFORM_COLUMNS {
+                ctx.queue.write_buffer(
+                    &self.columns,
+                    0,
+                    bytemuck::cast_slice(&head[..width as usize]),
+                );
+            }
             self.resident = Some(want);
         }
         if !band_deposits.is_empty() {
@@ -203,9 +220,11 @@ impl DetectorPipeline {
             encoder.clear_buffer(&lists, b, Some(4 * (u64::from(params.redo0) + 1) - b));
         }
         let u = uniform(ctx, "starplate.detector.params", &params);
-        let buffers = [&u, expected_e, frame_adu, &lists, &words, &cdf];
+        let columns = self.columns.clone();
+        let buffers = [&u, expected_e, frame_adu, &lists, &words, &cdf, &columns];
         let column_terms = sensor.is_some() || params.adc_inl_adu != 0.0;
-        let v = self.variant(ctx, (column_terms, sensor.is_some()))?;
+        let uniform_columns = width <= shaders::MAX_UNIFORM_COLUMNS;
+        let v = self.variant(ctx, (column_terms, sensor.is_some(), uniform_columns))?;
         let run = |stage: &Stage, encoder: &mut wgpu::CommandEncoder, groups: [u32; 3]| {
             let bg = stage.bind(ctx, &buffers);
             stage.dispatch(encoder, &bg, groups);

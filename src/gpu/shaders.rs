@@ -83,14 +83,25 @@ fn rng(caps: ShaderCaps) -> String {
     format!("{mulhi}\n{RNG}")
 }
 
+/// Widest frame whose column offsets the detector reads from a uniform block
+/// (`MAX_UNIFORM_COLUMNS` of `shaders/detector.wgsl`: 16 KiB of f32).
+pub const MAX_UNIFORM_COLUMNS: u32 = 4096;
+
 /// `shaders/detector.wgsl` with `common/rng.wgsl` and `shaders/sensor.wgsl`, with the column
 /// terms (bias offsets, ADC nonlinearity) and the sensor terms (fixed pattern, cosmic rays,
-/// blooming) compiled in or out: lavapipe pays for code under a branch no lane takes.
-pub fn detector(caps: ShaderCaps, column_terms: bool, sensor: bool) -> ShaderSource {
+/// blooming) compiled in or out (lavapipe pays for code under a branch no lane takes), and the
+/// column offsets read from a uniform block (`uniform_columns`, frames up to
+/// [`MAX_UNIFORM_COLUMNS`] wide) or from storage.
+pub fn detector(
+    caps: ShaderCaps,
+    column_terms: bool,
+    sensor: bool,
+    uniform_columns: bool,
+) -> ShaderSource {
     ShaderSource {
         label: "starplate.detector",
         source: format!(
-            "const COLUMN_TERMS: bool = {column_terms};\nconst SENSOR: bool = {sensor};\n{}\n{DETECTOR}\n{SENSOR_WGSL}",
+            "const COLUMN_TERMS: bool = {column_terms};\nconst SENSOR: bool = {sensor};\nconst UNIFORM_COLUMNS: bool = {uniform_columns};\n{}\n{DETECTOR}\n{SENSOR_WGSL}",
             rng(caps)
         ),
         int64: caps.int64,
@@ -103,7 +114,14 @@ pub fn all() -> Vec<ShaderSource> {
     v.extend(FFT_SIZES.iter().map(|&n| fft(n)));
     for int64 in [false, true] {
         for (columns, sensor) in [(false, false), (true, false), (true, true)] {
-            v.push(detector(ShaderCaps { int64 }, columns, sensor));
+            for uniform_columns in [false, true] {
+                v.push(detector(
+                    ShaderCaps { int64 },
+                    columns,
+                    sensor,
+                    uniform_columns,
+                ));
+            }
         }
     }
     v
