@@ -48,9 +48,10 @@ struct DetectorParams {
     bloom0: u32,
     redo0: u32,
     redo_cap: u32,
-    _pad0: u32,
+    // 1 / gain_e_per_adu and 1 / adc_max_adu (a multiply is cheaper than a divide a pixel).
+    inv_gain_adu_per_e: f32,
     dark_e: f32,
-    _pad1: f32,
+    inv_adc_max: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: DetectorParams;
@@ -232,11 +233,11 @@ fn digitise(signal_e: f32, u_inversion: f32, u_residual: f32, pair: u32, which: 
     if ((params.flags & FLAG_READ_NOISE) != 0u) {
         e = e + params.read_noise_e * z;
     }
-    var v = e / params.gain_e_per_adu + params.bias_adu;
+    var v = e * params.inv_gain_adu_per_e + params.bias_adu;
     if (COLUMN_TERMS) {
         v = v + column_offset_adu(column);
         // Integral nonlinearity: a bow of adc_inl_adu at mid-scale, zero at both ends.
-        let x = clamp(v / params.adc_max_adu, 0.0, 1.0);
+        let x = clamp(v * params.inv_adc_max, 0.0, 1.0);
         v = v + 4.0 * params.adc_inl_adu * x * (1.0 - x);
     }
     let adu = clamp(floor(v + 0.5), 0.0, params.adc_max_adu);

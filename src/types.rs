@@ -99,12 +99,12 @@ pub struct DetectorParams {
     pub redo0: u32,
     /// Capacity of the redo list, pairs.
     pub redo_cap: u32,
-    /// Padding.
-    pub _pad0: u32,
+    /// 1 / `gain_e_per_adu` (the shader multiplies).
+    pub inv_gain_adu_per_e: f32,
     /// Mean dark charge before the dark factor, e⁻ (the sensor terms).
     pub dark_e: f32,
-    /// Padding to a multiple of 16 bytes.
-    pub _pad1: f32,
+    /// 1 / `adc_max_adu`.
+    pub inv_adc_max: f32,
 }
 
 /// `DetectorParams::flags` bit: Poisson shot noise on signal + background.

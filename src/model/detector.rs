@@ -80,6 +80,8 @@ impl Detector {
             full_well_e: self.full_well_e as f32,
             adc_max_adu: ((1u32 << self.bit_depth) - 1) as f32,
             adc_inl_adu: self.adc_inl_adu as f32,
+            inv_gain_adu_per_e: (1.0 / self.gain_e_per_adu) as f32,
+            inv_adc_max: (1.0 / f64::from((1u32 << self.bit_depth) - 1)) as f32,
             ..Default::default()
         }
     }
