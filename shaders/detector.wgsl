@@ -52,6 +52,11 @@ struct DetectorParams {
     inv_gain_adu_per_e: f32,
     dark_e: f32,
     inv_adc_max: f32,
+    // The ladder of background tables B + j·δ (model::detector::set_background).
+    table_step_e: f32,
+    inv_table_step: f32,
+    tables: u32,
+    _pad_t: u32,
 }
 
 @group(0) @binding(0) var<uniform> params: DetectorParams;
@@ -78,10 +83,10 @@ fn column_offset_adu(c: u32) -> f32 {
     }
     return bitcast<f32>(sensor_words[c >> 1u][c & 1u]);
 }
-// A uniform block (storage bindings are limited to 4 a stage on downlevel adapters): 64 f32
-// as 16 vec4 (uniform arrays have a 16-byte stride).
+// A uniform block (storage bindings are limited to 4 a stage on downlevel adapters): up to 64
+// tables of 64 f32 (16 KiB), as vec4 (uniform arrays have a 16-byte stride).
 struct BackgroundCdf {
-    v: array<vec4<f32>, 16>,
+    v: array<vec4<f32>, 1024>,
 }
 @group(0) @binding(5) var<uniform> bg_cdf_block: BackgroundCdf;
 
@@ -90,16 +95,17 @@ fn bg_cdf(i: u32) -> f32 {
 }
 const FLAG_BACKGROUND_CDF: u32 = 4u;
 
-// The smallest k with u <= bg_cdf[k]: the count of entries below u (the table is monotone).
-fn background_inversion(u: f32) -> f32 {
-    var k = 0u;
+// The smallest k with u <= table[k] of the table at `base`: the count of entries below u (the
+// table is monotone).
+fn background_inversion(u: f32, base: u32) -> f32 {
+    var k = base;
     if (u > bg_cdf(k + 31u)) { k = k + 32u; }
     if (u > bg_cdf(k + 15u)) { k = k + 16u; }
     if (u > bg_cdf(k + 7u)) { k = k + 8u; }
     if (u > bg_cdf(k + 3u)) { k = k + 4u; }
     if (u > bg_cdf(k + 1u)) { k = k + 2u; }
     if (u > bg_cdf(k)) { k = k + 1u; }
-    return f32(k);
+    return f32(k - base);
 }
 
 const PURPOSE_PIXEL_PAIR: u32 = 1u;
@@ -194,14 +200,24 @@ fn shot_noise(lambda: f32, u_inversion: f32, pair: u32, which: u32, with_ptrs: b
     return poisson_ptrs(lambda, pair, which);
 }
 
-// Poisson(background + s) = Poisson(background) + Poisson(s): the table serves the first
-// term, a short inversion over s (the star signal, or the sensor pass's excess over the
+// Poisson(background + s) = Poisson(B_j) + Poisson(s − j·δ): table j of the ladder
+// (model::detector::set_background; j = 0, δ = 0 for one table) serves the first term, a short
+// inversion over the rest of s (the star signal, or the sensor pass's excess over the
 // background) the second, with the pair's residual word `u_residual`.
 fn shot_noise_main(signal_e: f32, lambda: f32, u_inversion: f32, u_residual: f32, pair: u32, which: u32) -> f32 {
     if ((params.flags & FLAG_BACKGROUND_CDF) != 0u) {
-        var n = background_inversion(u_inversion);
-        if (signal_e > 0.0) {
-            n = n + poisson_inversion(signal_e, u_residual);
+        // Only a sensor's pattern makes a ladder (without one, T = 1 and j = 0): the plain
+        // variant keeps table 0's constant first index, which lavapipe loads without a
+        // gather (the ladder's arithmetic and gathers cost it 8 ms a 2048^2 frame).
+        var j = 0.0;
+        var rest = signal_e;
+        if (SENSOR) {
+            j = clamp(floor(signal_e * params.inv_table_step), 0.0, f32(params.tables - 1u));
+            rest = signal_e - j * params.table_step_e;
+        }
+        var n = background_inversion(u_inversion, u32(j) * 64u);
+        if (rest > 0.0) {
+            n = n + poisson_inversion(rest, u_residual);
         }
         return n;
     }

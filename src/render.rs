@@ -111,7 +111,7 @@ pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
     let n = expected.len() as u32;
     let det = &spec.detector;
     let mut signal = expected.clone();
-    let (background, columns, cosmic_rays) = model::sensor::frame_cpu(
+    let (background, columns, cosmic_rays, spread) = model::sensor::frame_cpu(
         det,
         spec.width_px,
         spec.height_px,
@@ -120,7 +120,7 @@ pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
         &mut signal,
     );
     let mut p = det.params(spec.seed, spec.frame, spec.width_px, 0, n);
-    p.background_e = background as f32;
+    model::detector::set_background(&mut p, background, spread);
     let adu = model::detector::digitise(&p, &signal, &columns);
     let detector_pass_ms = t1.elapsed().as_secs_f64() * 1e3;
     RenderedFrame {

@@ -105,6 +105,14 @@ pub struct DetectorParams {
     pub dark_e: f32,
     /// 1 / `adc_max_adu`.
     pub inv_adc_max: f32,
+    /// Step δ of the ladder of background tables B + j·δ, e⁻ (`model::detector::set_background`).
+    pub table_step_e: f32,
+    /// 1 / δ (0 for a single table).
+    pub inv_table_step: f32,
+    /// Tables in the ladder (1: the background B alone).
+    pub tables: u32,
+    /// Padding to a multiple of 16 bytes.
+    pub _pad_t: u32,
 }
 
 /// `DetectorParams::flags` bit: Poisson shot noise on signal + background.
@@ -118,3 +126,6 @@ pub const FLAG_BACKGROUND_CDF: u32 = 4;
 pub const FLAG_BLOOMING: u32 = 8;
 /// Entries of the background CDF table (a 6-step binary search).
 pub const BACKGROUND_CDF_LEN: usize = 64;
+/// Most tables in the ladder of background tables (`model::detector::set_background`):
+/// 64 × 64 f32, 16 KiB of uniforms (the smallest uniform binding an adapter may offer).
+pub const MAX_BACKGROUND_TABLES: usize = 64;

@@ -205,9 +205,19 @@ fn frames_wider_than_the_uniform_column_block_keep_their_column_offsets() {
             },
             ..det
         };
-        let without = render_cpu(&FrameSpec { detector: flat, ..s }, &POISONED).adu;
+        let without = render_cpu(
+            &FrameSpec {
+                detector: flat,
+                ..s
+            },
+            &POISONED,
+        )
+        .adu;
         let changed = without.iter().zip(&a).filter(|(x, y)| x != y).count();
-        assert!(changed * 2 > a.len(), "only {changed} codes carry column offsets");
+        assert!(
+            changed * 2 > a.len(),
+            "only {changed} codes carry column offsets"
+        );
     }
 }
 
@@ -386,6 +396,7 @@ fn blooming_loses_only_what_runs_off_the_column() {
         sky_e: 0.0,
         dark_e: 0.0,
         base_e: 0.0,
+        spread_e: 0.0,
         full_well_e: 10.0,
         blooming: true,
     };

@@ -8,9 +8,11 @@ use crate::error::Result;
 use crate::gpu::context::GpuContext;
 use crate::gpu::pipeline::{fold_groups, uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::shaders;
-use crate::model::detector::background_cdf;
+use crate::model::detector::{background_tables, set_background};
 use crate::model::sensor::{FixedPattern, SensorBand};
-use crate::types::{DetectorParams, BACKGROUND_CDF_LEN, FLAG_BACKGROUND_CDF, FLAG_BLOOMING};
+use crate::types::{
+    DetectorParams, BACKGROUND_CDF_LEN, FLAG_BACKGROUND_CDF, FLAG_BLOOMING, MAX_BACKGROUND_TABLES,
+};
 
 /// Invocations per detector workgroup (one pixel pair each).
 const WORKGROUP: u32 = 64;
@@ -195,14 +197,17 @@ impl DetectorPipeline {
             params.n_deposits = (band_deposits.len() / 2) as u32;
             params.sky_e = t.band.sky_e as f32;
             params.dark_e = t.band.dark_e as f32;
-            params.background_e = t.band.base_e as f32;
+            set_background(&mut params, t.band.base_e, t.band.spread_e);
             params.band_rows = t.band.rows;
             if blooming {
                 params.flags |= FLAG_BLOOMING;
             }
         }
-        let table = background_cdf(f64::from(params.background_e));
-        let cdf = self.cdf.get(ctx, 4 * BACKGROUND_CDF_LEN as u64).clone();
+        let table = background_tables(&params);
+        let cdf = self
+            .cdf
+            .get(ctx, 4 * (MAX_BACKGROUND_TABLES * BACKGROUND_CDF_LEN) as u64)
+            .clone();
         if let Some(t) = &table {
             ctx.queue.write_buffer(&cdf, 0, bytemuck::cast_slice(t));
             params.flags |= FLAG_BACKGROUND_CDF;
@@ -253,6 +258,7 @@ impl DetectorPipeline {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::detector::background_cdf;
 
     #[test]
     fn background_table_is_the_poisson_cdf_and_searches_like_the_loop() {

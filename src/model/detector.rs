@@ -13,7 +13,9 @@
 use rayon::prelude::*;
 
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
-use crate::types::{DetectorParams, BACKGROUND_CDF_LEN, FLAG_READ_NOISE, FLAG_SHOT_NOISE};
+use crate::types::{
+    DetectorParams, BACKGROUND_CDF_LEN, FLAG_READ_NOISE, FLAG_SHOT_NOISE, MAX_BACKGROUND_TABLES,
+};
 
 /// Mean below which the Poisson count is drawn by inversion (one uniform, ~λ steps); PTRS is
 /// valid from 10 up and takes over at 30, where inversion's ~λ steps would cost more than
@@ -82,9 +84,59 @@ impl Detector {
             adc_inl_adu: self.adc_inl_adu as f32,
             inv_gain_adu_per_e: (1.0 / self.gain_e_per_adu) as f32,
             inv_adc_max: (1.0 / f64::from((1u32 << self.bit_depth) - 1)) as f32,
+            tables: 1,
             ..Default::default()
         }
     }
+}
+
+/// Sets the background B that both twins draw from their tables, and the ladder of tables
+/// B_j = B + j·δ (j < T ≤ [`MAX_BACKGROUND_TABLES`]) spanning `spread_e`, the spread of the
+/// background pixels' excess over B (the sensor's fixed pattern; 0 without one: T = 1).
+///
+/// A pixel of excess s ≥ 0 draws Poisson(B_j) from table j = min(⌊s/δ⌋, T − 1) and
+/// Poisson(s − j·δ) by inversion: the sum is Poisson(B + s) exactly, for any ladder. The
+/// ladder only makes it faster: with one table, the sensor's residuals (~1–3 e⁻ under the
+/// benchmark's PRNU, vignetting and DSNU) kept a group of GPU lanes searching while any one
+/// of them was; with δ = spread/64 most residuals are a few hundredths of an electron and a
+/// group's search mostly ends at once (BENCHMARKS.md). T stops where B_j's table would not
+/// reach 1 (`background_cdf`).
+pub fn set_background(p: &mut DetectorParams, background_e: f64, spread_e: f64) {
+    p.background_e = background_e as f32;
+    let b = f64::from(p.background_e);
+    let (mut t, step) = if spread_e > 0.0 && spread_e.is_finite() {
+        (
+            MAX_BACKGROUND_TABLES as u32,
+            (spread_e / MAX_BACKGROUND_TABLES as f64) as f32,
+        )
+    } else {
+        (1, 0.0f32)
+    };
+    while t > 1 && background_cdf(b + f64::from(t - 1) * f64::from(step)).is_none() {
+        t -= 1;
+    }
+    p.tables = t;
+    p.table_step_e = if t > 1 { step } else { 0.0 };
+    p.inv_table_step = if t > 1 { 1.0 / step } else { 0.0 };
+}
+
+/// The ladder's tables, table j at j·[`BACKGROUND_CDF_LEN`] (`None`: B itself has no table).
+pub fn background_tables(p: &DetectorParams) -> Option<Vec<f32>> {
+    let b = f64::from(p.background_e);
+    let mut v = background_cdf(b)?;
+    for j in 1..p.tables.max(1) {
+        v.extend(background_cdf(
+            b + f64::from(j) * f64::from(p.table_step_e),
+        )?);
+    }
+    Some(v)
+}
+
+/// The table j of a pixel of excess `s` and the rest s − j·δ it draws by inversion.
+pub fn table_of(p: &DetectorParams, s: f64) -> (u32, f64) {
+    let top = f64::from(p.tables.max(1) - 1);
+    let j = (s * f64::from(p.inv_table_step)).floor().clamp(0.0, top);
+    (j as u32, s - j * f64::from(p.table_step_e))
 }
 
 fn seed_of(p: &DetectorParams) -> u64 {
@@ -212,9 +264,11 @@ fn digitise_pixel(p: &DetectorParams, px: PixelDraw, pair: u32, which: u32, mode
     let mut n = lambda;
     if p.flags & FLAG_SHOT_NOISE != 0 {
         n = if !mode.ptrs && mode.table {
-            let mut k = poisson_inversion(b, px.u_inversion);
-            if px.signal_e > 0.0 {
-                k += poisson_inversion(px.signal_e, px.u_residual);
+            let (j, rest) = table_of(p, px.signal_e);
+            let bj = b + f64::from(j) * f64::from(p.table_step_e);
+            let mut k = poisson_inversion(bj, px.u_inversion);
+            if rest > 0.0 {
+                k += poisson_inversion(rest, px.u_residual);
             }
             k
         } else {
@@ -371,6 +425,66 @@ mod tests {
             vec![255],
             "ADC saturates at 2^8 − 1"
         );
+    }
+
+    /// The ladder of background tables draws Poisson(B + s) for every excess s: over 200,000
+    /// pixels each, the counts' mean and variance equal B + s within 5σ of their sampling
+    /// error (mean σ ≈ 0.007, variance σ ≈ 0.03 at λ ≈ 10). A ladder that drew from table j
+    /// without taking j·δ off the rest would be off by s itself (≥ 0.05 here, 7σ), and the
+    /// cases span the first table, a middle one and past the last.
+    #[test]
+    fn the_ladder_of_background_tables_draws_poisson_of_the_whole_mean() {
+        let d = Detector {
+            gain_e_per_adu: 1.0,
+            bias_adu: 0.0,
+            full_well_e: 1e6,
+            bit_depth: 16,
+            shot_noise: true,
+            ..quiet()
+        };
+        let n = 200_000u32;
+        let (b, spread) = (9.0, 3.0);
+        for (k, s) in [0.05, 1.37, 2.9, 7.5].into_iter().enumerate() {
+            let mut p = d.params(11 + k as u64, 0, n, 0, n);
+            set_background(&mut p, b, spread);
+            assert_eq!(p.tables as usize, MAX_BACKGROUND_TABLES);
+            let (j, rest) = table_of(&p, s);
+            let step = f64::from(p.table_step_e);
+            assert!(
+                rest >= 0.0 && (rest < step || j + 1 == p.tables),
+                "{j} {rest}"
+            );
+            assert!((rest + f64::from(j) * step - s).abs() < 1e-12);
+            if s > 0.1 {
+                assert!(j > 0, "s = {s} stays in table 0");
+            }
+            let out = digitise(&p, &vec![s; n as usize], &[]);
+            let m = out.iter().map(|&v| f64::from(v)).sum::<f64>() / f64::from(n);
+            let var =
+                out.iter().map(|&v| (f64::from(v) - m).powi(2)).sum::<f64>() / f64::from(n - 1);
+            let lambda = f64::from(p.background_e) + s;
+            let (sm, sv) = (
+                (lambda / f64::from(n)).sqrt(),
+                ((lambda + 2.0 * lambda * lambda) / f64::from(n)).sqrt(),
+            );
+            assert!(
+                (m - lambda).abs() < 5.0 * sm,
+                "s = {s}: mean {m}, want {lambda}"
+            );
+            assert!(
+                (var - lambda).abs() < 5.0 * sv,
+                "s = {s}: variance {var}, want {lambda}"
+            );
+        }
+        // No spread: one table.
+        let mut p = d.params(1, 0, 2, 0, 2);
+        set_background(&mut p, b, 0.0);
+        assert_eq!((p.tables, p.table_step_e), (1, 0.0));
+        assert_eq!(table_of(&p, 2.5), (0, 2.5));
+        // A background whose higher tables would not reach 1 keeps fewer of them.
+        set_background(&mut p, 20.0, 30.0);
+        assert!(p.tables > 1 && (p.tables as usize) < MAX_BACKGROUND_TABLES);
+        assert!(background_tables(&p).is_some());
     }
 
     #[test]

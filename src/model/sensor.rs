@@ -150,6 +150,10 @@ pub struct FixedPattern {
     pub gain_min: f64,
     /// Smallest d of a live pixel (1 if none).
     pub dark_min: f64,
+    /// The 99th percentiles of g and d over live pixels (every 64th sampled): with the minima
+    /// they size the ladder of background tables (`model::detector::BackgroundTables`), a
+    /// choice of speed alone.
+    pub gain_dark_p99: (f64, f64),
     /// Hot pixels (global index).
     pub hot: Vec<u32>,
     /// Dead pixels, dead columns included (global index).
@@ -269,7 +273,22 @@ fn generate(d: &Defects, width: u32, height: u32) -> FixedPattern {
             hot.push(i as u32);
         }
     }
+    let p99 = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v.get(v.len() * 99 / 100).copied().unwrap_or(1.0)
+    };
+    let live: Vec<(f64, f64)> = packed
+        .iter()
+        .step_by(64)
+        .map(|&w| unpack(w))
+        .filter(|gd| gd.0 > 0.0)
+        .collect();
+    let gain_dark_p99 = (
+        p99(live.iter().map(|gd| gd.0).collect()),
+        p99(live.iter().map(|gd| gd.1).collect()),
+    );
     FixedPattern {
+        gain_dark_p99,
         width,
         height,
         packed,
@@ -392,7 +411,7 @@ pub fn deposits(rays: &[CosmicRay], width: u32, height: u32) -> Vec<(u32, f64)> 
 
 /// The sensor pass of a whole frame on the CPU, for the detector twin: on return `signal`
 /// holds r (see [`apply`]); returns (the detector's background B, the column offsets, the
-/// frame's cosmic rays).
+/// frame's cosmic rays, and the spread of the background's excess, `SensorBand::spread_e`).
 pub fn frame_cpu(
     det: &crate::model::detector::Detector,
     width: u32,
@@ -400,17 +419,22 @@ pub fn frame_cpu(
     seed: u64,
     frame: u32,
     signal: &mut [f64],
-) -> (f64, Vec<f32>, Vec<CosmicRay>) {
+) -> (f64, Vec<f32>, Vec<CosmicRay>, f64) {
     let d = &det.defects;
     if !d.has_sensor_pass() {
-        return (det.background_e, Vec::new(), Vec::new());
+        return (det.background_e, Vec::new(), Vec::new(), 0.0);
     }
     let pattern = fixed_pattern(d, width, height);
     let rays = cosmic_rays(d, width, height, seed, frame);
     let deps = deposits(&rays, width, height);
     let band = SensorBand::of_frame(det, &pattern, width, 0, height);
     apply(&band, &pattern, &deps, signal);
-    (band.base_e, pattern.column_offset_adu.clone(), rays)
+    (
+        band.base_e,
+        pattern.column_offset_adu.clone(),
+        rays,
+        band.spread_e,
+    )
 }
 
 /// What the sensor pass needs for one band.
@@ -428,6 +452,9 @@ pub struct SensorBand {
     pub dark_e: f64,
     /// The lower bound B the pass subtracts (the detector's background).
     pub base_e: f64,
+    /// The spread of the background pixels' excess r over B (99 % of them below it; f32):
+    /// sky·(g₉₉ − min g) + dark·(d₉₉ − min d).
+    pub spread_e: f64,
     /// Full well, e⁻.
     pub full_well_e: f64,
     /// Blooming on.
@@ -455,6 +482,10 @@ impl SensorBand {
             sky_e,
             dark_e,
             base_e: r(sky_e * pattern.gain_min + dark_e * pattern.dark_min),
+            spread_e: r(
+                sky_e * (pattern.gain_dark_p99.0 - pattern.gain_min).max(0.0)
+                    + dark_e * (pattern.gain_dark_p99.1 - pattern.dark_min).max(0.0),
+            ),
             full_well_e: r(det.full_well_e),
             blooming: det.defects.blooming,
         }
