@@ -247,6 +247,90 @@ fn bands_of_16_rows_give_the_same_frame_with_every_defect_but_blooming() {
     assert!(differ * 500 <= c.len(), "{differ} differ from the CPU twin");
 }
 
+/// Frames taller than one binding are drawn in bands, and the GPU walks each band's columns on
+/// their own; with blooming the bands end only where no bloom can cross
+/// (`sensor::bloom_free_edges`), so banding does not change the frame. A 160 × 256 frame in
+/// bands of at most 96 rows, with a bright star (1e5 e⁻ against a 4e3 e⁻ full well) at row 94
+/// whose bloom runs across row 96, the first nominal edge (the self-test: rows on both sides
+/// differ from the frame without blooming), among faint stars. The frame equals the one-band
+/// frame exactly and the CPU twin's whole-column walk as closely as that does; a bloom longer
+/// than the frame leaves no edge at all and is refused by key.
+#[test]
+fn blooming_bands_end_where_no_bloom_crosses() {
+    let Some(mut g) = gpu() else { return };
+    let (w, h) = (160, 256);
+    let mut stars: Vec<StarOnDetector> = random_stars(24, 40, w, h)
+        .into_iter()
+        .map(|s| StarOnDetector {
+            electrons_e: s.electrons_e.min(1.5e3),
+            ..s
+        })
+        .collect();
+    let bright = StarOnDetector {
+        x_px: 70.3,
+        y_px: 94.4,
+        electrons_e: 1e5,
+        sigma_px: 1.0,
+    };
+    stars.push(bright);
+    let defects = Defects {
+        cosmic_rate_per_cm2_s: 2e3,
+        ..all_defects()
+    };
+    let det = noiseless_with(defects, 4e3);
+    fn frame(stars: &[StarOnDetector], det: Detector) -> FrameSpec<'_> {
+        FrameSpec {
+            width_px: 160,
+            height_px: 256,
+            ..spec(stars, det, 7, 1)
+        }
+    }
+    let s = frame(&stars, det);
+    let whole = g.render(&s, &POISONED).unwrap();
+    let c = render_cpu(&s, &POISONED);
+    let flat = render_cpu(
+        &frame(
+            &stars,
+            noiseless_with(
+                Defects {
+                    blooming: false,
+                    ..defects
+                },
+                4e3,
+            ),
+        ),
+        &POISONED,
+    );
+    for row in [90usize, 92, 97, 99] {
+        let i = row * w as usize + 70;
+        assert_ne!(c.adu[i], flat.adu[i], "row {row} is not bloomed");
+    }
+    let mut banded = gpu().unwrap();
+    banded.set_max_band_bytes(104 * 4 * u64::from(w));
+    assert_eq!(banded.band_rows(w, h), 96);
+    let parts = banded.render(&s, &POISONED).unwrap();
+    assert!(!whole.cosmic_rays.is_empty(), "the test needs cosmic rays");
+    let moved = whole
+        .adu
+        .iter()
+        .zip(&parts.adu)
+        .filter(|(x, y)| x != y)
+        .count();
+    assert_eq!(moved, 0, "bands changed {moved} codes of the bloomed frame");
+    let differ = c.adu.iter().zip(&parts.adu).filter(|(x, y)| x != y).count();
+    assert!(
+        differ * 1000 <= c.adu.len(),
+        "{differ} differ from the CPU twin"
+    );
+    // A bloom longer than the frame: no band edge is safe.
+    let huge = [StarOnDetector {
+        electrons_e: 1e8,
+        ..bright
+    }];
+    let err = banded.render(&frame(&huge, det), &POISONED).unwrap_err();
+    assert!(err.to_string().contains("defects.blooming"), "{err}");
+}
+
 fn pattern(seed: u64) -> std::sync::Arc<FixedPattern> {
     sensor::fixed_pattern(
         &Defects {

@@ -37,6 +37,29 @@ pub struct GpuRenderer {
     inject_validation_error: bool,
 }
 
+/// Where the band from `row0` ends: `row0 + rows_per_band` (or the frame's end), moved up by
+/// whole tile rows to an edge that `allowed` permits (every edge without it). No such edge:
+/// an error naming the blooming.
+fn band_end(row0: u32, rows_per_band: u32, h: u32, allowed: Option<&[bool]>) -> Result<u32> {
+    let mut end = (row0 + rows_per_band).min(h);
+    let Some(ok) = allowed else {
+        return Ok(end);
+    };
+    while end < h && !ok[end as usize] {
+        end -= TILE_PX.min(end - row0);
+        if end == row0 {
+            return Err(Error::Invalid {
+                key: "defects.blooming".into(),
+                message: format!(
+                    "the frame needs bands of at most {rows_per_band} rows (one binding), and a bloom may cross every band edge in rows {row0}..{}: render it narrower, or with fewer saturating stars",
+                    (row0 + rows_per_band).min(h)
+                ),
+            });
+        }
+    }
+    Ok(end)
+}
+
 fn ms_since(t: Instant) -> f64 {
     t.elapsed().as_secs_f64() * 1e3
 }
@@ -266,12 +289,44 @@ impl GpuRenderer {
         t.detector_pass_ms += ms_since(t0) - t.star_pass_ms;
 
         let rows_per_band = self.band_rows_with(w, h, extra_words(w, deposits.len()));
+        // With blooming, bands end only where no bloom can cross (`bloom_free_edges`).
+        let allowed = match &pattern {
+            Some(pat) if det.defects.blooming && rows_per_band < h => {
+                let band = SensorBand::of_frame(det, pat, w, 0, h);
+                let sources: Vec<sensor::ChargeSource> = match &atlas_pass {
+                    Some((_, prepared, _, _)) => prepared
+                        .iter()
+                        .flat_map(|c| &c.stars)
+                        .map(|s| sensor::ChargeSource {
+                            box_px: [s.box_x0, s.box_y0, s.box_x1, s.box_y1].map(i64::from),
+                            electrons_e: f64::from(s.electrons_e),
+                            gaussian: None,
+                        })
+                        .collect(),
+                    None => gstars
+                        .iter()
+                        .map(|s| sensor::ChargeSource {
+                            box_px: [s.box_x0, s.box_y0, s.box_x1, s.box_y1].map(i64::from),
+                            electrons_e: f64::from(s.electrons_e),
+                            gaussian: Some((
+                                f64::from(s.box_x0) + f64::from(s.dx_px),
+                                f64::from(s.inv_sigma_sqrt2_per_px),
+                            )),
+                        })
+                        .collect(),
+                };
+                Some(sensor::bloom_free_edges(
+                    &band, pat, &sources, &deposits, w, h,
+                ))
+            }
+            _ => None,
+        };
         let n_pixels = w as usize * h as usize;
         let mut adu = vec![0u16; n_pixels];
         let mut expected = opts.want_expected.then(|| vec![0f32; n_pixels]);
         let mut row0 = 0;
         while row0 < h {
-            let rows = rows_per_band.min(h - row0);
+            let rows = band_end(row0, rows_per_band, h, allowed.as_deref())? - row0;
             let band_pixels = rows * w;
             let px0 = (row0 * w) as usize;
             let exp_bytes = u64::from(band_pixels) * 4;

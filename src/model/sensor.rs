@@ -154,6 +154,9 @@ pub struct FixedPattern {
     /// they size the ladder of background tables (`model::detector::BackgroundTables`), a
     /// choice of speed alone.
     pub gain_dark_p99: (f64, f64),
+    /// The largest g and the largest d of any live pixel (each; not of one pixel): they bound
+    /// every pixel's charge for [`bloom_free_edges`].
+    pub gain_dark_max: (f64, f64),
     /// Hot pixels (global index).
     pub hot: Vec<u32>,
     /// Dead pixels, dead columns included (global index).
@@ -260,6 +263,7 @@ fn generate(d: &Defects, width: u32, height: u32) -> FixedPattern {
         })
         .collect();
     let (mut gain_min, mut dark_min) = (f64::INFINITY, f64::INFINITY);
+    let mut gain_dark_max = (0.0f64, 0.0f64);
     let (mut hot, mut dead) = (Vec::new(), Vec::new());
     for (i, &w) in packed.iter().enumerate() {
         let (g, dk) = unpack(w);
@@ -269,6 +273,7 @@ fn generate(d: &Defects, width: u32, height: u32) -> FixedPattern {
         }
         gain_min = gain_min.min(g);
         dark_min = dark_min.min(dk);
+        gain_dark_max = (gain_dark_max.0.max(g), gain_dark_max.1.max(dk));
         if d.hot_factor > 1.0 && dk > 0.5 * d.hot_factor {
             hot.push(i as u32);
         }
@@ -289,6 +294,7 @@ fn generate(d: &Defects, width: u32, height: u32) -> FixedPattern {
     );
     FixedPattern {
         gain_dark_p99,
+        gain_dark_max,
         width,
         height,
         packed,
@@ -580,4 +586,123 @@ pub fn apply(
         }
     }
     lost
+}
+
+/// A source of charge for [`bloom_free_edges`]: a star's box [x0, y0, x1, y1] (inclusive), its
+/// electrons, and for a Gaussian star its centre column and 1/(σ√2) (its columns' shares of
+/// the flux); `None`: any column may hold all of it (the atlas PSF).
+#[derive(Clone, Copy, Debug)]
+pub struct ChargeSource {
+    /// Box, px, inclusive.
+    pub box_px: [i64; 4],
+    /// Electrons.
+    pub electrons_e: f64,
+    /// (x, 1/(σ√2)) of a Gaussian star.
+    pub gaussian: Option<(f64, f64)>,
+}
+
+/// Rows a bloom may reach, for splitting a frame into bands of rows: `allowed[e]` (e in
+/// 0..=height) is false where a band ending above row e could cut a bloom in two, so that the
+/// GPU, which walks each band's columns on their own, gives the whole frame's walk (the CPU
+/// twin's, [`apply`]) exactly.
+///
+/// The bound, on segments of 16 rows of one column: a pixel's λ is at most
+/// U = B + Q + D, B the segment's largest g·sky + dark·d, Q the electrons of every source
+/// touching the segment times its share of the column (a Gaussian's erf difference, else 1)
+/// times the largest g, D the segment's cosmic-ray deposits. A segment with U ≤ full well
+/// cannot saturate. From one that can, at most its whole charge C = Q + D + 16·B leaves it, up
+/// and down its column; a segment it crosses absorbs at least full well − U at each live pixel
+/// (one that can saturate absorbs nothing and adds its own C), so the bloom ends where the
+/// absorption adds up to C. No band may end inside that run of rows.
+pub fn bloom_free_edges(
+    band: &SensorBand,
+    pattern: &FixedPattern,
+    sources: &[ChargeSource],
+    deposits: &[(u32, f64)],
+    width: u32,
+    height: u32,
+) -> Vec<bool> {
+    const T: usize = 16;
+    let (w, h) = (width as usize, height as usize);
+    let ty = h.div_ceil(T);
+    let g_max = pattern.gain_dark_max.0;
+    let fw = band.full_well_e;
+    // Per segment (tile row tr, column c) at tr·w + c: background bound and live pixels.
+    let seg: Vec<(f64, u32)> = (0..ty)
+        .into_par_iter()
+        .flat_map_iter(|tr| {
+            let mut b = vec![(0.0f64, 0u32); w];
+            for r in tr * T..((tr + 1) * T).min(h) {
+                for (c, v) in b.iter_mut().enumerate() {
+                    let (g, d) = unpack(pattern.packed[r * w + c]);
+                    if g > 0.0 {
+                        *v = (v.0.max(g * band.sky_e + band.dark_e * d), v.1 + 1);
+                    }
+                }
+            }
+            b
+        })
+        .collect();
+    let mut q = vec![0.0f64; ty * w];
+    for s in sources {
+        let clip = |v: i64, n: usize| (v.max(0) as usize).min(n - 1);
+        let (x0, x1) = (clip(s.box_px[0], w), clip(s.box_px[2], w));
+        let (y0, y1) = (clip(s.box_px[1], h) / T, clip(s.box_px[3], h) / T);
+        for c in x0..=x1 {
+            let share = match s.gaussian {
+                Some((x, k)) => {
+                    let at = |e: f64| libm::erf((e - x) * k);
+                    (0.5 * (at(c as f64 + 0.5) - at(c as f64 - 0.5))).clamp(0.0, 1.0)
+                }
+                None => 1.0,
+            };
+            for tr in y0..=y1 {
+                q[tr * w + c] += g_max * s.electrons_e.max(0.0) * share;
+            }
+        }
+    }
+    for &(p, e) in deposits {
+        let (c, r) = (p as usize % w, p as usize / w);
+        q[(r / T) * w + c] += e.max(0.0);
+    }
+    let cap = |i: usize| seg[i].0 + q[i];
+    let charge = |i: usize| q[i] + T as f64 * seg[i].0;
+    let room = |i: usize| f64::from(seg[i].1) * (fw - cap(i)).max(0.0);
+    // forbidden[e] for e in 1..h: rows e − 1 and e may share a bloom.
+    let mut forbidden = vec![false; h + 1];
+    for c in 0..w {
+        for tr in 0..ty {
+            let i = tr * w + c;
+            if cap(i) <= fw || seg[i].1 == 0 {
+                continue;
+            }
+            // The last tile row the bloom may reach in direction `dir`.
+            let reach = |dir: i64| -> usize {
+                let mut left = charge(i);
+                let mut t = tr as i64;
+                loop {
+                    let next = t + dir;
+                    if next < 0 || next >= ty as i64 {
+                        return t as usize;
+                    }
+                    t = next;
+                    let k = t as usize * w + c;
+                    if cap(k) > fw {
+                        left += charge(k);
+                    } else {
+                        left -= room(k);
+                    }
+                    if left <= 0.0 {
+                        return t as usize;
+                    }
+                }
+            };
+            let top = reach(-1) * T;
+            let bottom = ((reach(1) + 1) * T).min(h) - 1;
+            for f in &mut forbidden[top + 1..=bottom] {
+                *f = true;
+            }
+        }
+    }
+    forbidden.iter().map(|f| !f).collect()
 }
