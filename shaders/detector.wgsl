@@ -212,7 +212,7 @@ fn shot_noise_main(signal_e: f32, lambda: f32, u_inversion: f32, u_residual: f32
         var j = 0.0;
         var rest = signal_e;
         if (SENSOR) {
-            j = clamp(floor(signal_e * params.inv_table_step), 0.0, f32(params.tables - 1u));
+            j = clamp(floor(signal_e * params.inv_table_step), 0.0, f32(max(params.tables, 1u) - 1u));
             rest = signal_e - j * params.table_step_e;
         }
         var n = background_inversion(u_inversion, u32(j) * 64u);

@@ -228,7 +228,8 @@ impl DetectorPipeline {
         let columns = self.columns.clone();
         let buffers = [&u, expected_e, frame_adu, &lists, &words, &cdf, &columns];
         let column_terms = sensor.is_some() || params.adc_inl_adu != 0.0;
-        let uniform_columns = width <= shaders::MAX_UNIFORM_COLUMNS;
+        // (Only variants with column terms read the offsets: the others keep one key.)
+        let uniform_columns = column_terms && width <= shaders::MAX_UNIFORM_COLUMNS;
         let v = self.variant(ctx, (column_terms, sensor.is_some(), uniform_columns))?;
         let run = |stage: &Stage, encoder: &mut wgpu::CommandEncoder, groups: [u32; 3]| {
             let bg = stage.bind(ctx, &buffers);

@@ -88,7 +88,7 @@ pub struct PreparedStars {
     pub stars: Vec<AtlasStar>,
     /// Their tile lists.
     pub bins: TileBins,
-    /// Bytes of their stamps (16 per pixel of the 4×4 blocks each footprint touches).
+    /// Bytes of their stamps (4 per pixel, 64 per 4×4 block each footprint touches).
     pub stamp_bytes: u64,
 }
 

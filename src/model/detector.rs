@@ -112,6 +112,10 @@ pub fn set_background(p: &mut DetectorParams, background_e: f64, spread_e: f64) 
     } else {
         (1, 0.0f32)
     };
+    // A step too small to invert cleanly (an f32 reciprocal past 1e30) keeps one table.
+    if step.is_nan() || step <= 1e-30 {
+        t = 1;
+    }
     while t > 1 && background_cdf(b + f64::from(t - 1) * f64::from(step)).is_none() {
         t -= 1;
     }
@@ -430,8 +434,9 @@ mod tests {
     /// The ladder of background tables draws Poisson(B + s) for every excess s: over 200,000
     /// pixels each, the counts' mean and variance equal B + s within 5σ of their sampling
     /// error (mean σ ≈ 0.007, variance σ ≈ 0.03 at λ ≈ 10). A ladder that drew from table j
-    /// without taking j·δ off the rest would be off by s itself (≥ 0.05 here, 7σ), and the
-    /// cases span the first table, a middle one and past the last.
+    /// without adding j·δ to its mean would be off by j·δ (≥ 0.047 here, 7σ: the mutation was
+    /// checked to fail), and the cases span table 1 (s = 0.05, δ = 3/64), a middle one and past
+    /// the last.
     #[test]
     fn the_ladder_of_background_tables_draws_poisson_of_the_whole_mean() {
         let d = Detector {

@@ -151,7 +151,7 @@ pub struct FixedPattern {
     /// Smallest d of a live pixel (1 if none).
     pub dark_min: f64,
     /// The 99th percentiles of g and d over live pixels (every 64th sampled): with the minima
-    /// they size the ladder of background tables (`model::detector::BackgroundTables`), a
+    /// they size the ladder of background tables (`model::detector::set_background`), a
     /// choice of speed alone.
     pub gain_dark_p99: (f64, f64),
     /// The largest g and the largest d of any live pixel (each; not of one pixel): they bound
@@ -613,7 +613,11 @@ pub struct ChargeSource {
 /// cannot saturate. From one that can, at most its whole charge C = Q + D + 16·B leaves it, up
 /// and down its column; a segment it crosses absorbs at least full well − U at each live pixel
 /// (one that can saturate absorbs nothing and adds its own C), so the bloom ends where the
-/// absorption adds up to C. No band may end inside that run of rows.
+/// absorption adds up to C. No band may end inside that run of rows. Each source's run is
+/// bounded as if it had the column's room to itself; where two runs meet, their segments are
+/// forbidden edges already. The GPU's walk is f32, so the bound keeps a relative margin of
+/// 1e-4 on full well (U must stay below fw·(1 − 1e-4) to count as unsaturating, and each
+/// segment's room is taken 1e-4 smaller).
 pub fn bloom_free_edges(
     band: &SensorBand,
     pattern: &FixedPattern,
@@ -665,9 +669,10 @@ pub fn bloom_free_edges(
         let (c, r) = (p as usize % w, p as usize / w);
         q[(r / T) * w + c] += e.max(0.0);
     }
+    let fw = fw * (1.0 - 1e-4);
     let cap = |i: usize| seg[i].0 + q[i];
     let charge = |i: usize| q[i] + T as f64 * seg[i].0;
-    let room = |i: usize| f64::from(seg[i].1) * (fw - cap(i)).max(0.0);
+    let room = |i: usize| f64::from(seg[i].1) * ((fw - cap(i)) * (1.0 - 1e-4)).max(0.0);
     // forbidden[e] for e in 1..h: rows e − 1 and e may share a bloom.
     let mut forbidden = vec![false; h + 1];
     for c in 0..w {
