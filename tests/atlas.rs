@@ -490,3 +490,72 @@ fn psf_images_turn_with_the_detector() {
         }
     }
 }
+
+/// Centroid of a node's PSF from the table's centre, in samples (x along columns, y rows).
+fn node_centroid(a: &Atlas, node: usize) -> (f64, f64) {
+    let (side, stride) = (a.side, a.side + 1);
+    let t = &a.sat[node * stride * stride..(node + 1) * stride * stride];
+    let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
+    for y in 0..side {
+        for x in 0..side {
+            let c = t[(y + 1) * stride + x + 1] - t[y * stride + x + 1] - t[(y + 1) * stride + x]
+                + t[y * stride + x];
+            m += c;
+            mx += c * (x as f64 + 0.5 - 0.5 * side as f64);
+            my += c * (y as f64 + 0.5 - 0.5 * side as f64);
+        }
+    }
+    (mx / m, my / m)
+}
+
+/// Off-axis nodes of a turned detector: with ρ = 90° on a square frame, node (i, j) at
+/// detector tangents (u, v) sees the rig field (−v, u), which the unturned atlas holds at its
+/// node (u', v') = (−v, u); its PSF must be that one turned by −90°. The comatic collimator
+/// with its pupil 1.2 m out moves the image by ~0.75 samples (the sub-aperture sees coma as a
+/// local tilt), so the centroid offsets must turn: c₉₀ = (c₀.y, −c₀.x) within 2e-3 samples.
+/// Turning only the field lookup or only the wavefront breaks it (the self-tests).
+#[test]
+fn off_axis_nodes_of_a_turned_detector_see_the_rig_field() {
+    let square = AtlasSpec {
+        width_px: 96,
+        height_px: 96,
+        ..spec()
+    };
+    let a0 = square.build_cpu().unwrap();
+    let a90 = AtlasSpec {
+        rotation_rad: std::f64::consts::FRAC_PI_2,
+        ..square
+    }
+    .build_cpu()
+    .unwrap();
+    // Centroids from the centre node's (field 0, a symmetric PSF): the table's samples start
+    // half a fine sample off the chief ray, a constant offset in x and y.
+    let at = |a: &Atlas, node: usize| {
+        let (c, o) = (node_centroid(a, node), node_centroid(a, 4));
+        (c.0 - o.0, c.1 - o.1)
+    };
+    // (i, j) of the turned atlas and (i', j') of the unturned one, node = j·3 + i.
+    for ((i, j), (i0, j0)) in [((2, 1), (1, 2)), ((2, 2), (0, 2)), ((1, 0), (2, 1))] {
+        let c0 = at(&a0, j0 * 3 + i0);
+        let c90 = at(&a90, j * 3 + i);
+        let want = (c0.1, -c0.0);
+        assert!(
+            (c90.0 - want.0).abs() < 2e-3 && (c90.1 - want.1).abs() < 2e-3,
+            "node ({i}, {j}): {c90:?}, want {want:?}"
+        );
+        // Self-tests, the two inconsistent halves: the rig field looked up but the wavefront
+        // left unturned would give c₀ itself; the wavefront turned but looked up at the
+        // detector field, the unturned node (i, j) turned by −90°. Both are > 0.5 samples off.
+        let same = at(&a0, j * 3 + i);
+        let half = (same.1, -same.0);
+        for (what, c) in [("wavefront unturned", c0), ("field unturned", half)] {
+            assert!(
+                (c.0 - c90.0).hypot(c.1 - c90.1) > 0.5,
+                "self-test ({what}): node ({i}, {j}) {c:?} vs {c90:?}"
+            );
+        }
+        // The collimator is rotationally symmetric: at one detector position, turning the
+        // detector about the beam changes nothing.
+        assert!((same.0 - c90.0).hypot(same.1 - c90.1) < 2e-3);
+    }
+}
