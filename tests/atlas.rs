@@ -49,6 +49,25 @@ fn spec() -> AtlasSpec {
     }
 }
 
+/// A noiseless W × H frame of `stars` drawn through atlas `a`.
+fn through<'a>(a: &'a Atlas, stars: &'a [StarOnDetector]) -> FrameSpec<'a> {
+    FrameSpec {
+        width_px: W,
+        height_px: H,
+        stars,
+        detector: common::noiseless_detector(),
+        seed: 1,
+        frame: 0,
+        psf_atlas: Some(a),
+    }
+}
+
+/// The expected image back, the buffers poisoned first.
+const EXPECTED: RenderOptions = RenderOptions {
+    want_expected: true,
+    poison: true,
+};
+
 fn star(x: f64, y: f64) -> StarOnDetector {
     StarOnDetector {
         x_px: x,
@@ -186,19 +205,8 @@ fn gpu_star_pass_matches_the_f64_twin() {
     let mut stars = common::random_stars(5, 60, W, H);
     stars.push(star(0.1, 0.2));
     stars.push(star(f64::from(W) - 0.7, f64::from(H) - 0.2));
-    let spec = FrameSpec {
-        width_px: W,
-        height_px: H,
-        stars: &stars,
-        detector: common::noiseless_detector(),
-        seed: 1,
-        frame: 0,
-        psf_atlas: Some(&a),
-    };
-    let opts = RenderOptions {
-        want_expected: true,
-        poison: true,
-    };
+    let spec = through(&a, &stars);
+    let opts = EXPECTED;
     let got = g.render(&spec, &opts).unwrap().expected_e.unwrap();
     let want = atlas::render_expected(&a, W, H, &stars);
     let r = common::compare_images(W as usize, &want, &got, 2e-5);
@@ -222,19 +230,8 @@ fn atlas_bands_and_star_chunks_give_the_same_image() {
     let Some(mut g) = common::gpu() else { return };
     let a = spec().build_cpu().unwrap();
     let stars = common::random_stars(11, 40, W, H);
-    let spec = FrameSpec {
-        width_px: W,
-        height_px: H,
-        stars: &stars,
-        detector: common::noiseless_detector(),
-        seed: 1,
-        frame: 0,
-        psf_atlas: Some(&a),
-    };
-    let opts = RenderOptions {
-        want_expected: true,
-        poison: true,
-    };
+    let spec = through(&a, &stars);
+    let opts = EXPECTED;
     let whole = g.render(&spec, &opts).unwrap().expected_e.unwrap();
     let prepared = starplate::gpu::star_atlas::prepare(&a, &stars, W, H, 4096).unwrap();
     assert!(prepared.len() >= 4, "{} chunks", prepared.len());
@@ -398,24 +395,28 @@ fn node_weights_follow_the_camera_s_principal_point() {
     );
 }
 
-/// Orientation of a node's PSF, rad (the major axis's angle from +x towards +y, in
-/// (−π/2, π/2]), from its table cells' second moments.
-fn orientation(a: &Atlas, node: usize) -> f64 {
+/// A node's table cells (x, y, value) in samples, from its summed-area table.
+fn cells(a: &Atlas, node: usize) -> Vec<(f64, f64, f64)> {
     let (side, stride) = (a.side, a.side + 1);
     let t = &a.sat[node * stride * stride..(node + 1) * stride * stride];
-    let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
-    let mut cells = Vec::new();
+    let mut out = Vec::with_capacity(side * side);
     for y in 0..side {
         for x in 0..side {
             let c = t[(y + 1) * stride + x + 1] - t[y * stride + x + 1] - t[(y + 1) * stride + x]
                 + t[y * stride + x];
-            cells.push((x as f64, y as f64, c));
-            m += c;
-            mx += c * x as f64;
-            my += c * y as f64;
+            out.push((x as f64, y as f64, c));
         }
     }
-    let (cx, cy) = (mx / m, my / m);
+    out
+}
+
+/// Orientation of a node's PSF, rad (the major axis's angle from +x towards +y, in
+/// (−π/2, π/2]), from its table cells' second moments.
+fn orientation(a: &Atlas, node: usize) -> f64 {
+    let cells = cells(a, node);
+    let m: f64 = cells.iter().map(|c| c.2).sum();
+    let cx = cells.iter().map(|c| c.2 * c.0).sum::<f64>() / m;
+    let cy = cells.iter().map(|c| c.2 * c.1).sum::<f64>() / m;
     let (mut xx, mut yy, mut xy) = (0.0, 0.0, 0.0);
     for (x, y, c) in cells {
         xx += c * (x - cx) * (x - cx);
@@ -493,19 +494,14 @@ fn psf_images_turn_with_the_detector() {
 
 /// Centroid of a node's PSF from the table's centre, in samples (x along columns, y rows).
 fn node_centroid(a: &Atlas, node: usize) -> (f64, f64) {
-    let (side, stride) = (a.side, a.side + 1);
-    let t = &a.sat[node * stride * stride..(node + 1) * stride * stride];
-    let (mut m, mut mx, mut my) = (0.0, 0.0, 0.0);
-    for y in 0..side {
-        for x in 0..side {
-            let c = t[(y + 1) * stride + x + 1] - t[y * stride + x + 1] - t[(y + 1) * stride + x]
-                + t[y * stride + x];
-            m += c;
-            mx += c * (x as f64 + 0.5 - 0.5 * side as f64);
-            my += c * (y as f64 + 0.5 - 0.5 * side as f64);
-        }
-    }
-    (mx / m, my / m)
+    let cells = cells(a, node);
+    let m: f64 = cells.iter().map(|c| c.2).sum();
+    // Cell (x, y) covers [x, x + 1) samples; the table's centre is side/2.
+    let centre = 0.5 * a.side as f64 - 0.5;
+    (
+        cells.iter().map(|c| c.2 * (c.0 - centre)).sum::<f64>() / m,
+        cells.iter().map(|c| c.2 * (c.1 - centre)).sum::<f64>() / m,
+    )
 }
 
 /// Off-axis nodes of a turned detector: with ρ = 90° on a square frame, node (i, j) at

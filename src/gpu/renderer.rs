@@ -293,25 +293,27 @@ impl GpuRenderer {
         let allowed = match &pattern {
             Some(pat) if det.defects.blooming && rows_per_band < h => {
                 let band = SensorBand::of_frame(det, pat, w, 0, h);
+                let source = |b: [i32; 4], e: f32, gaussian| sensor::ChargeSource {
+                    box_px: b.map(i64::from),
+                    electrons_e: f64::from(e),
+                    gaussian,
+                };
                 let sources: Vec<sensor::ChargeSource> = match &atlas_pass {
                     Some((_, prepared, _, _)) => prepared
                         .iter()
                         .flat_map(|c| &c.stars)
-                        .map(|s| sensor::ChargeSource {
-                            box_px: [s.box_x0, s.box_y0, s.box_x1, s.box_y1].map(i64::from),
-                            electrons_e: f64::from(s.electrons_e),
-                            gaussian: None,
+                        .map(|s| {
+                            let b = [s.box_x0, s.box_y0, s.box_x1, s.box_y1];
+                            source(b, s.electrons_e, None)
                         })
                         .collect(),
                     None => gstars
                         .iter()
-                        .map(|s| sensor::ChargeSource {
-                            box_px: [s.box_x0, s.box_y0, s.box_x1, s.box_y1].map(i64::from),
-                            electrons_e: f64::from(s.electrons_e),
-                            gaussian: Some((
-                                f64::from(s.box_x0) + f64::from(s.dx_px),
-                                f64::from(s.inv_sigma_sqrt2_per_px),
-                            )),
+                        .map(|s| {
+                            let b = [s.box_x0, s.box_y0, s.box_x1, s.box_y1];
+                            let x = f64::from(s.box_x0) + f64::from(s.dx_px);
+                            let k = f64::from(s.inv_sigma_sqrt2_per_px);
+                            source(b, s.electrons_e, Some((x, k)))
                         })
                         .collect(),
                 };
