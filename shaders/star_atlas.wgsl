@@ -2,7 +2,7 @@
 // list of stars, each drawn with the atlas PSF of its field (bilinear between the four nearest
 // field nodes), integrated exactly over each pixel from the nodes' summed-area tables.
 // CPU twin: src/optics/atlas.rs `render_expected`. Pipelines: gpu::StarAtlasPipeline, label
-// "starplate.star_atlas", entry points `stamp` then `main`.
+// "starplate.star_atlas", entry points `stamp` then `main` (or `accumulate` for later chunks).
 //
 // `stamp`, one invocation a star: the star's pixel values over the 4x4-pixel blocks its
 // footprint touches, written block by block (4 vec4 rows a block) at `stamp_at`. The
@@ -10,14 +10,15 @@
 // keeping the previous row's corners), and a pixel is (F(x1,y1) − F(x0,y1)) − (F(x1,y0) −
 // F(x0,y0)). Outside the footprint the edges clamp to the table's border, so both brackets are
 // exactly 0.
-// `main`, as in star.wgsl: one 4x4 workgroup per 16x16 tile, each invocation a 4x4 pixel block,
+// `main`, as in star.wgsl: one 4x4 workgroup per active 16x16 tile (one some star touches; the
+// host clears the band first), each invocation a 4x4 pixel block,
 // gathering the stars binned to its tile and adding their stamps' block (4 reads a star).
 // Evaluating F once per corner and star instead of once per corner, block and star halves the
 // table lookups, and no lane of `main` idles through another block's lookups (BENCHMARKS.md).
 // The table is stored as quads: entry (x, y) of a node's side × side quads holds its
 // summed-area table's four samples (x, y), (x+1, y), (x, y+1), (x+1, y+1), so that a bilinear
 // lookup is one 16-byte read (lavapipe pays per access, not per byte).
-// Bindings: 0 params (uniform), 1 stars, 2 tiles (CSR offsets, then entries), 3 quads,
+// Bindings: 0 params (uniform), 1 stars, 2 tiles (CSR offsets, entries, active tiles), 3 quads,
 // 4 expected_e, 5 stamps.
 
 struct AtlasParams {
@@ -28,6 +29,7 @@ struct AtlasParams {
     tiles_x: u32,
     // Index of the first CSR entry in `tiles` (the offsets come first).
     entries_at: u32,
+    // Selects the host's entry point (`accumulate` for a nonzero value); unread here.
     accumulate: u32,
     nodes_x: u32,
     // Table samples a side.
@@ -37,6 +39,11 @@ struct AtlasParams {
     // Coordinate of the table's index-0 edge, px from the star.
     origin_px: f32,
     star_count: u32,
+    // Index in `tiles` of the band's first active tile (after the entries), and their count.
+    active_at: u32,
+    active_count: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
 struct AtlasStar {
@@ -137,17 +144,30 @@ fn stamp(
     }
 }
 
-@compute @workgroup_size(4, 4, 1)
-fn main(
-    @builtin(workgroup_id) wg: vec3<u32>,
-    @builtin(local_invocation_id) lid: vec3<u32>,
-) {
-    let tile_row = params.band_row0 / TILE + wg.y;
-    let tile = tile_row * params.tiles_x + wg.x;
-    let col0 = wg.x * TILE + lid.x * BLOCK;
-    let row0 = tile_row * TILE + lid.y * BLOCK;
-    let block = vec2<u32>(col0, row0) / BLOCK;
-    var acc: array<vec4<f32>, 4>;
+// The tile of this workgroup's slot in the band's active list, or NO_TILE past its end.
+const NO_TILE: u32 = 0xffffffffu;
+fn active_tile(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    let k = wg.y * nwg.x + wg.x;
+    if (k >= params.active_count) {
+        return NO_TILE;
+    }
+    return tiles[params.active_at + k];
+}
+
+// The 4x4 block of invocation `lid` of tile `tile`: its first column and row, and its sums.
+struct Block {
+    col0: u32,
+    row0: u32,
+    acc: array<vec4<f32>, 4>,
+}
+
+fn render_block(tile: u32, lid: vec3<u32>) -> Block {
+    let tile_row = tile / params.tiles_x;
+    let tile_col = tile - tile_row * params.tiles_x;
+    var b: Block;
+    b.col0 = tile_col * TILE + lid.x * BLOCK;
+    b.row0 = tile_row * TILE + lid.y * BLOCK;
+    let block = vec2<u32>(b.col0, b.row0) / BLOCK;
     let end = tiles[tile + 1u];
     for (var entry = tiles[tile]; entry < end; entry = entry + 1u) {
         let s = stars[tiles[params.entries_at + entry]];
@@ -159,25 +179,58 @@ fn main(
             continue;
         }
         let at = s.stamp_at + (d.y * blocks.z + d.x) * BLOCK;
-        acc[0] = acc[0] + stamps[at];
-        acc[1] = acc[1] + stamps[at + 1u];
-        acc[2] = acc[2] + stamps[at + 2u];
-        acc[3] = acc[3] + stamps[at + 3u];
+        b.acc[0] = b.acc[0] + stamps[at];
+        b.acc[1] = b.acc[1] + stamps[at + 1u];
+        b.acc[2] = b.acc[2] + stamps[at + 2u];
+        b.acc[3] = b.acc[3] + stamps[at + 3u];
     }
+    return b;
+}
 
+// Stores the block into the band: added with `accumulate` (a literal at each call, as in
+// star.wgsl: lavapipe pays for both sides of a uniform branch), else overwriting.
+fn store_block(b: Block, accumulate: bool) {
     let band_end = min(params.band_row0 + params.band_rows, params.height_px);
     for (var r = 0u; r < BLOCK; r = r + 1u) {
-        let row = row0 + r;
+        let row = b.row0 + r;
         for (var c = 0u; c < BLOCK; c = c + 1u) {
-            let col = col0 + c;
+            let col = b.col0 + c;
             if (col < params.width_px && row < band_end) {
                 let idx = (row - params.band_row0) * params.width_px + col;
-                if (params.accumulate != 0u) {
-                    expected_e[idx] = expected_e[idx] + acc[r][c];
+                if (accumulate) {
+                    expected_e[idx] = expected_e[idx] + b.acc[r][c];
                 } else {
-                    expected_e[idx] = acc[r][c];
+                    expected_e[idx] = b.acc[r][c];
                 }
             }
         }
     }
+}
+
+// The first chunk of stars: overwrites its tiles.
+@compute @workgroup_size(4, 4, 1)
+fn main(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let tile = active_tile(wg, nwg);
+    if (tile == NO_TILE) {
+        return;
+    }
+    store_block(render_block(tile, lid), false);
+}
+
+// Later chunks: add to the tiles.
+@compute @workgroup_size(4, 4, 1)
+fn accumulate(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let tile = active_tile(wg, nwg);
+    if (tile == NO_TILE) {
+        return;
+    }
+    store_block(render_block(tile, lid), true);
 }

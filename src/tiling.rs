@@ -19,6 +19,21 @@ pub struct TileBins {
     pub offsets: Vec<u32>,
     /// Star indices (into the chunk's star slice), tile after tile.
     pub entries: Vec<u32>,
+    /// The tiles with at least one entry, in tile order: the star passes dispatch one
+    /// workgroup for each of these only (an empty tile is the band's cleared zeros).
+    pub active: Vec<u32>,
+}
+
+impl TileBins {
+    /// The range of `active` whose tiles lie in frame rows `row0 .. row0 + rows` (`row0` a
+    /// multiple of `TILE_PX`, as bands are).
+    pub fn active_in_rows(&self, row0: u32, rows: u32) -> std::ops::Range<usize> {
+        let first_tile = row0 / TILE_PX * self.tiles_x;
+        let end_tile = (row0 + rows).div_ceil(TILE_PX) * self.tiles_x;
+        let a = self.active.partition_point(|&t| t < first_tile);
+        let b = self.active.partition_point(|&t| t < end_tile);
+        a..b
+    }
 }
 
 /// Tile-index range `[t0, t1]` covered by pixel range `[p0, p1]`.
@@ -63,11 +78,16 @@ pub fn bin_stars(stars: &[GpuStar], width: u32, height: u32) -> TileBins {
             cursor[t] += 1;
         });
     }
+    let active = (0..n_tiles)
+        .filter(|&t| offsets[t + 1] > offsets[t])
+        .map(|t| t as u32)
+        .collect();
     TileBins {
         tiles_x,
         tiles_y,
         offsets,
         entries,
+        active,
     }
 }
 
@@ -122,6 +142,11 @@ mod tests {
         assert_eq!(list(2), &[] as &[u32]);
         assert_eq!(list(4), &[1]);
         assert_eq!(list(5), &[2]);
+        // Tile 3, (0,1), is empty too: the active list skips both empty tiles.
+        assert_eq!(b.active, vec![0, 1, 4, 5]);
+        assert_eq!(b.active_in_rows(0, 16), 0..2);
+        assert_eq!(b.active_in_rows(16, 4), 2..4);
+        assert_eq!(b.active_in_rows(0, 20), 0..4);
     }
 
     #[test]

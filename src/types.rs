@@ -48,9 +48,13 @@ pub struct StarParams {
     /// Tiles per frame row.
     pub tiles_x: u32,
     /// 1: add to the band's existing values (second and later star chunks); 0: overwrite.
+    /// The host picks the shader's entry point by it (`main` or `accumulate`).
     pub accumulate: u32,
-    /// Padding to 16 bytes.
-    pub _pad: [u32; 2],
+    /// Index in the tile-offsets buffer of the band's first active tile (`TileBins::active`,
+    /// stored after the CSR offsets).
+    pub active_at: u32,
+    /// Active tiles in the band: the dispatch's workgroups.
+    pub active_count: u32,
 }
 
 /// Uniform parameters of one detector-pass dispatch (`DetectorParams` in `shaders/detector.wgsl`).

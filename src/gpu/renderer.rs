@@ -164,10 +164,17 @@ impl GpuRenderer {
             .stars
             .get(&self.ctx, std::mem::size_of_val(stars) as u64);
         q.write_buffer(b, 0, bytemuck::cast_slice(stars));
-        let b = self
-            .tile_offsets
-            .get(&self.ctx, (bins.offsets.len() * 4) as u64);
+        // The CSR offsets, then the active tiles (`StarParams::active_at`).
+        let words = bins.offsets.len() + bins.active.len();
+        let b = self.tile_offsets.get(&self.ctx, (words * 4) as u64);
         q.write_buffer(b, 0, bytemuck::cast_slice(&bins.offsets));
+        if !bins.active.is_empty() {
+            q.write_buffer(
+                b,
+                (bins.offsets.len() * 4) as u64,
+                bytemuck::cast_slice(&bins.active),
+            );
+        }
         let b = self
             .tile_stars
             .get(&self.ctx, (bins.entries.len() * 4) as u64);
@@ -344,13 +351,19 @@ impl GpuRenderer {
             if let Some((params, prepared, uploaded, table)) = &atlas_pass {
                 let expected_e = self.expected.get(&self.ctx, 0).clone();
                 for (ci, chunk) in prepared.iter().enumerate() {
+                    let active = chunk.bins.active_in_rows(row0, rows);
                     let params = AtlasParams {
                         band_row0: row0,
                         band_rows: rows,
                         accumulate: u32::from(ci > 0),
+                        active_at: active.start as u32,
+                        active_count: active.len() as u32,
                         ..*params
                     };
                     let mut enc = self.encoder("starplate.star_atlas");
+                    if ci == 0 {
+                        enc.clear_buffer(&expected_e, 0, Some(exp_bytes));
+                    }
                     let pipe = self.star_atlas.as_mut().expect("compiled with the stars");
                     let fresh;
                     let (up, stamps) = match uploaded {
@@ -368,6 +381,7 @@ impl GpuRenderer {
                 if chunks.len() > 1 {
                     self.upload_chunk(&gstars[chunk.clone()], bin);
                 }
+                let active = bin.active_in_rows(row0, rows);
                 let params = StarParams {
                     width_px: w,
                     height_px: h,
@@ -375,9 +389,14 @@ impl GpuRenderer {
                     band_rows: rows,
                     tiles_x: bin.tiles_x,
                     accumulate: u32::from(ci > 0),
-                    _pad: [0; 2],
+                    active_at: (bin.offsets.len() + active.start) as u32,
+                    active_count: active.len() as u32,
                 };
                 let mut enc = self.encoder("starplate.star");
+                if ci == 0 {
+                    // Tiles no star touches get no workgroup: they are these zeros.
+                    enc.clear_buffer(self.expected.get(&self.ctx, 0), 0, Some(exp_bytes));
+                }
                 let buffers = StarBuffers {
                     stars: self.stars.get(&self.ctx, 0),
                     tile_offsets: self.tile_offsets.get(&self.ctx, 0),

@@ -9,6 +9,8 @@ use crate::types::StarParams;
 /// The star pass.
 pub struct StarPipeline {
     stage: Stage,
+    /// Entry point `accumulate`: later chunks add to the band.
+    accumulate: Stage,
 }
 
 /// Buffers of one star-pass dispatch, in binding order after the uniform.
@@ -27,21 +29,22 @@ impl StarPipeline {
     /// Compiles the stage.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         use Binding::*;
-        let stage = Stage::new(
-            ctx,
-            &shaders::star(),
-            &[
-                Uniform,
-                StorageRead,
-                StorageRead,
-                StorageRead,
-                StorageReadWrite,
-            ],
-        )?;
-        Ok(Self { stage })
+        let bindings = [
+            Uniform,
+            StorageRead,
+            StorageRead,
+            StorageRead,
+            StorageReadWrite,
+        ];
+        let src = shaders::star();
+        Ok(Self {
+            stage: Stage::new(ctx, &src, &bindings)?,
+            accumulate: Stage::with_entry(ctx, &src, &bindings, "accumulate")?,
+        })
     }
 
-    /// Records the pass over one band: one workgroup per tile of the band.
+    /// Records the pass over one band: one workgroup per active tile of the band
+    /// (`params.active_count` of them; none records nothing).
     pub fn encode(
         &self,
         ctx: &GpuContext,
@@ -49,13 +52,23 @@ impl StarPipeline {
         params: &StarParams,
         b: &StarBuffers,
     ) {
+        let stage = if params.accumulate != 0 {
+            &self.accumulate
+        } else {
+            &self.stage
+        };
         let u = uniform(ctx, "starplate.star.params", params);
-        let bg = self.stage.bind(
+        let bg = stage.bind(
             ctx,
             &[&u, b.stars, b.tile_offsets, b.tile_stars, b.expected_e],
         );
-        let tile_rows = params.band_rows.div_ceil(crate::types::TILE_PX);
-        self.stage
-            .dispatch(encoder, &bg, [params.tiles_x, tile_rows, 1]);
+        if params.active_count == 0 {
+            return;
+        }
+        let groups = crate::gpu::pipeline::fold_groups(
+            params.active_count,
+            ctx.limits.max_compute_workgroups_per_dimension,
+        );
+        stage.dispatch(encoder, &bg, groups);
     }
 }

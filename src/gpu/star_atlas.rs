@@ -40,6 +40,13 @@ pub struct AtlasParams {
     pub origin_px: f32,
     /// Stars in the list (the stamp pass's invocations).
     pub star_count: u32,
+    /// Index in the tiles buffer of the band's first active tile (`TileBins::active`, stored
+    /// after the CSR entries).
+    pub active_at: u32,
+    /// Active tiles in the band: the tile pass's workgroups.
+    pub active_count: u32,
+    /// Padding to 16 bytes.
+    pub _pad: [u32; 2],
 }
 
 /// `AtlasStar` of `star_atlas.wgsl`.
@@ -75,6 +82,8 @@ pub struct AtlasStar {
 /// The atlas star pass (its `stamp` and `main` entry points), with its uploaded table.
 pub struct StarAtlasPipeline {
     stage: Stage,
+    /// Entry point `accumulate`: later chunks add to the band.
+    accumulate: Stage,
     stamp: Stage,
     table: Option<(u64, wgpu::Buffer)>,
     stars: GrowBuffer,
@@ -208,18 +217,15 @@ impl StarAtlasPipeline {
         // The shader's bindings 0 params, 1 stars, 2 tiles, 3 quads, 4 expected_e, 5 stamps:
         // `main` does not read the table, `stamp` neither the tiles nor the image.
         let src = shaders::star_atlas();
-        let stage = Stage::with_bindings(
-            ctx,
-            &src,
-            &[
-                (0, Uniform),
-                (1, StorageRead),
-                (2, StorageRead),
-                (4, StorageReadWrite),
-                (5, StorageReadWrite),
-            ],
-            "main",
-        )?;
+        let tile_bindings = [
+            (0, Uniform),
+            (1, StorageRead),
+            (2, StorageRead),
+            (4, StorageReadWrite),
+            (5, StorageReadWrite),
+        ];
+        let stage = Stage::with_bindings(ctx, &src, &tile_bindings, "main")?;
+        let accumulate = Stage::with_bindings(ctx, &src, &tile_bindings, "accumulate")?;
         let stamp = Stage::with_bindings(
             ctx,
             &src,
@@ -234,6 +240,7 @@ impl StarAtlasPipeline {
         use wgpu::BufferUsages as U;
         Ok(Self {
             stage,
+            accumulate,
             stamp,
             table: None,
             stars: GrowBuffer::new("starplate.star_atlas.stars", U::STORAGE | U::COPY_DST),
@@ -276,6 +283,8 @@ impl StarAtlasPipeline {
         let mut tiles = p.bins.offsets.clone();
         let entries_at = tiles.len() as u32;
         tiles.extend_from_slice(&p.bins.entries);
+        let active_at = tiles.len() as u32;
+        tiles.extend_from_slice(&p.bins.active);
         // Reused across frames; `GrowBuffer` keeps every binding at least 256 bytes.
         let q = &ctx.queue;
         let stars = self
@@ -290,12 +299,15 @@ impl StarAtlasPipeline {
             tiles: tiles_buf,
             stamps: self.stamps.get(ctx, p.stamp_bytes).clone(),
             entries_at,
+            active_at,
             star_count: p.stars.len() as u32,
         }
     }
 
     /// Records the pass over one band: the stamps first if `stamps` (once per uploaded
-    /// chunk: they do not depend on the band), then the band's pixels.
+    /// chunk: they do not depend on the band), then the band's pixels, one workgroup per
+    /// active tile (`params.active_at` counts from the chunk's active list; the caller has
+    /// cleared the band).
     #[allow(clippy::too_many_arguments)]
     pub fn encode(
         &self,
@@ -310,6 +322,7 @@ impl StarAtlasPipeline {
         let params = AtlasParams {
             entries_at: up.entries_at,
             star_count: up.star_count,
+            active_at: up.active_at + params.active_at,
             ..*params
         };
         let u = uniform(ctx, "starplate.star_atlas.params", &params);
@@ -321,12 +334,20 @@ impl StarAtlasPipeline {
             );
             self.stamp.dispatch(encoder, &bg, groups);
         }
-        let bg = self
-            .stage
-            .bind(ctx, &[&u, &up.stars, &up.tiles, expected_e, &up.stamps]);
-        let tile_rows = params.band_rows.div_ceil(crate::types::TILE_PX);
-        self.stage
-            .dispatch(encoder, &bg, [params.tiles_x, tile_rows, 1]);
+        if params.active_count == 0 {
+            return;
+        }
+        let stage = if params.accumulate != 0 {
+            &self.accumulate
+        } else {
+            &self.stage
+        };
+        let bg = stage.bind(ctx, &[&u, &up.stars, &up.tiles, expected_e, &up.stamps]);
+        let groups = crate::gpu::pipeline::fold_groups(
+            params.active_count,
+            ctx.limits.max_compute_workgroups_per_dimension,
+        );
+        stage.dispatch(encoder, &bg, groups);
     }
 }
 
@@ -340,6 +361,8 @@ pub struct Uploaded {
     pub stamps: wgpu::Buffer,
     /// Where the entries start.
     pub entries_at: u32,
+    /// Where the active tiles start.
+    pub active_at: u32,
     /// Stars in the chunk.
     pub star_count: u32,
 }
