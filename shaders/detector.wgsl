@@ -24,7 +24,7 @@
 // column bias offsets of the fixed pattern, f32), 5 bg_cdf (uniform: Poisson CDF of the
 // background mean, 64 entries, padded with 2.0): pixels without signal (most of a frame) invert
 // it by a 6-step binary search instead of a ~lambda-step loop; 6 columns (uniform: the column
-// offsets again, for UNIFORM_COLUMNS).
+// offsets again, for UNIFORM_COLUMNS); 7 and 8 the band's signal and pattern as textures.
 
 struct DetectorParams {
     band_pixel0: u32,
@@ -76,6 +76,18 @@ struct ColumnOffsets {
     v: array<vec4<f32>, 1024>,
 }
 @group(0) @binding(6) var<uniform> columns: ColumnOffsets;
+
+// The main pass reads a band's signal and pattern as textures of pixel pairs, PAIR_TEXTURE_WIDTH
+// pairs a row (gpu::detector copies them there): lavapipe vectorises `textureLoad`, where a
+// storage load runs lane by lane; the two loads had cost a 1024^2 frame ~10 ms (BENCHMARKS.md).
+// The other entry points, which read only listed pairs or change the signal, use the buffers.
+const PAIR_TEXTURE_WIDTH: u32 = 2048u;
+@group(0) @binding(7) var signal_pairs: texture_2d<f32>;
+@group(0) @binding(8) var pattern_pairs: texture_2d<u32>;
+
+fn pair_texel(local_pair: u32) -> vec2<u32> {
+    return vec2<u32>(local_pair % PAIR_TEXTURE_WIDTH, local_pair / PAIR_TEXTURE_WIDTH);
+}
 
 fn column_offset_adu(c: u32) -> f32 {
     if (UNIFORM_COLUMNS) {
@@ -309,12 +321,25 @@ fn row_of(p: u32) -> u32 {
 }
 
 // The excesses of pair `local_pair`'s two pixels (the second 0 past the band's end): one
-// 8-byte load of the signal and one of the pattern a pair (lavapipe pays per access).
-fn pair_excess(local_pair: u32) -> vec2<f32> {
-    let v = expected_e[local_pair];
+// 8-byte load of the signal and one of the pattern a pair (lavapipe pays per access), from the
+// buffers or, `from_textures`, from their texture copies.
+fn pair_excess_from(local_pair: u32, from_textures: bool) -> vec2<f32> {
+    var v: vec2<f32>;
+    var pat: vec2<u32>;
+    if (from_textures) {
+        let t = pair_texel(local_pair);
+        v = textureLoad(signal_pairs, t, 0).xy;
+        if (SENSOR) {
+            pat = textureLoad(pattern_pairs, t, 0).xy;
+        }
+    } else {
+        v = expected_e[local_pair];
+        if (SENSOR) {
+            pat = sensor_words[params.pattern0 + local_pair];
+        }
+    }
     var s = vec2<f32>(v.x, 0.0);
     if (SENSOR) {
-        let pat = sensor_words[params.pattern0 + local_pair];
         s.x = excess_of(v.x, pat.x);
         s.y = excess_of(v.y, pat.y);
     } else {
@@ -324,6 +349,10 @@ fn pair_excess(local_pair: u32) -> vec2<f32> {
         s.y = 0.0;
     }
     return s;
+}
+
+fn pair_excess(local_pair: u32) -> vec2<f32> {
+    return pair_excess_from(local_pair, false);
 }
 
 // Both pixels of band-local pair `local_pair`, of excesses `s`, as one packed word.
@@ -362,7 +391,7 @@ fn main(
     if (local_pair >= n_pairs) {
         return;
     }
-    let s = pair_excess(local_pair);
+    let s = pair_excess_from(local_pair, true);
     let lambda_max = lambda_of(max(s.x, s.y));
     // Blooming: a pixel above full well must reach the PTRS pass, which lists its column.
     let ptrs_needed = (params.flags & (FLAG_SHOT_NOISE | FLAG_BLOOMING)) != 0u;

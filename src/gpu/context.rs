@@ -99,6 +99,8 @@ impl GpuContext {
             max_storage_buffer_binding_size: have.max_storage_buffer_binding_size,
             max_buffer_size: have.max_buffer_size,
             max_compute_workgroups_per_dimension: have.max_compute_workgroups_per_dimension,
+            // The detector reads a band's signal and pattern as textures of pixel pairs.
+            max_texture_dimension_2d: have.max_texture_dimension_2d,
             ..wgpu::Limits::downlevel_defaults()
         };
         // u64 makes Philox's 32x32 -> 64-bit products one instruction (BENCHMARKS.md); the

@@ -27,6 +27,103 @@ pub fn extra_words(width: u32, deposits: usize) -> u64 {
     4 * u64::from(width) + 8 + 2 * deposits as u64
 }
 
+/// Pixel pairs a row of the detector's pair textures (`PAIR_TEXTURE_WIDTH` in
+/// `detector.wgsl`): the main pass reads a band's signal and pattern with `textureLoad`, which
+/// lavapipe vectorises, where its storage loads go lane by lane (BENCHMARKS.md).
+pub const PAIR_TEXTURE_WIDTH: u32 = 2048;
+
+/// Texture rows holding `pairs` pixel pairs.
+pub fn pair_texture_rows(pairs: u32) -> u32 {
+    pairs.div_ceil(PAIR_TEXTURE_WIDTH).max(1)
+}
+
+/// A `PAIR_TEXTURE_WIDTH`-wide 2-D texture of two 32-bit channels that grows on demand.
+struct PairTexture {
+    label: &'static str,
+    format: wgpu::TextureFormat,
+    texture: Option<(wgpu::Texture, wgpu::TextureView)>,
+}
+
+impl PairTexture {
+    fn new(label: &'static str, format: wgpu::TextureFormat) -> Self {
+        Self {
+            label,
+            format,
+            texture: None,
+        }
+    }
+
+    /// The texture, at least `rows` rows tall, and whether it was (re)created.
+    fn get(&mut self, ctx: &GpuContext, rows: u32) -> (wgpu::Texture, wgpu::TextureView, bool) {
+        let fits = self
+            .texture
+            .as_ref()
+            .is_some_and(|(t, _)| t.height() >= rows);
+        if !fits {
+            let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
+                label: Some(self.label),
+                size: wgpu::Extent3d {
+                    width: PAIR_TEXTURE_WIDTH,
+                    height: rows,
+                    depth_or_array_layers: 1,
+                },
+                mip_level_count: 1,
+                sample_count: 1,
+                dimension: wgpu::TextureDimension::D2,
+                format: self.format,
+                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                view_formats: &[],
+            });
+            let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
+            self.texture = Some((texture, view));
+        }
+        let (t, v) = self.texture.as_ref().expect("created above");
+        (t.clone(), v.clone(), !fits)
+    }
+}
+
+/// Records copies of `pairs` pixel pairs (8 bytes each, from offset 0 of `buffer`) into the
+/// rows of `texture`: the whole rows in one copy, the last partial row in another.
+fn copy_pairs_to_texture(
+    encoder: &mut wgpu::CommandEncoder,
+    buffer: &wgpu::Buffer,
+    texture: &wgpu::Texture,
+    pairs: u32,
+) {
+    let full = pairs / PAIR_TEXTURE_WIDTH;
+    let rest = pairs % PAIR_TEXTURE_WIDTH;
+    let row_bytes = 8 * PAIR_TEXTURE_WIDTH;
+    let copy = |encoder: &mut wgpu::CommandEncoder, row: u32, width: u32, height: u32| {
+        encoder.copy_buffer_to_texture(
+            wgpu::TexelCopyBufferInfo {
+                buffer,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: u64::from(row) * u64::from(row_bytes),
+                    bytes_per_row: Some(row_bytes),
+                    rows_per_image: Some(height),
+                },
+            },
+            wgpu::TexelCopyTextureInfo {
+                texture,
+                mip_level: 0,
+                origin: wgpu::Origin3d { x: 0, y: row, z: 0 },
+                aspect: wgpu::TextureAspect::All,
+            },
+            wgpu::Extent3d {
+                width,
+                height,
+                depth_or_array_layers: 1,
+            },
+        );
+    };
+    if full > 0 {
+        copy(encoder, 0, PAIR_TEXTURE_WIDTH, full);
+    }
+    if rest > 0 {
+        copy(encoder, full, rest, 1);
+    }
+}
+
 /// One variant's entry points.
 struct Variant {
     main: Stage,
@@ -60,6 +157,10 @@ pub struct DetectorPipeline {
     /// The column offsets as a uniform block ([`shaders::MAX_UNIFORM_COLUMNS`] f32), written
     /// with `words`.
     columns: wgpu::Buffer,
+    /// The band's signal, copied from `expected_e` after the deposits (main pass only).
+    signal: PairTexture,
+    /// The band's pattern words, written with `words` (one row, unread, without a sensor).
+    pattern: PairTexture,
 }
 
 impl DetectorPipeline {
@@ -79,6 +180,8 @@ impl DetectorPipeline {
                 usage: uniform_usage,
                 mapped_at_creation: false,
             }),
+            signal: PairTexture::new("starplate.detector.signal", wgpu::TextureFormat::Rg32Float),
+            pattern: PairTexture::new("starplate.detector.pattern", wgpu::TextureFormat::Rg32Uint),
         };
         p.variant(ctx, (false, false, false))?;
         Ok(p)
@@ -97,6 +200,8 @@ impl DetectorPipeline {
             StorageRead,
             Uniform,
             Uniform,
+            TextureFloat,
+            TextureUint,
         ];
         let src = shaders::detector(ctx.caps, key.0, key.1, key.2);
         let stage = |e: &str| Stage::with_entry(ctx, &src, &bindings, e);
@@ -148,6 +253,13 @@ impl DetectorPipeline {
         };
         let words_len = head_words + pattern_words + band_deposits.len() as u64;
         let (words, grown) = self.words.get_grown(ctx, 4 * words_len);
+        let pairs = n.div_ceil(2);
+        let pattern_rows = if sensor.is_some() {
+            pair_texture_rows(pairs)
+        } else {
+            1
+        };
+        let (pattern_tex, pattern_view, pattern_grown) = self.pattern.get(ctx, pattern_rows);
         let want = (
             sensor.map(|t| t.pattern.clone()),
             sensor.map_or(0, |t| t.band.row0),
@@ -162,7 +274,7 @@ impl DetectorPipeline {
                     _ => false,
                 }
         });
-        if !same || grown {
+        if !same || grown || pattern_grown {
             let mut head: Vec<u32> = match &want.0 {
                 Some(p) => p.column_offset_adu.iter().map(|v| v.to_bits()).collect(),
                 None => vec![0; width as usize],
@@ -180,6 +292,30 @@ impl DetectorPipeline {
                     &self.columns,
                     0,
                     bytemuck::cast_slice(&head[..width as usize]),
+                );
+            }
+            if sensor.is_some() {
+                // The pattern's words again, as texture rows (padded to whole rows).
+                let mut rows = head[head_words as usize..].to_vec();
+                rows.resize((2 * PAIR_TEXTURE_WIDTH * pattern_rows) as usize, 0);
+                ctx.queue.write_texture(
+                    wgpu::TexelCopyTextureInfo {
+                        texture: &pattern_tex,
+                        mip_level: 0,
+                        origin: wgpu::Origin3d::ZERO,
+                        aspect: wgpu::TextureAspect::All,
+                    },
+                    bytemuck::cast_slice(&rows),
+                    wgpu::TexelCopyBufferLayout {
+                        offset: 0,
+                        bytes_per_row: Some(8 * PAIR_TEXTURE_WIDTH),
+                        rows_per_image: Some(pattern_rows),
+                    },
+                    wgpu::Extent3d {
+                        width: PAIR_TEXTURE_WIDTH,
+                        height: pattern_rows,
+                        depth_or_array_layers: 1,
+                    },
                 );
             }
             self.resident = Some(want);
@@ -213,7 +349,6 @@ impl DetectorPipeline {
             params.flags |= FLAG_BACKGROUND_CDF;
         }
         // lists: PTRS (1 + pairs), bloom (1 + 3·width), redo (1 + pairs).
-        let pairs = n.div_ceil(2);
         params.bloom0 = 1 + pairs;
         params.redo0 = params.bloom0 + 1 + 3 * width;
         params.redo_cap = if blooming { pairs } else { 0 };
@@ -226,13 +361,23 @@ impl DetectorPipeline {
         }
         let u = uniform(ctx, "starplate.detector.params", &params);
         let columns = self.columns.clone();
-        let buffers = [&u, expected_e, frame_adu, &lists, &words, &cdf, &columns];
+        let (signal_tex, signal_view, _) = self.signal.get(ctx, pair_texture_rows(pairs));
+        let resources = || {
+            let mut r: Vec<wgpu::BindingResource> =
+                [&u, expected_e, frame_adu, &lists, &words, &cdf, &columns]
+                    .iter()
+                    .map(|b| b.as_entire_binding())
+                    .collect();
+            r.push(wgpu::BindingResource::TextureView(&signal_view));
+            r.push(wgpu::BindingResource::TextureView(&pattern_view));
+            r
+        };
         let column_terms = sensor.is_some() || params.adc_inl_adu != 0.0;
         // (Only variants with column terms read the offsets: the others keep one key.)
         let uniform_columns = column_terms && width <= shaders::MAX_UNIFORM_COLUMNS;
         let v = self.variant(ctx, (column_terms, sensor.is_some(), uniform_columns))?;
         let run = |stage: &Stage, encoder: &mut wgpu::CommandEncoder, groups: [u32; 3]| {
-            let bg = stage.bind(ctx, &buffers);
+            let bg = stage.bind_resources(ctx, resources());
             stage.dispatch(encoder, &bg, groups);
         };
         if params.n_deposits > 0 {
@@ -246,6 +391,7 @@ impl DetectorPipeline {
             pairs.div_ceil(WORKGROUP),
             ctx.limits.max_compute_workgroups_per_dimension,
         );
+        copy_pairs_to_texture(encoder, expected_e, &signal_tex, pairs);
         run(&v.main, encoder, groups);
         run(&v.ptrs, encoder, [PTRS_GROUPS, 1, 1]);
         if blooming {

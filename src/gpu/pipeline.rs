@@ -14,6 +14,10 @@ pub enum Binding {
     StorageRead,
     /// `var<storage, read_write>`.
     StorageReadWrite,
+    /// `texture_2d<f32>` read by `textureLoad` (unfilterable: 32-bit float formats).
+    TextureFloat,
+    /// `texture_2d<u32>` read by `textureLoad`.
+    TextureUint,
 }
 
 /// A compiled compute stage and its bind-group layout.
@@ -58,23 +62,35 @@ impl Stage {
         let scope = device.push_error_scope(wgpu::ErrorFilter::Validation);
         let entries: Vec<wgpu::BindGroupLayoutEntry> = bindings
             .iter()
-            .map(|&(i, b)| wgpu::BindGroupLayoutEntry {
-                binding: i,
-                visibility: wgpu::ShaderStages::COMPUTE,
-                ty: wgpu::BindingType::Buffer {
-                    ty: match b {
-                        Binding::Uniform => wgpu::BufferBindingType::Uniform,
-                        Binding::StorageRead => {
-                            wgpu::BufferBindingType::Storage { read_only: true }
-                        }
-                        Binding::StorageReadWrite => {
-                            wgpu::BufferBindingType::Storage { read_only: false }
-                        }
-                    },
+            .map(|&(i, b)| {
+                let buffer = |ty| wgpu::BindingType::Buffer {
+                    ty,
                     has_dynamic_offset: false,
                     min_binding_size: None,
-                },
-                count: None,
+                };
+                let texture = |sample_type| wgpu::BindingType::Texture {
+                    sample_type,
+                    view_dimension: wgpu::TextureViewDimension::D2,
+                    multisampled: false,
+                };
+                wgpu::BindGroupLayoutEntry {
+                    binding: i,
+                    visibility: wgpu::ShaderStages::COMPUTE,
+                    ty: match b {
+                        Binding::Uniform => buffer(wgpu::BufferBindingType::Uniform),
+                        Binding::StorageRead => {
+                            buffer(wgpu::BufferBindingType::Storage { read_only: true })
+                        }
+                        Binding::StorageReadWrite => {
+                            buffer(wgpu::BufferBindingType::Storage { read_only: false })
+                        }
+                        Binding::TextureFloat => {
+                            texture(wgpu::TextureSampleType::Float { filterable: false })
+                        }
+                        Binding::TextureUint => texture(wgpu::TextureSampleType::Uint),
+                    },
+                    count: None,
+                }
             })
             .collect();
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
@@ -114,19 +130,28 @@ impl Stage {
 
     /// A bind group of `buffers`, whole, in the order of the stage's bindings.
     pub fn bind(&self, ctx: &GpuContext, buffers: &[&wgpu::Buffer]) -> wgpu::BindGroup {
+        let resources: Vec<wgpu::BindingResource> =
+            buffers.iter().map(|b| b.as_entire_binding()).collect();
+        self.bind_resources(ctx, resources)
+    }
+
+    /// A bind group of `resources` (buffers, texture views), in the order of the stage's
+    /// bindings.
+    pub fn bind_resources(
+        &self,
+        ctx: &GpuContext,
+        resources: Vec<wgpu::BindingResource>,
+    ) -> wgpu::BindGroup {
         assert_eq!(
-            buffers.len(),
+            resources.len(),
             self.bindings.len(),
-            "{}: buffers",
+            "{}: resources",
             self.label
         );
-        let entries: Vec<wgpu::BindGroupEntry> = buffers
-            .iter()
+        let entries: Vec<wgpu::BindGroupEntry> = resources
+            .into_iter()
             .zip(&self.bindings)
-            .map(|(b, &i)| wgpu::BindGroupEntry {
-                binding: i,
-                resource: b.as_entire_binding(),
-            })
+            .map(|(resource, &binding)| wgpu::BindGroupEntry { binding, resource })
             .collect();
         ctx.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(self.label),

@@ -134,7 +134,8 @@ impl GpuRenderer {
     }
 
     /// Rows per band for a frame of `width` × `height`: whole tile rows whose f32 image fits
-    /// one binding and whose tile rows fit one dispatch dimension.
+    /// one binding, whose tile rows fit one dispatch dimension and whose pixel pairs fit the
+    /// detector's pair textures.
     pub fn band_rows(&self, width: u32, height: u32) -> u32 {
         self.band_rows_with(width, height, extra_words(width, 0))
     }
@@ -149,7 +150,13 @@ impl GpuRenderer {
             .limits
             .max_compute_workgroups_per_dimension
             .saturating_mul(TILE_PX);
-        let rows = (by_bytes.min(by_dispatch) / TILE_PX * TILE_PX).max(TILE_PX);
+        // The detector's pair textures: PAIR_TEXTURE_WIDTH pairs a row.
+        let by_texture = (2
+            * u64::from(crate::gpu::detector::PAIR_TEXTURE_WIDTH)
+            * u64::from(self.ctx.limits.max_texture_dimension_2d)
+            / u64::from(width))
+        .min(u64::from(u32::MAX)) as u32;
+        let rows = (by_bytes.min(by_dispatch).min(by_texture) / TILE_PX * TILE_PX).max(TILE_PX);
         rows.min(height.next_multiple_of(TILE_PX))
     }
 
