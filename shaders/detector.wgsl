@@ -105,7 +105,6 @@ struct BackgroundCdf {
 fn bg_cdf(i: u32) -> f32 {
     return bg_cdf_block.v[i / 4u][i % 4u];
 }
-const FLAG_BACKGROUND_CDF: u32 = 4u;
 
 // The smallest k with u <= table[k] of the table at `base`: the count of entries below u (the
 // table is monotone).
@@ -212,28 +211,56 @@ fn shot_noise(lambda: f32, u_inversion: f32, pair: u32, which: u32, with_ptrs: b
     return poisson_ptrs(lambda, pair, which);
 }
 
-// Poisson(background + s) = Poisson(B_j) + Poisson(s − j·δ): table j of the ladder
-// (model::detector::set_background; j = 0, δ = 0 for one table) serves the first term, a short
-// inversion over the rest of s (the star signal, or the sensor pass's excess over the
-// background) the second, with the pair's residual word `u_residual`.
-fn shot_noise_main(signal_e: f32, lambda: f32, u_inversion: f32, u_residual: f32, pair: u32, which: u32) -> f32 {
-    if ((params.flags & FLAG_BACKGROUND_CDF) != 0u) {
+// Inversion for both pixels of a pair in one loop: per component, the arithmetic of
+// `poisson_inversion` (so the same counts); one loop instead of two costs lavapipe less.
+fn poisson_inversion2(lambda: vec2<f32>, u: vec2<f32>) -> vec2<f32> {
+    var k = vec2<f32>(0.0);
+    var p = exp(-lambda);
+    var cdf = p;
+    loop {
+        let go = (u > cdf) & (k < vec2<f32>(200.0));
+        if (!any(go)) {
+            break;
+        }
+        let k1 = k + 1.0;
+        let p1 = p * lambda / k1;
+        k = select(k, k1, go);
+        p = select(p, p1, go);
+        cdf = select(cdf, cdf + p1, go);
+    }
+    return k;
+}
+
+// The Poisson counts of a pair's two pixels of excesses `s`, in the main pass (lambda < 30).
+// With BACKGROUND_TABLES: Poisson(background + s) = Poisson(B_j) + Poisson(s − j·δ), table j
+// of the ladder (model::detector::set_background; j = 0, δ = 0 for one table) serving the
+// first term and a short inversion over the rest of s (the star signal, or the sensor
+// pass's excess over the background) the second, with the pair's residual words `u_res`.
+// Without: the sequential inversion of the whole mean (compiled out where the tables exist:
+// lavapipe runs code no lane takes).
+fn shot_noise_pair(s: vec2<f32>, lambda: vec2<f32>, u_inv: vec2<f32>, u_res: vec2<f32>, pair: u32) -> vec2<f32> {
+    if (BACKGROUND_TABLES) {
         // Only a sensor's pattern makes a ladder (without one, T = 1 and j = 0): the plain
         // variant keeps table 0's constant first index, which lavapipe loads without a
         // gather (the ladder's arithmetic and gathers cost it 8 ms a 2048^2 frame).
-        var j = 0.0;
-        var rest = signal_e;
+        var j = vec2<f32>(0.0);
+        var rest = s;
         if (SENSOR) {
-            j = clamp(floor(signal_e * params.inv_table_step), 0.0, f32(max(params.tables, 1u) - 1u));
-            rest = signal_e - j * params.table_step_e;
+            let top = f32(max(params.tables, 1u) - 1u);
+            j = clamp(floor(s * params.inv_table_step), vec2<f32>(0.0), vec2<f32>(top));
+            rest = s - j * params.table_step_e;
         }
-        var n = background_inversion(u_inversion, u32(j) * 64u);
-        if (rest > 0.0) {
-            n = n + poisson_inversion(rest, u_residual);
-        }
-        return n;
+        let n = vec2<f32>(
+            background_inversion(u_inv.x, u32(j.x) * 64u),
+            background_inversion(u_inv.y, u32(j.y) * 64u),
+        );
+        // A rest <= 0 (none, a dead pixel's -1) draws nothing: its inversion gives 0.
+        return n + poisson_inversion2(max(rest, vec2<f32>(0.0)), u_res);
     }
-    return shot_noise(lambda, u_inversion, pair, which, false);
+    return vec2<f32>(
+        shot_noise(lambda.x, u_inv.x, pair, 0u, false),
+        shot_noise(lambda.y, u_inv.y, pair, 1u, false),
+    );
 }
 
 fn lambda_of(signal_e: f32) -> f32 {
@@ -243,15 +270,12 @@ fn lambda_of(signal_e: f32) -> f32 {
 // A signal below DEAD_BELOW_E marks a dead pixel (the sensor pass writes -1): no charge.
 const DEAD_BELOW_E: f32 = -0.5;
 
-fn digitise(signal_e: f32, u_inversion: f32, u_residual: f32, pair: u32, which: u32, z: f32, column: u32, with_ptrs: bool) -> u32 {
-    let lambda = lambda_of(signal_e);
-    var n = lambda;
+// A pixel's code from its signal `signal_e` (excess), Poisson count `n_shot` (used with shot
+// noise) and read-noise deviate `z`.
+fn digitise(signal_e: f32, n_shot: f32, z: f32, column: u32) -> u32 {
+    var n = lambda_of(signal_e);
     if ((params.flags & FLAG_SHOT_NOISE) != 0u) {
-        if (with_ptrs) {
-            n = shot_noise(lambda, u_inversion, pair, which, true);
-        } else {
-            n = shot_noise_main(signal_e, lambda, u_inversion, u_residual, pair, which);
-        }
+        n = n_shot;
     }
     if (signal_e < DEAD_BELOW_E) {
         n = 0.0;
@@ -372,21 +396,36 @@ fn digitise_pair(local_pair: u32, s: vec2<f32>, with_ptrs: bool) -> u32 {
             col1 = 0u;
         }
     }
-    let adu0 = digitise(s0, d.inv.x, d.res.x, pair, 0u, d.z.x, col0, with_ptrs);
+    // Both pixels' counts (the second's is unused past the band's end).
+    let lambda = vec2<f32>(lambda_of(s0), lambda_of(s1));
+    var n = lambda;
+    if ((params.flags & FLAG_SHOT_NOISE) != 0u) {
+        if (with_ptrs) {
+            n = vec2<f32>(
+                shot_noise(lambda.x, d.inv.x, pair, 0u, true),
+                shot_noise(lambda.y, d.inv.y, pair, 1u, true),
+            );
+        } else {
+            n = shot_noise_pair(s, lambda, d.inv, d.res, pair);
+        }
+    }
+    let adu0 = digitise(s0, n.x, d.z.x, col0);
     var adu1 = 0u;
     if (p0 + 1u < params.band_pixels) {
-        adu1 = digitise(s1, d.inv.y, d.res.y, pair, 1u, d.z.y, col1, with_ptrs);
+        adu1 = digitise(s1, n.y, d.z.y, col1);
     }
     return adu0 | (adu1 << 16u);
 }
 
-@compute @workgroup_size(64, 1, 1)
+// MAIN_WORKGROUP invocations (gpu::detector::MAIN_WORKGROUP): lavapipe pays per workgroup.
+const MAIN_WORKGROUP: u32 = 256u;
+@compute @workgroup_size(MAIN_WORKGROUP, 1, 1)
 fn main(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) li: u32,
 ) {
-    let local_pair = (wg.y * nwg.x + wg.x) * 64u + li;
+    let local_pair = (wg.y * nwg.x + wg.x) * MAIN_WORKGROUP + li;
     let n_pairs = (params.band_pixels + 1u) / 2u;
     if (local_pair >= n_pairs) {
         return;

@@ -124,7 +124,8 @@ pub const FLAG_SHOT_NOISE: u32 = 1;
 /// `DetectorParams::flags` bit: Gaussian read noise.
 pub const FLAG_READ_NOISE: u32 = 2;
 /// The detector pass's `bg_cdf` binding holds the Poisson CDF of the background mean (set by
-/// the GPU pipeline, ignored by the CPU twin, which searches sequentially).
+/// the GPU pipeline, which also compiles the shader variant that searches it,
+/// `DetectorVariant::background_tables`; ignored by the CPU twin, which searches sequentially).
 pub const FLAG_BACKGROUND_CDF: u32 = 4;
 /// `DetectorParams::flags` bit: blooming (the fused sensor terms' column walk).
 pub const FLAG_BLOOMING: u32 = 8;

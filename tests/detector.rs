@@ -250,12 +250,21 @@ fn gpu_and_cpu_draw_the_same_noise() {
         height_px: 256,
         ..scene_spec(&stars, 11, 2)
     };
+    // The scene's background has the host's Poisson tables; a zero background has none, so
+    // that frame runs the shader variant without them (the stars' whole means inverted).
+    assert!(starplate::model::detector::background_cdf(spec.detector.background_e).is_some());
+    assert!(starplate::model::detector::background_cdf(0.0).is_none());
+    let mut no_tables = spec.clone();
+    no_tables.detector.background_e = 0.0;
+    for spec in [&no_tables, &spec] {
+        let gpu_adu = g.render(spec, &POISONED).unwrap().adu;
+        let cpu_adu = render_cpu(spec, &RenderOptions::default()).adu;
+        let differ = gpu_adu.iter().zip(&cpu_adu).filter(|(a, b)| a != b).count();
+        let frac = differ as f64 / gpu_adu.len() as f64;
+        eprintln!("GPU vs CPU: {differ} of {} pixels differ", gpu_adu.len());
+        assert!(frac <= 1e-3, "{differ} pixels differ ({frac:.2e})");
+    }
     let gpu_adu = g.render(&spec, &POISONED).unwrap().adu;
-    let cpu_adu = render_cpu(&spec, &RenderOptions::default()).adu;
-    let differ = gpu_adu.iter().zip(&cpu_adu).filter(|(a, b)| a != b).count();
-    let frac = differ as f64 / gpu_adu.len() as f64;
-    eprintln!("GPU vs CPU: {differ} of {} pixels differ", gpu_adu.len());
-    assert!(frac <= 1e-3, "{differ} pixels differ ({frac:.2e})");
     // And a different seed on one side must disagree nearly everywhere (self-test).
     let other = render_cpu(
         &FrameSpec {

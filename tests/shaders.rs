@@ -20,8 +20,8 @@ fn every_shader_validates() {
     let all = shaders::all();
     assert_eq!(
         all.len(),
-        20,
-        "star, star_atlas, psf, the FFT at 5 sizes, and the detector (plain, column terms, column + sensor terms) with and without u64, each with its column offsets in uniform or storage memory"
+        32,
+        "star, star_atlas, psf, the FFT at 5 sizes, and the detector (plain, column terms, column + sensor terms) with and without u64, each with its column offsets in uniform or storage memory and with or without background tables"
     );
     for s in &all {
         shaders::validate(s).unwrap_or_else(|e| panic!("{}: {e}", s.label));
@@ -49,11 +49,14 @@ fn pod_sizes_match_naga_layout() {
         struct_size(&star, "StarParams") as usize,
         std::mem::size_of::<StarParams>()
     );
+    let variant = shaders::DetectorVariant {
+        column_terms: true,
+        sensor: true,
+        ..Default::default()
+    };
     let det = shaders::validate(&shaders::detector(
         shaders::ShaderCaps { int64: false },
-        true,
-        true,
-        false,
+        variant,
     ))
     .unwrap();
     assert_eq!(
@@ -95,7 +98,13 @@ fn pod_sizes_match_naga_layout() {
 fn the_u64_philox_variant_needs_its_capability() {
     // The validator must refuse u64 without SHADER_INT64, so that the fallback is the one an
     // adapter without the feature gets.
-    let mut src = shaders::detector(shaders::ShaderCaps { int64: true }, true, true, true);
+    let all = shaders::DetectorVariant {
+        column_terms: true,
+        sensor: true,
+        uniform_columns: true,
+        background_tables: true,
+    };
+    let mut src = shaders::detector(shaders::ShaderCaps { int64: true }, all);
     assert!(shaders::validate(&src).is_ok());
     src.int64 = false;
     assert!(shaders::validate(&src).is_err());

@@ -7,7 +7,7 @@ use std::sync::Arc;
 use crate::error::Result;
 use crate::gpu::context::GpuContext;
 use crate::gpu::pipeline::{fold_groups, uniform, Binding, GrowBuffer, Stage};
-use crate::gpu::shaders;
+use crate::gpu::shaders::{self, DetectorVariant};
 use crate::model::detector::{background_tables, set_background};
 use crate::model::sensor::{FixedPattern, SensorBand};
 use crate::types::{
@@ -16,6 +16,10 @@ use crate::types::{
 
 /// Invocations per detector workgroup (one pixel pair each).
 const WORKGROUP: u32 = 64;
+
+/// Invocations per workgroup of the main pass (`MAIN_WORKGROUP` in `detector.wgsl`): fewer,
+/// larger workgroups cost lavapipe less (BENCHMARKS.md).
+const MAIN_WORKGROUP: u32 = 256;
 
 /// Workgroups of the PTRS, redo and blooming passes (grid-stride loops over their lists).
 const PTRS_GROUPS: u32 = 64;
@@ -146,8 +150,8 @@ pub struct SensorTerms<'a> {
 /// The detector pass: `deposit` (sensor), `main` over every pair, `ptrs` over the pairs it
 /// listed, then with blooming `bloom_columns` and `redo`.
 pub struct DetectorPipeline {
-    /// Compiled on first use, by (column terms, sensor terms, uniform column offsets).
-    variants: Vec<((bool, bool, bool), Variant)>,
+    /// Compiled on first use, by what they compile in.
+    variants: Vec<(DetectorVariant, Variant)>,
     lists: GrowBuffer,
     words: GrowBuffer,
     /// What `words` holds: (pattern, first row) with sensor terms, or (None, 0) for zero
@@ -183,11 +187,11 @@ impl DetectorPipeline {
             signal: PairTexture::new("starplate.detector.signal", wgpu::TextureFormat::Rg32Float),
             pattern: PairTexture::new("starplate.detector.pattern", wgpu::TextureFormat::Rg32Uint),
         };
-        p.variant(ctx, (false, false, false))?;
+        p.variant(ctx, DetectorVariant::default())?;
         Ok(p)
     }
 
-    fn variant(&mut self, ctx: &GpuContext, key: (bool, bool, bool)) -> Result<&Variant> {
+    fn variant(&mut self, ctx: &GpuContext, key: DetectorVariant) -> Result<&Variant> {
         if let Some(i) = self.variants.iter().position(|(k, _)| *k == key) {
             return Ok(&self.variants[i].1);
         }
@@ -203,7 +207,7 @@ impl DetectorPipeline {
             TextureFloat,
             TextureUint,
         ];
-        let src = shaders::detector(ctx.caps, key.0, key.1, key.2);
+        let src = shaders::detector(ctx.caps, key);
         let stage = |e: &str| Stage::with_entry(ctx, &src, &bindings, e);
         let v = Variant {
             main: stage("main")?,
@@ -375,7 +379,15 @@ impl DetectorPipeline {
         let column_terms = sensor.is_some() || params.adc_inl_adu != 0.0;
         // (Only variants with column terms read the offsets: the others keep one key.)
         let uniform_columns = column_terms && width <= shaders::MAX_UNIFORM_COLUMNS;
-        let v = self.variant(ctx, (column_terms, sensor.is_some(), uniform_columns))?;
+        let v = self.variant(
+            ctx,
+            DetectorVariant {
+                column_terms,
+                sensor: sensor.is_some(),
+                uniform_columns,
+                background_tables: table.is_some(),
+            },
+        )?;
         let run = |stage: &Stage, encoder: &mut wgpu::CommandEncoder, groups: [u32; 3]| {
             let bg = stage.bind_resources(ctx, resources());
             stage.dispatch(encoder, &bg, groups);
@@ -388,7 +400,7 @@ impl DetectorPipeline {
             );
         }
         let groups = fold_groups(
-            pairs.div_ceil(WORKGROUP),
+            pairs.div_ceil(MAIN_WORKGROUP),
             ctx.limits.max_compute_workgroups_per_dimension,
         );
         copy_pairs_to_texture(encoder, expected_e, &signal_tex, pairs);

@@ -87,21 +87,52 @@ fn rng(caps: ShaderCaps) -> String {
 /// (`MAX_UNIFORM_COLUMNS` of `shaders/detector.wgsl`: 16 KiB of f32).
 pub const MAX_UNIFORM_COLUMNS: u32 = 4096;
 
-/// `shaders/detector.wgsl` with `common/rng.wgsl` and `shaders/sensor.wgsl`, with the column
-/// terms (bias offsets, ADC nonlinearity) and the sensor terms (fixed pattern, cosmic rays,
-/// blooming) compiled in or out (lavapipe pays for code under a branch no lane takes), and the
-/// column offsets read from a uniform block (`uniform_columns`, frames up to
-/// [`MAX_UNIFORM_COLUMNS`] wide) or from storage.
-pub fn detector(
-    caps: ShaderCaps,
-    column_terms: bool,
-    sensor: bool,
-    uniform_columns: bool,
-) -> ShaderSource {
+/// What a detector shader variant compiles in (lavapipe pays for code under a branch no lane
+/// takes, so terms a frame does not have are compiled out).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct DetectorVariant {
+    /// The column terms: bias offsets, the ADC's nonlinearity.
+    pub column_terms: bool,
+    /// The sensor terms: fixed pattern, cosmic rays, blooming.
+    pub sensor: bool,
+    /// The column offsets from a uniform block (frames up to [`MAX_UNIFORM_COLUMNS`] wide)
+    /// instead of storage.
+    pub uniform_columns: bool,
+    /// The background's Poisson count from the host's tables (`model::detector::
+    /// background_tables`); without them, the sequential inversion.
+    pub background_tables: bool,
+}
+
+impl DetectorVariant {
+    /// Every variant.
+    pub fn all() -> Vec<Self> {
+        let mut v = Vec::new();
+        for (column_terms, sensor) in [(false, false), (true, false), (true, true)] {
+            for uniform_columns in [false, true] {
+                for background_tables in [false, true] {
+                    v.push(Self {
+                        column_terms,
+                        sensor,
+                        uniform_columns,
+                        background_tables,
+                    });
+                }
+            }
+        }
+        v
+    }
+}
+
+/// `shaders/detector.wgsl` with `common/rng.wgsl` and `shaders/sensor.wgsl`, in variant `v`.
+pub fn detector(caps: ShaderCaps, v: DetectorVariant) -> ShaderSource {
     ShaderSource {
         label: "starplate.detector",
         source: format!(
-            "const COLUMN_TERMS: bool = {column_terms};\nconst SENSOR: bool = {sensor};\nconst UNIFORM_COLUMNS: bool = {uniform_columns};\n{}\n{DETECTOR}\n{SENSOR_WGSL}",
+            "const COLUMN_TERMS: bool = {};\nconst SENSOR: bool = {};\nconst UNIFORM_COLUMNS: bool = {};\nconst BACKGROUND_TABLES: bool = {};\n{}\n{DETECTOR}\n{SENSOR_WGSL}",
+            v.column_terms,
+            v.sensor,
+            v.uniform_columns,
+            v.background_tables,
             rng(caps)
         ),
         int64: caps.int64,
@@ -113,15 +144,8 @@ pub fn all() -> Vec<ShaderSource> {
     let mut v = vec![star(), star_atlas(), psf()];
     v.extend(FFT_SIZES.iter().map(|&n| fft(n)));
     for int64 in [false, true] {
-        for (columns, sensor) in [(false, false), (true, false), (true, true)] {
-            for uniform_columns in [false, true] {
-                v.push(detector(
-                    ShaderCaps { int64 },
-                    columns,
-                    sensor,
-                    uniform_columns,
-                ));
-            }
+        for variant in DetectorVariant::all() {
+            v.push(detector(ShaderCaps { int64 }, variant));
         }
     }
     v

@@ -148,7 +148,7 @@ fn seed_of(p: &DetectorParams) -> u64 {
 }
 
 /// The Poisson CDF of mean `lambda` at k = 0…63 (f64, rounded to f32, padded with 2.0), or
-/// `None` when the table would not reach 1 − 2⁻²⁴ (mean above ~25) or the mean is zero. The
+/// `None` when the table would not reach 1 − 2⁻²⁴ (means above about 30) or the mean is zero. The
 /// GPU searches it for the background's Poisson count; the CPU twin only asks whether it
 /// exists (its inversion of the same mean is sequential, in f64).
 pub fn background_cdf(lambda: f64) -> Option<Vec<f32>> {
