@@ -208,13 +208,20 @@ impl DetectorPipeline {
             TextureUint,
         ];
         let src = shaders::detector(ctx.caps, key);
-        let stage = |e: &str| Stage::with_entry(ctx, &src, &bindings, e);
+        // The five entry points compile side by side (a variant is compiled in a frame, the
+        // first that needs it; on lavapipe each takes tens of ms of one core).
+        let stage = |e: &'static str| Stage::with_entry(ctx, &src, &bindings, e);
+        let [main, ptrs, redo, deposit, bloom] = std::thread::scope(|scope| {
+            ["main", "ptrs", "redo", "deposit", "bloom_columns"]
+                .map(|e| scope.spawn(move || stage(e)))
+                .map(|h| h.join().expect("a shader compile thread panicked"))
+        });
         let v = Variant {
-            main: stage("main")?,
-            ptrs: stage("ptrs")?,
-            redo: stage("redo")?,
-            deposit: stage("deposit")?,
-            bloom: stage("bloom_columns")?,
+            main: main?,
+            ptrs: ptrs?,
+            redo: redo?,
+            deposit: deposit?,
+            bloom: bloom?,
         };
         self.variants.push((key, v));
         Ok(&self.variants.last().expect("pushed").1)
