@@ -128,6 +128,19 @@ fn copy_pairs_to_texture(
     }
 }
 
+/// The variant of a band: with the sensor terms, with the ADC's nonlinearity, of `width`
+/// columns, with background tables.
+fn variant_key(sensor: bool, adc_inl: bool, width: u32, tables: bool) -> DetectorVariant {
+    let column_terms = sensor || adc_inl;
+    DetectorVariant {
+        column_terms,
+        sensor,
+        // (Only variants with column terms read the offsets: the others keep one key.)
+        uniform_columns: column_terms && width <= shaders::MAX_UNIFORM_COLUMNS,
+        background_tables: tables,
+    }
+}
+
 /// One variant's entry points.
 struct Variant {
     main: Stage,
@@ -383,18 +396,13 @@ impl DetectorPipeline {
             r.push(wgpu::BindingResource::TextureView(&pattern_view));
             r
         };
-        let column_terms = sensor.is_some() || params.adc_inl_adu != 0.0;
-        // (Only variants with column terms read the offsets: the others keep one key.)
-        let uniform_columns = column_terms && width <= shaders::MAX_UNIFORM_COLUMNS;
-        let v = self.variant(
-            ctx,
-            DetectorVariant {
-                column_terms,
-                sensor: sensor.is_some(),
-                uniform_columns,
-                background_tables: table.is_some(),
-            },
-        )?;
+        let key = variant_key(
+            sensor.is_some(),
+            params.adc_inl_adu != 0.0,
+            width,
+            table.is_some(),
+        );
+        let v = self.variant(ctx, key)?;
         let run = |stage: &Stage, encoder: &mut wgpu::CommandEncoder, groups: [u32; 3]| {
             let bg = stage.bind_resources(ctx, resources());
             stage.dispatch(encoder, &bg, groups);
