@@ -12,7 +12,8 @@
 //!   Kubernetes Indexed Job passes its index. Each shard keeps its own manifest,
 //!   `manifest/shard-I-of-N.jsonl`; `merge` joins them into `manifest.jsonl`.
 //! - **Manifest.** One JSON line a frame, appended (and flushed) only after all its files are
-//!   in place under their final names (each written to a temporary name, synced, renamed): its
+//!   in place under their final names and synced (each written to a temporary name and
+//!   renamed; a syncer thread syncs a frame's files while the next frame is written): its
 //!   parameters, every file's path, size and SHA-256, and its timings. A process killed at any
 //!   moment loses at most the frames in flight; a line it cut short is ignored on resume.
 //! - **Resume.** A frame is skipped when its manifest line's files all exist with their sizes
@@ -432,7 +433,8 @@ impl Faults {
 /// a GPU error (the frame is retried once on it, then the run stops with the error; the
 /// manifest then lists exactly the frames whose files are in place, so `--resume` goes on).
 /// `progress(done, total)` follows every frame. Rendering overlaps writing: a writer thread
-/// takes finished frames through a queue of two. `faults` provokes device losses (tests).
+/// takes finished frames through a queue of two, and a syncer thread syncs their files and
+/// appends their manifest lines. `faults` provokes device losses (tests).
 #[allow(clippy::too_many_arguments, reason = "the CLI's options, one each")]
 pub fn run(
     renderer: &mut Renderer,
@@ -507,9 +509,15 @@ pub fn run(
     let (backend, adapter) = (renderer.backend_name(), renderer.adapter());
     // One atlas for the job (frames vary exposure, temperature and stars, not the optics).
     let atlas = crate::render::build_atlas(cfg, renderer)?;
+    // Three stages: this thread renders; a writer writes each frame's files (renamed into
+    // place, their syncs deferred) and checksums them; a syncer syncs them and only then
+    // appends the frame's manifest line. Disk latency (a few fsyncs a frame) then overlaps the
+    // next frames' writing instead of holding it up; queues of two and four frames keep the
+    // memory flat.
     let (tx, rx) = std::sync::mpsc::sync_channel::<Done>(2);
-    let writer = {
-        let (out, cfg, manifest) = (out.to_owned(), cfg.clone(), manifest.clone());
+    let (sync_tx, sync_rx) = std::sync::mpsc::sync_channel::<(ManifestEntry, Vec<PathBuf>)>(4);
+    let syncer = {
+        let manifest = manifest.clone();
         std::thread::spawn(move || -> Result<u32> {
             let io = |source| Error::Io {
                 path: manifest.clone(),
@@ -520,8 +528,8 @@ pub fn run(
                 .open(&manifest)
                 .map_err(io)?;
             let mut n = 0;
-            for d in rx {
-                let e = write_done(&out, &cfg, &d, &backend, &adapter)?;
+            for (e, files) in sync_rx {
+                crate::io::atomic::sync_files(&files)?;
                 let mut line = serde_json::to_string(&e).map_err(|e| Error::Format {
                     path: manifest.clone(),
                     message: e.to_string(),
@@ -532,6 +540,20 @@ pub fn run(
                 n += 1;
             }
             Ok(n)
+        })
+    };
+    let writer = {
+        let (out, cfg) = (out.to_owned(), cfg.clone());
+        std::thread::spawn(move || -> Result<()> {
+            for d in rx {
+                let (e, files) = crate::io::atomic::deferring_sync(|| {
+                    write_done(&out, &cfg, &d, &backend, &adapter)
+                });
+                if sync_tx.send((e?, files)).is_err() {
+                    break; // the syncer failed; its error is reported below
+                }
+            }
+            Ok(())
         })
     };
     let mut failure = None;
@@ -583,10 +605,14 @@ pub fn run(
         progress(report.skipped + i as u32 + 1, total);
     }
     drop(tx);
-    let written = writer.join().map_err(|_| Error::Invalid {
+    let panicked = |which: &str| Error::Invalid {
         key: "batch".into(),
-        message: "the writer thread panicked".into(),
-    })??;
+        message: format!("the {which} thread panicked"),
+    };
+    let wrote = writer.join().map_err(|_| panicked("writer"));
+    let written = syncer.join().map_err(|_| panicked("syncer"))?;
+    wrote??;
+    let written = written?;
     if let Some(e) = failure {
         return Err(e);
     }
