@@ -227,7 +227,9 @@ pub fn write_truth_json(
         cosmic_rays: extras.cosmic_rays,
         view: extras.view,
     };
-    let bytes = serde_json::to_vec_pretty(&doc).map_err(|e| Error::Format {
+    // Compact, not pretty-printed: half the bytes to format, checksum and write in a batch
+    // (~120 KB for 300 stars instead of 253 KB); `jq .` indents it for reading.
+    let bytes = serde_json::to_vec(&doc).map_err(|e| Error::Format {
         path: path.to_owned(),
         message: e.to_string(),
     })?;
