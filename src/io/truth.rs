@@ -228,7 +228,7 @@ pub fn write_truth_json(
         view: extras.view,
     };
     // Compact, not pretty-printed: half the bytes to format, checksum and write in a batch
-    // (~120 KB for 300 stars instead of 253 KB); `jq .` indents it for reading.
+    // (~180 KB for 300 stars instead of 253 KB); `jq .` indents it for reading.
     let bytes = serde_json::to_vec(&doc).map_err(|e| Error::Format {
         path: path.to_owned(),
         message: e.to_string(),
