@@ -8,8 +8,9 @@
 // Work: one invocation per pixel *pair* (global pixels 2p and 2p+1), so that two u16 codes pack
 // into one u32 and readback moves 2 bytes a pixel. Random draws are keyed by (seed; pair, frame,
 // purpose, draw), independent of how the frame is split into bands.
-// Two entry points. `main` digitises every pair whose pixels both have lambda < 30 (inversion
-// only) and appends the others to a list; `ptrs` then digitises the listed pairs with PTRS.
+// Entry points: `main` digitises every pair whose pixels both have lambda < 30 (inversion
+// only) and appends the others to a list; `ptrs` then digitises the listed pairs with PTRS
+// (and `redo`, after the sensor's `deposit` and `bloom_columns`, the pairs a bloom changed).
 // lavapipe runs both sides of every branch under a lane mask, so PTRS code in the main pass
 // cost every pixel ~90 ms a frame (BENCHMARKS.md); the list holds only star cores (~1 %).
 // Results do not depend on the list's order: every draw is keyed by its pixel pair.
@@ -18,7 +19,9 @@
 // for code under a branch even when no lane takes it (22 ms a 2048^2 frame; BENCHMARKS.md).
 // UNIFORM_COLUMNS (also the host's): the offsets are read from a uniform block (frames up to
 // MAX_UNIFORM_COLUMNS wide) instead of storage; on lavapipe a storage gather a pixel cost ~17
-// ms a 2048^2 frame more than the uniform one.
+// ms a 2048^2 frame more than the uniform one. SENSOR: the sensor terms (sensor.wgsl).
+// BACKGROUND_TABLES: the host has the background's Poisson tables (else the main pass inverts
+// the whole mean sequentially); the variants are `gpu::shaders::DetectorVariant`.
 // Bindings: 0 params (uniform), 1 expected_e (band, f32), 2 frame_adu (band, packed u16 pairs),
 // 3 ptrs (the list's length, atomic, then band-local pair indices), 4 column_offset_adu (per
 // column bias offsets of the fixed pattern, f32), 5 bg_cdf (uniform: Poisson CDF of the

@@ -611,6 +611,10 @@ pub fn run(
     };
     let wrote = writer.join().map_err(|_| panicked("writer"));
     let written = syncer.join().map_err(|_| panicked("syncer"))?;
+    if let (Ok(Err(_)), Err(e)) = (&wrote, &written) {
+        // Both failed: the writer's error is returned, the syncer's shown.
+        eprintln!("batch: the syncer failed as well: {e}");
+    }
     wrote??;
     let written = written?;
     if let Some(e) = failure {

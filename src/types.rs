@@ -4,7 +4,8 @@
 
 use bytemuck::{Pod, Zeroable};
 
-/// Width and height of a star-pass tile in pixels (one 16×16 workgroup per tile).
+/// Width and height of a star-pass tile in pixels (one 4×4 workgroup, each invocation a 4×4
+/// block, per tile that some star touches).
 pub const TILE_PX: u32 = 16;
 
 /// One star as the star pass sees it (`Star` in `shaders/star.wgsl`).

@@ -167,9 +167,9 @@ pub struct DetectorPipeline {
     variants: Vec<(DetectorVariant, Variant)>,
     lists: GrowBuffer,
     words: GrowBuffer,
-    /// What `words` holds: (pattern, first row) with sensor terms, or (None, 0) for zero
-    /// column offsets; and the width.
-    resident: Option<(Option<Arc<FixedPattern>>, u32, u32)>,
+    /// What `words` and the pattern texture hold: (pattern, first row) with sensor terms, or
+    /// (None, 0) for zero column offsets; the width; the band's pixels.
+    resident: Option<(Option<Arc<FixedPattern>>, u32, u32, u32)>,
     cdf: GrowBuffer,
     /// The column offsets as a uniform block ([`shaders::MAX_UNIFORM_COLUMNS`] f32), written
     /// with `words`.
@@ -200,7 +200,15 @@ impl DetectorPipeline {
             signal: PairTexture::new("starplate.detector.signal", wgpu::TextureFormat::Rg32Float),
             pattern: PairTexture::new("starplate.detector.pattern", wgpu::TextureFormat::Rg32Uint),
         };
-        p.variant(ctx, DetectorVariant::default())?;
+        // The plain variant a frame with a background uses (compiled now so that a shader
+        // error shows at once).
+        p.variant(
+            ctx,
+            DetectorVariant {
+                background_tables: true,
+                ..DetectorVariant::default()
+            },
+        )?;
         Ok(p)
     }
 
@@ -242,7 +250,7 @@ impl DetectorPipeline {
 
     /// Records the pass over one band: `expected_e` (f32 per pixel, the star signal; changed in
     /// place by the sensor terms) → `frame_adu` (u16 pairs). `sensor`: the sensor terms, if
-    /// any; `column_terms`: compile in the column offsets and the ADC's nonlinearity.
+    /// any (with them, or the ADC's nonlinearity in `params`, the column terms are compiled in).
     pub fn encode(
         &mut self,
         ctx: &GpuContext,
@@ -288,10 +296,12 @@ impl DetectorPipeline {
             sensor.map(|t| t.pattern.clone()),
             sensor.map_or(0, |t| t.band.row0),
             width,
+            n,
         );
-        let same = self.resident.as_ref().is_some_and(|(p, r, w)| {
+        let same = self.resident.as_ref().is_some_and(|(p, r, w, pixels)| {
             *r == want.1
                 && *w == want.2
+                && *pixels == want.3
                 && match (p, &want.0) {
                     (Some(a), Some(b)) => Arc::ptr_eq(a, b),
                     (None, None) => true,

@@ -17,7 +17,7 @@ pub struct StarPipeline {
 pub struct StarBuffers<'a> {
     /// `GpuStar` array.
     pub stars: &'a wgpu::Buffer,
-    /// CSR tile offsets.
+    /// CSR tile offsets, then the active tiles (`TileBins::active`).
     pub tile_offsets: &'a wgpu::Buffer,
     /// CSR tile entries.
     pub tile_stars: &'a wgpu::Buffer,
@@ -26,7 +26,7 @@ pub struct StarBuffers<'a> {
 }
 
 impl StarPipeline {
-    /// Compiles the stage.
+    /// Compiles the two entry points.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         use Binding::*;
         let bindings = [

@@ -79,7 +79,8 @@ pub struct AtlasStar {
     pub pad: u32,
 }
 
-/// The atlas star pass (its `stamp` and `main` entry points), with its uploaded table.
+/// The atlas star pass (its `stamp`, `main` and `accumulate` entry points), with its uploaded
+/// table.
 pub struct StarAtlasPipeline {
     stage: Stage,
     /// Entry point `accumulate`: later chunks add to the band.

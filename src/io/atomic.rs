@@ -1,5 +1,9 @@
-//! Atomic file writes: write under a temporary name in the same folder, then rename, so that an
-//! interrupted run never leaves a truncated file under its final name.
+//! Atomic file writes: write under a temporary name in the same folder, sync, then rename, so
+//! that an interrupted run never leaves a truncated file under its final name. Inside
+//! [`deferring_sync`] the sync comes after the rename (the caller's): a killed process still
+//! leaves whole files, but a power loss may leave a truncated one that the caller has not yet
+//! recorded (the batch lists a file in its manifest only after its sync; resume re-renders
+//! whatever does not verify). Folders are not synced.
 
 use std::path::{Path, PathBuf};
 
@@ -26,9 +30,21 @@ thread_local! {
 /// nothing either way (the data is in the page cache), and after a power loss an unsynced
 /// file is one the manifest does not list yet. The batch writer hands the syncs to a thread of
 /// their own, so that disk latency does not hold up the next frame's files (BENCHMARKS.md).
+/// A nested call returns its own files (its caller syncs them); the outer call's list goes on
+/// after it. If `f` panics, this thread's writes sync at once again.
 pub fn deferring_sync<T>(f: impl FnOnce() -> T) -> (T, Vec<PathBuf>) {
-    let outer = DEFERRED.with(|d| d.replace(Some(Vec::new())));
+    /// Puts the outer state back on the way out, a panic included.
+    struct Restore(Option<Option<Vec<PathBuf>>>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            if let Some(outer) = self.0.take() {
+                DEFERRED.with(|d| *d.borrow_mut() = outer);
+            }
+        }
+    }
+    let mut restore = Restore(Some(DEFERRED.with(|d| d.replace(Some(Vec::new())))));
     let out = f();
+    let outer = restore.0.take().expect("set above");
     let files = DEFERRED.with(|d| d.replace(outer)).unwrap_or_default();
     (out, files)
 }
@@ -124,6 +140,24 @@ mod tests {
         // Outside again: syncing at once, nothing listed.
         let ((), none) = deferring_sync(|| ());
         assert!(none.is_empty());
+        // A panic inside leaves later writes syncing at once (not listed anywhere).
+        let c = dir.path().join("c");
+        let caught = std::panic::catch_unwind(|| {
+            deferring_sync(|| {
+                write_bytes_atomic(&c, b"x").unwrap();
+                panic!("inside");
+            })
+        });
+        assert!(caught.is_err());
+        assert!(DEFERRED.with(|d| d.borrow().is_none()));
+        // Nested: each call lists its own files.
+        let (d, e) = (dir.path().join("d"), dir.path().join("e"));
+        let ((((), inner), ()), outer) = deferring_sync(|| {
+            let r = deferring_sync(|| write_bytes_atomic(&d, b"d").unwrap());
+            write_bytes_atomic(&e, b"e").unwrap();
+            (r, ())
+        });
+        assert_eq!((inner, outer), (vec![d], vec![e]));
         let missing = [dir.path().join("missing")];
         assert!(sync_files(&missing).is_err());
     }

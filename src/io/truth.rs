@@ -227,7 +227,7 @@ pub fn write_truth_json(
         cosmic_rays: extras.cosmic_rays,
         view: extras.view,
     };
-    // Compact, not pretty-printed: half the bytes to format, checksum and write in a batch
+    // Compact, not pretty-printed: 29 % fewer bytes to format, checksum and write in a batch
     // (~180 KB for 300 stars instead of 253 KB); `jq .` indents it for reading.
     let bytes = serde_json::to_vec(&doc).map_err(|e| Error::Format {
         path: path.to_owned(),
