@@ -8,7 +8,8 @@
 // the empty tiles' stores had cost a 1024^2 frame 12 ms, BENCHMARKS.md), gathering the stars
 // binned to that tile (CSR lists built on the CPU in star order). Each workgroup writes only
 // its own tile, so no atomics are needed and each pixel sums its stars in star order, as the
-// CPU twin does.
+// CPU twin does. The tile pass itself (active tiles, block stores, the `main` and
+// `accumulate` entry points) is common/tile_pass.wgsl, which the host appends.
 // Each invocation renders a 4x4 pixel block from 4 column and 4 row factors (separability),
 // computed from 5 shared pixel edges each. Sharing factors across invocations through
 // workgroup memory needs barriers, which cost lavapipe ~12x the whole pass (BENCHMARKS.md).
@@ -90,29 +91,14 @@ fn pixel_fractions4(i0: i32, last: i32, d: f32, inv_s: f32) -> vec4<f32> {
 // Each invocation renders a 4x4 block of its tile: a 16x16 tile is a 4x4 workgroup.
 const BLOCK: u32 = 4u;
 
-// The tile of this workgroup's slot in the band's active list, or NO_TILE past its end.
-const NO_TILE: u32 = 0xffffffffu;
-fn active_tile(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    let k = wg.y * nwg.x + wg.x;
-    if (k >= params.active_count) {
-        return NO_TILE;
-    }
-    return tile_offsets[params.active_at + k];
+// Word i of `tile_offsets` (common/tile_pass.wgsl's tile lookup).
+fn tile_word(i: u32) -> u32 {
+    return tile_offsets[i];
 }
 
-// The 4x4 block of invocation `lid` of tile `tile`: its first column and row, and its sums.
-struct Block {
-    col0: u32,
-    row0: u32,
-    acc: array<vec4<f32>, 4>,
-}
-
+// The sums of block `lid` of tile `tile` over the tile's stars, in star order.
 fn render_block(tile: u32, lid: vec3<u32>) -> Block {
-    let tile_row = tile / params.tiles_x;
-    let tile_col = tile - tile_row * params.tiles_x;
-    var b: Block;
-    b.col0 = tile_col * TILE + lid.x * BLOCK;
-    b.row0 = tile_row * TILE + lid.y * BLOCK;
+    var b = block_of(tile, lid);
     let end = tile_offsets[tile + 1u];
     for (var entry = tile_offsets[tile]; entry < end; entry = entry + 1u) {
         let s = stars[tile_stars[entry]];
@@ -123,53 +109,4 @@ fn render_block(tile: u32, lid: vec3<u32>) -> Block {
         }
     }
     return b;
-}
-
-// Stores the block into the band: added to what is there with `accumulate` (a literal at
-// each call: lavapipe runs both sides of a uniform branch, and the read-modify-write side
-// had cost the overwriting pass 3.5 ms a 1024^2 frame, BENCHMARKS.md), else overwriting.
-fn store_block(b: Block, accumulate: bool) {
-    let band_end = min(params.band_row0 + params.band_rows, params.height_px);
-    for (var r = 0u; r < BLOCK; r = r + 1u) {
-        let row = b.row0 + r;
-        for (var c = 0u; c < BLOCK; c = c + 1u) {
-            let col = b.col0 + c;
-            if (col < params.width_px && row < band_end) {
-                let idx = (row - params.band_row0) * params.width_px + col;
-                if (accumulate) {
-                    expected_e[idx] = expected_e[idx] + b.acc[r][c];
-                } else {
-                    expected_e[idx] = b.acc[r][c];
-                }
-            }
-        }
-    }
-}
-
-// The first chunk of stars: overwrites its tiles.
-@compute @workgroup_size(4, 4, 1)
-fn main(
-    @builtin(workgroup_id) wg: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
-    @builtin(local_invocation_id) lid: vec3<u32>,
-) {
-    let tile = active_tile(wg, nwg);
-    if (tile == NO_TILE) {
-        return;
-    }
-    store_block(render_block(tile, lid), false);
-}
-
-// Later chunks: add to the tiles.
-@compute @workgroup_size(4, 4, 1)
-fn accumulate(
-    @builtin(workgroup_id) wg: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
-    @builtin(local_invocation_id) lid: vec3<u32>,
-) {
-    let tile = active_tile(wg, nwg);
-    if (tile == NO_TILE) {
-        return;
-    }
-    store_block(render_block(tile, lid), true);
 }

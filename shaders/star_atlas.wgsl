@@ -10,8 +10,9 @@
 // keeping the previous row's corners), and a pixel is (F(x1,y1) − F(x0,y1)) − (F(x1,y0) −
 // F(x0,y0)). Outside the footprint the edges clamp to the table's border, so both brackets are
 // exactly 0.
-// `main`, as in star.wgsl: one 4x4 workgroup per active 16x16 tile (one some star touches; the
-// host clears the band first), each invocation a 4x4 pixel block,
+// `main` (and `accumulate`), common/tile_pass.wgsl appended by the host as to star.wgsl: one
+// 4x4 workgroup per active 16x16 tile (one some star touches; the host clears the band first),
+// each invocation a 4x4 pixel block,
 // gathering the stars binned to its tile and adding their stamps' block (4 reads a star).
 // Evaluating F once per corner and star instead of once per corner, block and star halves the
 // table lookups, and no lane of `main` idles through another block's lookups (BENCHMARKS.md).
@@ -144,29 +145,14 @@ fn stamp(
     }
 }
 
-// The tile of this workgroup's slot in the band's active list, or NO_TILE past its end.
-const NO_TILE: u32 = 0xffffffffu;
-fn active_tile(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    let k = wg.y * nwg.x + wg.x;
-    if (k >= params.active_count) {
-        return NO_TILE;
-    }
-    return tiles[params.active_at + k];
+// Word i of `tiles` (common/tile_pass.wgsl's tile lookup).
+fn tile_word(i: u32) -> u32 {
+    return tiles[i];
 }
 
-// The 4x4 block of invocation `lid` of tile `tile`: its first column and row, and its sums.
-struct Block {
-    col0: u32,
-    row0: u32,
-    acc: array<vec4<f32>, 4>,
-}
-
+// The sums of block `lid` of tile `tile` over the tile's stars' stamps, in star order.
 fn render_block(tile: u32, lid: vec3<u32>) -> Block {
-    let tile_row = tile / params.tiles_x;
-    let tile_col = tile - tile_row * params.tiles_x;
-    var b: Block;
-    b.col0 = tile_col * TILE + lid.x * BLOCK;
-    b.row0 = tile_row * TILE + lid.y * BLOCK;
+    var b = block_of(tile, lid);
     let block = vec2<u32>(b.col0, b.row0) / BLOCK;
     let end = tiles[tile + 1u];
     for (var entry = tiles[tile]; entry < end; entry = entry + 1u) {
@@ -185,52 +171,4 @@ fn render_block(tile: u32, lid: vec3<u32>) -> Block {
         b.acc[3] = b.acc[3] + stamps[at + 3u];
     }
     return b;
-}
-
-// Stores the block into the band: added with `accumulate` (a literal at each call, as in
-// star.wgsl: lavapipe pays for both sides of a uniform branch), else overwriting.
-fn store_block(b: Block, accumulate: bool) {
-    let band_end = min(params.band_row0 + params.band_rows, params.height_px);
-    for (var r = 0u; r < BLOCK; r = r + 1u) {
-        let row = b.row0 + r;
-        for (var c = 0u; c < BLOCK; c = c + 1u) {
-            let col = b.col0 + c;
-            if (col < params.width_px && row < band_end) {
-                let idx = (row - params.band_row0) * params.width_px + col;
-                if (accumulate) {
-                    expected_e[idx] = expected_e[idx] + b.acc[r][c];
-                } else {
-                    expected_e[idx] = b.acc[r][c];
-                }
-            }
-        }
-    }
-}
-
-// The first chunk of stars: overwrites its tiles.
-@compute @workgroup_size(4, 4, 1)
-fn main(
-    @builtin(workgroup_id) wg: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
-    @builtin(local_invocation_id) lid: vec3<u32>,
-) {
-    let tile = active_tile(wg, nwg);
-    if (tile == NO_TILE) {
-        return;
-    }
-    store_block(render_block(tile, lid), false);
-}
-
-// Later chunks: add to the tiles.
-@compute @workgroup_size(4, 4, 1)
-fn accumulate(
-    @builtin(workgroup_id) wg: vec3<u32>,
-    @builtin(num_workgroups) nwg: vec3<u32>,
-    @builtin(local_invocation_id) lid: vec3<u32>,
-) {
-    let tile = active_tile(wg, nwg);
-    if (tile == NO_TILE) {
-        return;
-    }
-    store_block(render_block(tile, lid), true);
 }

@@ -20,6 +20,7 @@ const SENSOR_WGSL: &str = include_str!("../../shaders/sensor.wgsl");
 const FFT: &str = include_str!("../../shaders/fft.wgsl");
 const PSF: &str = include_str!("../../shaders/psf.wgsl");
 const STAR_ATLAS: &str = include_str!("../../shaders/star_atlas.wgsl");
+const TILE_PASS: &str = include_str!("../../shaders/common/tile_pass.wgsl");
 
 /// Sizes the FFT stage is built for.
 pub const FFT_SIZES: [u32; 5] = [64, 128, 256, 512, 1024];
@@ -41,11 +42,11 @@ pub fn fft(n: u32) -> ShaderSource {
     }
 }
 
-/// `shaders/star_atlas.wgsl`.
+/// `shaders/star_atlas.wgsl` with `common/tile_pass.wgsl`.
 pub fn star_atlas() -> ShaderSource {
     ShaderSource {
         label: "starplate.star_atlas",
-        source: STAR_ATLAS.to_owned(),
+        source: format!("{STAR_ATLAS}\n{TILE_PASS}"),
         int64: false,
     }
 }
@@ -59,11 +60,11 @@ pub fn psf() -> ShaderSource {
     }
 }
 
-/// `shaders/star.wgsl`.
+/// `shaders/star.wgsl` with `common/tile_pass.wgsl`.
 pub fn star() -> ShaderSource {
     ShaderSource {
         label: "starplate.star",
-        source: STAR.to_owned(),
+        source: format!("{STAR}\n{TILE_PASS}"),
         int64: false,
     }
 }

@@ -1,0 +1,86 @@
+// common/tile_pass.wgsl: the tile pass shared by star.wgsl and star_atlas.wgsl, appended by the
+// host after either (`gpu::shaders::star`, `gpu::shaders::star_atlas`). It uses the shader's
+// `params` (width_px, height_px, band_row0, band_rows, tiles_x, active_at, active_count),
+// `expected_e`, TILE and BLOCK, its `tile_word(i)` (word i of the buffer holding the CSR
+// offsets and the active tiles) and its `render_block(tile, lid)`, which sums the stars of a
+// block started by `block_of`.
+// One 4x4 workgroup per active tile (one some star touches; the host clears the band first,
+// so an empty tile is exact zeros without a workgroup: on lavapipe the empty tiles' stores had
+// cost a 1024^2 frame 12 ms, BENCHMARKS.md), each invocation a 4x4 pixel block. Entry points:
+// `main` for the first chunk of stars (overwrites its tiles), `accumulate` for later chunks.
+
+// The tile of this workgroup's slot in the band's active list, or NO_TILE past its end.
+const NO_TILE: u32 = 0xffffffffu;
+fn active_tile(wg: vec3<u32>, nwg: vec3<u32>) -> u32 {
+    let k = wg.y * nwg.x + wg.x;
+    if (k >= params.active_count) {
+        return NO_TILE;
+    }
+    return tile_word(params.active_at + k);
+}
+
+// The 4x4 block of invocation `lid` of a tile: its first column and row, and its sums.
+struct Block {
+    col0: u32,
+    row0: u32,
+    acc: array<vec4<f32>, 4>,
+}
+
+// Block `lid` of tile `tile`, its sums zero.
+fn block_of(tile: u32, lid: vec3<u32>) -> Block {
+    let tile_row = tile / params.tiles_x;
+    let tile_col = tile - tile_row * params.tiles_x;
+    var b: Block;
+    b.col0 = tile_col * TILE + lid.x * BLOCK;
+    b.row0 = tile_row * TILE + lid.y * BLOCK;
+    return b;
+}
+
+// Stores the block into the band: added to what is there with `accumulate` (a literal at
+// each call: lavapipe runs both sides of a uniform branch, and the read-modify-write side
+// had cost the overwriting pass 3.5 ms a 1024^2 frame, BENCHMARKS.md), else overwriting.
+fn store_block(b: Block, accumulate: bool) {
+    let band_end = min(params.band_row0 + params.band_rows, params.height_px);
+    for (var r = 0u; r < BLOCK; r = r + 1u) {
+        let row = b.row0 + r;
+        for (var c = 0u; c < BLOCK; c = c + 1u) {
+            let col = b.col0 + c;
+            if (col < params.width_px && row < band_end) {
+                let idx = (row - params.band_row0) * params.width_px + col;
+                if (accumulate) {
+                    expected_e[idx] = expected_e[idx] + b.acc[r][c];
+                } else {
+                    expected_e[idx] = b.acc[r][c];
+                }
+            }
+        }
+    }
+}
+
+fn tile_pass(wg: vec3<u32>, nwg: vec3<u32>, lid: vec3<u32>, accumulate: bool) {
+    let tile = active_tile(wg, nwg);
+    if (tile == NO_TILE) {
+        return;
+    }
+    store_block(render_block(tile, lid), accumulate);
+}
+
+// The first chunk of stars: overwrites its tiles.
+@compute @workgroup_size(4, 4, 1)
+fn main(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    tile_pass(wg, nwg, lid, false);
+}
+
+// Later chunks: add to the tiles.
+@compute @workgroup_size(4, 4, 1)
+fn accumulate(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    tile_pass(wg, nwg, lid, true);
+}
