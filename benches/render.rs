@@ -13,7 +13,7 @@ fn scene(side: u32, stars: usize) -> (Config, Vec<starplate::model::star::StarOn
     cfg.frame.width_px = side;
     cfg.frame.height_px = side;
     cfg.scene.star_count = stars;
-    let s = starplate::scene::build(&cfg)
+    let s = starplate::scene::build(&cfg.scene_spec())
         .expect("a random scene builds")
         .iter()
         .map(|s| s.on_detector())

@@ -32,8 +32,11 @@ use crate::config::{AttitudeMode, Config, SceneKind};
 use crate::error::{Error, Result};
 use crate::frame::RenderOptions;
 use crate::io::atomic::write_bytes_atomic;
+use crate::io::Format;
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+use crate::optics::atlas::Atlas;
 use crate::render::Renderer;
+use crate::rig::Rig;
 use crate::views::{render_views, View, ViewFrame};
 
 /// One frame's parameters (what the manifest records).
@@ -323,6 +326,8 @@ pub struct BatchReport {
 /// A rendered frame on its way to the writer.
 struct Done {
     params: FrameParams,
+    /// The frame's rig (its FITS headers come from it).
+    rig: Box<Rig>,
     views: Vec<ViewFrame>,
     render_ms: f64,
 }
@@ -335,12 +340,11 @@ fn write_done(
     adapter: &str,
 ) -> Result<ManifestEntry> {
     let t = Instant::now();
-    let fc = frame_config(cfg, &d.params);
     let mut files = Vec::new();
     for vf in &d.views {
         let dir = view_dir(out, vf.view);
         let meta = crate::views::fits_meta(
-            &fc,
+            &d.rig,
             vf.view,
             d.params.frame,
             backend.to_owned(),
@@ -503,12 +507,12 @@ pub fn run(
     progress(report.skipped, total);
     // The noiseless expected image is read back only for the EXR files.
     let opts = RenderOptions {
-        want_expected: cfg.batch.formats.contains(&crate::config::Format::Exr),
+        want_expected: cfg.batch.formats.contains(&Format::Exr),
         poison: false,
     };
     let (backend, adapter) = (renderer.backend_name(), renderer.adapter());
     // One atlas for the job (frames vary exposure, temperature and stars, not the optics).
-    let atlas = crate::render::build_atlas(cfg, renderer)?;
+    let atlas = crate::render::build_atlas(&cfg.rig()?, renderer)?;
     // Three stages: this thread renders; a writer writes each frame's files (renamed into
     // place, their syncs deferred) and checksums them; a syncer syncs them and only then
     // appends the frame's manifest line. Disk latency (a few fsyncs a frame) then overlaps the
@@ -559,10 +563,17 @@ pub fn run(
     let mut failure = None;
     for (i, &k) in todo.iter().enumerate() {
         let p = &plan[k as usize];
-        let fc = frame_config(cfg, p);
         let t = Instant::now();
+        let rig = match frame_config(cfg, p).rig() {
+            Ok(r) => Box::new(r),
+            Err(e) => {
+                failure = Some(e);
+                break;
+            }
+        };
+        let views = &cfg.batch.views;
         faults.inject(renderer, k, false);
-        let rendered = match fc_render(renderer, &fc, k, &opts, atlas.as_ref()) {
+        let rendered = match fc_render(renderer, &rig, views, k, &opts, atlas.as_ref()) {
             Ok(v) => Ok(v),
             Err(Error::Gpu { message, .. }) => {
                 eprintln!("frame {k}: GPU error ({message}); retrying once on a fresh device");
@@ -571,7 +582,7 @@ pub fn run(
                     .and_then(|r| {
                         *renderer = r;
                         faults.inject(renderer, k, true);
-                        fc_render(renderer, &fc, k, &opts, atlas.as_ref())
+                        fc_render(renderer, &rig, views, k, &opts, atlas.as_ref())
                     })
                     .map_err(|e| match e {
                         Error::Gpu { message, .. } => Error::Gpu {
@@ -590,6 +601,7 @@ pub fn run(
             Ok(views) => {
                 let d = Done {
                     params: p.clone(),
+                    rig,
                     views,
                     render_ms: t.elapsed().as_secs_f64() * 1e3,
                 };
@@ -620,7 +632,7 @@ pub fn run(
     if let Some(e) = failure {
         return Err(e);
     }
-    if cfg.batch.formats.contains(&crate::config::Format::Preview) {
+    if cfg.batch.formats.contains(&Format::Preview) {
         for v in &cfg.batch.views {
             let previews: Vec<PathBuf> = mine
                 .iter()
@@ -661,13 +673,14 @@ fn remove_stale_temporaries(dir: &Path, mine: &[u32]) {
 
 fn fc_render(
     renderer: &mut Renderer,
-    fc: &Config,
+    rig: &Rig,
+    views: &[View],
     k: u32,
     opts: &RenderOptions,
-    atlas: Option<&crate::optics::atlas::Atlas>,
+    atlas: Option<&Atlas>,
 ) -> Result<Vec<ViewFrame>> {
-    let stars = crate::scene::build(fc)?;
-    render_views(renderer, fc, &stars, &fc.batch.views, k, opts, atlas)
+    let stars = crate::scene::build(&rig.scene)?;
+    render_views(renderer, rig, &stars, views, k, opts, atlas)
 }
 
 /// Joins the shard manifests under `out` into `manifest.jsonl` (sorted by frame, atomically).

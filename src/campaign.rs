@@ -22,7 +22,6 @@ use std::time::Instant;
 
 use serde::Serialize;
 
-use crate::attitude::vectors::Camera;
 use crate::attitude::wahba::{q_method, Observation};
 use crate::centroid::image::Image;
 use crate::centroid::matching::{match_stars, TruthPoint};
@@ -37,7 +36,7 @@ use crate::error::{Error, Result};
 use crate::frame::{FrameSpec, RenderOptions};
 use crate::model::star::StarOnDetector;
 use crate::render::Renderer;
-use crate::scene::TruthStar;
+use crate::truth::TruthStar;
 
 /// What the campaign runs.
 #[derive(Clone, Debug, PartialEq)]
@@ -241,9 +240,10 @@ pub fn run(
     mut progress: impl FnMut(usize, usize),
 ) -> Result<CampaignReport> {
     let t0 = Instant::now();
-    let stars = crate::scene::build(cfg)?;
+    let scene = cfg.scene_spec();
+    let stars = crate::scene::build(&scene)?;
     let (w, h) = (cfg.frame.width_px, cfg.frame.height_px);
-    let cam = Camera::from_config(cfg);
+    let cam = cfg.camera();
     // Reference directions: single-star pinholes only (merged ones sit between two stars).
     let reference: Vec<(usize, [f64; 3])> = stars
         .iter()
@@ -270,7 +270,8 @@ pub fn run(
         );
         let total = m * s * b;
         // Star-sensor frame: every pinhole turned by total⁻¹ in the sensor frame.
-        let mut moved: Vec<TruthStar> = crate::sky::scene::for_frame(cfg, &stars, frame);
+        let mut moved: Vec<TruthStar> =
+            crate::scene::for_frame(&scene, cfg.render.seed, &stars, frame);
         let inv = total.inverse();
         for st in moved.iter_mut() {
             let d = inv * glam::DVec3::from_array(cam.unit_vector(st.x_px, st.y_px));

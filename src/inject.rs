@@ -21,10 +21,11 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::config::Config;
 use crate::error::{check_range, Range, Result};
-use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
-use crate::scene::TruthStar;
+use crate::model::rng::{draw, normals, uniform_open01, Counter, Purpose};
+use crate::optics::geometry::Camera;
+use crate::scene::SceneSpec;
+use crate::truth::{Injected, InjectedKind, TruthStar};
 
 /// `[inject]`: the errors drawn into the star sensor's frames (all off by default).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
@@ -115,47 +116,20 @@ impl InjectConfig {
     }
 }
 
-/// What an injected error did to a truth star.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, schemars::JsonSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum InjectedKind {
-    /// Drawn, moved or scaled (or at another focal length).
-    Perturbed,
-    /// Not drawn.
-    Missing,
-    /// Drawn, not a real star.
-    False,
-}
-
-/// What the frame shows of a truth star.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct Injected {
-    /// What happened.
-    pub kind: InjectedKind,
-    /// Where it was drawn, px (missing: its nominal place, with no electrons).
-    pub rendered_x_px: f64,
-    /// Where it was drawn, row, px.
-    pub rendered_y_px: f64,
-    /// Electrons drawn (0 when missing).
-    pub rendered_electrons_e: f64,
-}
-
-/// Two standard normals from one Philox word pair (Box–Muller).
-fn normals(w0: u32, w1: u32) -> (f64, f64) {
-    let r = (-2.0 * uniform_open01(w0).ln()).sqrt();
-    let (s, c) = (std::f64::consts::TAU * uniform_open01(w1)).sin_cos();
-    (r * c, r * s)
-}
-
 /// The truth (nominal stars, each with what was drawn of it, then the false stars) and the
-/// stars to draw, for frame `frame` of `cfg`. Without active errors: the stars, twice.
-pub fn apply(cfg: &Config, stars: &[TruthStar], frame: u32) -> (Vec<TruthStar>, Vec<TruthStar>) {
-    let p = &cfg.inject;
+/// stars to draw, for frame `frame` under noise seed `seed`, of a scene seen through `cam`.
+/// Without active errors: the stars, twice.
+pub fn apply(
+    p: &InjectConfig,
+    scene: &SceneSpec,
+    cam: &Camera,
+    seed: u64,
+    stars: &[TruthStar],
+    frame: u32,
+) -> (Vec<TruthStar>, Vec<TruthStar>) {
     if !p.is_active() {
         return (stars.to_vec(), stars.to_vec());
     }
-    let seed = cfg.render.seed;
-    let cam = crate::optics::geometry::Camera::from_config(cfg);
     let scale = 1.0 + p.focal_length_error;
     let mut truth = Vec::with_capacity(stars.len() + p.false_stars as usize);
     let mut drawn = Vec::with_capacity(stars.len() + p.false_stars as usize);
@@ -196,10 +170,7 @@ pub fn apply(cfg: &Config, stars: &[TruthStar], frame: u32) -> (Vec<TruthStar>, 
         truth.push(t);
     }
     let first_id = stars.iter().map(|s| s.id).max().unwrap_or(0) + 1;
-    let (w, h) = (
-        f64::from(cfg.frame.width_px),
-        f64::from(cfg.frame.height_px),
-    );
+    let (w, h) = (f64::from(scene.width_px), f64::from(scene.height_px));
     for k in 0..p.false_stars {
         let u = draw(
             seed,
@@ -212,16 +183,14 @@ pub fn apply(cfg: &Config, stars: &[TruthStar], frame: u32) -> (Vec<TruthStar>, 
         );
         let mag = p.false_star_mag[0]
             + (p.false_star_mag[1] - p.false_star_mag[0]) * uniform_open01(u[2]);
-        let ghost = TruthStar {
-            id: first_id + k,
-            x_px: uniform_open01(u[0]) * w - 0.5,
-            y_px: uniform_open01(u[1]) * h - 0.5,
-            mag: Some(mag),
-            electrons_e: crate::scene::electrons_of_mag(cfg, mag),
-            sigma_px: cfg.optics.psf_sigma_px * p.false_star_sigma_factor,
-            sky: None,
-            injected: None,
-        };
+        let ghost = TruthStar::new(
+            first_id + k,
+            uniform_open01(u[0]) * w - 0.5,
+            uniform_open01(u[1]) * h - 0.5,
+            Some(mag),
+            scene.photometry.electrons_of_mag(mag),
+            scene.psf_sigma_px * p.false_star_sigma_factor,
+        );
         let mut t = ghost.clone();
         t.injected = Some(Injected {
             kind: InjectedKind::False,

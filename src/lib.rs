@@ -24,7 +24,7 @@
 //! let toml = "[frame]\nwidth_px = 128\nheight_px = 128\n\
 //!             [scene]\nkind = \"random\"\nstar_count = 6\nmag_max = 6.0\n";
 //! let cfg = Config::from_toml(toml, std::path::Path::new("example.toml"))?;
-//! let stars = starplate::scene::build(&cfg)?;
+//! let stars = starplate::scene::build(&cfg.scene_spec())?;
 //! let on_detector: Vec<_> = stars.iter().map(|s| s.on_detector()).collect();
 //! let (mut renderer, _warning) = Renderer::open(BackendChoice::Cpu)?;
 //! let spec = FrameSpec {
@@ -75,9 +75,11 @@ pub mod io;
 pub mod model;
 pub mod optics;
 pub mod render;
+pub mod rig;
 pub mod scene;
 pub mod sky;
 pub mod tiling;
+pub mod truth;
 pub mod types;
 pub mod views;
 

@@ -5,8 +5,11 @@ use std::time::Instant;
 
 use crate::error::{Error, Result};
 use crate::frame::{FrameSpec, RenderOptions, RenderedFrame, StageTimings};
+use crate::gpu::psf::GpuPsf;
 use crate::gpu::{GpuBackend, GpuContext, GpuRenderer};
 use crate::model;
+use crate::optics::atlas::{self, Atlas};
+use crate::rig::Rig;
 
 /// What `--backend` / `STARPLATE_BACKEND` asks for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -101,9 +104,7 @@ impl Renderer {
 pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
     let t0 = Instant::now();
     let expected = match spec.psf_atlas {
-        Some(atlas) => {
-            crate::optics::atlas::render_expected(atlas, spec.width_px, spec.height_px, spec.stars)
-        }
+        Some(a) => atlas::render_expected(a, spec.width_px, spec.height_px, spec.stars),
         None => model::star::render_expected(spec.width_px, spec.height_px, spec.stars),
     };
     let star_pass_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -139,18 +140,15 @@ pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
     }
 }
 
-/// Builds the PSF atlas `cfg` asks for (`None`: the Gaussian PSF): on the renderer's GPU
+/// Builds the PSF atlas `rig` asks for (`None`: the Gaussian PSF): on the renderer's GPU
 /// (`gpu::psf::GpuPsf`), or in f64 on the CPU.
-pub fn build_atlas(
-    cfg: &crate::config::Config,
-    renderer: &Renderer,
-) -> Result<Option<crate::optics::atlas::Atlas>> {
-    let Some(spec) = cfg.atlas_spec()? else {
+pub fn build_atlas(rig: &Rig, renderer: &Renderer) -> Result<Option<Atlas>> {
+    let Some(spec) = &rig.atlas else {
         return Ok(None);
     };
-    // Stars pick their field nodes through the configuration's camera.
-    let camera = crate::optics::geometry::Camera::from_config(cfg);
-    let with_camera = |mut a: crate::optics::atlas::Atlas| {
+    // Stars pick their field nodes through the rig's camera.
+    let camera = rig.geometry.camera;
+    let with_camera = |mut a: Atlas| {
         a.camera = camera;
         Some(a)
     };
@@ -158,7 +156,7 @@ pub fn build_atlas(
         Renderer::Cpu => spec.build_cpu().map(with_camera),
         Renderer::Gpu(g) => {
             let (_, grid) = spec.fine_grid()?;
-            let gpu = crate::gpu::psf::GpuPsf::new(&g.ctx, grid.n)?;
+            let gpu = GpuPsf::new(&g.ctx, grid.n)?;
             let views = spec.views()?;
             // Views in groups whose PSFs fit 64 MiB of device memory at once.
             let per = ((64 << 20) / (grid.n * grid.n * 4)).max(1);

@@ -1,69 +1,89 @@
-//! The scene: which stars fall where on the detector, with how many electrons. v1 works in
-//! detector pixels (the geometry of the collimator and the catalogue come with later stages).
+//! The scene: which stars fall where on the detector, with how many electrons, from a
+//! [`SceneSpec`] that the configuration builds (`config::build`): a random field, a list, or
+//! the sky through the rig ([`crate::sky::scene`]).
 
-use serde::{Deserialize, Serialize};
-
-use crate::config::{Config, SceneKind};
+use crate::error::Result;
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
-use crate::model::star::{footprint, footprint_unclipped, fraction_in_frame, StarOnDetector};
+use crate::sky::scene::SkySpec;
+use crate::truth::TruthStar;
 
-/// A star with everything the truth files record.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct TruthStar {
-    /// 1-based star id, stable for a given configuration.
-    pub id: u32,
-    /// Column of the centre, px (0-based, DESIGN.md §4).
-    pub x_px: f64,
-    /// Row of the centre, px.
-    pub y_px: f64,
-    /// Magnitude, when the star was given one.
-    pub mag: Option<f64>,
-    /// Expected electrons of the whole star.
-    pub electrons_e: f64,
-    /// Gaussian PSF σ, px.
-    pub sigma_px: f64,
-    /// Catalogue, plate and rig truth of a `sky` scene's star.
-    pub sky: Option<Box<crate::sky::scene::SkyTruth>>,
-    /// What an injected error (`[inject]`) drew instead of this star, if any.
-    pub injected: Option<crate::inject::Injected>,
+/// Magnitude → electrons of the `random` and `list` scenes: zero point × 10^(−0.4·mag) ×
+/// exposure.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Photometry {
+    /// Electrons per second collected from a magnitude-0 star.
+    pub zero_point_e_per_s: f64,
+    /// Exposure, s.
+    pub exposure_s: f64,
 }
 
-impl TruthStar {
-    /// The star-pass input.
-    pub fn on_detector(&self) -> StarOnDetector {
-        StarOnDetector {
-            x_px: self.x_px,
-            y_px: self.y_px,
-            electrons_e: self.electrons_e,
-            sigma_px: self.sigma_px,
+impl Photometry {
+    /// Electrons of a star of magnitude `mag`.
+    pub fn electrons_of_mag(&self, mag: f64) -> f64 {
+        self.zero_point_e_per_s * 10f64.powf(-0.4 * mag) * self.exposure_s
+    }
+}
+
+/// One star of a `list` scene.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ListStar {
+    /// Column, px (0-based, DESIGN.md §4).
+    pub x_px: f64,
+    /// Row, px.
+    pub y_px: f64,
+    /// Its magnitude, if given one.
+    pub mag: Option<f64>,
+    /// Its electrons, if given them instead of a magnitude.
+    pub electrons_e: Option<f64>,
+    /// Its own PSF σ, px (else the scene's).
+    pub sigma_px: Option<f64>,
+}
+
+/// Where a scene's stars come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Stars {
+    /// Uniform positions over the frame, magnitudes from a power law.
+    Random {
+        /// Seed of the positions and magnitudes.
+        seed: u64,
+        /// Stars.
+        count: usize,
+        /// Brightest magnitude.
+        mag_min: f64,
+        /// Faintest magnitude.
+        mag_max: f64,
+        /// d log10 N / d mag.
+        log_count_slope_per_mag: f64,
+    },
+    /// A list.
+    List(Vec<ListStar>),
+    /// A sky field through the rig.
+    Sky(Box<SkySpec>),
+}
+
+/// Everything that makes a scene's stars.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneSpec {
+    /// Frame width, px.
+    pub width_px: u32,
+    /// Frame height, px.
+    pub height_px: u32,
+    /// Gaussian σ of every star without its own, px.
+    pub psf_sigma_px: f64,
+    /// Magnitude → electrons of random and list stars.
+    pub photometry: Photometry,
+    /// The stars.
+    pub stars: Stars,
+}
+
+impl SceneSpec {
+    /// The sky scene's recipe, if this is one.
+    pub fn sky(&self) -> Option<&SkySpec> {
+        match &self.stars {
+            Stars::Sky(s) => Some(s),
+            _ => None,
         }
     }
-}
-
-/// Where a star lies relative to the frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Placement {
-    /// Its whole ±6σ footprint is on the frame.
-    Inside,
-    /// Part of its footprint is on the frame.
-    Partial,
-    /// None of it is.
-    Outside,
-}
-
-/// Where `s` lies on a `width` × `height` frame.
-pub fn placement(s: &StarOnDetector, width: u32, height: u32) -> Placement {
-    match footprint(s, width, height) {
-        None => Placement::Outside,
-        Some(c) if c == footprint_unclipped(s) => Placement::Inside,
-        Some(_) => Placement::Partial,
-    }
-}
-
-/// Electrons of a star of magnitude `mag`.
-pub fn electrons_of_mag(cfg: &Config, mag: f64) -> f64 {
-    cfg.photometry.zero_point_e_per_s * 10f64.powf(-0.4 * mag) * cfg.detector.exposure_s
 }
 
 /// Magnitude of quantile `u` of a density ∝ 10^(slope·m) on [m0, m1].
@@ -75,15 +95,21 @@ fn power_law_mag(u: f64, m0: f64, m1: f64, slope: f64) -> f64 {
     (a + u * (b - a)).log10() / slope
 }
 
-/// The stars of a validated configuration (a `sky` scene's `csv` plate may fail to read).
-pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
-    let s = &cfg.scene;
-    let sigma = cfg.optics.psf_sigma_px;
-    Ok(match s.kind {
-        SceneKind::Random => (0..s.star_count as u32)
+/// The stars of a scene (a `sky` scene's `csv` plate may fail to read).
+pub fn build(spec: &SceneSpec) -> Result<Vec<TruthStar>> {
+    let sigma = spec.psf_sigma_px;
+    let ph = spec.photometry;
+    Ok(match &spec.stars {
+        &Stars::Random {
+            seed,
+            count,
+            mag_min,
+            mag_max,
+            log_count_slope_per_mag,
+        } => (0..count as u32)
             .map(|i| {
                 let w = draw(
-                    s.seed,
+                    seed,
                     Counter {
                         index: i,
                         frame: 0,
@@ -92,50 +118,39 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
                     },
                 );
                 // Uniform over the frame's area [−½, W − ½) × [−½, H − ½).
-                let x = uniform_open01(w[0]) * f64::from(cfg.frame.width_px) - 0.5;
-                let y = uniform_open01(w[1]) * f64::from(cfg.frame.height_px) - 0.5;
+                let x = uniform_open01(w[0]) * f64::from(spec.width_px) - 0.5;
+                let y = uniform_open01(w[1]) * f64::from(spec.height_px) - 0.5;
                 let mag = power_law_mag(
                     uniform_open01(w[2]),
-                    s.mag_min,
-                    s.mag_max,
-                    s.log_count_slope_per_mag,
+                    mag_min,
+                    mag_max,
+                    log_count_slope_per_mag,
                 );
-                TruthStar {
-                    id: i + 1,
-                    x_px: x,
-                    y_px: y,
-                    mag: Some(mag),
-                    electrons_e: electrons_of_mag(cfg, mag),
-                    sigma_px: sigma,
-                    sky: None,
-                    injected: None,
-                }
+                TruthStar::new(i + 1, x, y, Some(mag), ph.electrons_of_mag(mag), sigma)
             })
             .collect(),
-        SceneKind::List => s
-            .stars
+        Stars::List(list) => list
             .iter()
             .enumerate()
-            .map(|(i, e)| TruthStar {
-                id: i as u32 + 1,
-                x_px: e.x_px,
-                y_px: e.y_px,
-                mag: e.mag,
-                electrons_e: e
+            .map(|(i, e)| {
+                let electrons = e
                     .electrons_e
-                    .unwrap_or_else(|| electrons_of_mag(cfg, e.mag.unwrap_or(0.0))),
-                sigma_px: e.sigma_px.unwrap_or(sigma),
-                sky: None,
-                injected: None,
+                    .unwrap_or_else(|| ph.electrons_of_mag(e.mag.unwrap_or(0.0)));
+                let sigma = e.sigma_px.unwrap_or(sigma);
+                TruthStar::new(i as u32 + 1, e.x_px, e.y_px, e.mag, electrons, sigma)
             })
             .collect(),
-        SceneKind::Sky => crate::sky::scene::build(cfg)?,
+        Stars::Sky(sky) => crate::sky::scene::build(sky, spec)?,
     })
 }
 
-/// The flux of `s` that lands on the frame, e⁻ (untruncated Gaussian).
-pub fn electrons_in_frame(s: &StarOnDetector, width: u32, height: u32) -> f64 {
-    s.electrons_e * fraction_in_frame(s, width, height)
+/// The stars of frame `frame` under noise seed `seed`: a rig scene's electrons scaled by the
+/// source's seeded jitter; other scenes' stars unchanged.
+pub fn for_frame(spec: &SceneSpec, seed: u64, stars: &[TruthStar], frame: u32) -> Vec<TruthStar> {
+    match spec.sky() {
+        Some(sky) => crate::sky::scene::for_frame(sky, seed, stars, frame),
+        None => stars.to_vec(),
+    }
 }
 
 #[cfg(test)]
@@ -150,13 +165,30 @@ mod tests {
         assert!(power_law_mag(0.5, 2.0, 8.5, 0.5) > 7.8);
     }
 
+    fn random(seed: u64) -> SceneSpec {
+        SceneSpec {
+            width_px: 2048,
+            height_px: 2048,
+            psf_sigma_px: 1.0,
+            photometry: Photometry {
+                zero_point_e_per_s: 1.2e8,
+                exposure_s: 0.1,
+            },
+            stars: Stars::Random {
+                seed,
+                count: 300,
+                mag_min: 2.0,
+                mag_max: 8.5,
+                log_count_slope_per_mag: 0.5,
+            },
+        }
+    }
+
     #[test]
     fn random_scene_is_reproducible_and_seed_dependent() {
-        let mut cfg = Config::default();
-        let a = build(&cfg).unwrap();
-        assert_eq!(a, build(&cfg).unwrap());
-        cfg.scene.seed = 2;
-        assert_ne!(a, build(&cfg).unwrap());
+        let a = build(&random(1)).unwrap();
+        assert_eq!(a, build(&random(1)).unwrap());
+        assert_ne!(a, build(&random(2)).unwrap());
         assert_eq!(a.len(), 300);
     }
 }

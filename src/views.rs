@@ -1,7 +1,7 @@
 //! The rig's three views from one truth (DESIGN.md §1–2): the star-sensor frame, the
 //! autocollimator frame (both prisms' returns) and the X-CCD frame (their rotations about X).
 //!
-//! One set of rotations drives all three ([`crate::config::AutocollimatorConfig`]): prism A
+//! One set of rotations drives all three ([`crate::optics::autocollimator::AutocollimatorConfig`]): prism A
 //! carries the fixture's deformation m, prism B the flange's m⊗s, and the star sensor sees
 //! m⊗s⊗b, b being its boresight relative to its flange. Rotations are given as rotation-vector
 //! components about X, Y, Z ([`crate::decouple::rotation`]); the same functions turn them back
@@ -9,31 +9,26 @@
 //!
 //! - **Star sensor**: every star's direction s₀ (at the rotations' zero) becomes (m⊗s⊗b)⁻¹ s₀ in
 //!   the sensor frame, then motion smear applies ([`crate::model::motion`]).
-//! - **Autocollimator**: a prism tilted by β about Y and γ about Z (its rotation plus its
-//!   nominal mounting tilt) returns the reticle's image displaced by f·tan 2β along the columns
-//!   and f·tan 2γ along the rows from the frame's centre (eq. 1–4 inverted; f the collimator's
-//!   focal length, image x ↔ Δy, image y ↔ Δz, as in the campaign).
-//! - **X-CCD**: a prism rotated by α about X puts its spot tan(2α)/k_y rows from the centre
-//!   (eq. 5–7 inverted, rigorous form), k = pitch/f rad/px; A's spot sits half the configured
-//!   separation left of the centre, B's right.
+//! - **Autocollimator** and **X-CCD**: each prism's return and the reticle's image there, from
+//!   [`crate::optics::autocollimator`].
 //!
-//! The reticle is a pinhole (one Gaussian of the return's σ), a cross-hair (two lines of
-//! sub-stars 0.25 px apart), or both. The truth of the two return views lists each return's
-//! centre as a star row (id 1: prism A, id 2: prism B) and the rotations in the JSON.
+//! The truth of the two return views lists each return's centre as a star row (id 1: prism A,
+//! id 2: prism B) and the rotations in the JSON.
 
 use glam::DVec3;
 use serde::Serialize;
 
-use crate::attitude::vectors::Camera;
-use crate::config::{Config, Reticle};
 use crate::decouple::rotation;
 use crate::decouple::thermal::ARCSEC_PER_RAD;
 use crate::error::Result;
 use crate::frame::{FrameSpec, RenderOptions, RenderedFrame};
-use crate::model::motion::MAX_STEP_PX;
-use crate::model::star::StarOnDetector;
+use crate::io::fits::{FitsMeta, Wcs};
+use crate::optics::atlas::Atlas;
+use crate::optics::autocollimator::{reticle_image, returns, ReturnCcd};
 use crate::render::Renderer;
-use crate::scene::TruthStar;
+use crate::rig::Rig;
+use crate::scene;
+use crate::truth::TruthStar;
 
 /// One of the rig's views.
 #[derive(
@@ -72,21 +67,6 @@ impl View {
     }
 }
 
-/// One return of the error-measurement path, as its truth records it.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
-pub struct PrismReturn {
-    /// "A" (mounting surface) or "B" (flange).
-    pub prism: &'static str,
-    /// The prism's rotation about X, Y, Z (without its mounting tilt), arcsec.
-    pub rotation_arcsec: [f64; 3],
-    /// The mounting tilt about Y and Z, arcsec.
-    pub offset_arcsec: [f64; 2],
-    /// The return's centre, px (DESIGN.md §4).
-    pub x_px: f64,
-    /// Row of the centre, px.
-    pub y_px: f64,
-}
-
 /// A rendered view with its truth.
 #[derive(Clone, Debug)]
 pub struct ViewFrame {
@@ -104,91 +84,14 @@ fn rad(arcsec: [f64; 3]) -> [f64; 3] {
     arcsec.map(|a| a / ARCSEC_PER_RAD)
 }
 
-/// The returns of prisms A and B on the autocollimator CCD (`View::Autocollimator`) or the
-/// X-CCD (`View::XCcd`): their centres, px.
-pub fn returns(cfg: &Config, view: View) -> Vec<PrismReturn> {
-    let ac = &cfg.autocollimator;
-    let f_mm = cfg.rig.collimator_focal_length_mm;
-    let pitch_mm = ac.pixel_pitch_um * 1e-3;
-    let k = pitch_mm / f_mm;
-    let (cx, cy) = (
-        0.5 * (f64::from(ac.width_px) - 1.0),
-        0.5 * (f64::from(ac.height_px) - 1.0),
-    );
-    let prisms = [
-        ("A", ac.prism_a_arcsec, ac.prism_a_offset_arcsec, -0.5),
-        ("B", ac.prism_b_arcsec, ac.prism_b_offset_arcsec, 0.5),
-    ];
-    prisms
-        .iter()
-        .map(|&(name, r, off, side)| {
-            let a = rad(r);
-            let (x, y) = match view {
-                View::XCcd => (
-                    cx + side * ac.xccd_separation_px,
-                    cy + (2.0 * a[0]).tan() / k,
-                ),
-                _ => {
-                    let beta = a[1] + off[0] / ARCSEC_PER_RAD;
-                    let gamma = a[2] + off[1] / ARCSEC_PER_RAD;
-                    (
-                        cx + f_mm * (2.0 * beta).tan() / pitch_mm,
-                        cy + f_mm * (2.0 * gamma).tan() / pitch_mm,
-                    )
-                }
-            };
-            PrismReturn {
-                prism: name,
-                rotation_arcsec: r,
-                offset_arcsec: off,
-                x_px: x,
-                y_px: y,
-            }
-        })
-        .collect()
-}
-
-/// The reticle's image centred on (x, y): sub-stars of total `electrons_e`.
-pub fn reticle_image(cfg: &Config, x: f64, y: f64) -> Vec<StarOnDetector> {
-    let ac = &cfg.autocollimator;
-    let sigma = ac.psf_sigma_um / ac.pixel_pitch_um;
-    let star = |x_px, y_px, electrons_e| StarOnDetector {
-        x_px,
-        y_px,
-        electrons_e,
-        sigma_px: sigma,
-    };
-    let (pin, cross) = match ac.reticle {
-        Reticle::Pinhole => (1.0, 0.0),
-        Reticle::Crosshair => (0.0, 1.0),
-        Reticle::Both => (0.5, 0.5),
-    };
-    let mut v = Vec::new();
-    if pin > 0.0 {
-        v.push(star(x, y, pin * ac.return_electrons_e));
-    }
-    if cross > 0.0 {
-        // Each arm: n sub-stars at the midpoints of n equal steps over [−L, L].
-        let l = ac.crosshair_half_length_px;
-        let n = ((2.0 * l / MAX_STEP_PX).ceil() as usize).max(1);
-        let e = cross * ac.return_electrons_e / (2 * n) as f64;
-        for i in 0..n {
-            let t = -l + 2.0 * l * (i as f64 + 0.5) / n as f64;
-            v.push(star(x + t, y, e));
-            v.push(star(x, y + t, e));
-        }
-    }
-    v
-}
-
 /// The star-sensor view's stars: each star's direction turned by (m⊗s⊗b)⁻¹.
-pub fn turned_stars(cfg: &Config, stars: &[TruthStar]) -> Vec<TruthStar> {
-    let ac = &cfg.autocollimator;
+pub fn turned_stars(rig: &Rig, stars: &[TruthStar]) -> Vec<TruthStar> {
+    let ac = &rig.autocollimator;
     let total = rotation(rad(ac.prism_b_arcsec)) * rotation(rad(ac.boresight_arcsec));
     if total.xyz().length() == 0.0 {
         return stars.to_vec();
     }
-    let cam = Camera::from_config(cfg);
+    let cam = rig.geometry.camera;
     let inv = total.inverse();
     let mut out = stars.to_vec();
     for s in out.iter_mut() {
@@ -206,21 +109,19 @@ pub fn turned_stars(cfg: &Config, stars: &[TruthStar]) -> Vec<TruthStar> {
 /// turn the sensor relative to the rig; the WCS describes the sky as planned, without them.
 /// The rig's optics (the collimator's distortion unless the plate precompensates it, the
 /// sensor's principal point, rotation and distortion) go into CRPIX, CD and SIP terms
-/// ([`crate::io::fits::Wcs::with_distortion`]): a pixel's sky position is the catalogue
-/// position of the star whose pinhole lands there.
-pub fn star_sensor_wcs(cfg: &Config) -> Option<crate::io::fits::Wcs> {
-    if cfg.scene.kind != crate::config::SceneKind::Sky {
-        return None;
-    }
-    let (ra, dec, roll) = cfg.pointing.attitude().ra_dec_roll();
-    let geo = crate::optics::geometry::RigGeometry::from_config(cfg);
-    let (w, h) = (cfg.frame.width_px, cfg.frame.height_px);
+/// ([`Wcs::with_distortion`]): a pixel's sky position is the catalogue position of the star
+/// whose pinhole lands there.
+pub fn star_sensor_wcs(rig: &Rig) -> Option<Wcs> {
+    let sky = rig.scene.sky()?;
+    let (ra, dec, roll) = sky.attitude.ra_dec_roll();
+    let geo = sky.geometry;
+    let (w, h) = (rig.width_px(), rig.height_px());
     let f_px = geo.camera.focal_px;
     let (cx, cy) = (0.5 * (f64::from(w) - 1.0), 0.5 * (f64::from(h) - 1.0));
-    let plain = crate::io::fits::Wcs::for_sensor(f_px, cx, cy, ra, dec, roll);
-    let precompensated = cfg.rig.plate_precompensated;
+    let plain = Wcs::for_sensor(f_px, cx, cy, ra, dec, roll);
+    let precompensated = sky.plate_precompensated;
     let collimator_bends = !precompensated && !geo.collimator.distortion.is_none();
-    let offset = cfg.sensor.principal_offset_px != [0.0, 0.0];
+    let offset = sky.principal_offset_px != [0.0, 0.0];
     if geo.camera.is_ideal() && !collimator_bends && !offset {
         return Some(plain);
     }
@@ -243,46 +144,41 @@ pub fn star_sensor_wcs(cfg: &Config) -> Option<crate::io::fits::Wcs> {
     Some(wcs)
 }
 
-/// The FITS header values of view `view` of frame `frame` under `cfg`: the detector's, the
+/// The FITS header values of view `view` of frame `frame` of `rig`: the detector's, the
 /// noise seed, the renderer, and the star-sensor view's WCS.
-pub fn fits_meta(
-    cfg: &Config,
-    view: View,
-    frame: u32,
-    backend: String,
-    adapter: String,
-) -> crate::io::fits::FitsMeta {
-    let d = &cfg.detector;
-    crate::io::fits::FitsMeta {
-        exposure_s: d.exposure_s,
+pub fn fits_meta(rig: &Rig, view: View, frame: u32, backend: String, adapter: String) -> FitsMeta {
+    let d = &rig.detector;
+    FitsMeta {
+        exposure_s: rig.exposure_s,
         gain_e_per_adu: d.gain_e_per_adu,
         read_noise_e: d.read_noise_e,
         bias_adu: d.bias_adu,
         saturate_adu: f64::from((1u32 << d.bit_depth) - 1),
-        seed: cfg.render.seed,
+        seed: rig.seed,
         frame,
         backend,
         adapter,
-        compression: cfg.batch.fits_compression,
+        compression: rig.fits_compression,
         wcs: (view == View::StarSensor)
-            .then(|| star_sensor_wcs(cfg))
+            .then(|| star_sensor_wcs(rig))
             .flatten(),
     }
 }
 
-/// Renders `views` of frame `frame` from one truth: `stars` are the scene's stars at the
-/// rotations' zero (`scene::build`); `opts` apply to every view; `atlas` (from
-/// `render::build_atlas`) is the star sensor's PSF, if the configuration asks for one.
+/// Renders `views` of frame `frame` of `rig` from one truth: `stars` are the scene's stars at
+/// the rotations' zero (`scene::build`); `opts` apply to every view; `atlas` (from
+/// `render::build_atlas`) is the star sensor's PSF, if the rig asks for one.
 pub fn render_views(
     renderer: &mut Renderer,
-    cfg: &Config,
+    rig: &Rig,
     stars: &[TruthStar],
     views: &[View],
     frame: u32,
     opts: &RenderOptions,
-    atlas: Option<&crate::optics::atlas::Atlas>,
+    atlas: Option<&Atlas>,
 ) -> Result<Vec<ViewFrame>> {
-    let ac = &cfg.autocollimator;
+    let ac = &rig.autocollimator;
+    let f_mm = rig.geometry.collimator.focal_length_mm;
     let rotations = serde_json::json!({
         "convention": "rotation-vector components about X, Y, Z; prism A = m, prism B = m*s, star sensor = m*s*b",
         "prism_a_arcsec": ac.prism_a_arcsec,
@@ -291,39 +187,47 @@ pub fn render_views(
     });
     let mut out = Vec::new();
     for &view in views {
-        let seed = cfg.render.seed.wrapping_add(view.seed_offset());
+        let seed = rig.seed.wrapping_add(view.seed_offset());
         let (w, h, truth_stars, on_detector, mut detector, returns) = match view {
             View::StarSensor => {
-                let moved = crate::sky::scene::for_frame(cfg, &turned_stars(cfg, stars), frame);
+                let moved =
+                    scene::for_frame(&rig.scene, rig.seed, &turned_stars(rig, stars), frame);
                 // Injected errors: the truth keeps the stars, the frame shows `drawn`.
-                let (truth, drawn) = crate::inject::apply(cfg, &moved, frame);
+                let cam = &rig.geometry.camera;
+                let (truth, drawn) =
+                    crate::inject::apply(&rig.inject, &rig.scene, cam, rig.seed, &moved, frame);
                 let still: Vec<_> = drawn.iter().map(|s| s.on_detector()).collect();
-                let on = cfg.motion().apply(&still);
-                let (w, h) = (cfg.frame.width_px, cfg.frame.height_px);
-                (w, h, truth, on, cfg.detector(), Vec::new())
+                let on = rig.motion.apply(&still);
+                let (w, h) = (rig.width_px(), rig.height_px());
+                (w, h, truth, on, rig.detector, Vec::new())
             }
             View::Autocollimator | View::XCcd => {
-                let r = returns(cfg, view);
+                let ccd = if view == View::XCcd {
+                    ReturnCcd::XCcd
+                } else {
+                    ReturnCcd::Autocollimator
+                };
+                let r = returns(ac, f_mm, ccd);
                 let sigma = ac.psf_sigma_um / ac.pixel_pitch_um;
                 let rows: Vec<TruthStar> = r
                     .iter()
                     .enumerate()
-                    .map(|(i, p)| TruthStar {
-                        id: i as u32 + 1,
-                        x_px: p.x_px,
-                        y_px: p.y_px,
-                        mag: None,
-                        electrons_e: ac.return_electrons_e,
-                        sigma_px: sigma,
-                        sky: None,
-                        injected: None,
+                    .map(|(i, p)| {
+                        TruthStar::new(
+                            i as u32 + 1,
+                            p.x_px,
+                            p.y_px,
+                            None,
+                            ac.return_electrons_e,
+                            sigma,
+                        )
                     })
                     .collect();
                 let on: Vec<_> = r
                     .iter()
-                    .flat_map(|p| reticle_image(cfg, p.x_px, p.y_px))
+                    .flat_map(|p| reticle_image(ac, p.x_px, p.y_px))
                     .collect();
-                let mut det = cfg.detector();
+                let mut det = rig.detector;
                 // Its own CCD: its own fixed pattern, its pitch for the cosmic-ray area.
                 det.defects.sensor_seed = det.defects.sensor_seed.wrapping_add(view.seed_offset());
                 det.defects.pixel_pitch_um = ac.pixel_pitch_um;
@@ -350,20 +254,19 @@ pub fn render_views(
             "view": view.name(),
             "noise_seed": seed,
             "rotations": rotations,
-            "collimator_focal_length_mm": cfg.rig.collimator_focal_length_mm,
-            "pixel_pitch_um": if view == View::StarSensor { cfg.sensor.pixel_pitch_um } else { ac.pixel_pitch_um },
+            "collimator_focal_length_mm": f_mm,
+            "pixel_pitch_um": if view == View::StarSensor { rig.sensor_pixel_pitch_um } else { ac.pixel_pitch_um },
             "reticle": ac.reticle,
-            "inject": if view == View::StarSensor && cfg.inject.is_active() {
-                serde_json::to_value(&cfg.inject).unwrap_or_default()
+            "inject": if view == View::StarSensor && rig.inject.is_active() {
+                serde_json::to_value(&rig.inject).unwrap_or_default()
             } else {
                 serde_json::Value::Null
             },
             "returns": returns,
             // What drew the stars: each star's Gaussian σ (the star rows), or the atlas.
-            "psf": if view == View::StarSensor && atlas.is_some() {
-                serde_json::json!({ "model": "atlas", "atlas": cfg.optics.atlas, "bands": cfg.optics.bands })
-            } else {
-                serde_json::json!({ "model": "gaussian" })
+            "psf": match (&rig.atlas_record, atlas) {
+                (Some(record), Some(_)) if view == View::StarSensor => record.clone(),
+                _ => serde_json::json!({ "model": "gaussian" }),
             },
         });
         out.push(ViewFrame {

@@ -273,7 +273,7 @@ fn config_atlas_renders_with_flux_kept() {
         None => Renderer::Cpu,
     };
     let mut renderer = renderer;
-    let a = starplate::render::build_atlas(&cfg, &renderer)
+    let a = starplate::render::build_atlas(&cfg.rig().unwrap(), &renderer)
         .unwrap()
         .unwrap();
     let stars = [star(40.3, 50.6), star(120.5, 100.25)];

@@ -20,7 +20,7 @@ const ARCSEC: f64 = std::f64::consts::PI / 180.0 / 3600.0;
 fn attitude_from_a_rendered_sky_frame_is_the_plates_pointing() {
     let Some(mut gpu) = common::gpu() else { return };
     let cfg = Config::default_scene();
-    let stars = starplate::scene::build(&cfg).unwrap();
+    let stars = starplate::scene::build(&cfg.scene_spec()).unwrap();
     let on_det: Vec<_> = stars.iter().map(|s| s.on_detector()).collect();
     let (w, h) = (cfg.frame.width_px, cfg.frame.height_px);
     let spec = FrameSpec {

@@ -340,7 +340,10 @@ fn headers_that_declare_more_pixels_than_their_file_can_hold_are_refused_before_
         assert!(t.elapsed().as_secs_f64() < 1.0, "{name}: {:?}", t.elapsed());
     }
     // The budget: 4096 × the file's size, at least 64 MiB.
-    assert_eq!(starplate::io::read::decoded_budget_bytes(&fits), 64 << 20);
+    assert_eq!(
+        starplate::io::frame_data::decoded_budget_bytes(&fits),
+        64 << 20
+    );
     // A real frame passes it: the renderer's 512² FITS and PNG read back.
     let out = render(dir.path());
     for f in ["frame_0000.fits", "frame_0000.png"] {

@@ -84,7 +84,7 @@ fn a_list_scene_round_trips() {
         Path::new("s.toml"),
     )
     .unwrap();
-    let stars = starplate::scene::build(&c).unwrap();
+    let stars = starplate::scene::build(&c.scene_spec()).unwrap();
     assert_eq!(stars.len(), 2);
     assert_eq!(
         (stars[0].x_px, stars[0].y_px, stars[0].sigma_px),

@@ -55,7 +55,7 @@ fn plate_right_and_up_are_image_right_and_up() {
         csv.display()
     );
     let cfg = starplate::config::Config::from_toml(&text, std::path::Path::new("t.toml")).unwrap();
-    let s = &starplate::scene::build(&cfg).unwrap()[0];
+    let s = &starplate::scene::build(&cfg.scene_spec()).unwrap()[0];
     let c = 0.5 * 2047.0;
     assert!(s.x_px > c && s.y_px < c, "({}, {})", s.x_px, s.y_px);
     // f_s/pitch · x/f_c px from the centre.

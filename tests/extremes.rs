@@ -30,7 +30,7 @@ fn extreme_magnitudes_and_exposures_render_valid_frames() {
     for (exposure, bright_mag, faint_mag) in [(1e-5, -1.5, 16.0), (60.0, -1.5, 16.0)] {
         cfg.detector.exposure_s = exposure;
         cfg.validate().unwrap();
-        let e = |m: f64| starplate::scene::electrons_of_mag(&cfg, m);
+        let e = |m: f64| cfg.scene_photometry().electrons_of_mag(m);
         let stars = [
             star(100.0, 100.0, e(bright_mag)),
             star(300.0, 300.0, e(faint_mag)),

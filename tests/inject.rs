@@ -3,7 +3,15 @@
 //! visible in the rendered frame where the truth says.
 
 use starplate::config::Config;
-use starplate::inject::{apply, InjectedKind};
+use starplate::inject::apply;
+use starplate::truth::TruthStar;
+
+/// The injection of `cfg`'s frame `frame`.
+fn inject(cfg: &Config, stars: &[TruthStar], frame: u32) -> (Vec<TruthStar>, Vec<TruthStar>) {
+    let (scene, cam) = (cfg.scene_spec(), cfg.camera());
+    apply(&cfg.inject, &scene, &cam, cfg.render.seed, stars, frame)
+}
+use starplate::truth::InjectedKind;
 
 fn config(extra: &str) -> Config {
     let text = format!(
@@ -18,8 +26,8 @@ fn injected_errors_have_their_statistics_and_are_recorded() {
         "[inject]\nfalse_stars = 25\nmissing_probability = 0.3\ncentroid_sigma_px = 0.8\n\
          brightness_sigma = 0.1\nfocal_length_error = 0.01\n",
     );
-    let stars = starplate::scene::build(&cfg).unwrap();
-    let (truth, drawn) = apply(&cfg, &stars, 3);
+    let stars = starplate::scene::build(&cfg.scene_spec()).unwrap();
+    let (truth, drawn) = inject(&cfg, &stars, 3);
     let kind = |k: InjectedKind| {
         truth
             .iter()
@@ -77,21 +85,21 @@ fn injected_errors_have_their_statistics_and_are_recorded() {
         "{mean} {sd}"
     );
     // Reproducible per frame, different between frames.
-    let (again, _) = apply(&cfg, &stars, 3);
+    let (again, _) = inject(&cfg, &stars, 3);
     assert!(again == truth, "frame 3 drew other errors the second time");
-    let (other, _) = apply(&cfg, &stars, 4);
+    let (other, _) = inject(&cfg, &stars, 4);
     assert!(other != truth, "frames 3 and 4 drew the same errors");
     // A wrong focal length alone is an exact scaling about the principal point.
     let f = config("[inject]\nfocal_length_error = -0.02\n");
-    let (t, d) = apply(&f, &starplate::scene::build(&f).unwrap(), 0);
+    let (t, d) = inject(&f, &starplate::scene::build(&f.scene_spec()).unwrap(), 0);
     for (t, d) in t.iter().zip(&d) {
         assert!((d.x_px - c - 0.98 * (t.x_px - c)).abs() < 1e-12);
         assert!((d.y_px - c - 0.98 * (t.y_px - c)).abs() < 1e-12);
     }
     // False stars alone leave the real stars unmarked.
     let ghosts = config("[inject]\nfalse_stars = 3\n");
-    let s = starplate::scene::build(&ghosts).unwrap();
-    let (t, d) = apply(&ghosts, &s, 0);
+    let s = starplate::scene::build(&ghosts.scene_spec()).unwrap();
+    let (t, d) = inject(&ghosts, &s, 0);
     assert_eq!((t.len(), d.len()), (s.len() + 3, s.len() + 3));
     assert!(t[..s.len()].iter().all(|t| t.injected.is_none()));
     assert!(t[s.len()..]
@@ -99,8 +107,8 @@ fn injected_errors_have_their_statistics_and_are_recorded() {
         .all(|t| t.injected.unwrap().kind == InjectedKind::False));
     // Nothing asked: nothing changed, nothing recorded (the comparisons above can fail).
     let plain = config("");
-    let s = starplate::scene::build(&plain).unwrap();
-    let (t, d) = apply(&plain, &s, 3);
+    let s = starplate::scene::build(&plain.scene_spec()).unwrap();
+    let (t, d) = inject(&plain, &s, 3);
     assert!(t == s && d == s, "errors drawn while none were asked for");
     assert!(t.iter().all(|t| t.injected.is_none()));
 }

@@ -37,7 +37,8 @@ const ATLAS_TOML: &str = "\
 fn starplate() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_starplate"));
     // The CPU reference, on a fixed thread count: its FITS ADAPTER card names the count.
-    c.env("STARPLATE_BACKEND", "cpu").env("RAYON_NUM_THREADS", "2");
+    c.env("STARPLATE_BACKEND", "cpu")
+        .env("RAYON_NUM_THREADS", "2");
     c
 }
 
@@ -159,7 +160,10 @@ fn reference_sums() -> BTreeMap<String, String> {
     ]);
     let accuracy = serde_json::from_str::<serde_json::Value>(&s).unwrap()["accuracy"].to_string();
     assert!(accuracy.len() > 100, "no accuracy rows: {s}");
-    sums.insert("bench-centroid-accuracy.json".into(), json_sum(&accuracy, tmp.path()));
+    sums.insert(
+        "bench-centroid-accuracy.json".into(),
+        json_sum(&accuracy, tmp.path()),
+    );
     sums
 }
 

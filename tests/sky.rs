@@ -181,7 +181,7 @@ fn synthetic_plates_land_where_their_geometry_says() {
     let cfg = sky_config(&format!(
         "{grid}[optics.collimator]\ndistortion = {{ k1 = 0.0 }}\n"
     ));
-    let stars = starplate::scene::build(&cfg).unwrap();
+    let stars = starplate::scene::build(&cfg.scene_spec()).unwrap();
     assert_eq!(stars.len(), 9);
     let c = 0.5 * 2047.0;
     let centre = stars
@@ -200,7 +200,7 @@ fn synthetic_plates_land_where_their_geometry_says() {
     assert!((max - want).abs() < 1e-6 * want, "{max} vs {want}");
     // The default collimator's barrel distortion sends the beam of the pinhole at
     // x/f = t further out: a·(1 + k1·a²) = t (by fixed point here, Newton in the code).
-    let bent = starplate::scene::build(&sky_config(grid)).unwrap();
+    let bent = starplate::scene::build(&sky_config(grid).scene_spec()).unwrap();
     let edge = bent
         .iter()
         .filter(|s| (s.y_px - c).abs() < 1e-9)
@@ -216,7 +216,7 @@ fn synthetic_plates_land_where_their_geometry_says() {
     assert!((edge - want).abs() > 0.01, "{edge} vs {want}");
     // Random: the count and V range hold.
     let cfg = sky_config("[plate]\nkind = \"random\"\ncount = 40\nv_min = 3.0\nv_max = 6.0\n");
-    let stars = starplate::scene::build(&cfg).unwrap();
+    let stars = starplate::scene::build(&cfg.scene_spec()).unwrap();
     assert!(
         stars.len() <= 40 && stars.len() >= 35,
         "{} (close pairs merge)",
@@ -248,15 +248,18 @@ fn a_plate_csv_round_trips_into_the_same_scene() {
         .output()
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
-    let sky = starplate::scene::build(&sky_config("")).unwrap();
-    let csv = starplate::scene::build(&sky_config(&format!(
-        "[plate]\nkind = \"csv\"\ncsv_path = \"{}\"\n",
-        out.display()
-    )))
+    let sky = starplate::scene::build(&sky_config("").scene_spec()).unwrap();
+    let csv = starplate::scene::build(
+        &sky_config(&format!(
+            "[plate]\nkind = \"csv\"\ncsv_path = \"{}\"\n",
+            out.display()
+        ))
+        .scene_spec(),
+    )
     .unwrap();
     assert_eq!(sky.len(), csv.len());
     // Merged pinholes come back as single stars of their combined V: compare by HIP.
-    let by_hip = |v: &[starplate::scene::TruthStar]| {
+    let by_hip = |v: &[starplate::truth::TruthStar]| {
         let mut v = v.to_vec();
         v.sort_by_key(|s| s.sky.as_ref().unwrap().hip);
         v
@@ -277,7 +280,9 @@ fn a_plate_csv_round_trips_into_the_same_scene() {
         "[plate]\nkind = \"csv\"\ncsv_path = \"{}\"\n",
         bad.display()
     ));
-    let e = starplate::scene::build(&cfg).unwrap_err().to_string();
+    let e = starplate::scene::build(&cfg.scene_spec())
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("bad.csv") && e.contains("x_mm"), "{e}");
     // A pinhole absurdly far off the axis is simply not seen (it once panicked).
     std::fs::write(
@@ -285,7 +290,7 @@ fn a_plate_csv_round_trips_into_the_same_scene() {
         "x_mm,y_mm,v_mag\n1.0,2.0,4.0\n1e308,0.0,5.0\n9000.0,0.0,5.0\n",
     )
     .unwrap();
-    let far = starplate::scene::build(&cfg).unwrap();
+    let far = starplate::scene::build(&cfg.scene_spec()).unwrap();
     assert_eq!(far.len(), 1, "{far:?}");
     // NaN, infinity or text in a number column is refused with its file, line and column,
     // never turned into a star (issue #9's NaN audit).
@@ -296,7 +301,9 @@ fn a_plate_csv_round_trips_into_the_same_scene() {
         ("0.0,0.0,five", "v_mag"),
     ] {
         std::fs::write(&bad, format!("x_mm,y_mm,v_mag\n1.0,2.0,4.0\n{row}\n")).unwrap();
-        let e = starplate::scene::build(&cfg).unwrap_err().to_string();
+        let e = starplate::scene::build(&cfg.scene_spec())
+            .unwrap_err()
+            .to_string();
         assert!(
             e.contains("bad.csv") && e.contains("line 3") && e.contains(column),
             "{row}: {e}"
@@ -307,10 +314,10 @@ fn a_plate_csv_round_trips_into_the_same_scene() {
 #[test]
 fn the_rig_source_flickers_per_frame_and_the_sky_source_does_not() {
     let cfg = sky_config("");
-    let stars = starplate::scene::build(&cfg).unwrap();
+    let stars = starplate::scene::build(&cfg.scene_spec()).unwrap();
     let (f0, f1) = (
-        starplate::sky::scene::for_frame(&cfg, &stars, 0),
-        starplate::sky::scene::for_frame(&cfg, &stars, 1),
+        starplate::scene::for_frame(&cfg.scene_spec(), cfg.render.seed, &stars, 0),
+        starplate::scene::for_frame(&cfg.scene_spec(), cfg.render.seed, &stars, 1),
     );
     let r0 = f0[0].electrons_e / stars[0].electrons_e;
     assert!((r0 - 1.0).abs() < 0.1 && r0 != 1.0, "{r0}");
@@ -324,8 +331,8 @@ fn the_rig_source_flickers_per_frame_and_the_sky_source_does_not() {
     }
     assert_ne!(f0[0].electrons_e, f1[0].electrons_e);
     let sky = sky_config("[pointing]\nsource = \"sky\"\n");
-    let s = starplate::scene::build(&sky).unwrap();
-    let f = starplate::sky::scene::for_frame(&sky, &s, 3);
+    let s = starplate::scene::build(&sky.scene_spec()).unwrap();
+    let f = starplate::scene::for_frame(&sky.scene_spec(), sky.render.seed, &s, 3);
     assert_eq!(s, f);
     for t in &s {
         let k = t.sky.as_ref().unwrap();
@@ -339,12 +346,17 @@ fn the_rig_source_flickers_per_frame_and_the_sky_source_does_not() {
 fn quaternion_pointing_and_qe_table_are_honoured() {
     let att = Attitude::from_ra_dec_roll(84f64.to_radians(), (-1f64).to_radians(), 0.2);
     let q = att.quaternion();
-    let a = starplate::scene::build(&sky_config("[pointing]\nroll_deg = 11.459155902616466\n"))
-        .unwrap();
-    let b = starplate::scene::build(&sky_config(&format!(
-        "[pointing]\nquaternion = [{}, {}, {}, {}]\n",
-        q[0], q[1], q[2], q[3]
-    )))
+    let a = starplate::scene::build(
+        &sky_config("[pointing]\nroll_deg = 11.459155902616466\n").scene_spec(),
+    )
+    .unwrap();
+    let b = starplate::scene::build(
+        &sky_config(&format!(
+            "[pointing]\nquaternion = [{}, {}, {}, {}]\n",
+            q[0], q[1], q[2], q[3]
+        ))
+        .scene_spec(),
+    )
     .unwrap();
     assert_eq!(a.len(), b.len());
     for (s, t) in a.iter().zip(&b) {
@@ -357,8 +369,8 @@ fn quaternion_pointing_and_qe_table_are_honoured() {
         )
     };
     let (lo, hi) = (
-        starplate::scene::build(&sky_config(&qe(0.2))).unwrap(),
-        starplate::scene::build(&sky_config(&qe(0.4))).unwrap(),
+        starplate::scene::build(&sky_config(&qe(0.2)).scene_spec()).unwrap(),
+        starplate::scene::build(&sky_config(&qe(0.4)).scene_spec()).unwrap(),
     );
     for (s, t) in lo.iter().zip(&hi) {
         assert!((t.electrons_e / s.electrons_e - 2.0).abs() < 1e-12);

@@ -194,7 +194,7 @@ fn stars_on_the_edges_lose_exactly_their_outside_flux() {
             .expected_e
             .unwrap();
         let total: f64 = out.iter().map(|&v| f64::from(v)).sum();
-        let want = starplate::scene::electrons_in_frame(s, w, h);
+        let want = starplate::truth::electrons_in_frame(s, w, h);
         assert!(
             (total - want).abs() <= 1e-5 * s.electrons_e,
             "star {s:?}: {total} on frame, want {want}"

@@ -7,8 +7,18 @@ mod common;
 
 use starplate::config::{Config, Reticle};
 use starplate::frame::RenderOptions;
+use starplate::optics::autocollimator::{self, ReturnCcd};
 use starplate::render::Renderer;
-use starplate::views::{render_views, returns, View, ViewFrame};
+use starplate::views::{render_views, View, ViewFrame};
+
+/// The returns `cfg`'s `view` shows (its truth's centres).
+fn returns(cfg: &Config, view: View) -> Vec<autocollimator::PrismReturn> {
+    let ccd = match view {
+        View::XCcd => ReturnCcd::XCcd,
+        _ => ReturnCcd::Autocollimator,
+    };
+    autocollimator::returns(&cfg.autocollimator, cfg.rig.collimator_focal_length_mm, ccd)
+}
 
 const ARCSEC: f64 = std::f64::consts::PI / 648_000.0;
 
@@ -63,7 +73,7 @@ fn render(r: &mut Renderer, cfg: &Config, view: View) -> ViewFrame {
         want_expected: true,
         poison: false,
     };
-    render_views(r, cfg, &[], &[view], 0, &opts, None)
+    render_views(r, &cfg.rig().unwrap(), &[], &[view], 0, &opts, None)
         .unwrap()
         .remove(0)
 }
@@ -136,18 +146,36 @@ fn the_star_sensor_view_turns_with_prism_b_and_the_boresight() {
     cfg.frame.height_px = 512;
     cfg.scene.kind = starplate::config::SceneKind::Random;
     cfg.scene.star_count = 20;
-    let stars = starplate::scene::build(&cfg).unwrap();
+    let stars = starplate::scene::build(&cfg.scene_spec()).unwrap();
     let opts = RenderOptions {
         want_expected: true,
         poison: false,
     };
     let mut r = Renderer::Cpu;
-    let still = render_views(&mut r, &cfg, &stars, &[View::StarSensor], 0, &opts, None).unwrap();
+    let still = render_views(
+        &mut r,
+        &cfg.rig().unwrap(),
+        &stars,
+        &[View::StarSensor],
+        0,
+        &opts,
+        None,
+    )
+    .unwrap();
     // 10″ of prism B (m⊗s) about Z plus 5″ of boresight about Z: the stars move ≈ f·15″ along
     // −x (the frame turns by +15″ about its down axis; `model::motion`'s sign).
     cfg.autocollimator.prism_b_arcsec = [0.0, 0.0, 10.0];
     cfg.autocollimator.boresight_arcsec = [0.0, 0.0, 5.0];
-    let all = render_views(&mut r, &cfg, &stars, &View::ALL, 0, &opts, None).unwrap();
+    let all = render_views(
+        &mut r,
+        &cfg.rig().unwrap(),
+        &stars,
+        &View::ALL,
+        0,
+        &opts,
+        None,
+    )
+    .unwrap();
     assert_eq!(all.len(), 3);
     let f_px = cfg.sensor.focal_length_mm * 1e3 / cfg.sensor.pixel_pitch_um;
     let want = f_px * (15.0 * ARCSEC).tan();

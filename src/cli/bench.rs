@@ -56,7 +56,7 @@ pub fn run_atlas(args: &BenchAtlasArgs) -> Result<()> {
     let mut times = Vec::new();
     for i in 0..=args.repeats.max(1) {
         let t0 = std::time::Instant::now();
-        let _ = starplate::render::build_atlas(&cfg, &renderer)?;
+        let _ = starplate::render::build_atlas(&cfg.rig()?, &renderer)?;
         if i > 0 {
             times.push(t0.elapsed().as_secs_f64() * 1e3);
         }
@@ -144,16 +144,17 @@ pub fn run(args: &BenchRenderArgs) -> Result<()> {
     cfg.scene.star_count = args.stars;
     cfg.render.frames = args.frames.max(1);
     cfg.validate()?;
-    let still: Vec<_> = scene::build(&cfg)?
+    let rig = cfg.rig()?;
+    let still: Vec<_> = scene::build(&rig.scene)?
         .iter()
         .map(|s| s.on_detector())
         .collect();
-    let stars = cfg.motion().apply(&still);
+    let stars = rig.motion.apply(&still);
     let (mut renderer, warning) = Renderer::open(args.backend)?;
     if let Some(w) = warning {
         eprintln!("{w}");
     }
-    let atlas = starplate::render::build_atlas(&cfg, &renderer)?;
+    let atlas = starplate::render::build_atlas(&rig, &renderer)?;
     let mut timings: Vec<StageTimings> = Vec::new();
     for frame in 0..=cfg.render.frames {
         let spec = FrameSpec {
@@ -161,8 +162,8 @@ pub fn run(args: &BenchRenderArgs) -> Result<()> {
             width_px: args.width,
             height_px: args.height,
             stars: &stars,
-            detector: cfg.detector(),
-            seed: cfg.render.seed,
+            detector: rig.detector,
+            seed: rig.seed,
             frame,
         };
         let out = renderer

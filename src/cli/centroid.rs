@@ -15,7 +15,7 @@ use starplate::centroid::{
 };
 use starplate::io::read::{read_frame, FrameData};
 use starplate::io::truth::read_truth_csv;
-use starplate::scene::Placement;
+use starplate::truth::Placement;
 
 /// Arguments of `centroid`.
 #[derive(Args, Debug)]

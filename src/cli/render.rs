@@ -61,7 +61,8 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         cfg.render.frames = n;
     }
     cfg.validate()?;
-    let stars = scene::build(&cfg)?;
+    let rig = cfg.rig()?;
+    let stars = scene::build(&rig.scene)?;
     let (mut renderer, warning) = Renderer::open(args.backend)?;
     if let Some(w) = warning {
         eprintln!("{w}");
@@ -71,7 +72,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         renderer.adapter(),
         renderer.backend_name()
     );
-    let atlas = starplate::render::build_atlas(&cfg, &renderer)?;
+    let atlas = starplate::render::build_atlas(&rig, &renderer)?;
     let views = &args.view.0;
     let dir_of = |v: View| match v {
         View::StarSensor => args.out.clone(),
@@ -89,7 +90,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         };
         let rendered = render_views(
             &mut renderer,
-            &cfg,
+            &rig,
             &stars,
             views,
             frame,
@@ -99,7 +100,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         .with_context(|| format!("rendering frame {frame}"))?;
         for vf in rendered {
             let meta = starplate::views::fits_meta(
-                &cfg,
+                &rig,
                 vf.view,
                 frame,
                 renderer.backend_name(),

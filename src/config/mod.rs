@@ -6,12 +6,15 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_range, Error, Range, Result};
-use crate::model::detector::Detector;
 
+pub mod build;
 pub mod check;
 pub mod optics;
 pub mod reference;
 pub mod sky;
+pub use crate::io::fits::FitsCompression;
+pub use crate::io::Format;
+pub use crate::optics::autocollimator::{AutocollimatorConfig, Reticle};
 pub use optics::{
     AtlasConfig, BandsConfig, CollimatorOptics, CollimatorOpticsConfig, FieldWavefrontConfig,
     PsfGridConfig, PsfModel,
@@ -245,41 +248,6 @@ fn edit_distance(a: &str, b: &str) -> usize {
     row[b.len()]
 }
 
-/// Tile compression of FITS frames (cfitsio's; the image then sits in a compressed
-/// extension after an empty primary HDU, which astropy, ds9 and cfitsio read transparently).
-#[derive(
-    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum FitsCompression {
-    /// Uncompressed primary image.
-    #[default]
-    None,
-    /// Rice (lossless for integers; ~2× on noisy frames).
-    Rice,
-    /// GZIP of each tile (lossless).
-    Gzip,
-    /// H-compress, lossless (scale 0).
-    Hcompress,
-}
-
-/// A file format a batch writes per frame (truth CSV and JSON are always written).
-#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema)]
-#[serde(rename_all = "lowercase")]
-pub enum Format {
-    /// FITS (cfitsio), 16-bit.
-    Fits,
-    /// 16-bit grey PNG.
-    Png16,
-    /// The noiseless expected image, OpenEXR f32.
-    Exr,
-    /// NumPy `.npy`, a (height, width) `<u2` array (`io::npy`).
-    Npy,
-    /// An 8-bit asinh-stretched PNG for people (`io::preview`); a batch also tiles the first
-    /// 64 of each view into `contact-sheet-<view>-shard-I-of-N.png`.
-    Preview,
-}
-
 /// How a batch points the star sensor from frame to frame.
 #[derive(
     Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
@@ -350,77 +318,6 @@ impl Default for BatchConfig {
             mag_max: None,
             attitude: AttitudeMode::Fixed,
             overrides: Vec::new(),
-        }
-    }
-}
-
-/// The autocollimator's reticle, as its return images it.
-#[derive(
-    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum Reticle {
-    /// A pinhole: one spot a return.
-    Pinhole,
-    /// A cross-hair: two lines through the spot.
-    #[default]
-    Crosshair,
-    /// Both, the flux shared equally.
-    Both,
-}
-
-/// The error-measurement path (DESIGN.md §1–2): the autocollimator CCD and the X-CCD at the
-/// collimator's focus, the prisms' tilts they see, and the boresight's, for `render --view`.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
-#[serde(deny_unknown_fields, default)]
-pub struct AutocollimatorConfig {
-    /// Width of the autocollimator CCD and of the X-CCD, px.
-    pub width_px: u32,
-    /// Their height, px.
-    pub height_px: u32,
-    /// Their pixel pitch, µm.
-    pub pixel_pitch_um: f64,
-    /// The reticle.
-    pub reticle: Reticle,
-    /// Half-length of each cross-hair arm, px.
-    pub crosshair_half_length_px: f64,
-    /// Electrons of one return (the whole reticle's image).
-    pub return_electrons_e: f64,
-    /// Gaussian σ of the return's PSF, µm. Default: the collimator's MTF of 0.8 at 38 lp/mm read
-    /// as a Gaussian, σ = √(−ln 0.8 / 2π²)/38 mm = 2.80 µm, passed twice (out and back):
-    /// 2.80·√2 = 3.96 µm.
-    pub psf_sigma_um: f64,
-    /// Prism A's rotation (the fixture's deformation m) about X, Y, Z, arcsec.
-    pub prism_a_arcsec: [f64; 3],
-    /// Prism B's rotation (the flange, m⊗s) about X, Y, Z, arcsec.
-    pub prism_b_arcsec: [f64; 3],
-    /// The boresight's rotation relative to the flange (b) about X, Y, Z, arcsec: the star
-    /// sensor sees m⊗s⊗b.
-    pub boresight_arcsec: [f64; 3],
-    /// Prism A's nominal mounting tilt about Y and Z, arcsec (keeps the two returns apart).
-    pub prism_a_offset_arcsec: [f64; 2],
-    /// Prism B's nominal mounting tilt about Y and Z, arcsec.
-    pub prism_b_offset_arcsec: [f64; 2],
-    /// Distance between prism A's and B's spots along the X-CCD's columns, px.
-    pub xccd_separation_px: f64,
-}
-
-impl Default for AutocollimatorConfig {
-    fn default() -> Self {
-        Self {
-            width_px: 512,
-            height_px: 512,
-            pixel_pitch_um: 5.5,
-            reticle: Reticle::Crosshair,
-            crosshair_half_length_px: 16.0,
-            return_electrons_e: 2e5,
-            psf_sigma_um: 3.96,
-            prism_a_arcsec: [0.0; 3],
-            prism_b_arcsec: [0.0; 3],
-            boresight_arcsec: [0.0; 3],
-            prism_a_offset_arcsec: [-60.0, 0.0],
-            prism_b_offset_arcsec: [60.0, 0.0],
-            xccd_separation_px: 128.0,
         }
     }
 }
@@ -889,7 +786,7 @@ impl Config {
             half,
             "optics.collimator.distortion",
         )?;
-        let cam = crate::optics::geometry::Camera::from_config(self);
+        let cam = self.camera();
         let (hx, hy) = cam.frame_half_tangents(self.frame.width_px, self.frame.height_px);
         self.sensor
             .distortion
@@ -1076,58 +973,6 @@ impl Config {
         }
         Ok(())
     }
-
-    /// The sensor-defect model of this configuration.
-    pub fn sensor_defects(&self) -> crate::model::sensor::Defects {
-        let (d, x) = (&self.detector, &self.defects);
-        crate::model::sensor::Defects {
-            sensor_seed: x.sensor_seed,
-            dark_e: d.dark_current_at_temperature_e_per_s() * d.exposure_s,
-            prnu_sigma: x.prnu_sigma,
-            dsnu_sigma: x.dsnu_sigma,
-            hot_fraction: x.hot_pixel_fraction,
-            hot_factor: x.hot_pixel_factor,
-            dead_fraction: x.dead_pixel_fraction,
-            bad_column_fraction: x.bad_column_fraction,
-            column_offset_sigma_adu: x.column_offset_sigma_adu,
-            vignetting_corner: x.vignetting_corner,
-            blooming: x.blooming,
-            adc_inl_adu: x.adc_inl_adu,
-            cosmic_rate_per_cm2_s: x.cosmic_rate_per_cm2_s,
-            exposure_s: d.exposure_s,
-            pixel_pitch_um: self.sensor.pixel_pitch_um,
-            depletion_depth_um: x.depletion_depth_um,
-        }
-    }
-
-    /// The sensor's motion during an exposure (`model::motion`): the `[motion]` table, the
-    /// exposure, and the `[sensor]`'s camera.
-    pub fn motion(&self) -> crate::model::motion::Motion {
-        crate::model::motion::Motion {
-            rate_rad_per_s: self.motion.attitude_rate_rad_per_s,
-            exposure_s: self.detector.exposure_s,
-            row_time_s: self.motion.row_time_s,
-            camera: crate::optics::geometry::Camera::from_config(self),
-        }
-    }
-
-    /// The detector model of this configuration.
-    pub fn detector(&self) -> Detector {
-        let d = &self.detector;
-        Detector {
-            adc_inl_adu: self.defects.adc_inl_adu,
-            defects: self.sensor_defects(),
-            background_e: (d.background_e_per_s + d.dark_current_at_temperature_e_per_s())
-                * d.exposure_s,
-            gain_e_per_adu: d.gain_e_per_adu,
-            bias_adu: d.bias_adu,
-            read_noise_e: d.read_noise_e,
-            full_well_e: d.full_well_e,
-            bit_depth: d.bit_depth,
-            shot_noise: d.shot_noise,
-            read_noise: d.read_noise,
-        }
-    }
 }
 
 #[cfg(test)]
@@ -1203,7 +1048,7 @@ mod tests {
         assert_eq!(c.rig, RigConfig::default());
         assert_eq!(c.detector, DetectorConfig::default());
         assert_eq!(c.autocollimator, AutocollimatorConfig::default());
-        let stars = crate::scene::build(&c).unwrap();
+        let stars = crate::scene::build(&c.scene_spec()).unwrap();
         // Orion's belt at V ≤ 6.5 in 12° × 12°: ~80 pinholes, a few of them merged pairs.
         assert!((40..=200).contains(&stars.len()), "{}", stars.len());
         assert!(stars

@@ -4,20 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{check_range, Range, Result};
 use crate::sky::rig::RigParams;
-
-/// Which source sets a sky scene's electrons.
-#[derive(
-    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
-)]
-#[serde(rename_all = "lowercase")]
-pub enum SkySource {
-    /// The rig: LED → sphere → band-pass → ND → pinhole → collimator (what the sensor on the
-    /// rig sees).
-    #[default]
-    Rig,
-    /// The star's own black body (what the sensor would see in orbit, through the same optics).
-    Sky,
-}
+pub use crate::sky::scene::SkySource;
 
 /// Where a `sky` scene's plate comes from.
 #[derive(

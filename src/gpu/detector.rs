@@ -455,7 +455,7 @@ mod tests {
         let search = |u: f32| t.iter().filter(|&&c| u > c).count() as f64;
         for i in 1..1000 {
             let u = i as f64 / 1000.0 + 1.3e-4;
-            let want = crate::model::detector::poisson_inversion(11.0, u);
+            let want = crate::model::poisson::poisson_inversion(11.0, u);
             assert_eq!(search(u as f32), want, "u {u}");
         }
         assert!(background_cdf(0.0).is_none());

@@ -6,6 +6,7 @@ use exr::prelude::*;
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_atomic;
+use crate::io::frame_data::check_declared;
 
 /// Writes a `width` × `height` f32 image to `path` as single-channel EXR, atomically.
 pub fn write_exr(path: &Path, width: u32, height: u32, values: &[f32]) -> Result<()> {
@@ -49,7 +50,7 @@ pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<f32>)> {
             )));
         }
         // Decoded as f32: 4 bytes a sample.
-        crate::io::read::check_declared(path, w, hh, h.channels.list.len(), 4)?;
+        check_declared(path, w, hh, h.channels.list.len(), 4)?;
     }
     let image = read_first_flat_layer_from_file(path).map_err(|e| err(e.to_string()))?;
     let layer = image.layer_data;

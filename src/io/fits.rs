@@ -3,11 +3,32 @@
 
 use std::path::Path;
 
+use fitsio::hdu::HduInfo;
 use fitsio::images::{ImageDescription, ImageType};
 use fitsio::FitsFile;
+use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_atomic;
+use crate::io::frame_data::{check_declared, check_size, format_err, FrameData, ReadFrame};
+
+/// Tile compression of FITS frames (cfitsio's; the image then sits in a compressed
+/// extension after an empty primary HDU, which astropy, ds9 and cfitsio read transparently).
+#[derive(
+    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum FitsCompression {
+    /// Uncompressed primary image.
+    #[default]
+    None,
+    /// Rice (lossless for integers; ~2× on noisy frames).
+    Rice,
+    /// GZIP of each tile (lossless).
+    Gzip,
+    /// H-compress, lossless (scale 0).
+    Hcompress,
+}
 
 /// Header values of a frame.
 #[derive(Clone, Debug)]
@@ -33,7 +54,7 @@ pub struct FitsMeta {
     /// The celestial WCS of a star-sensor frame of the sky, if it has one.
     pub wcs: Option<Wcs>,
     /// Tile compression of the file.
-    pub compression: crate::config::FitsCompression,
+    pub compression: FitsCompression,
 }
 
 /// A FITS celestial WCS, gnomonic (`RA---TAN`, `DEC--TAN`; Calabretta & Greisen 2002, A&A 395,
@@ -224,7 +245,7 @@ pub fn write_fits(
             data_type: ImageType::UnsignedShort,
             dimensions: &[height as usize, width as usize],
         };
-        use crate::config::FitsCompression as C;
+        use FitsCompression as C;
         // cfitsio's extended file name asks for tile compression (one row a tile); the
         // image then goes into a compressed extension behind an empty primary HDU.
         let spec = match meta.compression {
@@ -370,4 +391,54 @@ pub fn write_fits(
         }
         Ok(())
     })
+}
+
+/// The first HDU holding a 2-D image (or 3-D with one plane), read whole.
+pub fn read_fits(path: &Path) -> Result<ReadFrame> {
+    if !path.exists() {
+        return Err(Error::Io {
+            path: path.to_owned(),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        });
+    }
+    let err = |e: fitsio::errors::Error| format_err(path, e.to_string());
+    let mut f = FitsFile::open(path).map_err(err)?;
+    let n = f.num_hdus().map_err(err)?;
+    for i in 0..n {
+        let hdu = f.hdu(i).map_err(err)?;
+        let HduInfo::ImageInfo { shape, image_type } = &hdu.info else {
+            continue;
+        };
+        let dims: Vec<usize> = shape.iter().copied().filter(|&d| d != 1).collect();
+        if shape.is_empty() {
+            continue;
+        }
+        if dims.len() != 2 {
+            return Err(format_err(
+                path,
+                format!(
+                    "HDU {i} is a {}-D image {shape:?}; a 2-D frame is needed",
+                    shape.len()
+                ),
+            ));
+        }
+        let (height, width) = (dims[0], dims[1]);
+        check_size(path, width, height)?;
+        let u16_data = *image_type == ImageType::UnsignedShort;
+        check_declared(path, width, height, 1, if u16_data { 2 } else { 4 })?;
+        let data = if u16_data {
+            FrameData::U16(hdu.read_image(&mut f).map_err(err)?)
+        } else {
+            FrameData::F32(hdu.read_image(&mut f).map_err(err)?)
+        };
+        let key = |f: &mut FitsFile, k: &str| hdu.read_key::<f64>(f, k).ok();
+        return Ok(ReadFrame {
+            width,
+            height,
+            data,
+            gain_e_per_adu: key(&mut f, "GAIN").filter(|g| *g > 0.0 && g.is_finite()),
+            saturate_adu: key(&mut f, "SATURATE").filter(|s| s.is_finite()),
+        });
+    }
+    Err(format_err(path, "no image HDU in the file"))
 }

@@ -4,6 +4,7 @@
 pub mod atomic;
 pub mod exr;
 pub mod fits;
+pub mod frame_data;
 pub mod npy;
 pub mod plot;
 pub mod png;
@@ -13,10 +14,29 @@ pub mod truth;
 
 use std::path::{Path, PathBuf};
 
+use serde::{Deserialize, Serialize};
+
 use crate::error::{Error, Result};
 use crate::frame::RenderedFrame;
 use crate::io::fits::FitsMeta;
-use crate::scene::TruthStar;
+use crate::truth::TruthStar;
+
+/// A file format a batch writes per frame (truth CSV and JSON are always written).
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema)]
+#[serde(rename_all = "lowercase")]
+pub enum Format {
+    /// FITS (cfitsio), 16-bit.
+    Fits,
+    /// 16-bit grey PNG.
+    Png16,
+    /// The noiseless expected image, OpenEXR f32.
+    Exr,
+    /// NumPy `.npy`, a (height, width) `<u2` array (`io::npy`).
+    Npy,
+    /// An 8-bit asinh-stretched PNG for people (`io::preview`); a batch also tiles the first
+    /// 64 of each view into `contact-sheet-<view>-shard-I-of-N.png`.
+    Preview,
+}
 
 /// Files of one frame.
 #[derive(Clone, Debug)]
@@ -65,7 +85,6 @@ pub fn write_frame_with(
     meta: &FitsMeta,
     view: Option<&serde_json::Value>,
 ) -> Result<FramePaths> {
-    use crate::config::Format;
     write_frame_formats(
         dir,
         out,
@@ -85,9 +104,8 @@ pub fn write_frame_formats(
     stars: &[TruthStar],
     meta: &FitsMeta,
     view: Option<&serde_json::Value>,
-    formats: &[crate::config::Format],
+    formats: &[Format],
 ) -> Result<Vec<PathBuf>> {
-    use crate::config::Format;
     let paths = FramePaths::new(dir, meta.frame);
     let (w, h) = (out.width_px, out.height_px);
     let mut written = Vec::new();

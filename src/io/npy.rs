@@ -9,6 +9,7 @@ use npyz::WriterBuilder;
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_atomic;
+use crate::io::frame_data::{check_declared, check_size, FrameData};
 
 /// Writes a `width` × `height` u16 image to `path` as `.npy`, atomically.
 pub fn write_npy(path: &Path, width: u32, height: u32, adu: &[u16]) -> Result<()> {
@@ -45,7 +46,7 @@ pub fn write_npy(path: &Path, width: u32, height: u32, adu: &[u16]) -> Result<()
 
 /// Reads a 2-D `.npy` array (C or Fortran order): (width, height, data as u16 when its type is
 /// `<u2`, else f32).
-pub fn read_npy(path: &Path) -> Result<(usize, usize, crate::io::read::FrameData)> {
+pub fn read_npy(path: &Path) -> Result<(usize, usize, FrameData)> {
     let fmt = |m: String| Error::Format {
         path: path.to_owned(),
         message: m,
@@ -70,9 +71,9 @@ pub fn read_npy(path: &Path) -> Result<(usize, usize, crate::io::read::FrameData
     };
     // Refused from the header, before any pixel is read: the pixel cap, then the bytes
     // the decoded values take (f64 read as such before narrowing).
-    crate::io::read::check_size(path, w, h)?;
+    check_size(path, w, h)?;
     let bytes = if type_str == "<f8" { 8 } else { 4 };
-    crate::io::read::check_declared(path, w, h, 1, bytes)?;
+    check_declared(path, w, h, 1, bytes)?;
     let err = |e: std::io::Error| fmt(e.to_string());
     let transpose = |v: Vec<f32>| -> Vec<f32> {
         if v.len() != w * h {
@@ -87,7 +88,7 @@ pub fn read_npy(path: &Path) -> Result<(usize, usize, crate::io::read::FrameData
         t
     };
     let data = if type_str == "<u2" && !fortran {
-        crate::io::read::FrameData::U16(npy.into_vec::<u16>().map_err(err)?)
+        FrameData::U16(npy.into_vec::<u16>().map_err(err)?)
     } else {
         let v: Vec<f32> = match type_str.as_str() {
             "<u2" => npy
@@ -107,14 +108,14 @@ pub fn read_npy(path: &Path) -> Result<(usize, usize, crate::io::read::FrameData
         };
         if fortran {
             // Column-major data: transpose to rows; u16 comes back as f32 then.
-            crate::io::read::FrameData::F32(transpose(v))
+            FrameData::F32(transpose(v))
         } else {
-            crate::io::read::FrameData::F32(v)
+            FrameData::F32(v)
         }
     };
     let n = match &data {
-        crate::io::read::FrameData::U16(v) => v.len(),
-        crate::io::read::FrameData::F32(v) => v.len(),
+        FrameData::U16(v) => v.len(),
+        FrameData::F32(v) => v.len(),
     };
     if n != w * h {
         return Err(fmt(format!("{n} values for a {w} x {h} array")));

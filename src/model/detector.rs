@@ -12,17 +12,13 @@
 
 use rayon::prelude::*;
 
-use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+use crate::model::defects::Defects;
+pub use crate::model::poisson::PTRS_MAX_ATTEMPTS;
+use crate::model::poisson::{poisson_inversion, poisson_ptrs, PTRS_MIN_MEAN_E};
+use crate::model::rng::{box_muller, draw, Counter, Purpose};
 use crate::types::{
     DetectorParams, BACKGROUND_CDF_LEN, FLAG_READ_NOISE, FLAG_SHOT_NOISE, MAX_BACKGROUND_TABLES,
 };
-
-/// Mean below which the Poisson count is drawn by inversion (one uniform, ~λ steps); PTRS is
-/// valid from 10 up and takes over at 30, where inversion's ~λ steps would cost more than
-/// PTRS's extra draw (BENCHMARKS.md).
-pub const PTRS_MIN_MEAN_E: f64 = 30.0;
-/// PTRS attempts before giving up (never reached in practice: P < 1e-30).
-pub const PTRS_MAX_ATTEMPTS: u32 = 32;
 
 /// The detector's settings, in physical units. [`Detector::params`] turns them into the GPU's
 /// uniform block for one band.
@@ -47,7 +43,7 @@ pub struct Detector {
     /// Integral nonlinearity of the ADC at mid-scale, ADU.
     pub adc_inl_adu: f64,
     /// The sensor's response and defects (`model::sensor`; `Defects::default()`: none).
-    pub defects: crate::model::sensor::Defects,
+    pub defects: Defects,
 }
 
 impl Detector {
@@ -174,44 +170,6 @@ pub fn background_cdf(lambda: f64) -> Option<Vec<f32>> {
 
 /// A signal below this marks a dead pixel (the sensor pass writes −1): no charge.
 pub const DEAD_BELOW_E: f64 = -0.5;
-
-/// Poisson(λ) by inversion (sequential search from 0), for λ < 30.
-pub fn poisson_inversion(lambda: f64, u: f64) -> f64 {
-    let (mut k, mut p) = (0.0, (-lambda).exp());
-    let mut cdf = p;
-    while u > cdf && k < 200.0 {
-        k += 1.0;
-        p *= lambda / k;
-        cdf += p;
-    }
-    k
-}
-
-/// Poisson(λ) by PTRS for λ ≥ 10; `uv` yields one (U, V) word pair per attempt.
-pub fn poisson_ptrs(lambda: f64, mut uv: impl FnMut(u32) -> (u32, u32)) -> f64 {
-    let b = 0.931 + 2.53 * lambda.sqrt();
-    let a = -0.059 + 0.02483 * b;
-    let inv_alpha = 1.1239 + 1.1328 / (b - 3.4);
-    let v_r = 0.9277 - 3.6224 / (b - 2.0);
-    for attempt in 0..PTRS_MAX_ATTEMPTS {
-        let (wu, wv) = uv(attempt);
-        let u = uniform_open01(wu) - 0.5;
-        let v = uniform_open01(wv);
-        let us = 0.5 - u.abs();
-        let k = ((2.0 * a / us + b) * u + lambda + 0.43).floor();
-        if us >= 0.07 && v <= v_r {
-            return k;
-        }
-        if k < 0.0 || (us < 0.013 && v > us) {
-            continue;
-        }
-        let log_pmf = -lambda + k * lambda.ln() - libm::lgamma(k + 1.0);
-        if v.ln() + inv_alpha.ln() - (a / (us * us) + b).ln() <= log_pmf {
-            return k;
-        }
-    }
-    (lambda + 0.5).floor()
-}
 
 /// Shot noise of the `which`-th pixel (0 or 1) of global pair `pair`.
 fn shot_noise(p: &DetectorParams, lambda: f64, u_inversion: f64, pair: u32, which: u32) -> f64 {
@@ -356,9 +314,7 @@ pub fn digitise(p: &DetectorParams, expected_e: &[f64], column_offset_adu: &[f32
             let u = pair_uniforms(w);
             let mut z = (0.0, 0.0);
             if p.flags & FLAG_READ_NOISE != 0 {
-                let r = (-2.0 * u[2].ln()).sqrt();
-                let theta = std::f64::consts::TAU * u[3];
-                z = (r * theta.cos(), r * theta.sin());
+                z = box_muller(u[2], u[3]);
             }
             o[0] = digitise_pixel(
                 p,
@@ -399,7 +355,7 @@ mod tests {
     fn quiet() -> Detector {
         Detector {
             adc_inl_adu: 0.0,
-            defects: crate::model::sensor::Defects::default(),
+            defects: Defects::default(),
             background_e: 0.0,
             gain_e_per_adu: 2.0,
             bias_adu: 100.0,

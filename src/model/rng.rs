@@ -107,6 +107,20 @@ pub fn uniform_open01(x: u32) -> f64 {
     (f64::from(x >> 9) + 0.5) * (1.0 / 8_388_608.0)
 }
 
+/// Two independent standard normals from two uniforms in (0, 1) (Box & Muller 1958, Ann. Math.
+/// Statist. 29, 610): r = √(−2 ln u₁), θ = 2π·u₂, (r cos θ, r sin θ). The one copy of the
+/// transform on the CPU; the shaders' own (`shaders/detector.wgsl`) is checked statistically.
+pub fn box_muller(u1: f64, u2: f64) -> (f64, f64) {
+    let r = (-2.0 * u1.ln()).sqrt();
+    let t = std::f64::consts::TAU * u2;
+    (r * t.cos(), r * t.sin())
+}
+
+/// Two standard normals from two Philox words ([`uniform_open01`], then [`box_muller`]).
+pub fn normals(w0: u32, w1: u32) -> (f64, f64) {
+    box_muller(uniform_open01(w0), uniform_open01(w1))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

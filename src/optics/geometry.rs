@@ -1,4 +1,4 @@
-//! The rig's geometry (issue #3, deliver 5): a star-plate position → the collimated beam's
+//! The rig's geometry: a star-plate position → the collimated beam's
 //! direction → a star-sensor pixel, and back.
 //!
 //! **Collimator.** A pinhole at plate position (x, y) mm (plate axes: x right, y up, seen from
@@ -23,7 +23,7 @@
 //! use starplate::optics::geometry::RigGeometry;
 //!
 //! let cfg = starplate::config::Config::default_scene();
-//! let geo = RigGeometry::from_config(&cfg);
+//! let geo = cfg.geometry();
 //! // A pinhole 50 mm right of and 20 mm above the collimator's axis…
 //! let ((x, y), beam) = geo.plate_to_pixel(50.0, 20.0)?.expect("in front of the sensor");
 //! assert!(x > 1023.5 && y < 1023.5 && beam[0] > 0.99);
@@ -33,7 +33,6 @@
 //! # Ok::<(), starplate::error::Error>(())
 //! ```
 
-use crate::config::Config;
 use crate::error::Result;
 use crate::optics::distortion::Distortion;
 
@@ -47,15 +46,6 @@ pub struct Collimator {
 }
 
 impl Collimator {
-    /// The collimator of `cfg` (`rig.collimator_focal_length_mm`,
-    /// `optics.collimator.distortion`).
-    pub fn from_config(cfg: &Config) -> Self {
-        Self {
-            focal_length_mm: cfg.rig.collimator_focal_length_mm,
-            distortion: cfg.optics.collimator.distortion,
-        }
-    }
-
     /// The beam's unit direction (rig frame) of the pinhole at plate (x, y) mm.
     pub fn direction_of_plate(&self, x_mm: f64, y_mm: f64) -> Result<[f64; 3]> {
         let f = self.focal_length_mm;
@@ -110,22 +100,6 @@ impl Camera {
             rotation_rad: 0.0,
             distortion: Distortion::default(),
         }
-    }
-
-    /// The star sensor of `cfg` (`[sensor]` and the frame's size).
-    pub fn from_config(cfg: &Config) -> Self {
-        let s = &cfg.sensor;
-        let mut c = Self::centred(
-            s.focal_length_mm,
-            s.pixel_pitch_um,
-            cfg.frame.width_px,
-            cfg.frame.height_px,
-        );
-        c.cx_px += s.principal_offset_px[0];
-        c.cy_px += s.principal_offset_px[1];
-        c.rotation_rad = s.rotation_deg.to_radians();
-        c.distortion = s.distortion;
-        c
     }
 
     /// Whether the camera is the plain centred pinhole (no rotation, no distortion).
@@ -201,14 +175,6 @@ pub struct RigGeometry {
 }
 
 impl RigGeometry {
-    /// The geometry of `cfg`.
-    pub fn from_config(cfg: &Config) -> Self {
-        Self {
-            collimator: Collimator::from_config(cfg),
-            camera: Camera::from_config(cfg),
-        }
-    }
-
     /// Plate (x, y) mm → pixel, with the beam's direction; `None` for a beam that misses the
     /// sensor's front (a pinhole absurdly far off the axis). The sensor is aligned with the
     /// rig here; the views turn directions by their rotations afterwards.

@@ -4,6 +4,7 @@
 //! ([`report`]).
 
 pub mod atlas;
+pub mod autocollimator;
 pub mod distortion;
 pub mod field;
 pub mod geometry;

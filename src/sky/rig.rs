@@ -16,7 +16,7 @@
 //! 4. scales by the PWM duty cycle, and per frame by a seeded multiplicative jitter of
 //!    the source's instability (default 2 % rms, the paper's figure).
 
-use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+use crate::model::rng::{draw, normals, Counter, Purpose};
 use crate::sky::photometry::{
     integrate_nm, interp, v_band_average, StarSpectrum, DEFAULT_QE, V0_PHOTON_FLUX_550,
 };
@@ -219,8 +219,7 @@ impl RigParams {
                 draw: 0,
             },
         );
-        let (u1, u2) = (uniform_open01(r[0]), uniform_open01(r[1]));
-        let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
+        let (z, _) = normals(r[0], r[1]);
         (1.0 + self.instability * z).max(0.0)
     }
 }

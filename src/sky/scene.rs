@@ -4,70 +4,79 @@
 //! Geometry ([`crate::optics::geometry`]): a pinhole at plate (x, y) mm leaves the collimator
 //! along the beam of its distorted field angle and lands on the pixel the star sensor's camera
 //! (principal point, rotation, distortion) gives that direction. The sensor looks straight down
-//! the collimator. The field is the collimator's, clipped to the
-//! //! detector's. Electrons: the spectrum at the sensor (rig or star) × collimator, window and
-//! lens transmission × QE × pupil area × exposure, in `sensor.bands` bands.
+//! the collimator. The field is the collimator's, clipped to the detector's. Electrons: the
+//! spectrum at the sensor (rig or star) × collimator, window and lens transmission × QE × pupil
+//! area × exposure, in `sensor.bands` bands.
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
-use crate::config::{Config, SkySource};
-use crate::scene::TruthStar;
+use crate::error::Result;
+use crate::optics::geometry::RigGeometry;
+use crate::scene::SceneSpec;
+use crate::sky::attitude::Attitude;
 use crate::sky::catalog::Catalog;
 use crate::sky::field::{query, FieldParams};
 use crate::sky::photometry::{bands, electrons_per_band, interp, teff_from_bv, StarSpectrum};
-use crate::sky::plate::{make_plate, synthetic_stars, PlateParams};
+use crate::sky::plate::{make_plate, synthetic_stars, PlateParams, SyntheticPlate};
+use crate::sky::rig::RigParams;
+use crate::truth::{SkyTruth, TruthStar};
 
-/// What the truth files record of a sky star.
-#[derive(Clone, Debug, PartialEq, Serialize)]
-pub struct SkyTruth {
-    /// HIP number (the brightest, for merged pinholes).
-    pub hip: u32,
-    /// Catalogue Johnson V (combined for merged pinholes).
-    pub v_mag: f64,
-    /// B−V.
-    pub b_v: f64,
-    /// Black-body temperature, K.
-    pub teff_k: f64,
-    /// Plate x, mm.
-    pub plate_x_mm: f64,
-    /// Plate y, mm.
-    pub plate_y_mm: f64,
-    /// The beam's field angle along the rig's Y (image x with an unrotated sensor), deg: the
-    /// collimator's distortion included.
-    pub field_x_deg: f64,
-    /// The beam's field angle along the rig's Z (down), deg.
-    pub field_y_deg: f64,
-    /// Band-pass filter (rig).
-    pub filter: String,
-    /// ND optical density (rig; 0 for the sky source).
-    pub nd_od: f64,
-    /// V magnitude the sensor sees (rig chain), or the catalogue V (sky).
-    pub simulated_v_mag: f64,
-    /// ND quantisation error, mag.
-    pub quantisation_error_mag: f64,
-    /// ND non-flatness error, mag.
-    pub nonflat_error_mag: f64,
-    /// Colour error of LED × band-pass against the star, mag.
-    pub colour_error_mag: f64,
-    /// Electrons the star itself would give through the same optics.
-    pub star_electrons_e: f64,
-    /// Electrons per band (the polychromatic PSF's weights), before the frame's jitter.
-    pub band_electrons_e: Vec<f64>,
-    /// HIP numbers merged into this pinhole, `;`-separated.
-    pub merged_hip: String,
+/// Which source sets a sky scene's electrons.
+#[derive(
+    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum SkySource {
+    /// The rig: LED → sphere → band-pass → ND → pinhole → collimator (what the sensor on the
+    /// rig sees).
+    #[default]
+    Rig,
+    /// The star's own black body (what the sensor would see in orbit, through the same optics).
+    Sky,
 }
 
-/// The stars of a validated `sky` configuration (electrons before the frame's source jitter);
-/// an unreadable `csv` plate is an error naming its file and line.
-pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
-    let (p, s, r) = (&cfg.pointing, &cfg.sensor, &cfg.rig);
+/// Everything a `sky` scene is made from (built by `config::build` from `[pointing]`,
+/// `[plate]`, `[sensor]` and `[rig]`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct SkySpec {
+    /// The sensor's pointing.
+    pub attitude: Attitude,
+    /// The collimator and the star sensor's camera.
+    pub geometry: RigGeometry,
+    /// The collimator's full field, deg.
+    pub collimator_field_deg: f64,
+    /// Faintest Johnson V on the plate.
+    pub v_limit: f64,
+    /// Epoch of the positions, Julian years.
+    pub epoch_jyear: f64,
+    /// A synthetic plate instead of the catalogue's field.
+    pub synthetic: Option<SyntheticPlate>,
+    /// How the plate is drilled.
+    pub plate: PlateParams,
+    /// Whether the pinholes sit where the collimator's distortion sends beams to their stars.
+    pub plate_precompensated: bool,
+    /// Whose light.
+    pub source: SkySource,
+    /// The rig's source chain (its `qe` is the sensor's).
+    pub rig: RigParams,
+    /// Spectral bands over 400–1100 nm.
+    pub bands: usize,
+    /// The sensor's entrance pupil, mm.
+    pub aperture_diameter_mm: f64,
+    /// Transmission of the optics between the source and the detector (collimator × window ×
+    /// sensor lens).
+    pub transmission: f64,
+    /// The sensor's principal point offset from the frame's centre, px.
+    pub principal_offset_px: [f64; 2],
+}
+
+/// The stars of a `sky` scene (electrons before the frame's source jitter); an unreadable
+/// `csv` plate is an error naming its file and line.
+pub fn build(sky: &SkySpec, scene: &SceneSpec) -> Result<Vec<TruthStar>> {
     let cat = Catalog::shared();
-    let att = p.attitude();
-    let geo = crate::optics::geometry::RigGeometry::from_config(cfg);
-    let (w, h) = (
-        f64::from(cfg.frame.width_px),
-        f64::from(cfg.frame.height_px),
-    );
+    let att = sky.attitude;
+    let geo = sky.geometry;
+    let (w, h) = (f64::from(scene.width_px), f64::from(scene.height_px));
     // The frame's extent in rig tangents: its edges (every 1/8) through the camera. Stars
     // outside the frame are dropped below.
     let (mut tx, mut ty): (f64, f64) = (0.0, 0.0);
@@ -84,7 +93,7 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
             ty = ty.max((u[2] / u[0]).abs());
         }
     }
-    let half_c = (r.collimator_field_deg / 2.0).to_radians();
+    let half_c = (sky.collimator_field_deg / 2.0).to_radians();
     let (hx, hy) = (half_c.min(tx.atan()), half_c.min(ty.atan()));
     // The catalogue is queried with a margin: the collimator's distortion bends beams (by
     // ~1e-4 rad at the default's corners), so stars just outside the box may land on the
@@ -98,45 +107,36 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
         })
         .fold(0.0, f64::max);
     let margin = 1e-3 + 1.5 * bend;
-    let stars = match cfg.plate.synthetic() {
+    let stars = match &sky.synthetic {
         None => query(
             cat,
             &att,
             &FieldParams {
                 half_width_x_rad: half_c.min(hx + margin),
                 half_width_y_rad: half_c.min(hy + margin),
-                v_limit: p.v_limit,
-                epoch_jyear: p.epoch_jyear,
+                v_limit: sky.v_limit,
+                epoch_jyear: sky.epoch_jyear,
             },
         ),
-        Some(kind) => synthetic_stars(&kind, &att, r.collimator_focal_length_mm, hx, hy)?,
+        Some(kind) => synthetic_stars(kind, &att, sky.plate.focal_length_mm, hx, hy)?,
     };
-    let mut plate = make_plate(
-        &stars,
-        &PlateParams {
-            focal_length_mm: r.collimator_focal_length_mm,
-            pinhole_diameter_um: r.pinhole_diameter_um,
-            min_separation_mm: r.min_separation_mm,
-            merge: true,
-        },
-    );
-    if r.plate_precompensated {
+    let mut plate = make_plate(&stars, &sky.plate);
+    if sky.plate_precompensated {
         for ph in plate.pinholes.iter_mut() {
             (ph.x_mm, ph.y_mm) = geo.collimator.precompensate(ph.x_mm, ph.y_mm);
         }
     }
-    let qe = s.qe();
-    let rig = r.params(qe.clone());
-    let band_edges = bands(s.bands);
-    let area_m2 = std::f64::consts::PI * (0.5e-3 * s.aperture_diameter_mm).powi(2);
-    let t = r.collimator_transmission * r.window_transmission * s.optics_transmission;
-    let throughput = |l: f64| t * interp(&qe, l);
-    let exposure = cfg.detector.exposure_s;
+    let (rig, qe) = (&sky.rig, &sky.rig.qe);
+    let band_edges = bands(sky.bands);
+    let area_m2 = std::f64::consts::PI * (0.5e-3 * sky.aperture_diameter_mm).powi(2);
+    let t = sky.transmission;
+    let throughput = |l: f64| t * interp(qe, l);
+    let exposure = scene.photometry.exposure_s;
     let on_frame = |x: f64, y: f64| (-0.5..w - 0.5).contains(&x) && (-0.5..h - 0.5).contains(&y);
     let mut out = Vec::with_capacity(plate.pinholes.len());
     // Pinholes outside the collimator's field (a CSV may hold any finite position) cannot
     // reach the sensor; the distortion is only checked, and invertible, inside it.
-    let reach = 1.1 * half_c.tan() * std::f64::consts::SQRT_2 * r.collimator_focal_length_mm;
+    let reach = 1.1 * half_c.tan() * std::f64::consts::SQRT_2 * sky.plate.focal_length_mm;
     for ph in &plate.pinholes {
         if ph.x_mm.hypot(ph.y_mm) > reach {
             continue;
@@ -154,7 +154,7 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
                 electrons_per_band(|l| star.at(l), throughput, area_m2, exposure, &band_edges);
             let star_e: f64 = star_bands.iter().sum();
             let (tx, ty) = (dir[1] / dir[0], dir[2] / dir[0]);
-            let (report, band_e) = match p.source {
+            let (report, band_e) = match sky.source {
                 SkySource::Rig => {
                     let (rep, spec) = rig.star(ph.v_mag, teff);
                     let b = electrons_per_band(spec, throughput, area_m2, exposure, &band_edges);
@@ -169,7 +169,7 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
                 y_px,
                 mag: Some(ph.v_mag),
                 electrons_e: electrons,
-                sigma_px: cfg.optics.psf_sigma_px,
+                sigma_px: scene.psf_sigma_px,
                 sky: Some(Box::new(SkyTruth {
                     hip: ph.hip,
                     v_mag: ph.v_mag,
@@ -198,15 +198,13 @@ pub fn build(cfg: &Config) -> crate::error::Result<Vec<TruthStar>> {
     Ok(out)
 }
 
-/// The stars of frame `frame`: a rig scene's electrons scaled by the source's seeded jitter.
-pub fn for_frame(cfg: &Config, stars: &[TruthStar], frame: u32) -> Vec<TruthStar> {
-    if cfg.scene.kind != crate::config::SceneKind::Sky || cfg.pointing.source != SkySource::Rig {
+/// The stars of frame `frame` under noise seed `seed`: a rig scene's electrons scaled by the
+/// source's seeded jitter (a sky source's unchanged).
+pub fn for_frame(sky: &SkySpec, seed: u64, stars: &[TruthStar], frame: u32) -> Vec<TruthStar> {
+    if sky.source != SkySource::Rig {
         return stars.to_vec();
     }
-    let j = cfg
-        .rig
-        .params(cfg.sensor.qe())
-        .jitter(cfg.render.seed, frame);
+    let j = sky.rig.jitter(seed, frame);
     stars
         .iter()
         .map(|s| {

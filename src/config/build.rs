@@ -1,0 +1,196 @@
+//! The one place a configuration becomes domain values: the collimator and the star sensor's
+//! camera, the detector with its defects, the motion, the scene's recipe and, all of them
+//! together, the [`Rig`] of one frame configuration. Nothing below `config` reads a
+//! [`Config`]; it takes what is built here.
+//!
+//! Every builder assumes a validated configuration ([`Config::validate`]); [`Config::rig`] also
+//! checks the atlas it builds.
+
+use crate::error::Result;
+use crate::model::detector::Detector;
+use crate::model::motion::Motion;
+use crate::model::sensor::Defects;
+use crate::optics::geometry::{Camera, Collimator, RigGeometry};
+use crate::rig::Rig;
+use crate::scene::{ListStar, Photometry, SceneSpec, Stars};
+use crate::sky::plate::PlateParams;
+use crate::sky::scene::SkySpec;
+
+use super::{Config, PsfModel, SceneKind};
+
+impl Config {
+    /// The collimator (`rig.collimator_focal_length_mm`, `optics.collimator.distortion`).
+    pub fn collimator(&self) -> Collimator {
+        Collimator {
+            focal_length_mm: self.rig.collimator_focal_length_mm,
+            distortion: self.optics.collimator.distortion,
+        }
+    }
+
+    /// The star sensor's camera (`[sensor]` and the frame's size).
+    pub fn camera(&self) -> Camera {
+        let s = &self.sensor;
+        let mut c = Camera::centred(
+            s.focal_length_mm,
+            s.pixel_pitch_um,
+            self.frame.width_px,
+            self.frame.height_px,
+        );
+        c.cx_px += s.principal_offset_px[0];
+        c.cy_px += s.principal_offset_px[1];
+        c.rotation_rad = s.rotation_deg.to_radians();
+        c.distortion = s.distortion;
+        c
+    }
+
+    /// The whole chain: plate → beam → pixel.
+    pub fn geometry(&self) -> RigGeometry {
+        RigGeometry {
+            collimator: self.collimator(),
+            camera: self.camera(),
+        }
+    }
+
+    /// The sensor-defect model.
+    pub fn sensor_defects(&self) -> Defects {
+        let (d, x) = (&self.detector, &self.defects);
+        Defects {
+            sensor_seed: x.sensor_seed,
+            dark_e: d.dark_current_at_temperature_e_per_s() * d.exposure_s,
+            prnu_sigma: x.prnu_sigma,
+            dsnu_sigma: x.dsnu_sigma,
+            hot_fraction: x.hot_pixel_fraction,
+            hot_factor: x.hot_pixel_factor,
+            dead_fraction: x.dead_pixel_fraction,
+            bad_column_fraction: x.bad_column_fraction,
+            column_offset_sigma_adu: x.column_offset_sigma_adu,
+            vignetting_corner: x.vignetting_corner,
+            blooming: x.blooming,
+            adc_inl_adu: x.adc_inl_adu,
+            cosmic_rate_per_cm2_s: x.cosmic_rate_per_cm2_s,
+            exposure_s: d.exposure_s,
+            pixel_pitch_um: self.sensor.pixel_pitch_um,
+            depletion_depth_um: x.depletion_depth_um,
+        }
+    }
+
+    /// The sensor's motion during an exposure (`model::motion`): the `[motion]` table, the
+    /// exposure, and the `[sensor]`'s camera.
+    pub fn motion(&self) -> Motion {
+        Motion {
+            rate_rad_per_s: self.motion.attitude_rate_rad_per_s,
+            exposure_s: self.detector.exposure_s,
+            row_time_s: self.motion.row_time_s,
+            camera: self.camera(),
+        }
+    }
+
+    /// The detector model.
+    pub fn detector(&self) -> Detector {
+        let d = &self.detector;
+        Detector {
+            adc_inl_adu: self.defects.adc_inl_adu,
+            defects: self.sensor_defects(),
+            background_e: (d.background_e_per_s + d.dark_current_at_temperature_e_per_s())
+                * d.exposure_s,
+            gain_e_per_adu: d.gain_e_per_adu,
+            bias_adu: d.bias_adu,
+            read_noise_e: d.read_noise_e,
+            full_well_e: d.full_well_e,
+            bit_depth: d.bit_depth,
+            shot_noise: d.shot_noise,
+            read_noise: d.read_noise,
+        }
+    }
+
+    /// Magnitude → electrons of `random` and `list` stars (`[photometry]`, the exposure).
+    pub fn scene_photometry(&self) -> Photometry {
+        Photometry {
+            zero_point_e_per_s: self.photometry.zero_point_e_per_s,
+            exposure_s: self.detector.exposure_s,
+        }
+    }
+
+    /// The recipe of a `sky` scene (`[pointing]`, `[plate]`, `[sensor]`, `[rig]`).
+    pub fn sky_spec(&self) -> SkySpec {
+        let (p, s, r) = (&self.pointing, &self.sensor, &self.rig);
+        SkySpec {
+            attitude: p.attitude(),
+            geometry: self.geometry(),
+            collimator_field_deg: r.collimator_field_deg,
+            v_limit: p.v_limit,
+            epoch_jyear: p.epoch_jyear,
+            synthetic: self.plate.synthetic(),
+            plate: PlateParams {
+                focal_length_mm: r.collimator_focal_length_mm,
+                pinhole_diameter_um: r.pinhole_diameter_um,
+                min_separation_mm: r.min_separation_mm,
+                merge: true,
+            },
+            plate_precompensated: r.plate_precompensated,
+            source: p.source,
+            rig: r.params(s.qe()),
+            bands: s.bands,
+            aperture_diameter_mm: s.aperture_diameter_mm,
+            transmission: r.collimator_transmission * r.window_transmission * s.optics_transmission,
+            principal_offset_px: s.principal_offset_px,
+        }
+    }
+
+    /// The scene's recipe (`[scene]`, and for a `sky` scene [`Self::sky_spec`]).
+    pub fn scene_spec(&self) -> SceneSpec {
+        let s = &self.scene;
+        let stars = match s.kind {
+            SceneKind::Random => Stars::Random {
+                seed: s.seed,
+                count: s.star_count,
+                mag_min: s.mag_min,
+                mag_max: s.mag_max,
+                log_count_slope_per_mag: s.log_count_slope_per_mag,
+            },
+            SceneKind::List => Stars::List(
+                s.stars
+                    .iter()
+                    .map(|e| ListStar {
+                        x_px: e.x_px,
+                        y_px: e.y_px,
+                        mag: e.mag,
+                        electrons_e: e.electrons_e,
+                        sigma_px: e.sigma_px,
+                    })
+                    .collect(),
+            ),
+            SceneKind::Sky => Stars::Sky(Box::new(self.sky_spec())),
+        };
+        SceneSpec {
+            width_px: self.frame.width_px,
+            height_px: self.frame.height_px,
+            psf_sigma_px: self.optics.psf_sigma_px,
+            photometry: self.scene_photometry(),
+            stars,
+        }
+    }
+
+    /// The rig of this frame configuration, built once: every domain value a frame's views
+    /// need. The atlas's spec is checked here.
+    pub fn rig(&self) -> Result<Rig> {
+        let atlas = self.atlas_spec()?;
+        let atlas_record = (self.optics.psf_model == PsfModel::Atlas).then(|| {
+            serde_json::json!({ "model": "atlas", "atlas": self.optics.atlas, "bands": self.optics.bands })
+        });
+        Ok(Rig {
+            seed: self.render.seed,
+            exposure_s: self.detector.exposure_s,
+            geometry: self.geometry(),
+            detector: self.detector(),
+            motion: self.motion(),
+            scene: self.scene_spec(),
+            inject: self.inject.clone(),
+            autocollimator: self.autocollimator.clone(),
+            sensor_pixel_pitch_um: self.sensor.pixel_pitch_um,
+            fits_compression: self.batch.fits_compression,
+            atlas,
+            atlas_record,
+        })
+    }
+}
