@@ -4,7 +4,7 @@
 
 use crate::error::Result;
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
-use crate::sky::scene::SkySpec;
+use crate::sky::scene::{SkyFrame, SkySpec};
 use crate::truth::TruthStar;
 
 /// Magnitude → electrons of the `random` and `list` scenes: zero point × 10^(−0.4·mag) ×
@@ -140,7 +140,15 @@ pub fn build(spec: &SceneSpec) -> Result<Vec<TruthStar>> {
                 TruthStar::new(i as u32 + 1, e.x_px, e.y_px, e.mag, electrons, sigma)
             })
             .collect(),
-        Stars::Sky(sky) => crate::sky::scene::build(sky, spec)?,
+        Stars::Sky(sky) => {
+            let frame = SkyFrame {
+                width_px: spec.width_px,
+                height_px: spec.height_px,
+                psf_sigma_px: sigma,
+                exposure_s: ph.exposure_s,
+            };
+            crate::sky::scene::build(sky, &frame)?
+        }
     })
 }
 

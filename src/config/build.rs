@@ -6,16 +6,18 @@
 //! Every builder assumes a validated configuration ([`Config::validate`]); [`Config::rig`] also
 //! checks the atlas it builds.
 
-use crate::error::Result;
+use crate::error::{check_range, Error, Range, Result};
 use crate::model::detector::Detector;
 use crate::model::motion::Motion;
 use crate::model::sensor::Defects;
 use crate::optics::geometry::{Camera, Collimator, RigGeometry};
+use crate::optics::zernike::Wavefront;
 use crate::rig::Rig;
 use crate::scene::{ListStar, Photometry, SceneSpec, Stars};
 use crate::sky::plate::PlateParams;
 use crate::sky::scene::SkySpec;
 
+use super::optics::parse_terms;
 use super::{Config, PsfModel, SceneKind};
 
 impl Config {
@@ -192,5 +194,103 @@ impl Config {
             atlas,
             atlas_record,
         })
+    }
+}
+
+impl Config {
+    /// The atlas this configuration asks for (`None` for the Gaussian PSF), checked.
+    pub fn atlas_spec(&self) -> Result<Option<crate::optics::atlas::AtlasSpec>> {
+        if self.optics.psf_model != PsfModel::Atlas {
+            return Ok(None);
+        }
+        let a = &self.optics.atlas;
+        check_range(
+            "optics.atlas.nodes_x",
+            a.nodes_x as f64,
+            Range::closed(2.0, 64.0),
+        )?;
+        check_range(
+            "optics.atlas.nodes_y",
+            a.nodes_y as f64,
+            Range::closed(2.0, 64.0),
+        )?;
+        check_range(
+            "optics.atlas.oversample",
+            a.oversample as f64,
+            Range::closed(4.0, 8.0),
+        )?;
+        check_range(
+            "optics.atlas.footprint_px",
+            a.footprint_px as f64,
+            Range::closed(2.0, 64.0),
+        )?;
+        if !crate::gpu::shaders::FFT_SIZES.contains(&(a.grid_n as u32)) {
+            return Err(Error::Invalid {
+                key: "optics.atlas.grid_n".into(),
+                message: format!(
+                    "{} is not one of {:?}",
+                    a.grid_n,
+                    crate::gpu::shaders::FFT_SIZES
+                ),
+            });
+        }
+        check_range(
+            "optics.atlas.defocus_waves",
+            a.defocus_waves,
+            Range::closed(-50.0, 50.0),
+        )?;
+        check_range(
+            "optics.atlas.pupil_offset_mm",
+            a.pupil_offset_mm,
+            Range::closed(-1e4, 1e4),
+        )?;
+        let mut own = parse_terms(
+            &a.sensor_zernike_noll_waves,
+            "optics.atlas.sensor_zernike_noll_waves",
+        )?;
+        if a.defocus_waves != 0.0 {
+            own.push((4, a.defocus_waves));
+        }
+        let c = self.collimator_optics()?;
+        if self.sensor.aperture_diameter_mm > c.system.aperture.diameter_mm {
+            return Err(Error::Invalid {
+                key: "sensor.aperture_diameter_mm".into(),
+                message: format!(
+                    "the sensor's {} mm pupil is wider than the collimator's {} mm beam",
+                    self.sensor.aperture_diameter_mm, c.system.aperture.diameter_mm
+                ),
+            });
+        }
+        let spec = crate::optics::atlas::AtlasSpec {
+            sensor: crate::optics::atlas::circular(
+                self.sensor.focal_length_mm,
+                self.sensor.aperture_diameter_mm,
+            ),
+            sensor_wavefront: Wavefront { terms: own },
+            collimator: a
+                .through_collimator
+                .then(|| (c.table.clone(), c.system.aperture.diameter_mm)),
+            pupil_offset_mm: a.pupil_offset_mm,
+            bands: c.bands.clone(),
+            pixel_pitch_um: self.sensor.pixel_pitch_um,
+            rotation_rad: self.sensor.rotation_deg.to_radians(),
+            width_px: self.frame.width_px,
+            height_px: self.frame.height_px,
+            nodes: [a.nodes_x, a.nodes_y],
+            oversample: a.oversample,
+            footprint_px: a.footprint_px,
+            grid_n: a.grid_n,
+            pinhole_um: if a.pinhole {
+                self.rig.pinhole_diameter_um * self.sensor.focal_length_mm
+                    / self.rig.collimator_focal_length_mm
+            } else {
+                0.0
+            },
+        };
+        spec.fine_grid()?;
+        // The corner nodes see the widest sub-aperture offset.
+        spec.view(0, 0)?;
+        spec.view(a.nodes_x - 1, a.nodes_y - 1)?;
+        Ok(Some(spec))
     }
 }

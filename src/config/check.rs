@@ -283,7 +283,7 @@ pub fn check(text: &str, path: &Path) -> Vec<Error> {
         _ => (usize::MAX, 0),
     });
     if errors.is_empty() {
-        if let Err(e) = crate::batch::plan(&cfg) {
+        if let Err(e) = super::batch_plan::plan(&cfg) {
             errors.push(e);
         }
     }

@@ -7,6 +7,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{check_range, Error, Range, Result};
 
+pub mod batch_plan;
 pub mod build;
 pub mod check;
 pub mod optics;
@@ -15,9 +16,9 @@ pub mod sky;
 pub use crate::io::fits::FitsCompression;
 pub use crate::io::Format;
 pub use crate::optics::autocollimator::{AutocollimatorConfig, Reticle};
+pub use crate::optics::collimator::CollimatorOptics;
 pub use optics::{
-    AtlasConfig, BandsConfig, CollimatorOptics, CollimatorOpticsConfig, FieldWavefrontConfig,
-    PsfGridConfig, PsfModel,
+    AtlasConfig, BandsConfig, CollimatorOpticsConfig, FieldWavefrontConfig, PsfGridConfig, PsfModel,
 };
 pub use sky::{
     PlateConfig, PlateKind, PointingConfig, RigConfig, SensorConfig, SkySource, ThermalConfig,

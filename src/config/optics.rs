@@ -5,9 +5,10 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_range, Error, Range, Result};
+use crate::optics::collimator::CollimatorOptics;
 use crate::optics::distortion::Distortion;
 use crate::optics::field::{self, FieldNode, FieldTable};
-use crate::optics::psf::{Band, Grid, System};
+use crate::optics::psf::{Grid, System};
 use crate::optics::pupil::Aperture;
 use crate::optics::zernike::Wavefront;
 
@@ -109,23 +110,6 @@ impl Default for PsfGridConfig {
             report_field_deg: vec![0.0, 0.8, 1.6, 4.5, 6.0, 8.5],
         }
     }
-}
-
-/// The collimator's optics as the model uses them.
-#[derive(Clone, Debug)]
-pub struct CollimatorOptics {
-    /// Focal length and pupil.
-    pub system: System,
-    /// Wavefront over the field.
-    pub table: FieldTable,
-    /// Distortion.
-    pub distortion: Distortion,
-    /// Bands of the polychromatic PSF.
-    pub bands: Vec<Band>,
-    /// PSF grid.
-    pub grid: Grid,
-    /// Field points of the report, deg.
-    pub report_field_deg: Vec<f64>,
 }
 
 /// Checks the optics tables and builds the model (`focal_length_mm` from `[rig]`).
@@ -338,7 +322,7 @@ impl Default for AtlasConfig {
     }
 }
 
-fn parse_terms(list: &[[f64; 2]], key: &str) -> Result<Vec<(usize, f64)>> {
+pub(super) fn parse_terms(list: &[[f64; 2]], key: &str) -> Result<Vec<(usize, f64)>> {
     let mut terms = Vec::new();
     for (t, &[j, a]) in list.iter().enumerate() {
         let tkey = format!("{key}[{t}]");
@@ -353,102 +337,4 @@ fn parse_terms(list: &[[f64; 2]], key: &str) -> Result<Vec<(usize, f64)>> {
         terms.push((j as usize, a));
     }
     Ok(terms)
-}
-
-impl super::Config {
-    /// The atlas this configuration asks for (`None` for the Gaussian PSF), checked.
-    pub fn atlas_spec(&self) -> Result<Option<crate::optics::atlas::AtlasSpec>> {
-        if self.optics.psf_model != PsfModel::Atlas {
-            return Ok(None);
-        }
-        let a = &self.optics.atlas;
-        check_range(
-            "optics.atlas.nodes_x",
-            a.nodes_x as f64,
-            Range::closed(2.0, 64.0),
-        )?;
-        check_range(
-            "optics.atlas.nodes_y",
-            a.nodes_y as f64,
-            Range::closed(2.0, 64.0),
-        )?;
-        check_range(
-            "optics.atlas.oversample",
-            a.oversample as f64,
-            Range::closed(4.0, 8.0),
-        )?;
-        check_range(
-            "optics.atlas.footprint_px",
-            a.footprint_px as f64,
-            Range::closed(2.0, 64.0),
-        )?;
-        if !crate::gpu::shaders::FFT_SIZES.contains(&(a.grid_n as u32)) {
-            return Err(Error::Invalid {
-                key: "optics.atlas.grid_n".into(),
-                message: format!(
-                    "{} is not one of {:?}",
-                    a.grid_n,
-                    crate::gpu::shaders::FFT_SIZES
-                ),
-            });
-        }
-        check_range(
-            "optics.atlas.defocus_waves",
-            a.defocus_waves,
-            Range::closed(-50.0, 50.0),
-        )?;
-        check_range(
-            "optics.atlas.pupil_offset_mm",
-            a.pupil_offset_mm,
-            Range::closed(-1e4, 1e4),
-        )?;
-        let mut own = parse_terms(
-            &a.sensor_zernike_noll_waves,
-            "optics.atlas.sensor_zernike_noll_waves",
-        )?;
-        if a.defocus_waves != 0.0 {
-            own.push((4, a.defocus_waves));
-        }
-        let c = self.collimator_optics()?;
-        if self.sensor.aperture_diameter_mm > c.system.aperture.diameter_mm {
-            return Err(Error::Invalid {
-                key: "sensor.aperture_diameter_mm".into(),
-                message: format!(
-                    "the sensor's {} mm pupil is wider than the collimator's {} mm beam",
-                    self.sensor.aperture_diameter_mm, c.system.aperture.diameter_mm
-                ),
-            });
-        }
-        let spec = crate::optics::atlas::AtlasSpec {
-            sensor: crate::optics::atlas::circular(
-                self.sensor.focal_length_mm,
-                self.sensor.aperture_diameter_mm,
-            ),
-            sensor_wavefront: Wavefront { terms: own },
-            collimator: a
-                .through_collimator
-                .then(|| (c.table.clone(), c.system.aperture.diameter_mm)),
-            pupil_offset_mm: a.pupil_offset_mm,
-            bands: c.bands.clone(),
-            pixel_pitch_um: self.sensor.pixel_pitch_um,
-            rotation_rad: self.sensor.rotation_deg.to_radians(),
-            width_px: self.frame.width_px,
-            height_px: self.frame.height_px,
-            nodes: [a.nodes_x, a.nodes_y],
-            oversample: a.oversample,
-            footprint_px: a.footprint_px,
-            grid_n: a.grid_n,
-            pinhole_um: if a.pinhole {
-                self.rig.pinhole_diameter_um * self.sensor.focal_length_mm
-                    / self.rig.collimator_focal_length_mm
-            } else {
-                0.0
-            },
-        };
-        spec.fine_grid()?;
-        // The corner nodes see the widest sub-aperture offset.
-        spec.view(0, 0)?;
-        spec.view(a.nodes_x - 1, a.nodes_y - 1)?;
-        Ok(Some(spec))
-    }
 }

@@ -5,6 +5,7 @@
 
 pub mod atlas;
 pub mod autocollimator;
+pub mod collimator;
 pub mod distortion;
 pub mod field;
 pub mod geometry;

@@ -8,10 +8,10 @@ use std::path::Path;
 
 use serde::Serialize;
 
-use crate::config::CollimatorOptics;
 use crate::error::Result;
 use crate::io::atomic::write_bytes_atomic;
 use crate::io::plot::{self, Chart, Series};
+use crate::optics::collimator::CollimatorOptics;
 use crate::optics::psf::{self, Axis, Band};
 use crate::optics::pupil;
 use crate::optics::zernike::Wavefront;

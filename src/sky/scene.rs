@@ -12,7 +12,6 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 use crate::optics::geometry::RigGeometry;
-use crate::scene::SceneSpec;
 use crate::sky::attitude::Attitude;
 use crate::sky::catalog::Catalog;
 use crate::sky::field::{query, FieldParams};
@@ -70,9 +69,23 @@ pub struct SkySpec {
     pub principal_offset_px: [f64; 2],
 }
 
-/// The stars of a `sky` scene (electrons before the frame's source jitter); an unreadable
-/// `csv` plate is an error naming its file and line.
-pub fn build(sky: &SkySpec, scene: &SceneSpec) -> Result<Vec<TruthStar>> {
+/// What the star sensor's frame adds to a sky scene: its size, the Gaussian PSF's σ and the
+/// exposure.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SkyFrame {
+    /// Frame width, px.
+    pub width_px: u32,
+    /// Frame height, px.
+    pub height_px: u32,
+    /// Gaussian σ of every star, px.
+    pub psf_sigma_px: f64,
+    /// Exposure, s.
+    pub exposure_s: f64,
+}
+
+/// The stars of a `sky` scene on `frame` (electrons before the frame's source jitter); an
+/// unreadable `csv` plate is an error naming its file and line.
+pub fn build(sky: &SkySpec, scene: &SkyFrame) -> Result<Vec<TruthStar>> {
     let cat = Catalog::shared();
     let att = sky.attitude;
     let geo = sky.geometry;
@@ -131,7 +144,7 @@ pub fn build(sky: &SkySpec, scene: &SceneSpec) -> Result<Vec<TruthStar>> {
     let area_m2 = std::f64::consts::PI * (0.5e-3 * sky.aperture_diameter_mm).powi(2);
     let t = sky.transmission;
     let throughput = |l: f64| t * interp(qe, l);
-    let exposure = scene.photometry.exposure_s;
+    let exposure = scene.exposure_s;
     let on_frame = |x: f64, y: f64| (-0.5..w - 0.5).contains(&x) && (-0.5..h - 0.5).contains(&y);
     let mut out = Vec::with_capacity(plate.pinholes.len());
     // Pinholes outside the collimator's field (a CSV may hold any finite position) cannot
