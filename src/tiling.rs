@@ -1,4 +1,5 @@
-//! Binning stars into the star pass's 16×16-pixel tiles (CPU side of `gpu::StarPipeline`).
+//! Binning stars into the star passes' 16×16-pixel tiles (the CPU side of `gpu::star` and,
+//! with [`atlas_chunks`], of `gpu::star_atlas`).
 //!
 //! Each tile gets the list of stars whose footprint touches it, in star order, stored as CSR
 //! (`offsets[t]..offsets[t + 1]` index into `entries`). The work of the star pass is then
@@ -6,7 +7,10 @@
 //! would exceed what one storage binding may hold, the stars are cut into consecutive chunks,
 //! rendered one after another with accumulation, so the summation order stays star order.
 
-use crate::types::{GpuStar, TILE_PX};
+use crate::error::{Error, Result};
+use crate::model::star::StarOnDetector;
+use crate::optics::atlas::Atlas;
+use crate::types::{AtlasStar, GpuStar, TILE_PX};
 
 /// Tile lists for one chunk of stars.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -109,6 +113,106 @@ pub fn chunk_stars(stars: &[GpuStar], max_entries: u64) -> Vec<std::ops::Range<u
         chunks.push(start..stars.len());
     }
     chunks
+}
+
+/// A chunk of a frame's stars prepared for the pass.
+pub struct PreparedStars {
+    /// Stars.
+    pub stars: Vec<AtlasStar>,
+    /// Their tile lists.
+    pub bins: TileBins,
+    /// Bytes of their stamps (4 per pixel, 64 per 4×4 block each footprint touches).
+    pub stamp_bytes: u64,
+}
+
+/// Pixels a side of a stamp's block (`BLOCK` in the shader).
+pub const BLOCK: i64 = 4;
+/// Corners a stamp row may have (`MAX_STAMP_CORNERS` in the shader).
+pub const MAX_STAMP_CORNERS: i64 = 69;
+
+/// The stars of a frame as the pass takes them (footprints from the atlas), in chunks whose
+/// stamps and tile lists each fit a binding of `max_binding_bytes`.
+pub fn atlas_chunks(
+    atlas: &Atlas,
+    stars: &[StarOnDetector],
+    w: u32,
+    h: u32,
+    max_binding_bytes: u64,
+) -> Result<Vec<PreparedStars>> {
+    let mut chunks = Vec::new();
+    let mut out = Vec::new();
+    let mut boxes = Vec::new();
+    let mut stamp_rows = 0u64;
+    let mut entries = 0u64;
+    let offsets = u64::from(w.div_ceil(TILE_PX) * h.div_ceil(TILE_PX)) + 1;
+    for s in stars {
+        let Some(b) = crate::optics::atlas::footprint(atlas, s, w, h) else {
+            continue;
+        };
+        let blocks = [
+            b[2] / BLOCK - b[0] / BLOCK + 1,
+            b[3] / BLOCK - b[1] / BLOCK + 1,
+        ];
+        if blocks[0] * BLOCK + 1 > MAX_STAMP_CORNERS || blocks[1] * BLOCK + 1 > MAX_STAMP_CORNERS {
+            return Err(Error::Invalid {
+                key: "optics.atlas.footprint_px".into(),
+                message: format!(
+                    "a {:.0}-px footprint exceeds the atlas star pass's stamps (64 px at most)",
+                    atlas.footprint_px()
+                ),
+            });
+        }
+        let rows = (blocks[0] * blocks[1] * BLOCK) as u64;
+        // A chunk ends where its stamps, or its tile lists (the CSR offsets and an entry per
+        // tile a box touches), would overflow a binding.
+        let tile = i64::from(TILE_PX);
+        let tiles = ((b[2] / tile - b[0] / tile + 1) * (b[3] / tile - b[1] / tile + 1)) as u64;
+        if !out.is_empty()
+            && (16 * (stamp_rows + rows) > max_binding_bytes
+                || 4 * (offsets + entries + tiles) > max_binding_bytes
+                || std::mem::size_of::<AtlasStar>() as u64 * (out.len() as u64 + 1)
+                    > max_binding_bytes)
+        {
+            chunks.push(PreparedStars {
+                bins: bin_stars(&boxes, w, h),
+                stars: std::mem::take(&mut out),
+                stamp_bytes: 16 * stamp_rows,
+            });
+            boxes.clear();
+            stamp_rows = 0;
+            entries = 0;
+        }
+        entries += tiles;
+        let nw = atlas.node_weights(s.x_px, s.y_px);
+        out.push(AtlasStar {
+            box_x0: b[0] as i32,
+            box_y0: b[1] as i32,
+            box_x1: b[2] as i32,
+            box_y1: b[3] as i32,
+            dx_px: (s.x_px - b[0] as f64) as f32,
+            dy_px: (s.y_px - b[1] as f64) as f32,
+            electrons_e: s.electrons_e as f32,
+            node: (nw.j * atlas.nodes[0] + nw.i) as u32,
+            fx: nw.fx as f32,
+            fy: nw.fy as f32,
+            stamp_at: stamp_rows as u32,
+            pad: 0,
+        });
+        stamp_rows += rows;
+        boxes.push(GpuStar {
+            box_x0: b[0] as i32,
+            box_y0: b[1] as i32,
+            box_x1: b[2] as i32,
+            box_y1: b[3] as i32,
+            ..GpuStar::default()
+        });
+    }
+    chunks.push(PreparedStars {
+        bins: bin_stars(&boxes, w, h),
+        stars: out,
+        stamp_bytes: 16 * stamp_rows,
+    });
+    Ok(chunks)
 }
 
 #[cfg(test)]

@@ -135,3 +135,70 @@ pub const BACKGROUND_CDF_LEN: usize = 64;
 /// Most tables in the ladder of background tables (`model::detector::set_background`):
 /// 64 × 64 f32, 16 KiB of uniforms (the smallest uniform binding an adapter may offer).
 pub const MAX_BACKGROUND_TABLES: usize = 64;
+
+/// `AtlasParams` of `star_atlas.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct AtlasParams {
+    /// Frame width, px.
+    pub width_px: u32,
+    /// Frame height, px.
+    pub height_px: u32,
+    /// First row of the band.
+    pub band_row0: u32,
+    /// Rows of the band.
+    pub band_rows: u32,
+    /// Tiles per row.
+    pub tiles_x: u32,
+    /// Where the CSR entries start in the tiles buffer.
+    pub entries_at: u32,
+    /// Add to the band (1) or overwrite (0).
+    pub accumulate: u32,
+    /// Field nodes across x.
+    pub nodes_x: u32,
+    /// Table samples a side.
+    pub side: u32,
+    /// Table samples per px.
+    pub oversample: f32,
+    /// Table origin, px from the star.
+    pub origin_px: f32,
+    /// Stars in the list (the stamp pass's invocations).
+    pub star_count: u32,
+    /// Index in the tiles buffer of the band's first active tile (`TileBins::active`, stored
+    /// after the CSR entries).
+    pub active_at: u32,
+    /// Active tiles in the band: the tile pass's workgroups.
+    pub active_count: u32,
+    /// Padding to 16 bytes.
+    pub _pad: [u32; 2],
+}
+
+/// `AtlasStar` of `star_atlas.wgsl`.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
+pub struct AtlasStar {
+    /// Footprint, first column.
+    pub box_x0: i32,
+    /// Footprint, first row.
+    pub box_y0: i32,
+    /// Footprint, last column.
+    pub box_x1: i32,
+    /// Footprint, last row.
+    pub box_y1: i32,
+    /// x − box_x0, px.
+    pub dx_px: f32,
+    /// y − box_y0, px.
+    pub dy_px: f32,
+    /// Electrons.
+    pub electrons_e: f32,
+    /// Lower-left node.
+    pub node: u32,
+    /// Fraction towards node i + 1.
+    pub fx: f32,
+    /// Fraction towards node j + 1.
+    pub fy: f32,
+    /// Where the star's stamp starts, in vec4 rows of `stamps`.
+    pub stamp_at: u32,
+    /// Padding.
+    pub pad: u32,
+}

@@ -233,7 +233,7 @@ fn atlas_bands_and_star_chunks_give_the_same_image() {
     let spec = through(&a, &stars);
     let opts = EXPECTED;
     let whole = g.render(&spec, &opts).unwrap().expected_e.unwrap();
-    let prepared = starplate::gpu::star_atlas::prepare(&a, &stars, W, H, 4096).unwrap();
+    let prepared = starplate::tiling::atlas_chunks(&a, &stars, W, H, 4096).unwrap();
     assert!(prepared.len() >= 4, "{} chunks", prepared.len());
     let on_frame = stars
         .iter()

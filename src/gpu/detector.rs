@@ -19,7 +19,7 @@ const WORKGROUP: u32 = 64;
 
 /// Invocations per workgroup of the main pass (`MAIN_WORKGROUP` in `detector.wgsl`): fewer,
 /// larger workgroups cost lavapipe less (BENCHMARKS.md).
-const MAIN_WORKGROUP: u32 = 256;
+pub const MAIN_WORKGROUP: u32 = 256;
 
 /// Workgroups of the PTRS, redo and blooming passes (grid-stride loops over their lists).
 const PTRS_GROUPS: u32 = 64;
@@ -160,6 +160,35 @@ pub struct SensorTerms<'a> {
     pub deposits: &'a [(u32, f64)],
 }
 
+/// What the detector's sensor words and pattern texture hold: the band of one sensor's fixed
+/// pattern (or zero column offsets without sensor terms), so that the next band or frame of
+/// the same sensor and size skips the upload.
+#[derive(Clone, Debug)]
+struct Resident {
+    /// The pattern (compared by identity: patterns are cached per sensor), or `None` for zero
+    /// column offsets.
+    pattern: Option<Arc<FixedPattern>>,
+    /// The band's first row (0 without sensor terms).
+    row0: u32,
+    /// Frame width, px.
+    width_px: u32,
+    /// The band's pixels.
+    band_pixels: u32,
+}
+
+impl Resident {
+    fn same_as(&self, other: &Resident) -> bool {
+        self.row0 == other.row0
+            && self.width_px == other.width_px
+            && self.band_pixels == other.band_pixels
+            && match (&self.pattern, &other.pattern) {
+                (Some(a), Some(b)) => Arc::ptr_eq(a, b),
+                (None, None) => true,
+                _ => false,
+            }
+    }
+}
+
 /// The detector pass: `deposit` (sensor), `main` over every pair, `ptrs` over the pairs it
 /// listed, then with blooming `bloom_columns` and `redo`.
 pub struct DetectorPipeline {
@@ -167,9 +196,8 @@ pub struct DetectorPipeline {
     variants: Vec<(DetectorVariant, Variant)>,
     lists: GrowBuffer,
     words: GrowBuffer,
-    /// What `words` and the pattern texture hold: (pattern, first row) with sensor terms, or
-    /// (None, 0) for zero column offsets; the width; the band's pixels.
-    resident: Option<(Option<Arc<FixedPattern>>, u32, u32, u32)>,
+    /// What `words` and the pattern texture hold.
+    resident: Option<Resident>,
     cdf: GrowBuffer,
     /// The column offsets as a uniform block ([`shaders::MAX_UNIFORM_COLUMNS`] f32), written
     /// with `words`.
@@ -292,24 +320,15 @@ impl DetectorPipeline {
             1
         };
         let (pattern_tex, pattern_view, pattern_grown) = self.pattern.get(ctx, pattern_rows);
-        let want = (
-            sensor.map(|t| t.pattern.clone()),
-            sensor.map_or(0, |t| t.band.row0),
-            width,
-            n,
-        );
-        let same = self.resident.as_ref().is_some_and(|(p, r, w, pixels)| {
-            *r == want.1
-                && *w == want.2
-                && *pixels == want.3
-                && match (p, &want.0) {
-                    (Some(a), Some(b)) => Arc::ptr_eq(a, b),
-                    (None, None) => true,
-                    _ => false,
-                }
-        });
+        let want = Resident {
+            pattern: sensor.map(|t| t.pattern.clone()),
+            row0: sensor.map_or(0, |t| t.band.row0),
+            width_px: width,
+            band_pixels: n,
+        };
+        let same = self.resident.as_ref().is_some_and(|r| r.same_as(&want));
         if !same || grown || pattern_grown {
-            let mut head: Vec<u32> = match &want.0 {
+            let mut head: Vec<u32> = match &want.pattern {
                 Some(p) => p.column_offset_adu.iter().map(|v| v.to_bits()).collect(),
                 None => vec![0; width as usize],
             };

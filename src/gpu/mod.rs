@@ -4,11 +4,13 @@
 pub mod context;
 pub mod detector;
 pub mod pipeline;
+pub mod plan;
 pub mod psf;
 pub mod renderer;
 pub mod shaders;
 pub mod star;
 pub mod star_atlas;
+pub mod star_pass;
 
 pub use context::{GpuBackend, GpuContext};
 pub use renderer::GpuRenderer;

@@ -1,16 +1,23 @@
 //! `StarPipeline`, label `starplate.star`: runs `shaders/star.wgsl`. CPU twin: `model::star`.
 
 use crate::error::Result;
+use crate::frame::FrameSpec;
 use crate::gpu::context::GpuContext;
-use crate::gpu::pipeline::{uniform, Binding, Stage};
+use crate::gpu::pipeline::{uniform, Binding, GrowBuffer, Stage};
+use crate::gpu::plan::{Band, FramePlan, StarChunks};
 use crate::gpu::shaders;
-use crate::types::StarParams;
+use crate::gpu::star_pass::StarPass;
+use crate::tiling::TileBins;
+use crate::types::{GpuStar, StarParams};
 
-/// The star pass.
+/// The star pass, with the buffers of the chunk it last uploaded.
 pub struct StarPipeline {
     stage: Stage,
     /// Entry point `accumulate`: later chunks add to the band.
     accumulate: Stage,
+    stars: GrowBuffer,
+    tile_offsets: GrowBuffer,
+    tile_stars: GrowBuffer,
 }
 
 /// Buffers of one star-pass dispatch, in binding order after the uniform.
@@ -37,10 +44,34 @@ impl StarPipeline {
             StorageReadWrite,
         ];
         let src = shaders::star();
+        use wgpu::BufferUsages as U;
         Ok(Self {
             stage: Stage::new(ctx, &src, &bindings)?,
             accumulate: Stage::with_entry(ctx, &src, &bindings, "accumulate")?,
+            stars: GrowBuffer::new("starplate.star.stars", U::STORAGE | U::COPY_DST),
+            tile_offsets: GrowBuffer::new("starplate.star.tile_offsets", U::STORAGE | U::COPY_DST),
+            tile_stars: GrowBuffer::new("starplate.star.tile_stars", U::STORAGE | U::COPY_DST),
         })
+    }
+
+    /// Uploads one chunk's stars and tile lists (the CSR offsets, then the active tiles:
+    /// `StarParams::active_at`; the entries).
+    fn upload(&mut self, ctx: &GpuContext, stars: &[GpuStar], bins: &TileBins) {
+        let q = &ctx.queue;
+        let b = self.stars.get(ctx, std::mem::size_of_val(stars) as u64);
+        q.write_buffer(b, 0, bytemuck::cast_slice(stars));
+        let words = bins.offsets.len() + bins.active.len();
+        let b = self.tile_offsets.get(ctx, (words * 4) as u64);
+        q.write_buffer(b, 0, bytemuck::cast_slice(&bins.offsets));
+        if !bins.active.is_empty() {
+            q.write_buffer(
+                b,
+                (bins.offsets.len() * 4) as u64,
+                bytemuck::cast_slice(&bins.active),
+            );
+        }
+        let b = self.tile_stars.get(ctx, (bins.entries.len() * 4) as u64);
+        q.write_buffer(b, 0, bytemuck::cast_slice(&bins.entries));
     }
 
     /// Records the pass over one band: one workgroup per active tile of the band
@@ -70,5 +101,68 @@ impl StarPipeline {
             ctx.limits.max_compute_workgroups_per_dimension,
         );
         stage.dispatch(encoder, &bg, groups);
+    }
+}
+
+impl StarPass for StarPipeline {
+    fn prepare(&mut self, ctx: &GpuContext, _spec: &FrameSpec, plan: &FramePlan) -> Result<()> {
+        if let StarChunks::Gaussian {
+            stars,
+            chunks,
+            bins,
+        } = &plan.stars
+        {
+            if chunks.len() == 1 {
+                self.upload(ctx, &stars[chunks[0].clone()], &bins[0]);
+            }
+        }
+        Ok(())
+    }
+
+    fn encode_band(
+        &mut self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        plan: &FramePlan,
+        band: &Band,
+        chunk: usize,
+        expected_e: &wgpu::Buffer,
+    ) -> Result<()> {
+        let StarChunks::Gaussian {
+            stars,
+            chunks,
+            bins,
+        } = &plan.stars
+        else {
+            return Ok(());
+        };
+        let bin = &bins[chunk];
+        if chunks.len() > 1 {
+            self.upload(ctx, &stars[chunks[chunk].clone()], bin);
+        }
+        let active = bin.active_in_rows(band.row0, band.rows);
+        let params = StarParams {
+            width_px: plan.width_px,
+            height_px: plan.height_px,
+            band_row0: band.row0,
+            band_rows: band.rows,
+            tiles_x: bin.tiles_x,
+            accumulate: u32::from(chunk > 0),
+            active_at: (bin.offsets.len() + active.start) as u32,
+            active_count: active.len() as u32,
+        };
+        let (s, o, t) = (
+            self.stars.get(ctx, 0).clone(),
+            self.tile_offsets.get(ctx, 0).clone(),
+            self.tile_stars.get(ctx, 0).clone(),
+        );
+        let buffers = StarBuffers {
+            stars: &s,
+            tile_offsets: &o,
+            tile_stars: &t,
+            expected_e,
+        };
+        self.encode(ctx, encoder, &params, &buffers);
+        Ok(())
     }
 }

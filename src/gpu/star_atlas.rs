@@ -1,83 +1,16 @@
 //! `StarAtlasPipeline`, label `starplate.star_atlas`: runs `shaders/star_atlas.wgsl`, the star
 //! pass through the PSF atlas. CPU twin: `optics::atlas::render_expected`.
 
-use bytemuck::{Pod, Zeroable};
-
 use crate::error::{Error, Result};
+use crate::frame::FrameSpec;
 use crate::gpu::context::GpuContext;
 use crate::gpu::pipeline::{uniform, Binding, GrowBuffer, Stage};
+use crate::gpu::plan::{Band, FramePlan, StarChunks};
 use crate::gpu::shaders;
-use crate::model::star::StarOnDetector;
-use crate::optics::atlas::{self, Atlas};
-use crate::tiling::{bin_stars, TileBins};
-use crate::types::GpuStar;
-
-/// `AtlasParams` of `star_atlas.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-pub struct AtlasParams {
-    /// Frame width, px.
-    pub width_px: u32,
-    /// Frame height, px.
-    pub height_px: u32,
-    /// First row of the band.
-    pub band_row0: u32,
-    /// Rows of the band.
-    pub band_rows: u32,
-    /// Tiles per row.
-    pub tiles_x: u32,
-    /// Where the CSR entries start in the tiles buffer.
-    pub entries_at: u32,
-    /// Add to the band (1) or overwrite (0).
-    pub accumulate: u32,
-    /// Field nodes across x.
-    pub nodes_x: u32,
-    /// Table samples a side.
-    pub side: u32,
-    /// Table samples per px.
-    pub oversample: f32,
-    /// Table origin, px from the star.
-    pub origin_px: f32,
-    /// Stars in the list (the stamp pass's invocations).
-    pub star_count: u32,
-    /// Index in the tiles buffer of the band's first active tile (`TileBins::active`, stored
-    /// after the CSR entries).
-    pub active_at: u32,
-    /// Active tiles in the band: the tile pass's workgroups.
-    pub active_count: u32,
-    /// Padding to 16 bytes.
-    pub _pad: [u32; 2],
-}
-
-/// `AtlasStar` of `star_atlas.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Default, Pod, Zeroable)]
-pub struct AtlasStar {
-    /// Footprint, first column.
-    pub box_x0: i32,
-    /// Footprint, first row.
-    pub box_y0: i32,
-    /// Footprint, last column.
-    pub box_x1: i32,
-    /// Footprint, last row.
-    pub box_y1: i32,
-    /// x − box_x0, px.
-    pub dx_px: f32,
-    /// y − box_y0, px.
-    pub dy_px: f32,
-    /// Electrons.
-    pub electrons_e: f32,
-    /// Lower-left node.
-    pub node: u32,
-    /// Fraction towards node i + 1.
-    pub fx: f32,
-    /// Fraction towards node j + 1.
-    pub fy: f32,
-    /// Where the star's stamp starts, in vec4 rows of `stamps`.
-    pub stamp_at: u32,
-    /// Padding.
-    pub pad: u32,
-}
+use crate::gpu::star_pass::StarPass;
+use crate::optics::atlas::Atlas;
+use crate::tiling::PreparedStars;
+use crate::types::{AtlasParams, TILE_PX};
 
 /// The atlas star pass (its `stamp`, `main` and `accumulate` entry points), with its uploaded
 /// table.
@@ -90,107 +23,15 @@ pub struct StarAtlasPipeline {
     stars: GrowBuffer,
     tiles: GrowBuffer,
     stamps: GrowBuffer,
+    /// The frame being drawn: its parameters, table and (one chunk) resident stars.
+    frame: Option<AtlasFrame>,
 }
 
-/// A chunk of a frame's stars prepared for the pass.
-pub struct PreparedStars {
-    /// Stars.
-    pub stars: Vec<AtlasStar>,
-    /// Their tile lists.
-    pub bins: TileBins,
-    /// Bytes of their stamps (4 per pixel, 64 per 4×4 block each footprint touches).
-    pub stamp_bytes: u64,
-}
-
-/// Pixels a side of a stamp's block (`BLOCK` in the shader).
-const BLOCK: i64 = 4;
-/// Corners a stamp row may have (`MAX_STAMP_CORNERS` in the shader).
-const MAX_STAMP_CORNERS: i64 = 69;
-
-/// The stars of a frame as the pass takes them (footprints from the atlas), in chunks whose
-/// stamps and tile lists each fit a binding of `max_binding_bytes`.
-pub fn prepare(
-    atlas: &Atlas,
-    stars: &[StarOnDetector],
-    w: u32,
-    h: u32,
-    max_binding_bytes: u64,
-) -> Result<Vec<PreparedStars>> {
-    let mut chunks = Vec::new();
-    let mut out = Vec::new();
-    let mut boxes = Vec::new();
-    let mut stamp_rows = 0u64;
-    let mut entries = 0u64;
-    let offsets =
-        u64::from(w.div_ceil(crate::types::TILE_PX) * h.div_ceil(crate::types::TILE_PX)) + 1;
-    for s in stars {
-        let Some(b) = atlas::footprint(atlas, s, w, h) else {
-            continue;
-        };
-        let blocks = [
-            b[2] / BLOCK - b[0] / BLOCK + 1,
-            b[3] / BLOCK - b[1] / BLOCK + 1,
-        ];
-        if blocks[0] * BLOCK + 1 > MAX_STAMP_CORNERS || blocks[1] * BLOCK + 1 > MAX_STAMP_CORNERS {
-            return Err(Error::Invalid {
-                key: "optics.atlas.footprint_px".into(),
-                message: format!(
-                    "a {:.0}-px footprint exceeds the atlas star pass's stamps (64 px at most)",
-                    atlas.footprint_px()
-                ),
-            });
-        }
-        let rows = (blocks[0] * blocks[1] * BLOCK) as u64;
-        // A chunk ends where its stamps, or its tile lists (the CSR offsets and an entry per
-        // tile a box touches), would overflow a binding.
-        let tile = i64::from(crate::types::TILE_PX);
-        let tiles = ((b[2] / tile - b[0] / tile + 1) * (b[3] / tile - b[1] / tile + 1)) as u64;
-        if !out.is_empty()
-            && (16 * (stamp_rows + rows) > max_binding_bytes
-                || 4 * (offsets + entries + tiles) > max_binding_bytes
-                || std::mem::size_of::<AtlasStar>() as u64 * (out.len() as u64 + 1)
-                    > max_binding_bytes)
-        {
-            chunks.push(PreparedStars {
-                bins: bin_stars(&boxes, w, h),
-                stars: std::mem::take(&mut out),
-                stamp_bytes: 16 * stamp_rows,
-            });
-            boxes.clear();
-            stamp_rows = 0;
-            entries = 0;
-        }
-        entries += tiles;
-        let nw = atlas.node_weights(s.x_px, s.y_px);
-        out.push(AtlasStar {
-            box_x0: b[0] as i32,
-            box_y0: b[1] as i32,
-            box_x1: b[2] as i32,
-            box_y1: b[3] as i32,
-            dx_px: (s.x_px - b[0] as f64) as f32,
-            dy_px: (s.y_px - b[1] as f64) as f32,
-            electrons_e: s.electrons_e as f32,
-            node: (nw.j * atlas.nodes[0] + nw.i) as u32,
-            fx: nw.fx as f32,
-            fy: nw.fy as f32,
-            stamp_at: stamp_rows as u32,
-            pad: 0,
-        });
-        stamp_rows += rows;
-        boxes.push(GpuStar {
-            box_x0: b[0] as i32,
-            box_y0: b[1] as i32,
-            box_x1: b[2] as i32,
-            box_y1: b[3] as i32,
-            ..GpuStar::default()
-        });
-    }
-    chunks.push(PreparedStars {
-        bins: bin_stars(&boxes, w, h),
-        stars: out,
-        stamp_bytes: 16 * stamp_rows,
-    });
-    Ok(chunks)
+/// What [`StarPass::prepare`] keeps for a frame's bands.
+struct AtlasFrame {
+    params: AtlasParams,
+    table: wgpu::Buffer,
+    resident: Option<Uploaded>,
 }
 
 /// The summed-area tables as `star_atlas.wgsl` reads them: per node, side × side quads, quad
@@ -247,6 +88,7 @@ impl StarAtlasPipeline {
             stars: GrowBuffer::new("starplate.star_atlas.stars", U::STORAGE | U::COPY_DST),
             tiles: GrowBuffer::new("starplate.star_atlas.tiles", U::STORAGE | U::COPY_DST),
             stamps: GrowBuffer::new("starplate.star_atlas.stamps", U::STORAGE),
+            frame: None,
         })
     }
 
@@ -353,6 +195,7 @@ impl StarAtlasPipeline {
 }
 
 /// A chunk's buffers on the device.
+#[derive(Clone)]
 pub struct Uploaded {
     /// The stars.
     pub stars: wgpu::Buffer,
@@ -366,4 +209,71 @@ pub struct Uploaded {
     pub active_at: u32,
     /// Stars in the chunk.
     pub star_count: u32,
+}
+
+impl StarPass for StarAtlasPipeline {
+    fn prepare(&mut self, ctx: &GpuContext, spec: &FrameSpec, plan: &FramePlan) -> Result<()> {
+        let (Some(atlas), StarChunks::Atlas(prepared)) = (spec.psf_atlas, &plan.stars) else {
+            self.frame = None;
+            return Ok(());
+        };
+        let table = self.table(ctx, atlas)?;
+        // One chunk (the usual case) is uploaded and stamped once for every band.
+        let resident = (prepared.len() == 1).then(|| self.upload(ctx, &prepared[0]));
+        let params = AtlasParams {
+            width_px: plan.width_px,
+            height_px: plan.height_px,
+            tiles_x: plan.width_px.div_ceil(TILE_PX),
+            nodes_x: atlas.nodes[0] as u32,
+            side: atlas.side as u32,
+            oversample: atlas.oversample as f32,
+            origin_px: atlas.origin_px as f32,
+            ..AtlasParams::default()
+        };
+        self.frame = Some(AtlasFrame {
+            params,
+            table,
+            resident,
+        });
+        Ok(())
+    }
+
+    fn encode_band(
+        &mut self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        plan: &FramePlan,
+        band: &Band,
+        chunk: usize,
+        expected_e: &wgpu::Buffer,
+    ) -> Result<()> {
+        let StarChunks::Atlas(prepared) = &plan.stars else {
+            return Ok(());
+        };
+        let Some(frame) = &self.frame else {
+            return Err(Error::Invalid {
+                key: "optics.atlas".into(),
+                message: "the atlas star pass was not prepared for this frame".into(),
+            });
+        };
+        let c = &prepared[chunk];
+        let active = c.bins.active_in_rows(band.row0, band.rows);
+        let params = AtlasParams {
+            band_row0: band.row0,
+            band_rows: band.rows,
+            accumulate: u32::from(chunk > 0),
+            active_at: active.start as u32,
+            active_count: active.len() as u32,
+            ..frame.params
+        };
+        let table = frame.table.clone();
+        // A resident chunk is stamped with the first band; a chunk uploaded for this band
+        // is stamped now.
+        let (up, stamps) = match frame.resident.clone() {
+            Some(up) => (up, band.row0 == 0),
+            None => (self.upload(ctx, c), true),
+        };
+        self.encode(ctx, encoder, &params, &up, &table, expected_e, stamps);
+        Ok(())
+    }
 }

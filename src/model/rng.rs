@@ -5,10 +5,15 @@
 //! A draw is a pure function of `(seed, index, frame, purpose, draw)`, so any frame, pixel or star
 //! can be reproduced on its own (DESIGN.md §4), whatever else was rendered before it.
 
-const M0: u32 = 0xD251_1F53;
-const M1: u32 = 0xCD9E_8D57;
-const W0: u32 = 0x9E37_79B9;
-const W1: u32 = 0xBB67_AE85;
+/// Philox4x32's multipliers and Weyl key increments (Salmon et al. 2011, Table 2), as in
+/// `shaders/common/rng.wgsl` (a naga test compares them).
+pub const PHILOX_M0: u32 = 0xD251_1F53;
+/// Second multiplier.
+pub const PHILOX_M1: u32 = 0xCD9E_8D57;
+/// First key increment (the golden ratio's fraction, 2³²·(√5 − 1)/2).
+pub const PHILOX_W0: u32 = 0x9E37_79B9;
+/// Second key increment (√3 − 1, 2³²·0.7320508).
+pub const PHILOX_W1: u32 = 0xBB67_AE85;
 
 /// What a draw is for: the third counter word, so that streams never overlap.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -53,8 +58,8 @@ pub struct Counter {
 }
 
 fn round(c: [u32; 4], k: [u32; 2]) -> [u32; 4] {
-    let p0 = u64::from(M0) * u64::from(c[0]);
-    let p1 = u64::from(M1) * u64::from(c[2]);
+    let p0 = u64::from(PHILOX_M0) * u64::from(c[0]);
+    let p1 = u64::from(PHILOX_M1) * u64::from(c[2]);
     let (hi0, lo0) = ((p0 >> 32) as u32, p0 as u32);
     let (hi1, lo1) = ((p1 >> 32) as u32, p1 as u32);
     [hi1 ^ c[1] ^ k[0], lo1, hi0 ^ c[3] ^ k[1], lo0]
@@ -66,7 +71,7 @@ pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
     let mut k = key;
     for _ in 0..9 {
         c = round(c, k);
-        k = [k[0].wrapping_add(W0), k[1].wrapping_add(W1)];
+        k = [k[0].wrapping_add(PHILOX_W0), k[1].wrapping_add(PHILOX_W1)];
     }
     round(c, k)
 }
