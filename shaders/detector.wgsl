@@ -1,4 +1,4 @@
-// detector.wgsl: the detector pass, v1. Expected electrons -> digital numbers (ADU).
+// detector.wgsl: the detector pass. Expected electrons -> digital numbers (ADU).
 // CPU twin: src/model/detector.rs. Pipeline: gpu::DetectorPipeline, label "starplate.detector".
 // Prepended at load time: common/rng.wgsl (Philox4x32-10).
 //
@@ -12,14 +12,14 @@
 // only) and appends the others to a list; `ptrs` then digitises the listed pairs with PTRS
 // (and `redo`, after the sensor's `deposit` and `bloom_columns`, the pairs a bloom changed).
 // lavapipe runs both sides of every branch under a lane mask, so PTRS code in the main pass
-// cost every pixel ~90 ms a frame (BENCHMARKS.md); the list holds only star cores (~1 %).
+// would cost every pixel (BENCHMARKS.md has the figures); the list holds only star cores (~1 %).
 // Results do not depend on the list's order: every draw is keyed by its pixel pair.
 // COLUMN_TERMS (a const the host prepends, `gpu::shaders::detector`): the column bias offsets
 // and the ADC's nonlinearity are compiled in only when a frame has them, because lavapipe pays
-// for code under a branch even when no lane takes it (22 ms a 2048^2 frame; BENCHMARKS.md).
+// for code under a branch even when no lane takes it (BENCHMARKS.md).
 // UNIFORM_COLUMNS (also the host's): the offsets are read from a uniform block (frames up to
-// MAX_UNIFORM_COLUMNS wide) instead of storage; on lavapipe a storage gather a pixel cost ~17
-// ms a 2048^2 frame more than the uniform one. SENSOR: the sensor terms (sensor.wgsl).
+// MAX_UNIFORM_COLUMNS wide) instead of storage; on lavapipe a storage gather a pixel costs far
+// more than a uniform one. SENSOR: the sensor terms (sensor.wgsl).
 // BACKGROUND_TABLES: the host has the background's Poisson tables (else the main pass inverts
 // the whole mean sequentially); the variants are `gpu::shaders::DetectorVariant`.
 // Bindings: 0 params (uniform), 1 expected_e (band, f32), 2 frame_adu (band, packed u16 pairs),
@@ -82,7 +82,7 @@ struct ColumnOffsets {
 
 // The main pass reads a band's signal and pattern as textures of pixel pairs, PAIR_TEXTURE_WIDTH
 // pairs a row (gpu::detector copies them there): lavapipe vectorises `textureLoad`, where a
-// storage load runs lane by lane; the two loads had cost a 1024^2 frame ~10 ms (BENCHMARKS.md).
+// storage load runs lane by lane (BENCHMARKS.md).
 // The other entry points, which read only listed pairs or change the signal, use the buffers.
 const PAIR_TEXTURE_WIDTH: u32 = 2048u;
 @group(0) @binding(7) var signal_pairs: texture_2d<f32>;
@@ -245,7 +245,7 @@ fn shot_noise_pair(s: vec2<f32>, lambda: vec2<f32>, u_inv: vec2<f32>, u_res: vec
     if (BACKGROUND_TABLES) {
         // Only a sensor's pattern makes a ladder (without one, T = 1 and j = 0): the plain
         // variant keeps table 0's constant first index, which lavapipe loads without a
-        // gather (the ladder's arithmetic and gathers cost it 8 ms a 2048^2 frame).
+        // gather (the ladder's arithmetic and gathers cost it time; BENCHMARKS.md).
         var j = vec2<f32>(0.0);
         var rest = s;
         if (SENSOR) {

@@ -3,8 +3,8 @@
 // detector.wgsl (`gpu::shaders::detector`), whose bindings it uses; pipeline
 // gpu::DetectorPipeline, label "starplate.detector".
 //
-// Why fused: on lavapipe a separate pass over the frame costs at least ~34 ms (a 2048^2 band's
-// read-modify-write, BENCHMARKS.md), more than the 1.3x budget of issue #5 leaves. The detector
+// Why fused: on lavapipe a separate pass over the frame costs a whole band's read-modify-write
+// (BENCHMARKS.md), more than the sensor terms' budget over the plain detector pass. The detector
 // reads each pixel's star signal anyway; with SENSOR it also reads the pixel's fixed-pattern
 // word and digitises r = max(g (s + sky) + dark d - B, 0) (B the background it draws from its
 // table), or no charge for a dead pixel (g = 0). Only sparse work runs as passes of its own:

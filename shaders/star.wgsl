@@ -5,7 +5,7 @@
 // Units: pixels (0-based, pixel i covers [i-1/2, i+1/2), DESIGN.md section 4) and electrons.
 // Work: one workgroup per 16x16 tile that some star touches (the host's list of active tiles;
 // the band is cleared first, so an empty tile is exact zeros without a workgroup: on lavapipe
-// the empty tiles' stores had cost a 1024^2 frame 12 ms, BENCHMARKS.md), gathering the stars
+// the empty tiles' stores had cost more than the stars, BENCHMARKS.md), gathering the stars
 // binned to that tile (CSR lists built on the CPU in star order). Each workgroup writes only
 // its own tile, so no atomics are needed and each pixel sums its stars in star order, as the
 // CPU twin does. The tile pass itself (active tiles, block stores, the `main` and

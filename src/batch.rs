@@ -189,6 +189,30 @@ pub struct BatchReport {
     pub seconds: f64,
 }
 
+/// What a batch run reports as it goes: the library prints nothing, its caller shows these.
+#[derive(Clone, Debug, PartialEq)]
+pub enum BatchEvent<'a> {
+    /// `done` of the shard's `total` frames are in place.
+    Progress {
+        /// Frames in place.
+        done: u32,
+        /// The shard's frames.
+        total: u32,
+    },
+    /// Frame `frame` met a GPU error and is retried once on a fresh device.
+    Retrying {
+        /// The frame.
+        frame: u32,
+        /// What the device said.
+        message: &'a str,
+    },
+    /// The syncer failed too, after the writer had (the writer's error is returned).
+    SyncerFailed {
+        /// The syncer's error.
+        message: String,
+    },
+}
+
 /// A rendered frame on its way to the writer.
 struct Done {
     params: FrameParams,
@@ -221,7 +245,7 @@ fn write_done(
             &vf.frame,
             &vf.truth_stars,
             &meta,
-            Some(&vf.truth),
+            Some(&vf.truth.to_json()),
             &cfg.batch.formats,
         )?;
         for p in written {
@@ -302,7 +326,7 @@ impl Faults {
 /// Runs the shard `shard` of the job `cfg` into `out`. `reopen` gives a fresh renderer after
 /// a GPU error (the frame is retried once on it, then the run stops with the error; the
 /// manifest then lists exactly the frames whose files are in place, so `--resume` goes on).
-/// `progress(done, total)` follows every frame. Rendering overlaps writing: a writer thread
+/// `events` hears of every frame done, every retry and a second failure. Rendering overlaps writing: a writer thread
 /// takes finished frames through a queue of two, and a syncer thread syncs their files and
 /// appends their manifest lines. `faults` provokes device losses (tests).
 #[allow(clippy::too_many_arguments, reason = "the CLI's options, one each")]
@@ -314,7 +338,7 @@ pub fn run(
     shard: Shard,
     resume: bool,
     faults: Faults,
-    mut progress: impl FnMut(u32, u32),
+    mut events: impl FnMut(BatchEvent),
 ) -> Result<BatchReport> {
     if faults.any() && matches!(renderer, Renderer::Cpu) {
         return Err(Error::Invalid {
@@ -370,7 +394,10 @@ pub fn run(
         .filter(|k| !done.contains_key(k))
         .collect();
     let total = mine.len() as u32;
-    progress(report.skipped, total);
+    events(BatchEvent::Progress {
+        done: report.skipped,
+        total,
+    });
     // The noiseless expected image is read back only for the EXR files.
     let opts = RenderOptions {
         want_expected: cfg.batch.formats.contains(&Format::Exr),
@@ -442,7 +469,10 @@ pub fn run(
         let rendered = match fc_render(renderer, &rig, views, k, &opts, atlas.as_ref()) {
             Ok(v) => Ok(v),
             Err(Error::Gpu { message, .. }) => {
-                eprintln!("frame {k}: GPU error ({message}); retrying once on a fresh device");
+                events(BatchEvent::Retrying {
+                    frame: k,
+                    message: &message,
+                });
                 report.retried += 1;
                 reopen()
                     .and_then(|r| {
@@ -480,18 +510,20 @@ pub fn run(
                 break;
             }
         }
-        progress(report.skipped + i as u32 + 1, total);
+        events(BatchEvent::Progress {
+            done: report.skipped + i as u32 + 1,
+            total,
+        });
     }
     drop(tx);
-    let panicked = |which: &str| Error::Invalid {
-        key: "batch".into(),
-        message: format!("the {which} thread panicked"),
-    };
+    let panicked = |which: &'static str| Error::ThreadPanicked { thread: which };
     let wrote = writer.join().map_err(|_| panicked("writer"));
     let written = syncer.join().map_err(|_| panicked("syncer"))?;
     if let (Ok(Err(_)), Err(e)) = (&wrote, &written) {
         // Both failed: the writer's error is returned, the syncer's shown.
-        eprintln!("batch: the syncer failed as well: {e}");
+        events(BatchEvent::SyncerFailed {
+            message: e.to_string(),
+        });
     }
     wrote??;
     let written = written?;

@@ -110,6 +110,13 @@ pub enum Error {
         /// What wgpu said.
         message: String,
     },
+    /// A worker thread of the library (a batch's writer or syncer) panicked: a bug, not bad
+    /// input.
+    #[error("the batch's {thread} thread panicked")]
+    ThreadPanicked {
+        /// Which thread.
+        thread: &'static str,
+    },
     /// A file that could not be read or written.
     #[error("{}: {source}", path.display())]
     Io {

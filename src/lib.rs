@@ -5,13 +5,23 @@
 //! wgpu + WGSL compute and checked against an f64 CPU reference.
 //!
 //! ## The pipeline
-//! scene (stars on the detector) → **star pass** (Gaussian PSF integrated exactly over each
-//! pixel, tile-binned gather: `shaders/star.wgsl` ↔ [`model::star`]) → **detector pass**
-//! (background, Poisson shot noise, full well, read noise, gain, bias, ADC:
-//! `shaders/detector.wgsl` ↔ [`model::detector`]) → readback → writers ([`io`]: FITS, PNG16, EXR,
-//! truth CSV/JSON). Data flows one way; [`render::Renderer`] picks the GPU or the CPU reference.
-//! Upstream, [`sky`] turns a pointing into the star plate and the rig's photometry; downstream,
-//! [`centroid`] measures the frames (CPU) and [`benchmark`] scores it against the Cramér–Rao bound.
+//! [`config`] parses and validates a run and builds the domain's values once per frame
+//! configuration ([`rig::Rig`]: camera, collimator, detector, motion, the scene's recipe);
+//! nothing below it reads the configuration. Then:
+//!
+//! scene ([`scene`], [`sky`]: stars on the detector, from a pointing through the star plate and
+//! the rig's photometry) → **star pass** (a Gaussian PSF integrated exactly over each pixel,
+//! `shaders/star.wgsl` ↔ [`model::star`]; or the diffraction PSF atlas, `shaders/star_atlas.wgsl`
+//! ↔ [`optics::atlas`], whose PSFs `shaders/psf.wgsl` and `shaders/fft.wgsl` compute) → **sensor
+//! terms** (response, defects, cosmic rays, blooming: `shaders/sensor.wgsl` ↔ [`model::sensor`])
+//! → **detector pass** (background, Poisson shot noise, full well, read noise, gain, bias, ADC:
+//! `shaders/detector.wgsl` ↔ [`model::detector`]) → readback → writers ([`io`]: FITS, PNG16,
+//! EXR, NPY, truth CSV/JSON). [`render::Renderer`] picks the GPU ([`gpu`], which plans each
+//! frame on the host first: [`gpu::plan`]) or the CPU reference; [`views`] draws the rig's
+//! three views from one truth. Downstream, [`centroid`] measures the frames (CPU), [`attitude`]
+//! solves Wahba's problem and [`decouple`] removes the fixture's deformation; [`benchmark`],
+//! [`campaign`] and [`batch`] sit on top. Imports flow one way, from the applications through
+//! `config` to the domain (`tests/architecture.rs` checks it).
 //!
 //! ## Example: render a frame and centroid it
 //! The CPU reference runs anywhere; [`render::BackendChoice::Auto`] takes a GPU when there is

@@ -1,10 +1,10 @@
 //! The scene: which stars fall where on the detector, with how many electrons, from a
 //! [`SceneSpec`] that the configuration builds (`config::build`): a random field, a list, or
-//! the sky through the rig ([`crate::sky::scene`]).
+//! the sky through the rig ([`crate::sky::starfield`]).
 
 use crate::error::Result;
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
-use crate::sky::scene::{SkyFrame, SkySpec};
+use crate::sky::starfield::{SkyFrame, SkySpec};
 use crate::truth::TruthStar;
 
 /// Magnitude → electrons of the `random` and `list` scenes: zero point × 10^(−0.4·mag) ×
@@ -147,7 +147,7 @@ pub fn build(spec: &SceneSpec) -> Result<Vec<TruthStar>> {
                 psf_sigma_px: sigma,
                 exposure_s: ph.exposure_s,
             };
-            crate::sky::scene::build(sky, &frame)?
+            crate::sky::starfield::build(sky, &frame)?
         }
     })
 }
@@ -156,7 +156,7 @@ pub fn build(spec: &SceneSpec) -> Result<Vec<TruthStar>> {
 /// source's seeded jitter; other scenes' stars unchanged.
 pub fn for_frame(spec: &SceneSpec, seed: u64, stars: &[TruthStar], frame: u32) -> Vec<TruthStar> {
     match spec.sky() {
-        Some(sky) => crate::sky::scene::for_frame(sky, seed, stars, frame),
+        Some(sky) => crate::sky::starfield::for_frame(sky, seed, stars, frame),
         None => stars.to_vec(),
     }
 }

@@ -22,9 +22,10 @@ use crate::decouple::rotation;
 use crate::decouple::thermal::ARCSEC_PER_RAD;
 use crate::error::Result;
 use crate::frame::{FrameSpec, RenderOptions, RenderedFrame};
+use crate::inject::InjectConfig;
 use crate::io::fits::{FitsMeta, Wcs};
 use crate::optics::atlas::Atlas;
-use crate::optics::autocollimator::{reticle_image, returns, ReturnCcd};
+use crate::optics::autocollimator::{reticle_image, returns, PrismReturn, Reticle, ReturnCcd};
 use crate::render::Renderer;
 use crate::rig::Rig;
 use crate::scene;
@@ -67,6 +68,50 @@ impl View {
     }
 }
 
+/// The rotations every view is drawn from, as the truth records them.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Rotations {
+    /// What the three products are.
+    pub convention: &'static str,
+    /// Prism A (the fixture's deformation m) about X, Y, Z, arcsec.
+    pub prism_a_arcsec: [f64; 3],
+    /// Prism B (the flange, m⊗s), arcsec.
+    pub prism_b_arcsec: [f64; 3],
+    /// The boresight relative to the flange (b), arcsec.
+    pub boresight_arcsec: [f64; 3],
+}
+
+/// A view's own truth, beside its star rows: the truth JSON's `view` object.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct ViewTruth {
+    /// The view's name.
+    pub view: &'static str,
+    /// Its noise seed (the rig's plus the view's offset).
+    pub noise_seed: u64,
+    /// The rotations.
+    pub rotations: Rotations,
+    /// The collimator's focal length, mm.
+    pub collimator_focal_length_mm: f64,
+    /// The view's pixel pitch, µm.
+    pub pixel_pitch_um: f64,
+    /// The autocollimator's reticle.
+    pub reticle: Reticle,
+    /// The injected errors' settings (the star-sensor view, when any is active).
+    pub inject: Option<InjectConfig>,
+    /// The prisms' returns (the return views).
+    pub returns: Vec<PrismReturn>,
+    /// What drew the stars: `{"model": "gaussian"}` (each star row's σ), or the atlas's
+    /// `[optics.atlas]` and `[optics.bands]` tables.
+    pub psf: serde_json::Value,
+}
+
+impl ViewTruth {
+    /// As the truth JSON holds it.
+    pub fn to_json(&self) -> serde_json::Value {
+        serde_json::to_value(self).expect("a view's truth serialises")
+    }
+}
+
 /// A rendered view with its truth.
 #[derive(Clone, Debug)]
 pub struct ViewFrame {
@@ -77,7 +122,7 @@ pub struct ViewFrame {
     /// Star rows for the truth files (stars, or one row a return).
     pub truth_stars: Vec<TruthStar>,
     /// The view's own truth (rotations and returns), for the truth JSON.
-    pub truth: serde_json::Value,
+    pub truth: ViewTruth,
 }
 
 fn rad(arcsec: [f64; 3]) -> [f64; 3] {
@@ -104,44 +149,12 @@ pub fn turned_stars(rig: &Rig, stars: &[TruthStar]) -> Vec<TruthStar> {
     out
 }
 
-/// The celestial WCS of the star-sensor view of a `sky` scene (None for other scenes): the
-/// pointing (quaternion or RA, Dec, roll) on the frame's centre. The view's rotations m⊗s⊗b
-/// turn the sensor relative to the rig; the WCS describes the sky as planned, without them.
-/// The rig's optics (the collimator's distortion unless the plate precompensates it, the
-/// sensor's principal point, rotation and distortion) go into CRPIX, CD and SIP terms
-/// ([`Wcs::with_distortion`]): a pixel's sky position is the catalogue position of the star
-/// whose pinhole lands there.
+/// The celestial WCS of the star-sensor view of a `sky` scene (None for other scenes):
+/// [`Wcs::of_sky_scene`]. The view's rotations m⊗s⊗b turn the sensor relative to the rig; the
+/// WCS describes the sky as planned, without them.
 pub fn star_sensor_wcs(rig: &Rig) -> Option<Wcs> {
     let sky = rig.scene.sky()?;
-    let (ra, dec, roll) = sky.attitude.ra_dec_roll();
-    let geo = sky.geometry;
-    let (w, h) = (rig.width_px(), rig.height_px());
-    let f_px = geo.camera.focal_px;
-    let (cx, cy) = (0.5 * (f64::from(w) - 1.0), 0.5 * (f64::from(h) - 1.0));
-    let plain = Wcs::for_sensor(f_px, cx, cy, ra, dec, roll);
-    let precompensated = sky.plate_precompensated;
-    let collimator_bends = !precompensated && !geo.collimator.distortion.is_none();
-    let offset = sky.principal_offset_px != [0.0, 0.0];
-    if geo.camera.is_ideal() && !collimator_bends && !offset {
-        return Some(plain);
-    }
-    // The ideal offset of what pixel (x, y) sees: its star's intended tangents × f/p.
-    let f_c = geo.collimator.focal_length_mm;
-    let ideal = |x: f64, y: f64| {
-        let s = geo.camera.unit_vector(x, y);
-        let (tx, ty) = if collimator_bends {
-            let (px, py) = geo.collimator.plate_of_direction(s).unwrap_or((0.0, 0.0));
-            (px / f_c, -py / f_c)
-        } else {
-            (s[1] / s[0], s[2] / s[0])
-        };
-        (f_px * tx, f_px * ty)
-    };
-    let (mut wcs, _) = plain.with_distortion(ideal, w, h);
-    if geo.camera.distortion.is_none() && !collimator_bends {
-        wcs.sip = None; // rotation and offset alone are affine: CRPIX and CD hold them
-    }
-    Some(wcs)
+    Some(Wcs::of_sky_scene(sky, rig.width_px(), rig.height_px()))
 }
 
 /// The FITS header values of view `view` of frame `frame` of `rig`: the detector's, the
@@ -179,16 +192,16 @@ pub fn render_views(
 ) -> Result<Vec<ViewFrame>> {
     let ac = &rig.autocollimator;
     let f_mm = rig.geometry.collimator.focal_length_mm;
-    let rotations = serde_json::json!({
-        "convention": "rotation-vector components about X, Y, Z; prism A = m, prism B = m*s, star sensor = m*s*b",
-        "prism_a_arcsec": ac.prism_a_arcsec,
-        "prism_b_arcsec": ac.prism_b_arcsec,
-        "boresight_arcsec": ac.boresight_arcsec,
-    });
+    let rotations = Rotations {
+        convention: "rotation-vector components about X, Y, Z; prism A = m, prism B = m*s, star sensor = m*s*b",
+        prism_a_arcsec: ac.prism_a_arcsec,
+        prism_b_arcsec: ac.prism_b_arcsec,
+        boresight_arcsec: ac.boresight_arcsec,
+    };
     let mut out = Vec::new();
     for &view in views {
         let seed = rig.seed.wrapping_add(view.seed_offset());
-        let (w, h, truth_stars, on_detector, mut detector, returns) = match view {
+        let (w, h, truth_stars, on_detector, detector, returns) = match view {
             View::StarSensor => {
                 let moved =
                     scene::for_frame(&rig.scene, rig.seed, &turned_stars(rig, stars), frame);
@@ -234,7 +247,6 @@ pub fn render_views(
                 (ac.width_px, ac.height_px, rows, on, det, r)
             }
         };
-        detector.adc_inl_adu = detector.defects.adc_inl_adu;
         let spec = FrameSpec {
             // The atlas is the star sensor's PSF; the other views keep their Gaussian spots.
             psf_atlas: if view == View::StarSensor {
@@ -250,25 +262,25 @@ pub fn render_views(
             frame,
         };
         let rendered = renderer.render(&spec, opts)?;
-        let truth = serde_json::json!({
-            "view": view.name(),
-            "noise_seed": seed,
-            "rotations": rotations,
-            "collimator_focal_length_mm": f_mm,
-            "pixel_pitch_um": if view == View::StarSensor { rig.sensor_pixel_pitch_um } else { ac.pixel_pitch_um },
-            "reticle": ac.reticle,
-            "inject": if view == View::StarSensor && rig.inject.is_active() {
-                serde_json::to_value(&rig.inject).unwrap_or_default()
+        let star_sensor = view == View::StarSensor;
+        let truth = ViewTruth {
+            view: view.name(),
+            noise_seed: seed,
+            rotations: rotations.clone(),
+            collimator_focal_length_mm: f_mm,
+            pixel_pitch_um: if star_sensor {
+                rig.sensor_pixel_pitch_um
             } else {
-                serde_json::Value::Null
+                ac.pixel_pitch_um
             },
-            "returns": returns,
-            // What drew the stars: each star's Gaussian σ (the star rows), or the atlas.
-            "psf": match (&rig.atlas_record, atlas) {
-                (Some(record), Some(_)) if view == View::StarSensor => record.clone(),
+            reticle: ac.reticle,
+            inject: (star_sensor && rig.inject.is_active()).then(|| rig.inject.clone()),
+            returns,
+            psf: match (&rig.atlas_record, atlas) {
+                (Some(record), Some(_)) if star_sensor => record.clone(),
                 _ => serde_json::json!({ "model": "gaussian" }),
             },
-        });
+        };
         out.push(ViewFrame {
             view,
             frame: rendered,

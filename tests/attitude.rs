@@ -11,8 +11,8 @@ use starplate::centroid::matching::{match_stars, TruthPoint};
 use starplate::centroid::{centroid_frame, CentroidParams, Method};
 use starplate::config::Config;
 use starplate::frame::{FrameSpec, RenderOptions};
-use starplate::sky::attitude::Attitude;
 use starplate::sky::catalog::Catalog;
+use starplate::sky::pointing::Attitude;
 
 const ARCSEC: f64 = std::f64::consts::PI / 180.0 / 3600.0;
 

@@ -61,7 +61,7 @@ fn plate_right_and_up_are_image_right_and_up() {
     // f_s/pitch · x/f_c px from the centre.
     let want = 53.6e3 / 5.5 * 10.0 / 1122.5;
     assert!((s.x_px - c - want).abs() < 1e-9 && (c - s.y_px - want / 2.0).abs() < 1e-9);
-    use starplate::sky::attitude::{unit_vector, Attitude};
+    use starplate::sky::pointing::{unit_vector, Attitude};
     let att = Attitude::from_ra_dec_roll(1.0, 0.2, 0.0);
     let east = att.project(unit_vector(1.001, 0.2)).unwrap();
     let north = att.project(unit_vector(1.0, 0.201)).unwrap();

@@ -7,7 +7,7 @@ use starplate::attitude::vectors::Camera;
 use starplate::attitude::wahba::{q_method, svd, Observation};
 use starplate::decouple::{angles, rotation};
 use starplate::model::rng::{draw, uniform_open01, Counter, Purpose};
-use starplate::sky::attitude::Attitude;
+use starplate::sky::pointing::Attitude;
 
 /// `key` from the environment, else `default`.
 fn env_or<T: std::str::FromStr>(key: &str, default: T) -> T {
@@ -109,7 +109,7 @@ proptest! {
         let obs: Vec<Observation> = (0..n as u32)
             .map(|i| {
                 let r = draw(seed, Counter { index: i, frame: 0, purpose: Purpose::Scene, draw: 90 });
-                let icrs = starplate::sky::attitude::unit_vector(
+                let icrs = starplate::sky::pointing::unit_vector(
                     uniform_open01(r[0]) * std::f64::consts::TAU,
                     (2.0 * uniform_open01(r[1]) - 1.0).asin(),
                 );

@@ -30,7 +30,6 @@ fn all_defects() -> Defects {
         column_offset_sigma_adu: 3.0,
         vignetting_corner: 0.2,
         blooming: true,
-        adc_inl_adu: 4.0,
         cosmic_rate_per_cm2_s: 2e4,
         exposure_s: 1.0,
         pixel_pitch_um: 10.0,
@@ -50,13 +49,15 @@ fn spec<'a>(stars: &'a [StarOnDetector], det: Detector, seed: u64, frame: u32) -
     }
 }
 
+/// A noiseless detector with `defects`, `full_well_e` and the ADC's bow of `all_defects`'
+/// sensor (4 ADU).
 fn noiseless_with(defects: Defects, full_well_e: f64) -> Detector {
     Detector {
         background_e: 10.0,
         bias_adu: 100.0,
         full_well_e,
         defects,
-        adc_inl_adu: defects.adc_inl_adu,
+        adc_inl_adu: 4.0,
         ..noiseless_detector()
     }
 }
@@ -408,6 +409,7 @@ fn bloom_total(mut render: impl FnMut(&FrameSpec) -> Vec<u16>) -> (f64, f64, usi
     let det = Detector {
         background_e: 0.0,
         bias_adu: 0.0,
+        adc_inl_adu: 0.0,
         ..noiseless_with(d, 2e4)
     };
     let adu = render(&spec(&stars, det, 1, 0));
@@ -451,6 +453,7 @@ fn blooming_conserves_charge_on_both_backends() {
     let det = Detector {
         background_e: 0.0,
         bias_adu: 0.0,
+        adc_inl_adu: 0.0,
         ..noiseless_with(d, 2e4)
     };
     let clipped: f64 = render_cpu(&spec(&stars, det, 1, 0), &POISONED)

@@ -2,10 +2,10 @@
 //! brute-force scan, the plate, and the plate CLI's CSV contract.
 
 use starplate::model::rng::{draw, uniform_open01, Counter, Purpose};
-use starplate::sky::attitude::{unit_vector, Attitude};
 use starplate::sky::catalog::Catalog;
-use starplate::sky::field::{query, query_brute_force, FieldParams};
+use starplate::sky::field_query::{query, query_brute_force, FieldParams};
 use starplate::sky::plate::{make_plate, PlateParams};
+use starplate::sky::pointing::{unit_vector, Attitude};
 
 #[test]
 fn pointing_at_vega_puts_it_on_the_boresight() {

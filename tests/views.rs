@@ -195,5 +195,5 @@ fn the_star_sensor_view_turns_with_prism_b_and_the_boresight() {
         f_mm * ((2.0 * (-5.0 + 10.0) * ARCSEC).tan() - (2.0 * -5.0 * ARCSEC).tan()) / pitch_mm;
     assert!((dz - want_dz).abs() < 1e-9, "{dz} {want_dz}");
     assert_eq!(ret[0], base[0]);
-    assert_eq!(all[1].truth["returns"][1]["rotation_arcsec"][2], 10.0);
+    assert_eq!(all[1].truth.returns[1].rotation_arcsec[2], 10.0);
 }

@@ -2,7 +2,7 @@
 //!
 //! A centroid (x, y) px of a frame W × H, principal point ((W − 1)/2, (H − 1)/2) unless given,
 //! focal length f and pitch p, is the direction s ∝ (1, (x − c_x)·p/f, (y − c_y)·p/f) in the
-//! sensor frame of [`crate::sky::attitude`] (X boresight, Y right, Z down), after removing the
+//! sensor frame of [`crate::sky::pointing`] (X boresight, Y right, Z down), after removing the
 //! detector's rotation and the lens's Brown–Conrady distortion ([`Camera`], defined with the
 //! rest of the rig's geometry in [`crate::optics::geometry`]). A centroid's 1σ
 //! position error σ_px becomes σ_px·p/f rad (the bound at the field's centre; at 6° off axis

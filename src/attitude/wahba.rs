@@ -6,7 +6,7 @@
 //!   z = (B₂₃ − B₃₂, B₃₁ − B₁₃, B₁₂ − B₂₁), the optimal quaternion is the eigenvector of the
 //!   largest eigenvalue of K = [[σ, zᵀ], [z, S − σI]]. That eigenvector is in the
 //!   scalar-first *Shuster* convention (A = (q₀² − |q|²)I + 2qqᵀ − 2q₀[q×]); we build A from it
-//!   and convert A to our Hamilton `q_sensor_from_icrs` ([`crate::sky::attitude`]), so no
+//!   and convert A to our Hamilton `q_sensor_from_icrs` ([`crate::sky::pointing`]), so no
 //!   convention leaks out.
 //! - **SVD** (Markley 1988): B = U Σ Vᵀ, A = U diag(1, 1, det U det V) Vᵀ; the cross-check.
 //! - **Covariance** of the attitude error angles (sensor frame, rad²), QUEST measurement model
@@ -16,7 +16,7 @@
 use nalgebra::{Matrix3, Matrix4, SymmetricEigen, Vector3};
 
 use crate::error::{Error, Result};
-use crate::sky::attitude::Attitude;
+use crate::sky::pointing::Attitude;
 
 /// One observation: a measured sensor-frame unit vector, its catalogue ICRS unit vector, and
 /// the measurement's 1σ angular uncertainty (rad).
@@ -150,7 +150,7 @@ pub fn svd(obs: &[Observation]) -> Result<Solution> {
 mod tests {
     use super::*;
     use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
-    use crate::sky::attitude::unit_vector;
+    use crate::sky::pointing::unit_vector;
 
     fn angle_between(a: &Attitude, b: &Attitude) -> f64 {
         a.angle_to(b)

@@ -122,7 +122,15 @@ pub fn run(args: &BatchArgs) -> Result<()> {
         shard,
         args.resume,
         faults,
-        |done, _| pb.set_position(u64::from(done)),
+        |e| match e {
+            batch::BatchEvent::Progress { done, .. } => pb.set_position(u64::from(done)),
+            batch::BatchEvent::Retrying { frame, message } => pb.suspend(|| {
+                eprintln!("frame {frame}: GPU error ({message}); retrying once on a fresh device")
+            }),
+            batch::BatchEvent::SyncerFailed { message } => {
+                pb.suspend(|| eprintln!("batch: the syncer failed as well: {message}"))
+            }
+        },
     )?;
     pb.finish_and_clear();
     if args.json {
@@ -217,7 +225,15 @@ pub fn run_bench(args: &BenchBatchArgs) -> Result<()> {
         Shard::ALL,
         false,
         batch::Faults::default(),
-        |_, _| {},
+        |e| match e {
+            batch::BatchEvent::Progress { .. } => {}
+            batch::BatchEvent::Retrying { frame, message } => {
+                eprintln!("frame {frame}: GPU error ({message}); retrying once on a fresh device")
+            }
+            batch::BatchEvent::SyncerFailed { message } => {
+                eprintln!("batch: the syncer failed as well: {message}")
+            }
+        },
     )?;
     let out = BenchReport {
         frames: report.rendered,

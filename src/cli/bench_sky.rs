@@ -7,9 +7,9 @@ use clap::Args;
 use serde::Serialize;
 use starplate::benchmark::median;
 use starplate::model::rng::{draw, uniform_open01, Counter, Purpose};
-use starplate::sky::attitude::Attitude;
 use starplate::sky::catalog::Catalog;
-use starplate::sky::field::{query, query_brute_force, FieldParams};
+use starplate::sky::field_query::{query, query_brute_force, FieldParams};
+use starplate::sky::pointing::Attitude;
 
 /// Arguments of `bench sky`.
 #[derive(Args, Debug)]

@@ -4,10 +4,10 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use starplate::sky::attitude::Attitude;
 use starplate::sky::catalog::Catalog;
-use starplate::sky::field::{query, FieldParams};
+use starplate::sky::field_query::{query, FieldParams};
 use starplate::sky::plate::{make_plate, write_plate_csv, PlateParams};
+use starplate::sky::pointing::Attitude;
 
 /// Arguments of `plate`.
 #[derive(Args, Debug)]

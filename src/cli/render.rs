@@ -106,7 +106,7 @@ pub fn run(args: &RenderArgs) -> Result<()> {
                 renderer.backend_name(),
                 renderer.adapter(),
             );
-            let truth = Some(&vf.truth);
+            let truth = Some(&vf.truth.to_json());
             starplate::io::write_frame_with(
                 &dir_of(vf.view),
                 &vf.frame,

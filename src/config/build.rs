@@ -15,7 +15,7 @@ use crate::optics::zernike::Wavefront;
 use crate::rig::Rig;
 use crate::scene::{ListStar, Photometry, SceneSpec, Stars};
 use crate::sky::plate::PlateParams;
-use crate::sky::scene::SkySpec;
+use crate::sky::starfield::SkySpec;
 
 use super::optics::parse_terms;
 use super::{Config, PsfModel, SceneKind};
@@ -68,7 +68,6 @@ impl Config {
             column_offset_sigma_adu: x.column_offset_sigma_adu,
             vignetting_corner: x.vignetting_corner,
             blooming: x.blooming,
-            adc_inl_adu: x.adc_inl_adu,
             cosmic_rate_per_cm2_s: x.cosmic_rate_per_cm2_s,
             exposure_s: d.exposure_s,
             pixel_pitch_um: self.sensor.pixel_pitch_um,

@@ -96,7 +96,7 @@ impl Default for FrameConfig {
     }
 }
 
-/// Detector v1.
+/// The detector: exposure, gain, noise, bias, ADC, full well, background and dark current.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct DetectorConfig {
@@ -377,7 +377,7 @@ impl Config {
     }
 }
 
-/// Photometry v1: electrons = zero point × 10^(−0.4·mag) × exposure.
+/// Photometry of `random` and `list` stars: electrons = zero point × 10^(−0.4·mag) × exposure.
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhotometryConfig {
@@ -647,6 +647,9 @@ impl Config {
         let basics_ok = basics.is_ok();
         keep(basics);
         keep(self.validate_defects());
+        keep(self.validate_batch());
+        keep(self.validate_autocollimator());
+        keep(self.validate_motion());
         keep((|| {
             sky::validate(&self.pointing, &self.sensor, &self.rig)?;
             self.collimator_optics()?;
@@ -832,18 +835,6 @@ impl Config {
             d.depletion_depth_um,
             Range::open_min(0.0, 1e3),
         )?;
-        for (i, w) in self.motion.attitude_rate_rad_per_s.iter().enumerate() {
-            check_range(
-                &format!("motion.attitude_rate_rad_per_s[{i}]"),
-                *w,
-                Range::closed(-1.0, 1.0),
-            )?;
-        }
-        check_range(
-            "motion.row_time_s",
-            self.motion.row_time_s,
-            Range::closed(0.0, 1.0),
-        )?;
         // The GPU lists pixels above full well through its PTRS pass (means ≥ 30 e⁻).
         if self.defects.blooming && self.detector.full_well_e < 100.0 {
             return Err(Error::Invalid {
@@ -854,6 +845,11 @@ impl Config {
                 ),
             });
         }
+        Ok(())
+    }
+
+    /// `[batch]`: the frame count and the drawn ranges.
+    fn validate_batch(&self) -> Result<()> {
         let b = &self.batch;
         check_range(
             "batch.frames",
@@ -874,6 +870,11 @@ impl Config {
                 }
             }
         }
+        Ok(())
+    }
+
+    /// `[autocollimator]`: the CCDs, the return and the rotations.
+    fn validate_autocollimator(&self) -> Result<()> {
         let ac = &self.autocollimator;
         for (k, v) in [("width_px", ac.width_px), ("height_px", ac.height_px)] {
             if !(16..=16384).contains(&v) {
@@ -924,6 +925,22 @@ impl Config {
             "autocollimator.xccd_separation_px",
             ac.xccd_separation_px,
             Range::closed(0.0, 16384.0),
+        )
+    }
+
+    /// `[motion]`: the rates, the row time, and whether the rolling shutter can follow them.
+    fn validate_motion(&self) -> Result<()> {
+        for (i, w) in self.motion.attitude_rate_rad_per_s.iter().enumerate() {
+            check_range(
+                &format!("motion.attitude_rate_rad_per_s[{i}]"),
+                *w,
+                Range::closed(-1.0, 1.0),
+            )?;
+        }
+        check_range(
+            "motion.row_time_s",
+            self.motion.row_time_s,
+            Range::closed(0.0, 1.0),
         )?;
         // The rolling shutter's fixed point t = τ + y(t)·t_row contracts only while a star
         // crosses fewer rows than one per row time; the fastest star is at the frame's corner,

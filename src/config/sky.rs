@@ -4,7 +4,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{check_range, Range, Result};
 use crate::sky::rig::RigParams;
-pub use crate::sky::scene::SkySource;
+pub use crate::sky::starfield::SkySource;
 
 /// Where a `sky` scene's plate comes from.
 #[derive(
@@ -119,8 +119,8 @@ pub struct PointingConfig {
 
 impl PointingConfig {
     /// The pointing as an attitude: the quaternion when given, else RA, Dec and roll.
-    pub fn attitude(&self) -> crate::sky::attitude::Attitude {
-        use crate::sky::attitude::Attitude;
+    pub fn attitude(&self) -> crate::sky::pointing::Attitude {
+        use crate::sky::pointing::Attitude;
         match self.quaternion {
             Some(q) => Attitude::from_quaternion(q),
             None => Attitude::from_ra_dec_roll(

@@ -24,7 +24,7 @@ pub mod thermal;
 
 use glam::{DMat3, DQuat, DVec3};
 
-use crate::sky::attitude::quat_scalar_first;
+use crate::sky::pointing::quat_scalar_first;
 
 /// Which form of an equation.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]

@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::io::atomic::write_atomic;
 use crate::io::frame_data::{check_declared, check_size, format_err, FrameData, ReadFrame};
+use crate::sky::starfield::SkySpec;
 
 /// Tile compression of FITS frames (cfitsio's; the image then sits in a compressed
 /// extension after an empty primary HDU, which astropy, ds9 and cfitsio read transparently).
@@ -105,8 +106,47 @@ impl Sip {
 pub const SIP_ORDER: usize = 5;
 
 impl Wcs {
+    /// The celestial WCS of a `w` × `h` star-sensor frame of the sky scene `sky`: the
+    /// pointing (quaternion or RA, Dec, roll) on the frame's centre. The rig's optics (the
+    /// collimator's distortion unless the plate precompensates it, the sensor's principal
+    /// point, rotation and distortion) go into CRPIX, CD and SIP terms
+    /// ([`Wcs::with_distortion`]): a pixel's sky position is the catalogue position of the
+    /// star whose pinhole lands there.
+    pub fn of_sky_scene(sky: &SkySpec, w: u32, h: u32) -> Self {
+        let (ra, dec, roll) = sky.attitude.ra_dec_roll();
+        let geo = sky.geometry;
+        let f_px = geo.camera.focal_px;
+        let (cx, cy) = (0.5 * (f64::from(w) - 1.0), 0.5 * (f64::from(h) - 1.0));
+        let plain = Self::for_sensor(f_px, cx, cy, ra, dec, roll);
+        let precompensated = sky.plate_precompensated;
+        let collimator_bends = !precompensated && !geo.collimator.distortion.is_none();
+        let offset = sky.principal_offset_px != [0.0, 0.0];
+        if geo.camera.is_ideal() && !collimator_bends && !offset {
+            return plain;
+        }
+        // The ideal offset of what pixel (x, y) sees: its star's intended tangents × f/p.
+        let f_c = geo.collimator.focal_length_mm;
+        let ideal = |x: f64, y: f64| {
+            let s = geo.camera.unit_vector(x, y);
+            let (tx, ty) = if collimator_bends {
+                let (px, py) = geo.collimator.plate_of_direction(s).unwrap_or((0.0, 0.0));
+                (px / f_c, -py / f_c)
+            } else {
+                (s[1] / s[0], s[2] / s[0])
+            };
+            (f_px * tx, f_px * ty)
+        };
+        let (mut wcs, _) = plain.with_distortion(ideal, w, h);
+        if geo.camera.distortion.is_none() && !collimator_bends {
+            wcs.sip = None; // rotation and offset alone are affine: CRPIX and CD hold them
+        }
+        wcs
+    }
+}
+
+impl Wcs {
     /// The WCS of a sensor of focal length `focal_px` (px) with its principal point at
-    /// (cx, cy) (0-based) pointed at (RA, Dec, roll) (rad; `sky::attitude`'s convention: image
+    /// (cx, cy) (0-based) pointed at (RA, Dec, roll) (rad; `sky::pointing`'s convention: image
     /// +x is the sensor's +Y, right = −east·cos φ + north·sin φ, and +y its +Z, down = −up).
     /// A pixel offset (dx, dy) is the tangent-plane point t_y·right + t_z·down with
     /// (t_y, t_z) = (dx, dy)/f, so ξ = −(dx cos φ + dy sin φ)/f and η = (dx sin φ − dy cos φ)/f.

@@ -27,8 +27,6 @@ pub struct Defects {
     pub vignetting_corner: f64,
     /// Charge above full well spills along the column.
     pub blooming: bool,
-    /// ADC integral nonlinearity: a bow of this many ADU at mid-scale, 4·INL·x(1 − x).
-    pub adc_inl_adu: f64,
     /// Cosmic-ray hits per cm² per s.
     pub cosmic_rate_per_cm2_s: f64,
     /// Exposure, s (for the cosmic-ray count).
@@ -53,7 +51,6 @@ impl Default for Defects {
             column_offset_sigma_adu: 0.0,
             vignetting_corner: 0.0,
             blooming: false,
-            adc_inl_adu: 0.0,
             cosmic_rate_per_cm2_s: 0.0,
             exposure_s: 0.0,
             pixel_pitch_um: 10.0,

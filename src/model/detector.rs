@@ -1,4 +1,4 @@
-//! Detector pass v1, CPU twin of `shaders/detector.wgsl`, in f64.
+//! The detector pass, CPU twin of `shaders/detector.wgsl`, in f64.
 //!
 //! Per pixel: λ = signal + background (e⁻); n ~ Poisson(λ); n ← min(n, full well);
 //! e = n + σ_read·N(0, 1); ADU = clamp(round(e / gain + bias), 0, 2^bits − 1).
@@ -40,7 +40,8 @@ pub struct Detector {
     pub shot_noise: bool,
     /// Gaussian read noise on.
     pub read_noise: bool,
-    /// Integral nonlinearity of the ADC at mid-scale, ADU.
+    /// Integral nonlinearity of the ADC: a bow of this many ADU at mid-scale, 4·INL·x(1 − x)
+    /// of the code fraction x (`defects.adc_inl_adu`).
     pub adc_inl_adu: f64,
     /// The sensor's response and defects (`model::sensor`; `Defects::default()`: none).
     pub defects: Defects,

@@ -1,7 +1,7 @@
 //! Motion smear and the rolling shutter: a star moving during its exposure becomes a line of
 //! sub-stars (host side; both backends render the same list, so there is no shader twin).
 //!
-//! Geometry (DESIGN.md §4 rig axes, `sky::attitude`): the sensor frame S has +X the boresight,
+//! Geometry (DESIGN.md §4 rig axes, `sky::pointing`): the sensor frame S has +X the boresight,
 //! +Y right, +Z down. A pixel (x, y) is the direction s of the configuration's camera
 //! ([`Camera::unit_vector`]: principal point, the detector's rotation about the boresight, the
 //! lens's distortion), and a direction goes back to its pixel through [`Camera::project`]. For

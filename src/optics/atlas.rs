@@ -3,7 +3,7 @@
 //! stored as a summed-area table so that the star pass integrates it exactly over any pixel at
 //! any sub-pixel position.
 //!
-//! **The model (issue #3, deliver 6).** A star at sensor field angle (θx, θy) is a collimated
+//! **The model.** A star at sensor field angle (θx, θy) is a collimated
 //! beam leaving the collimator at the same angle. The sensor's entrance pupil (diameter D_s)
 //! takes a sub-aperture of that beam: in the collimator's normalised pupil coordinates its
 //! radius is D_s/D_c and its centre sits at Δz·(tan θx, tan θy)/R_c, where Δz is the distance

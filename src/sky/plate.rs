@@ -13,7 +13,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
-use crate::sky::field::FieldStar;
+use crate::sky::field_query::FieldStar;
 
 /// How the plate is made.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -78,7 +78,7 @@ pub struct Plate {
     pub dropped: Vec<(u32, u32)>,
 }
 
-/// The plate of `stars` (brightest first, as [`crate::sky::field::query`] returns them).
+/// The plate of `stars` (brightest first, as [`crate::sky::field_query::query`] returns them).
 pub fn make_plate(stars: &[FieldStar], p: &PlateParams) -> Plate {
     let f = p.focal_length_mm;
     let mut plate = Plate::default();
@@ -208,7 +208,7 @@ pub enum SyntheticPlate {
 /// as field stars (HIP 0 unless the CSV names one; RA/Dec through `att`).
 pub fn synthetic_stars(
     kind: &SyntheticPlate,
-    att: &crate::sky::attitude::Attitude,
+    att: &crate::sky::pointing::Attitude,
     f_mm: f64,
     half_x_rad: f64,
     half_y_rad: f64,

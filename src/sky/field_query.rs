@@ -2,9 +2,9 @@
 //! through the catalogue's zone index (a cone around the boresight covering the field's
 //! corners, then the exact rectangle test on the tangent plane).
 
-use crate::sky::attitude::Attitude;
 use crate::sky::catalog::{Catalog, CatalogStar, CATALOG_EPOCH_JYEAR};
 use crate::sky::photometry::v_from_hp;
+use crate::sky::pointing::Attitude;
 
 /// What to select.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -12,11 +12,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::Result;
 use crate::optics::geometry::RigGeometry;
-use crate::sky::attitude::Attitude;
 use crate::sky::catalog::Catalog;
-use crate::sky::field::{query, FieldParams};
+use crate::sky::field_query::{query, FieldParams};
 use crate::sky::photometry::{bands, electrons_per_band, interp, teff_from_bv, StarSpectrum};
 use crate::sky::plate::{make_plate, synthetic_stars, PlateParams, SyntheticPlate};
+use crate::sky::pointing::Attitude;
 use crate::sky::rig::RigParams;
 use crate::truth::{SkyTruth, TruthStar};
 
