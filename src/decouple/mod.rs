@@ -14,7 +14,7 @@
 //! | [`prism_tilt`] on prism B's spot | (m⊗s)'s tilts about Y, Z |
 //! | [`prism_roll`] | a prism's rotation about X (from the X-CCD) |
 //! | [`decoupled`] (A, B) | s: rigorous m⁻¹⊗(m⊗s); literal B − A (angle by angle) |
-//! | [`correct_attitude`] (q, δ) | eq. 9: rigorous δq⁻¹⊗q; literal [q0, q1 − δα, q2 − δβ, q3 − δγ] |
+//! | [`correct_attitude`] (q, δ) | eq. 9 for `q_sensor_from_icrs`: rigorous δq⊗q; literal [q0, q1 − δα, q2 − δβ, q3 − δγ] |
 //!
 //! Rotations are small-angle triples (α, β, γ) about X, Y, Z, rad; the rigorous forms turn
 //! them into quaternions through the rotation vector (exact for any size).
@@ -101,14 +101,19 @@ pub fn decoupled(a: [f64; 3], b: [f64; 3], v: Variant) -> [f64; 3] {
     }
 }
 
-/// Eq. 9: the star-map quaternion q (scalar first) corrected by the decoupled angles δ.
-/// Rigorous: δq⁻¹⊗q (normalised); literal: [q0, q1 − δα, q2 − δβ, q3 − δγ] (not
-/// renormalised; a small rotation δ moves the vector part by δ/2, so the literal form
-/// corrects twice the angle).
+/// Eq. 9: the star-map attitude `q_sensor_from_icrs` (scalar first) corrected by the
+/// decoupled angles δ, a rotation of the sensor relative to the rig.
+///
+/// A sensor turned by δ sees every direction turned by δ⁻¹ (`views::turned_stars`), so its
+/// star map gives q = δq⁻¹⊗q₀, q₀ the attitude it would have had: the rigorous correction is
+/// q' = δq⊗q (normalised), which returns q₀ exactly. The literal form is the paper's
+/// [q0, q1 − δα, q2 − δβ, q3 − δγ] (not renormalised): a rotation δ moves the vector part by
+/// δ/2, not δ, and for `q_sensor_from_icrs` in the opposite sense, so it misses q₀ by about
+/// 3|δ| (`tests`).
 pub fn correct_attitude(q: [f64; 4], d: [f64; 3], v: Variant) -> [f64; 4] {
     match v {
         Variant::Rigorous => {
-            let r = (rotation(d).inverse() * quat_scalar_first(q)).normalize();
+            let r = (rotation(d) * quat_scalar_first(q)).normalize();
             [r.w, r.x, r.y, r.z]
         }
         Variant::PaperLiteral => [q[0], q[1] - d[0], q[2] - d[1], q[3] - d[2]],
@@ -155,25 +160,81 @@ mod tests {
         );
     }
 
+    /// The angle between two attitudes (scalar first), rad.
+    fn apart(a: [f64; 4], b: [f64; 4]) -> f64 {
+        let (a, b) = (quat_scalar_first(a), quat_scalar_first(b));
+        let v = angles(a.inverse() * b);
+        (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+    }
+
     #[test]
-    fn literal_eq9_corrects_twice_the_angle() {
-        // From the identity, a 10″ correction about Y: rigorous turns by 10″, the literal form
-        // (renormalised to compare) by 20″: they differ by the predicted 10″ (to O(δ³)).
+    fn eq9_removes_exactly_the_sensor_rotation_from_random_attitudes() {
+        // A sensor turned by s relative to the rig shows q = s⁻¹⊗q₀; the rigorous correction
+        // by s gives q₀ back, from any attitude (the identity alone could not tell the order
+        // of the product, nor the sense of s).
+        use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+        for k in 0..200 {
+            let w = draw(
+                7,
+                Counter {
+                    index: k,
+                    frame: 0,
+                    purpose: Purpose::Scene,
+                    draw: 0,
+                },
+            );
+            let u = |i: usize| uniform_open01(w[i]);
+            // A random attitude (uniform axis and angle) and a random s of up to 60″ an axis.
+            let q0 = rotation([3.0 * (u(0) - 0.5), 3.0 * (u(1) - 0.5), 3.0 * (u(2) - 0.5)]);
+            let q0 = [q0.w, q0.x, q0.y, q0.z];
+            let s = [
+                120.0 * (u(3) - 0.5) * ARCSEC,
+                60.0 * (u(1) - 0.3) * ARCSEC,
+                -45.0 * ARCSEC,
+            ];
+            let shown = rotation(s).inverse() * quat_scalar_first(q0);
+            let shown = [shown.w, shown.x, shown.y, shown.z];
+            let r = correct_attitude(shown, s, Variant::Rigorous);
+            assert!(apart(r, q0) < 1e-12, "{k}: {}″", apart(r, q0) / ARCSEC);
+            // Self-test: the old order (s⁻¹⊗q) leaves 2|s| (a sign error must show).
+            let wrong = rotation(s).inverse() * quat_scalar_first(shown);
+            let size = (s[0] * s[0] + s[1] * s[1] + s[2] * s[2]).sqrt();
+            let missed = apart([wrong.w, wrong.x, wrong.y, wrong.z], q0);
+            assert!((missed / size - 2.0).abs() < 1e-3, "{k}: {missed}");
+        }
+    }
+
+    #[test]
+    fn the_issue_example_leaves_the_fixture_in() {
+        // From the identity with b = 0, m = (3, −2, 1)″ and s = (−5, 4, 2)″: the star map shows
+        // (m⊗s)⁻¹; corrected by s it shows m⁻¹, (−3, 2, −1)″ (eq. 9 removes s, not m).
+        let (m, s) = (
+            [3.0 * ARCSEC, -2.0 * ARCSEC, ARCSEC],
+            [-5.0 * ARCSEC, 4.0 * ARCSEC, 2.0 * ARCSEC],
+        );
+        let shown = (rotation(m) * rotation(s)).inverse();
+        let r = correct_attitude([shown.w, shown.x, shown.y, shown.z], s, Variant::Rigorous);
+        let a = angles(quat_scalar_first(r)).map(|x| x / ARCSEC);
+        for (got, want) in a.iter().zip([-3.0, 2.0, -1.0]) {
+            assert!((got - want).abs() < 1e-6, "{a:?}");
+        }
+    }
+
+    #[test]
+    fn literal_eq9_misses_by_three_times_the_angle() {
+        // From q = s⁻¹ (the identity seen by a sensor turned 10″ about Y): the rigorous form
+        // gives the identity; the literal one moves the vector part by −δ where +δ/2 was
+        // needed, landing 3δ = 30″ away (to O(δ³)).
         let d = [0.0, 10.0 * ARCSEC, 0.0];
-        let q = [1.0, 0.0, 0.0, 0.0];
+        let shown = rotation(d).inverse();
+        let q = [shown.w, shown.x, shown.y, shown.z];
         let r = correct_attitude(q, d, Variant::Rigorous);
+        assert!(apart(r, [1.0, 0.0, 0.0, 0.0]) < 1e-15);
         let l = correct_attitude(q, d, Variant::PaperLiteral);
-        let (r, l) = (
-            DQuat::from_xyzw(r[1], r[2], r[3], r[0]),
-            DQuat::from_xyzw(l[1], l[2], l[3], l[0]).normalize(),
-        );
-        let diff = angles(r.inverse() * l);
-        assert!(
-            (diff[1].abs() - 10.0 * ARCSEC).abs() < 1e-6 * ARCSEC,
-            "{}",
-            diff[1] / ARCSEC
-        );
-        assert!((angles(r)[1] + 10.0 * ARCSEC).abs() < 1e-12);
+        let n = l.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let l = l.map(|x| x / n);
+        let miss = apart(l, [1.0, 0.0, 0.0, 0.0]) / ARCSEC;
+        assert!((miss - 30.0).abs() < 1e-6, "{miss}″");
     }
 
     #[test]

@@ -52,11 +52,31 @@ pub struct Row {
     pub within_0_02: bool,
 }
 
+/// What one of the text's "maximum variation" figures is, found from the table's own numbers.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct TextFigure {
+    /// `-25..20` or `20..60`.
+    pub range: &'static str,
+    /// `x`, `y` or `z`.
+    pub axis: &'static str,
+    /// The figure as printed, ″/°C.
+    pub text: f64,
+    /// flange − mounting, ″/°C (what the figure should be).
+    pub flange_minus_mounting: f64,
+    /// What the figure is: `flange − mounting`, `−(flange − mounting)`, `flange × 10`,
+    /// `−(flange + mounting)`, `mistyped digits` or `unexplained`.
+    pub explanation: &'static str,
+    /// The arithmetic behind the explanation, in words and numbers.
+    pub arithmetic: String,
+}
+
 /// The recomputed table.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Table2 {
     /// Six cells.
     pub rows: Vec<Row>,
+    /// The text's six "maximum variation" figures, each explained from the table's numbers.
+    pub text_figures: Vec<TextFigure>,
     /// 100·(1 − Σ|decoupled − ideal| / Σ|flange − ideal|): how much closer to "ideal" the
     /// decoupled rates are than the raw flange rates.
     pub improvement_percent: f64,
@@ -64,6 +84,84 @@ pub struct Table2 {
     pub improvement_percent_y_sign_flipped: f64,
     /// Every discrepancy found, in words.
     pub errata: Vec<String>,
+}
+
+/// Levenshtein distance between two strings.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut prev = row[0];
+        row[0] = i + 1;
+        for (j, cb) in b.iter().enumerate() {
+            let cur = row[j + 1];
+            row[j + 1] = (prev + usize::from(ca != *cb)).min(row[j] + 1).min(cur + 1);
+            prev = cur;
+        }
+    }
+    row[b.len()]
+}
+
+/// The text's figure of range `r`, axis `a`, explained: the first of the candidates (each a
+/// value computed from the table) that it equals to its four printed decimals (|Δ| < 1e-4,
+/// truncation or rounding), else a figure within two digit edits of flange − mounting, else
+/// unexplained.
+pub fn explain_text_figure(r: usize, a: usize) -> TextFigure {
+    let (f, m, text) = (FLANGE[r][a], MOUNTING[r][a], TEXT_MAX_VARIATION[r][a]);
+    let d = f - m;
+    let candidates: [(&'static str, f64, String); 4] = [
+        ("flange − mounting", d, format!("{f} − ({m}) = {d:.6}")),
+        (
+            "−(flange − mounting)",
+            -d,
+            format!("−({f} − ({m})) = {:.6}: the whole value's sign flipped", -d),
+        ),
+        (
+            "flange × 10",
+            10.0 * f,
+            format!(
+                "the flange rate {f} with its decimal point slipped one place ({:.6}); flange − mounting is {d:.6}",
+                10.0 * f
+            ),
+        ),
+        (
+            "−(flange + mounting)",
+            -(f + m),
+            format!(
+                "−({f} + ({m})) = {:.6}: flange − mounting with the flange's sign flipped (a misprint of the flange entry?); with it, the cell is {:.4} from ideal {}",
+                -(f + m),
+                (-(f + m) - IDEAL[r][a]).abs(),
+                IDEAL[r][a]
+            ),
+        ),
+    ];
+    let (explanation, arithmetic) = candidates
+        .iter()
+        .find(|(_, v, _)| (text - v).abs() < 1e-4)
+        .map(|(e, _, w)| (*e, w.clone()))
+        .unwrap_or_else(|| {
+            let printed = format!("{d:.4}");
+            let edits = edit_distance(&printed, &format!("{text}"));
+            if edits <= 2 {
+                (
+                    "mistyped digits",
+                    format!("{text} is {printed} (flange − mounting) with {edits} digit edits"),
+                )
+            } else {
+                (
+                    "unexplained",
+                    format!("{text} against flange − mounting = {d:.6}: no simple slip gives it"),
+                )
+            }
+        });
+    TextFigure {
+        range: RANGES[r],
+        axis: AXES[a],
+        text,
+        flange_minus_mounting: d,
+        explanation,
+        arithmetic,
+    }
 }
 
 fn improvement(ideal: impl Fn(usize, usize) -> f64) -> f64 {
@@ -98,11 +196,11 @@ pub fn table2() -> Table2 {
                     RANGES[r], AXES[a], d, IDEAL[r][a]
                 ));
             }
-            let text = TEXT_MAX_VARIATION[r][a];
-            if (text - d).abs() > 0.0005 {
+            let text = explain_text_figure(r, a);
+            if text.explanation != "flange − mounting" {
                 errata.push(format!(
-                    "range {}, axis {}: the text's maximum variation {} does not equal flange − mounting = {:.4}",
-                    RANGES[r], AXES[a], text, d
+                    "range {}, axis {}: the text's maximum variation {} is {}: {}",
+                    RANGES[r], AXES[a], text.text, text.explanation, text.arithmetic
                 ));
             }
             rows.push(Row {
@@ -126,6 +224,7 @@ pub fn table2() -> Table2 {
     }
     Table2 {
         rows,
+        text_figures: (0..6).map(|k| explain_text_figure(k / 3, k % 3)).collect(),
         improvement_percent,
         improvement_percent_y_sign_flipped: flipped,
         errata,
@@ -154,6 +253,13 @@ pub fn markdown(t: &Table2) -> String {
     ));
     for e in &t.errata {
         s.push_str(&format!("- {e}\n"));
+    }
+    s.push_str("\nThe text's \"maximum variation\" figures:\n\n| range | axis | text | flange − mounting | what it is | arithmetic |\n|---|---|---|---|---|---|\n");
+    for f in &t.text_figures {
+        s.push_str(&format!(
+            "| {} | {} | {} | {:.4} | {} | {} |\n",
+            f.range, f.axis, f.text, f.flange_minus_mounting, f.explanation, f.arithmetic
+        ));
     }
     s
 }
@@ -186,5 +292,34 @@ mod tests {
             "{}",
             t.improvement_percent
         );
+    }
+
+    #[test]
+    fn each_text_figure_is_explained_by_the_tables_own_numbers() {
+        let e: Vec<&str> = table2()
+            .text_figures
+            .iter()
+            .map(|f| f.explanation)
+            .collect();
+        assert_eq!(
+            e,
+            [
+                "flange − mounting",    // −0.1122: −0.112297 truncated
+                "−(flange − mounting)", // −0.0476: +0.047660 with its sign flipped
+                "mistyped digits",      // −0.01565 for −0.1665
+                "flange × 10",          // 0.2638: the flange's 0.026387, not 0.026305
+                "−(flange + mounting)", // 0.1317: exactly, the flange's Y sign misprinted
+                "unexplained",          // 0.0472 against 0.0520
+            ]
+        );
+        // 0.2638 is the flange rate slipped, not flange − mounting slipped (0.2630).
+        let x = explain_text_figure(1, 0);
+        assert!((10.0 * FLANGE[1][0] - 0.2638).abs() < 1e-4);
+        assert!((10.0 * x.flange_minus_mounting - 0.2638).abs() > 5e-4);
+        // With the 20–60 °C flange Y sign fixed, the cell is 0.0162 from ideal.
+        let y = explain_text_figure(1, 1);
+        assert!(y.arithmetic.contains("0.0162"), "{}", y.arithmetic);
+        // Self-test: a figure nothing explains is called so.
+        assert_eq!(edit_distance("0.0520", "0.0472"), 3);
     }
 }
