@@ -8,7 +8,8 @@
 //!    (m⊗s⊗b)⁻¹ s₀; the frame is centroided (Gaussian fit) and Wahba's problem against the s₀
 //!    gives the total rotation ("raw");
 //! 3. the **autocollimator frames** of prisms A (sees m) and B (sees m⊗s) are rendered as the
-//!    return spot at f·tan 2θ (eq. 1–4 inverted; image x ↔ Δy, image y ↔ Δz), and the
+//!    return spot where the prism's face reflects the beam (`optics::autocollimator`: a tilt
+//!    about Y moves it along the rows, about Z along the columns; eq. 1–4 read it back), and the
 //!    **X-CCD frames** as the spot at tan(2α)/k (eq. 5–7 inverted, rigorous form); all are
 //!    centroided and turned back into prism angles;
 //! 4. the decoupling core gives s = A⁻¹⊗B ("decoupled", the flange's drift free of the
@@ -29,12 +30,12 @@ use crate::centroid::{centroid_frame, CentroidParams, Method};
 use crate::config::Config;
 use crate::decouple::thermal::{ThermalModel, ARCSEC_PER_RAD};
 use crate::decouple::{
-    angles, decoupled, prism_roll, prism_tilt, rotation, spot_of_tilt, to_measurement_frame,
-    Variant,
+    angles, decoupled, prism_roll, prism_tilt, rotation, to_measurement_frame, Variant,
 };
 use crate::error::{Error, Result};
 use crate::frame::{FrameSpec, RenderOptions};
 use crate::model::star::StarOnDetector;
+use crate::optics::autocollimator::return_offset_mm;
 use crate::render::Renderer;
 use crate::truth::TruthStar;
 
@@ -331,12 +332,13 @@ pub fn run(
         };
         let mut prism = |q: glam::DQuat, n: u32| -> Result<[f64; 3]> {
             let tru = angles(q);
-            let (dy, dz) = spot_of_tilt(tru[1], tru[2], p.ac_focal_length_mm);
+            let (dy, dz) = return_offset_mm(tru, p.ac_focal_length_mm);
             let (x, y) = spot.measure(ac_c + dy / pitch_mm, ac_c + dz / pitch_mm, 4 * frame + n)?;
             let (beta, gamma) = prism_tilt(
                 (x - ac_c) * pitch_mm,
                 (y - ac_c) * pitch_mm,
                 p.ac_focal_length_mm,
+                Variant::Rigorous,
             );
             let y_ccd = (2.0 * tru[0]).tan() / k;
             let (xc, yc) = spot.measure(ac_c, ac_c + y_ccd, 4 * frame + n + 2)?;

@@ -221,7 +221,7 @@ pub fn render_views(
                     ReturnCcd::Autocollimator
                 };
                 let r = returns(ac, f_mm, ccd);
-                let sigma = ac.psf_sigma_um / ac.pixel_pitch_um;
+                let sigma = ac.return_sigma_um(f_mm) / ac.pixel_pitch_um;
                 let rows: Vec<TruthStar> = r
                     .iter()
                     .enumerate()
@@ -238,7 +238,7 @@ pub fn render_views(
                     .collect();
                 let on: Vec<_> = r
                     .iter()
-                    .flat_map(|p| reticle_image(ac, p.x_px, p.y_px))
+                    .flat_map(|p| reticle_image(ac, f_mm, p.x_px, p.y_px))
                     .collect();
                 let mut det = rig.detector;
                 // Its own CCD: its own fixed pattern, its pitch for the cosmic-ray area.

@@ -899,9 +899,16 @@ impl Config {
             ac.return_electrons_e,
             Range::closed(0.0, 1e12),
         )?;
+        if let Some(sigma) = ac.psf_sigma_um {
+            check_range(
+                "autocollimator.psf_sigma_um",
+                sigma,
+                Range::open_min(0.0, 1e3),
+            )?;
+        }
         check_range(
-            "autocollimator.psf_sigma_um",
-            ac.psf_sigma_um,
+            "autocollimator.prism_aperture_mm",
+            ac.prism_aperture_mm,
             Range::open_min(0.0, 1e3),
         )?;
         let angles = [

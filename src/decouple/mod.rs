@@ -36,17 +36,29 @@ pub enum Variant {
     PaperLiteral,
 }
 
-/// Eq. 1–4: a prism's tilts (β about Y, γ about Z) from the autocollimator's spot offset
-/// (Δy, Δz) through focal length f: a mirror tilt θ turns the return beam by 2θ, so
-/// θ = ½·atan(Δ/f). Exact for a tilt about one axis; both variants agree.
-pub fn prism_tilt(dy_mm: f64, dz_mm: f64, f_mm: f64) -> (f64, f64) {
-    (0.5 * (dy_mm / f_mm).atan(), 0.5 * (dz_mm / f_mm).atan())
-}
-
-/// The autocollimator spot offset (Δy, Δz) of prism tilts (β, γ): the inverse of
-/// [`prism_tilt`].
-pub fn spot_of_tilt(beta: f64, gamma: f64, f_mm: f64) -> (f64, f64) {
-    (f_mm * (2.0 * beta).tan(), f_mm * (2.0 * gamma).tan())
+/// Eq. 1–4: a prism's tilts (β about Y, γ about Z) from its autocollimator return's offset
+/// (Δy along the CCD's columns, rig +Y; Δz along its rows, rig +Z), mm, through focal length f
+/// (`optics::autocollimator`'s axes). The return travels along t ∝ (1, Δy/f, Δz/f) and the
+/// arriving beam along −X̂, so the face's normal is their bisector n ∝ X̂ + t̂. Rigorous: the
+/// rotation without roll that takes X̂ to n, i.e. about X̂ × n = (0, −n_z, n_y) by acos n_x. A
+/// tilt about one axis gives the paper's ½·atan(Δ/f) — but a tilt about Y moves the return
+/// along Z: β = −½·atan(Δz/f), γ = ½·atan(Δy/f). Literal: the paper's pairing,
+/// β = ½·atan(Δy/f), γ = ½·atan(Δz/f) (an erratum, or angles named by their spot's axis).
+pub fn prism_tilt(dy_mm: f64, dz_mm: f64, f_mm: f64, v: Variant) -> (f64, f64) {
+    match v {
+        Variant::Rigorous => {
+            let t = DVec3::new(1.0, dy_mm / f_mm, dz_mm / f_mm).normalize();
+            let n = (DVec3::X + t).normalize();
+            let axis = DVec3::new(0.0, -n.z, n.y);
+            let s = axis.length();
+            if s == 0.0 {
+                return (0.0, 0.0);
+            }
+            let theta = s.atan2(n.x);
+            (axis.y / s * theta, axis.z / s * theta)
+        }
+        Variant::PaperLiteral => (0.5 * (dy_mm / f_mm).atan(), 0.5 * (dz_mm / f_mm).atan()),
+    }
 }
 
 /// Eq. 5–7: a prism's rotation about X from its X-CCD spot (x, y) px, k_x, k_y the CCD's
@@ -126,12 +138,64 @@ mod tests {
 
     const ARCSEC: f64 = std::f64::consts::PI / 648_000.0;
 
+    /// A mirror's return, computed here independently: the face's normal is X̂ turned by
+    /// (β about Y, then γ about Z, as matrices), the beam arrives along −X̂, and the return's
+    /// tangents times f are its offset on the CCD (columns ↔ Y, rows ↔ Z).
+    fn mirror_spot(beta: f64, gamma: f64, f: f64) -> (f64, f64) {
+        let ry = DMat3::from_cols_array(&[
+            beta.cos(),
+            0.0,
+            -beta.sin(),
+            0.0,
+            1.0,
+            0.0,
+            beta.sin(),
+            0.0,
+            beta.cos(),
+        ]);
+        let rz = DMat3::from_cols_array(&[
+            gamma.cos(),
+            gamma.sin(),
+            0.0,
+            -gamma.sin(),
+            gamma.cos(),
+            0.0,
+            0.0,
+            0.0,
+            1.0,
+        ]);
+        let n = rz * ry * DVec3::X;
+        let d = -DVec3::X;
+        let t = d - 2.0 * d.dot(n) * n;
+        (f * t.y / t.x, f * t.z / t.x)
+    }
+
     #[test]
-    fn tilts_invert_their_spots() {
+    fn tilts_come_back_from_their_mirror_returns_on_the_right_axes() {
         let f = 1122.5;
-        let (dy, dz) = spot_of_tilt(3.0 * ARCSEC, -7.5 * ARCSEC, f);
-        let (b, g) = prism_tilt(dy, dz, f);
-        assert!((b - 3.0 * ARCSEC).abs() < 1e-15 && (g + 7.5 * ARCSEC).abs() < 1e-15);
+        // About Y alone: the return moves along Z (rows), up for β > 0.
+        let (dy, dz) = mirror_spot(3.0 * ARCSEC, 0.0, f);
+        assert!(dy.abs() < 1e-15 && (dz + f * (6.0 * ARCSEC).tan()).abs() < 1e-12);
+        for (b, g) in [(3.0, 0.0), (0.0, -7.5), (40.0, -25.0), (-600.0, 300.0)] {
+            let (dy, dz) = mirror_spot(b * ARCSEC, g * ARCSEC, f);
+            let (beta, gamma) = prism_tilt(dy, dz, f, Variant::Rigorous);
+            // Two tilts composed as matrices differ from the rotation without roll by O(θ³).
+            let tol = 1e-12 + (b.hypot(g) * ARCSEC).powi(3);
+            assert!(
+                (beta - b * ARCSEC).abs() < tol && (gamma - g * ARCSEC).abs() < tol,
+                "({b}, {g})″ → ({}, {})″",
+                beta / ARCSEC,
+                gamma / ARCSEC
+            );
+            // The paper's pairing reads the Y tilt off the Z axis: it must fail here.
+            if b != 0.0 {
+                let (lb, _) = prism_tilt(dy, dz, f, Variant::PaperLiteral);
+                assert!(
+                    (lb - b * ARCSEC).abs() > 0.5 * b.abs() * ARCSEC,
+                    "({b}, {g})"
+                );
+            }
+        }
     }
 
     #[test]

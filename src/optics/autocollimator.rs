@@ -1,10 +1,18 @@
 //! The error-measurement path's optics (DESIGN.md §1–2): where the autocollimator CCD and the
 //! X-CCD at the collimator's focus see each prism's return, and the reticle's image there.
 //!
-//! - **Autocollimator**: a prism tilted by β about Y and γ about Z (its rotation plus its
-//!   nominal mounting tilt) returns the reticle's image displaced by f·tan 2β along the columns
-//!   and f·tan 2γ along the rows from the frame's centre (eq. 1–4 inverted; f the collimator's
-//!   focal length, image x ↔ Δy, image y ↔ Δz, as in the campaign).
+//! **The CCDs' axes** are the star sensor's (DESIGN.md §4): columns along the rig's +Y, rows
+//! along its +Z (down), the frame's centre on the collimator's axis. A return beam travelling
+//! back into the collimator along t focuses where a star-plate pinhole would send its beam out
+//! along −t, and the CCD shows it at (f·t_Y/t_X, f·t_Z/t_X)/pitch from its centre: where the
+//! star sensor would see that pinhole, scaled by f/pitch.
+//!
+//! - **Autocollimator**: the collimated beam arrives travelling −X and leaves the prism's face
+//!   (normal n = R·X̂, R its rotation composed with its nominal mounting tilt) as the mirror
+//!   image t = d − 2(d·n)n. A tilt β about Y turns n in the X–Z plane, so the return moves along
+//!   the **rows**, by −f·tan 2β (up for β > 0); a tilt γ about Z moves it along the columns,
+//!   by +f·tan 2γ. The paper's eq. 1–4 pair β (about Y) with Δy: an erratum (or a naming of
+//!   the angles by their spot's axis), kept as `decouple::Variant::PaperLiteral`.
 //! - **X-CCD**: a prism rotated by α about X puts its spot tan(2α)/k_y rows from the centre
 //!   (eq. 5–7 inverted, rigorous form), k = pitch/f rad/px; A's spot sits half the configured
 //!   separation left of the centre, B's right.
@@ -50,10 +58,12 @@ pub struct AutocollimatorConfig {
     pub crosshair_half_length_px: f64,
     /// Electrons of one return (the whole reticle's image).
     pub return_electrons_e: f64,
-    /// Gaussian σ of the return's PSF, µm. Default: the collimator's MTF of 0.8 at 38 lp/mm read
-    /// as a Gaussian, σ = √(−ln 0.8 / 2π²)/38 mm = 2.80 µm, passed twice (out and back):
-    /// 2.80·√2 = 3.96 µm.
-    pub psf_sigma_um: f64,
+    /// Gaussian σ of the return's PSF, µm. Absent (the default): the prism face's diffraction,
+    /// [`AutocollimatorConfig::return_sigma_um`].
+    pub psf_sigma_um: Option<f64>,
+    /// Clear aperture of each prism's face, mm (our assumption: a 25 mm prism). The returned beam
+    /// is cut to it, so its spot is that aperture's Airy pattern through the collimator.
+    pub prism_aperture_mm: f64,
     /// Prism A's rotation (the fixture's deformation m) about X, Y, Z, arcsec.
     pub prism_a_arcsec: [f64; 3],
     /// Prism B's rotation (the flange, m⊗s) about X, Y, Z, arcsec.
@@ -78,7 +88,8 @@ impl Default for AutocollimatorConfig {
             reticle: Reticle::Crosshair,
             crosshair_half_length_px: 16.0,
             return_electrons_e: 2e5,
-            psf_sigma_um: 3.96,
+            psf_sigma_um: None,
+            prism_aperture_mm: 25.0,
             prism_a_arcsec: [0.0; 3],
             prism_b_arcsec: [0.0; 3],
             boresight_arcsec: [0.0; 3],
@@ -102,6 +113,34 @@ pub struct PrismReturn {
     pub x_px: f64,
     /// Row of the centre, px.
     pub y_px: f64,
+}
+
+/// The wavelength at which a return's diffraction spot is taken, nm: the collimator's band
+/// centre (the paper's §2.2, 650 nm).
+pub const RETURN_WAVELENGTH_NM: f64 = 650.0;
+
+impl AutocollimatorConfig {
+    /// The return's Gaussian σ, µm: `psf_sigma_um` if given, else the prism face's diffraction
+    /// through a collimator of focal length `f_mm`. The Airy pattern of a circular aperture a
+    /// at focal length f is best fitted by a Gaussian of σ = 0.42·λ·f/a (Zhang, Zerubia &
+    /// Olivo-Marin 2007, Appl. Opt. 46, 1819: σ = 0.21·λ/NA, NA = a/2f): 12.3 µm for the default
+    /// 25 mm face at 650 nm behind f = 1122.5 mm (2.2 px of 5.5 µm). The collimator's own
+    /// aberrations over the face's sub-aperture, passed twice, are left out.
+    pub fn return_sigma_um(&self, f_mm: f64) -> f64 {
+        self.psf_sigma_um
+            .unwrap_or_else(|| 0.42 * RETURN_WAVELENGTH_NM * 1e-3 * f_mm / self.prism_aperture_mm)
+    }
+}
+
+/// Where a prism's return lands, mm from the CCD's centre along its columns (rig Y) and rows
+/// (rig Z), for a prism turned by `rotation` (a rotation vector, rad; its mounting tilt
+/// included) behind a collimator of focal length `f_mm`: the mirror image of the arriving beam
+/// (see the module's doc), computed as vectors.
+pub fn return_offset_mm(rotation: [f64; 3], f_mm: f64) -> (f64, f64) {
+    let n = crate::decouple::rotation(rotation) * glam::DVec3::X;
+    let d = -glam::DVec3::X;
+    let t = d - 2.0 * d.dot(n) * n;
+    (f_mm * t.y / t.x, f_mm * t.z / t.x)
 }
 
 /// Which CCD of the error-measurement path.
@@ -140,12 +179,15 @@ pub fn returns(ac: &AutocollimatorConfig, f_mm: f64, ccd: ReturnCcd) -> Vec<Pris
                     cy + (2.0 * a[0]).tan() / k,
                 ),
                 ReturnCcd::Autocollimator => {
-                    let beta = a[1] + off[0] / ARCSEC_PER_RAD;
-                    let gamma = a[2] + off[1] / ARCSEC_PER_RAD;
-                    (
-                        cx + f_mm * (2.0 * beta).tan() / pitch_mm,
-                        cy + f_mm * (2.0 * gamma).tan() / pitch_mm,
-                    )
+                    // The prism's rotation, then its nominal mounting tilt (about Y and Z).
+                    let mount = crate::decouple::rotation([
+                        0.0,
+                        off[0] / ARCSEC_PER_RAD,
+                        off[1] / ARCSEC_PER_RAD,
+                    ]);
+                    let turned = crate::decouple::angles(crate::decouple::rotation(a) * mount);
+                    let (dy, dz) = return_offset_mm(turned, f_mm);
+                    (cx + dy / pitch_mm, cy + dz / pitch_mm)
                 }
             };
             PrismReturn {
@@ -160,8 +202,8 @@ pub fn returns(ac: &AutocollimatorConfig, f_mm: f64, ccd: ReturnCcd) -> Vec<Pris
 }
 
 /// The reticle's image centred on (x, y): sub-stars of total `electrons_e`.
-pub fn reticle_image(ac: &AutocollimatorConfig, x: f64, y: f64) -> Vec<StarOnDetector> {
-    let sigma = ac.psf_sigma_um / ac.pixel_pitch_um;
+pub fn reticle_image(ac: &AutocollimatorConfig, f_mm: f64, x: f64, y: f64) -> Vec<StarOnDetector> {
+    let sigma = ac.return_sigma_um(f_mm) / ac.pixel_pitch_um;
     let star = |x_px, y_px, electrons_e| StarOnDetector {
         x_px,
         y_px,
