@@ -90,8 +90,17 @@ fn a_list_scene_round_trips() {
         (stars[0].x_px, stars[0].y_px, stars[0].sigma_px),
         (3.0, 4.5, 1.0)
     );
-    let want = 1.2e8 * 10f64.powf(-2.0) * 0.1;
+    // The zero point derived from the default sensor (30 mm pupil, lens 0.85, its QE) for a
+    // V = 0 solar-type star; `tests/radiometry.rs` checks it against an integration.
+    let zp = c.scene_photometry().zero_point_e_per_s;
+    let want = zp * 10f64.powf(-2.0) * 0.1;
     assert!((stars[0].electrons_e - want).abs() < 1e-9 * want);
+    assert!((zp / 1.2e8 - 0.1).abs() < 0.05, "{zp}: about 1/11.5 of a 100 mm pupil's");
+    // An explicit zero point is taken as it is.
+    let mut fixed = c.clone();
+    fixed.photometry.zero_point_e_per_s = Some(1.2e8);
+    let s = starplate::scene::build(&fixed.scene_spec()).unwrap();
+    assert!((s[0].electrons_e - 1.2e8 * 1e-2 * 0.1).abs() < 1e-6);
     assert_eq!((stars[1].electrons_e, stars[1].sigma_px), (1234.0, 2.0));
 }
 

@@ -14,6 +14,7 @@ use crate::optics::geometry::{Camera, Collimator, RigGeometry};
 use crate::optics::zernike::Wavefront;
 use crate::rig::Rig;
 use crate::scene::{ListStar, Photometry, SceneSpec, Stars};
+use crate::sky::photometry::zero_point_e_per_s;
 use crate::sky::plate::PlateParams;
 use crate::sky::starfield::SkySpec;
 
@@ -107,7 +108,10 @@ impl Config {
     /// Magnitude → electrons of `random` and `list` stars (`[photometry]`, the exposure).
     pub fn scene_photometry(&self) -> Photometry {
         Photometry {
-            zero_point_e_per_s: self.photometry.zero_point_e_per_s,
+            zero_point_e_per_s: self.photometry.zero_point_e_per_s.unwrap_or_else(|| {
+                let s = &self.sensor;
+                zero_point_e_per_s(&s.qe(), s.optics_transmission, s.aperture_diameter_mm)
+            }),
             exposure_s: self.detector.exposure_s,
         }
     }
@@ -133,7 +137,8 @@ impl Config {
             rig: r.params(s.qe()),
             bands: s.bands,
             aperture_diameter_mm: s.aperture_diameter_mm,
-            transmission: r.collimator_transmission * r.window_transmission * s.optics_transmission,
+            // The rig's losses before the sensor are in `rig` (once); the lens's apply to all.
+            transmission: s.optics_transmission,
             principal_offset_px: s.principal_offset_px,
         }
     }

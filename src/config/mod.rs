@@ -21,7 +21,8 @@ pub use optics::{
     AtlasConfig, BandsConfig, CollimatorOpticsConfig, FieldWavefrontConfig, PsfGridConfig, PsfModel,
 };
 pub use sky::{
-    PlateConfig, PlateKind, PointingConfig, RigConfig, SensorConfig, SkySource, ThermalConfig,
+    PlateConfig, PlateKind, PointingConfig, ReferencePlane, RigConfig, SensorConfig, SkySource,
+    ThermalConfig,
 };
 
 /// The embedded default scene (`assets/default_scene.toml`).
@@ -378,25 +379,18 @@ impl Config {
 }
 
 /// Photometry of `random` and `list` stars: electrons = zero point × 10^(−0.4·mag) × exposure.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
+#[derive(Clone, Debug, Default, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct PhotometryConfig {
-    /// Electrons per second collected from a magnitude-0 star.
-    ///
-    /// Default 1.2e8 e⁻/s: V = 0 gives ≈ 1000 photons s⁻¹ cm⁻² Å⁻¹ at 550 nm (Bessell,
-    /// Castelli & Plez 1998, A&A 333, 231); over an effective 3000 Å of the 400–1100 nm band
-    /// with 50 % optics × QE that is 1.5e6 e⁻ s⁻¹ cm⁻², times a 100 mm pupil (78.5 cm²).
-    /// The radiometry issue replaces this with spectra, filters and QE.
-    pub zero_point_e_per_s: f64,
+    /// Electrons per second collected from a magnitude-0 star. Absent (the default): derived
+    /// from the star sensor (`[sensor]`: its pupil, lens transmission and QE) for the reference
+    /// spectrum, a V = 0 black body of B−V = 0.65 (a solar-type star;
+    /// `sky::photometry::zero_point_e_per_s`), so that a list or random star of V = m gives
+    /// the electrons of a `sky`-source star of that spectrum and V. (It was a fixed 1.2e8 e⁻/s,
+    /// which assumed a 100 mm pupil: 11.5× the default 30 mm sensor's.)
+    pub zero_point_e_per_s: Option<f64>,
 }
 
-impl Default for PhotometryConfig {
-    fn default() -> Self {
-        Self {
-            zero_point_e_per_s: 1.2e8,
-        }
-    }
-}
 
 /// How the scene's stars are made.
 #[derive(
@@ -740,11 +734,13 @@ impl Config {
             self.optics.psf_sigma_px,
             Range::open_min(0.0, MAX_SIGMA_PX),
         )?;
-        check_range(
-            "photometry.zero_point_e_per_s",
-            self.photometry.zero_point_e_per_s,
-            Range::open_min(0.0, 1e15),
-        )?;
+        if let Some(zp) = self.photometry.zero_point_e_per_s {
+            check_range(
+                "photometry.zero_point_e_per_s",
+                zp,
+                Range::open_min(0.0, 1e15),
+            )?;
+        }
         Ok(())
     }
 

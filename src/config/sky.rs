@@ -6,6 +6,19 @@ use crate::error::{check_range, Range, Result};
 use crate::sky::rig::RigParams;
 pub use crate::sky::starfield::SkySource;
 
+/// Where the rig's reference magnitude is measured.
+#[derive(
+    Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
+)]
+#[serde(rename_all = "lowercase")]
+pub enum ReferencePlane {
+    /// At the sensor's pupil, behind the collimator and the window.
+    #[default]
+    Sensor,
+    /// At the star plate, before them.
+    Plate,
+}
+
 /// Where a `sky` scene's plate comes from.
 #[derive(
     Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
@@ -199,12 +212,17 @@ pub struct RigConfig {
     pub collimator_focal_length_mm: f64,
     /// Collimator field, deg (square; the paper's 12).
     pub collimator_field_deg: f64,
-    /// Collimator transmission.
+    /// Collimator transmission (applied to the rig's light only when `reference_v_mag` is
+    /// measured at the plate; a `sky` source, in orbit, sees no collimator).
     pub collimator_transmission: f64,
-    /// Vacuum-tank window transmission.
+    /// Vacuum-tank window transmission (likewise).
     pub window_transmission: f64,
-    /// V magnitude of a pinhole with a clear filter, no ND, 100 % PWM.
+    /// V magnitude of a pinhole with a clear filter, no ND, 100 % PWM, where
+    /// `reference_measured_at` says.
     pub reference_v_mag: f64,
+    /// Where `reference_v_mag` is measured: `sensor` (behind the collimator and the window, so
+    /// neither is applied again) or `plate` (both applied once).
+    pub reference_measured_at: ReferencePlane,
     /// PWM duty cycle.
     pub pwm_duty: f64,
     /// ND stock step, OD.
@@ -234,6 +252,7 @@ impl Default for RigConfig {
             collimator_transmission: 0.9,
             window_transmission: 0.92,
             reference_v_mag: r.reference_v_mag,
+            reference_measured_at: ReferencePlane::Sensor,
             pwm_duty: r.pwm_duty,
             nd_step_od: r.nd_step_od,
             nd_slope_per_1000nm: r.nd_slope_per_1000nm,
@@ -268,6 +287,10 @@ impl RigConfig {
             led: self.led_table.as_deref().map_or(d.led.clone(), table),
             qe,
             reference_v_mag: self.reference_v_mag,
+            transmission_to_sensor: match self.reference_measured_at {
+                ReferencePlane::Sensor => 1.0,
+                ReferencePlane::Plate => self.collimator_transmission * self.window_transmission,
+            },
             pwm_duty: self.pwm_duty,
             nd_step_od: self.nd_step_od,
             nd_slope_per_1000nm: self.nd_slope_per_1000nm,

@@ -12,7 +12,11 @@
 //!   at 550 nm (fλ = 3.631e-11 W m⁻² nm⁻¹, Bessell, Castelli & Plez, A&A 333, 231, 1998,
 //!   Table A2; ×λ/hc). A star's black body is scaled so that its photon flux density averaged
 //!   over the Johnson V passband (Bessell, PASP 102, 1181, 1990, Table 2) equals
-//!   1.0054e8·10^(−0.4 V).
+//!   1.0054e8·10^(−0.4 V). Bessell's passbands are energy responses R(λ); counting photons,
+//!   the average weights them by λ (Bessell & Murphy, PASP 124, 140, 2012, eq. A11):
+//!   N̄ = ∫N·R·λ dλ / ∫R·λ dλ.
+//! - **Instrumental magnitude** of a spectrum at the sensor: m_inst = −2.5·log10 ∫N·QE dλ over
+//!   400–1100 nm ([`instrumental_mag`]; the lens's flat transmission cancels in differences).
 //! - **Electrons** = ∫ N(λ)·T(λ)·QE(λ) dλ × aperture area × exposure, per band over
 //!   400–1100 nm (trapezoid rule on a 1 nm grid).
 
@@ -128,16 +132,40 @@ pub const V_BAND: [(f64, f64); 24] = [
     (700.0, 0.000),
 ];
 
-/// V-band average of a photon spectrum (photons s⁻¹ m⁻² nm⁻¹ in, same out).
+/// V-band average of a photon spectrum (photons s⁻¹ m⁻² nm⁻¹ in, same out), the energy
+/// passband weighted by λ for photon counting.
 pub fn v_band_average(spectrum: impl Fn(f64) -> f64) -> f64 {
     let (mut num, mut den) = (0.0, 0.0);
     for i in 0..=230 {
         let l = 470.0 + i as f64;
-        let w = interp(&V_BAND, l);
+        // R(λ)·λ: the energy response as a photon-counting one.
+        let w = interp(&V_BAND, l) * l;
         num += w * spectrum(l);
         den += w;
     }
     num / den
+}
+
+/// B−V of the reference spectrum that derives the zero point of `random` and `list` scenes: a
+/// solar-type star (the Sun's B−V = 0.65, e.g. Allen's Astrophysical Quantities, 4th ed.,
+/// §14.7; star trackers quote sensitivities for such stars). Our choice, stated.
+pub const REFERENCE_B_V: f64 = 0.65;
+
+/// Electrons per second that a V = 0 star of the reference spectrum ([`REFERENCE_B_V`]) gives a
+/// sensor of quantum efficiency `qe`, lens transmission `transmission` and entrance pupil
+/// `aperture_mm`: ∫ N·T·QE dλ over 400–1100 nm × the pupil's area, as a `sky`-source star.
+pub fn zero_point_e_per_s(qe: &[(f64, f64)], transmission: f64, aperture_mm: f64) -> f64 {
+    let star = StarSpectrum::new(0.0, teff_from_bv(REFERENCE_B_V));
+    let area_m2 = std::f64::consts::PI * (0.5e-3 * aperture_mm).powi(2);
+    let (a, b) = BAND_NM;
+    integrate_nm(a, b, |l| star.at(l) * transmission * interp(qe, l)) * area_m2
+}
+
+/// The instrumental magnitude of the photon spectrum `spectrum` (photons s⁻¹ m⁻² nm⁻¹) for a
+/// sensor of quantum efficiency `qe`: −2.5·log10 ∫ N·QE dλ over 400–1100 nm (1 nm trapezoids).
+pub fn instrumental_mag(spectrum: impl Fn(f64) -> f64, qe: &[(f64, f64)]) -> f64 {
+    let (a, b) = BAND_NM;
+    -2.5 * integrate_nm(a, b, |l| spectrum(l) * interp(qe, l)).log10()
 }
 
 /// A typical front-illuminated CCD's quantum efficiency over 400–1100 nm (our assumption,

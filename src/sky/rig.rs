@@ -3,22 +3,30 @@
 //!
 //! The sphere makes the pinholes a uniform, Lambertian source whose brightness scales the
 //! LED's spectrum; we fold LED power, sphere throughput and pinhole area into one number, the
-//! **reference magnitude**: the V magnitude a pinhole shows the sensor with a clear filter, no
-//! ND and 100 % PWM. For each star the chain then
+//! **reference magnitude**: the V magnitude a pinhole shows with a clear filter, no ND and
+//! 100 % PWM, measured at the sensor (behind the collimator and the window) or at the plate
+//! (`rig.reference_measured_at`; then [`RigParams::transmission_to_sensor`], collimator ×
+//! window, is applied once). For each star the chain then
 //!
 //! 1. picks, from a stock of band-pass filters, the one whose LED × filter spectrum has the
 //!    sensor colour (blue-to-red electron ratio, 400–600 nm vs 600–1100 nm, through the
 //!    sensor's QE) closest to the star's black body: the residual is the **colour error**, mag;
-//! 2. sets the ND: OD = 0.4·(V − m_src), m_src the filtered source's V magnitude, quantised to
-//!    the stock's step (default 0.1): the **quantisation error** is (OD_q − OD)/0.4 mag;
+//! 2. sets the ND from **instrumental magnitudes**, so that the pinhole gives the sensor the
+//!    electrons the star would: OD = 0.4·(m_inst,star − m_inst,src), m_inst = −2.5·log10 ∫ N·QE dλ
+//!    over 400–1100 nm of the star's spectrum and of the filtered source at the sensor (the
+//!    lens's flat transmission cancels). Setting it from Johnson V instead, a G star (V 5,
+//!    B−V 0.65) behind the default chain got 22 % fewer electrons than the real star. The OD is
+//!    quantised to the stock's step (default 0.1): the **quantisation error** is
+//!    (OD_q − OD)/0.4 mag, instrumental;
 //! 3. applies the ND's spectral non-flatness, OD(λ) = OD_q·(1 + k·(λ − 550 nm)/1000 nm): the
-//!    **non-flatness error** is the V-band magnitude change it causes;
+//!    **non-flatness error** is the instrumental magnitude change it causes;
 //! 4. scales by the PWM duty cycle, and per frame by a seeded multiplicative jitter of
 //!    the source's instability (default 2 % rms, the paper's figure).
 
 use crate::model::rng::{draw, normals, Counter, Purpose};
 use crate::sky::photometry::{
-    integrate_nm, interp, v_band_average, StarSpectrum, DEFAULT_QE, V0_PHOTON_FLUX_550,
+    instrumental_mag, integrate_nm, interp, v_band_average, StarSpectrum, DEFAULT_QE,
+    V0_PHOTON_FLUX_550,
 };
 
 /// A band-pass filter of the stock: a smooth edge or window, transmission 0–1.
@@ -81,8 +89,11 @@ pub struct RigParams {
     pub filters: Vec<BandPass>,
     /// Source instability, relative rms per frame.
     pub instability: f64,
-    /// The sensor's QE, (nm, QE), for the colour match.
+    /// The sensor's QE, (nm, QE), for the colour match and the instrumental magnitudes.
     pub qe: Vec<(f64, f64)>,
+    /// What the source's light passes between where `reference_v_mag` is defined and the
+    /// sensor: 1 when it is measured at the sensor, collimator × window when at the plate.
+    pub transmission_to_sensor: f64,
 }
 
 /// A white phosphor LED (our default, a typical cool-white shape): a blue die line at 450 nm
@@ -128,6 +139,7 @@ impl Default for RigParams {
             ],
             instability: 0.02,
             qe: DEFAULT_QE.to_vec(),
+            transmission_to_sensor: 1.0,
         }
     }
 }
@@ -160,10 +172,12 @@ fn sensor_colour(qe_table: &[(f64, f64)], spectrum: &dyn Fn(f64) -> f64) -> f64 
 
 impl RigParams {
     /// LED photon flux density (photons s⁻¹ m⁻² nm⁻¹ at the sensor) with a clear filter, no
-    /// ND, full duty: the LED shape scaled to `reference_v_mag`.
+    /// ND, full duty: the LED shape scaled to `reference_v_mag`, times the transmission from
+    /// where that is defined to the sensor.
     fn source(&self) -> impl Fn(f64) -> f64 + '_ {
         let unit = v_band_average(|l| interp(&self.led, l));
-        let scale = V0_PHOTON_FLUX_550 * 10f64.powf(-0.4 * self.reference_v_mag) / unit;
+        let scale = V0_PHOTON_FLUX_550 * 10f64.powf(-0.4 * self.reference_v_mag) / unit
+            * self.transmission_to_sensor;
         move |l| scale * interp(&self.led, l)
     }
 
@@ -179,31 +193,31 @@ impl RigParams {
             .map(|f| (*f, sensor_colour(&self.qe, &|l| src(l) * f.at(l))))
             .min_by(|a, b| (a.1 - c_star).abs().total_cmp(&(b.1 - c_star).abs()))
             .unwrap_or((BandPass::Clear, sensor_colour(&self.qe, &|l| src(l))));
-        let filtered_v = |od: f64, slope: f64| {
-            v_band_average(|l| {
-                src(l) * filter.at(l) * 10f64.powf(-od * (1.0 + slope * (l - 550.0) / 1000.0))
-            })
+        let duty = self.pwm_duty;
+        let slope = self.nd_slope_per_1000nm;
+        let through = move |l: f64, od: f64, k: f64| {
+            src(l) * filter.at(l) * duty * 10f64.powf(-od * (1.0 + k * (l - 550.0) / 1000.0))
         };
-        let m_src = -2.5 * (filtered_v(0.0, 0.0) * self.pwm_duty / V0_PHOTON_FLUX_550).log10();
-        let od = 0.4 * (v_mag - m_src);
+        // The ND from the sensor's own band: the pinhole's electrons equal the star's.
+        let m_star = instrumental_mag(|l| star.at(l), &self.qe);
+        let m_src = instrumental_mag(|l| through(l, 0.0, 0.0), &self.qe);
+        let od = 0.4 * (m_star - m_src);
         let too_bright = od < 0.0;
         let od_q = ((od / self.nd_step_od).round() * self.nd_step_od).clamp(0.0, self.nd_max_od);
         let m_flat = m_src + od_q / 0.4;
-        let slope = self.nd_slope_per_1000nm;
-        let m_sim = -2.5 * (filtered_v(od_q, slope) * self.pwm_duty / V0_PHOTON_FLUX_550).log10();
-        let duty = self.pwm_duty;
+        let m_sim = instrumental_mag(|l| through(l, od_q, slope), &self.qe);
+        let v_sim =
+            -2.5 * (v_band_average(|l| through(l, od_q, slope)) / V0_PHOTON_FLUX_550).log10();
         let report = RigStar {
             filter: filter.name(),
             nd_od: od_q,
-            simulated_v_mag: m_sim,
-            quantisation_error_mag: m_flat - v_mag,
+            simulated_v_mag: v_sim,
+            quantisation_error_mag: m_flat - m_star,
             nonflat_error_mag: m_sim - m_flat,
             colour_error_mag: c_rig - c_star,
             too_bright,
         };
-        let spectrum = move |l: f64| {
-            src(l) * filter.at(l) * duty * 10f64.powf(-od_q * (1.0 + slope * (l - 550.0) / 1000.0))
-        };
+        let spectrum = move |l: f64| through(l, od_q, slope);
         (report, spectrum)
     }
 
@@ -236,11 +250,16 @@ mod tests {
             ..Default::default()
         };
         for v in [2.0, 3.33, 5.07, 6.49] {
-            let (r, _) = rig.star(v, teff_from_bv(0.6));
+            let teff = teff_from_bv(0.6);
+            let (r, spectrum) = rig.star(v, teff);
             // A 0.1 OD step is 0.25 mag: quantisation within ±0.125 mag.
             assert!(r.quantisation_error_mag.abs() <= 0.125 + 1e-9, "{r:?}");
+            // The pinhole's electrons are the star's, up to the reported quantisation.
+            let star = StarSpectrum::new(v, teff);
+            let m_star = instrumental_mag(|l| star.at(l), &rig.qe);
+            let m_pin = instrumental_mag(&spectrum, &rig.qe);
             assert!(
-                (r.simulated_v_mag - v - r.quantisation_error_mag).abs() < 1e-9,
+                (m_pin - m_star - r.quantisation_error_mag).abs() < 1e-9,
                 "{r:?}"
             );
             assert!(r.nonflat_error_mag.abs() < 1e-12, "{r:?}");
@@ -251,6 +270,26 @@ mod tests {
             r.nonflat_error_mag.abs() > 1e-4 && r.nonflat_error_mag.abs() < 0.05,
             "{r:?}"
         );
+    }
+
+    #[test]
+    fn the_nd_reproduces_the_stars_electrons_not_its_johnson_v() {
+        // A G star (V 5, B−V 0.65) through a fine ND stock: the pinhole gives the sensor the
+        // star's electrons (the old V-matched ND gave 22 % fewer: the LED has no near
+        // infrared, where the sensor still counts).
+        let rig = RigParams {
+            nd_step_od: 1e-9,
+            nd_slope_per_1000nm: 0.0,
+            ..Default::default()
+        };
+        let teff = teff_from_bv(0.65);
+        let (r, spectrum) = rig.star(5.0, teff);
+        let star = StarSpectrum::new(5.0, teff);
+        let e = |f: &dyn Fn(f64) -> f64| integrate_nm(400.0, 1100.0, |l| f(l) * interp(&rig.qe, l));
+        let ratio = e(&spectrum) / e(&|l| star.at(l));
+        assert!((ratio - 1.0).abs() < 1e-6, "{ratio} {r:?}");
+        // …while its Johnson V is not the star's: the ND does not match V.
+        assert!((r.simulated_v_mag - 5.0).abs() > 0.05, "{r:?}");
     }
 
     #[test]

@@ -62,8 +62,8 @@ pub struct SkySpec {
     pub bands: usize,
     /// The sensor's entrance pupil, mm.
     pub aperture_diameter_mm: f64,
-    /// Transmission of the optics between the source and the detector (collimator × window ×
-    /// sensor lens).
+    /// Transmission of the sensor's lens (the rig's light carries its own losses before the
+    /// sensor in `rig`; a star in orbit has none).
     pub transmission: f64,
     /// The sensor's principal point offset from the frame's centre, px.
     pub principal_offset_px: [f64; 2],
