@@ -95,7 +95,10 @@ fn a_list_scene_round_trips() {
     let zp = c.scene_photometry().zero_point_e_per_s;
     let want = zp * 10f64.powf(-2.0) * 0.1;
     assert!((stars[0].electrons_e - want).abs() < 1e-9 * want);
-    assert!((zp / 1.2e8 - 0.1).abs() < 0.05, "{zp}: about 1/11.5 of a 100 mm pupil's");
+    assert!(
+        (zp / 1.2e8 - 0.1).abs() < 0.05,
+        "{zp}: about 1/11.5 of a 100 mm pupil's"
+    );
     // An explicit zero point is taken as it is.
     let mut fixed = c.clone();
     fixed.photometry.zero_point_e_per_s = Some(1.2e8);

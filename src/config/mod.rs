@@ -391,7 +391,6 @@ pub struct PhotometryConfig {
     pub zero_point_e_per_s: Option<f64>,
 }
 
-
 /// How the scene's stars are made.
 #[derive(
     Clone, Copy, Debug, Default, Deserialize, Serialize, PartialEq, Eq, schemars::JsonSchema,
