@@ -55,7 +55,7 @@ fn out_of_range_values_name_the_key_and_the_range() {
         // Distortions that fold over inside their field (r(1 − 2r²) turns at r = 0.41): a
         // 10 mm sensor lens (corner r ≈ 0.8) and a 40° collimator (corner r ≈ 0.5).
         ("[sensor]\nfocal_length_mm = 10.0\ndistortion = { k1 = -2.0 }", "`sensor.distortion`: the distortion"),
-        ("[rig]\ncollimator_field_deg = 40.0\n[optics.collimator]\ndistortion = { k1 = -2.0 }", "`optics.collimator.distortion`: the distortion"),
+        ("[rig]\ncollimator_field_deg = 40.0\n[optics.collimator]\naperture_mm = 600.0\ndistortion = { k1 = -2.0 }", "`optics.collimator.distortion`: the distortion"),
         // Barrel distortion that reaches only r_d = 2/3 (r(1 − r²/3) peaks at r = 1), short of
         // the frame's corners at r_d = 0.8: the lens folds before the corners, though not
         // inside the ideal box of the frame's own size (the check is on the preimage).

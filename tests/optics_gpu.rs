@@ -146,14 +146,17 @@ fn gpu_psf_matches_the_f64_twin() {
                     terms: vec![(4, 0.4), (11, -0.05)],
                 },
                 outer: o.table.at(3.0, 4.0),
-                sub_scale: 30.0 / 232.0,
+                sub_scale: 30.0 / o.system.aperture.diameter_mm,
                 sub_offset: [0.2, -0.35],
             },
         ),
         (
             "obscured, vaned",
             &vaned,
-            collimator_grid,
+            Grid {
+                n,
+                step_um: 0.5 * 0.4 * vaned.f_number(),
+            },
             PupilWavefront::from(&o.table.on_axis_y(6.0)),
         ),
     ];

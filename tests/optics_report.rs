@@ -27,25 +27,48 @@ fn default_collimator_meets_the_paper_where_physics_allows() {
             "{f:?}"
         );
         for set in [&f.mtf38_sagittal, &f.mtf38_tangential] {
-            // MTF > 0.8 at 38 lp/mm holds at 650 nm (and 400 nm, and polychromatic) at every field…
-            assert!(
-                set["650"] > 0.8 && set["400"] > 0.8 && set["poly"] > 0.8,
-                "{f:?}"
-            );
-            // …but not at 1100 nm, where even the diffraction limit is 0.744.
-            assert!(set["1100"] < 0.8, "{f:?}");
+            // Through the stop (F/11.2) the paper's "MTF > 0.8 at 38 lp/mm" cannot hold: the
+            // diffraction limit itself is 0.652 at 650 nm.
+            assert!(set["650"] < 0.66 && set["650"] > 0.6, "{f:?}");
             // Hopkins: |OTF| never exceeds the diffraction limit.
             for k in ["400", "650", "1100", "poly"] {
                 assert!(set[k] <= r.diffraction_mtf38[k] + 1e-9, "{k}: {f:?}");
             }
         }
+        for set in [
+            &f.mtf38_full_aperture_sagittal,
+            &f.mtf38_full_aperture_tangential,
+        ] {
+            // Through the full 232 mm aperture (F/4.84) it holds at 650 nm (and 400 nm, and
+            // polychromatic) at every field…
+            assert!(
+                set["650"] > 0.8 && set["400"] > 0.8 && set["poly"] > 0.8,
+                "{f:?}"
+            );
+            // …but not at 1100 nm, where even that diffraction limit is 0.744.
+            assert!(set["1100"] < 0.8, "{f:?}");
+            for k in ["400", "650", "1100", "poly"] {
+                assert!(
+                    set[k] <= r.diffraction_mtf38_full_aperture[k] + 1e-9,
+                    "{k}: {f:?}"
+                );
+            }
+        }
+        // At the sensor's Nyquist on the plate (90.9 lp/mm × 53.6/1122.5 = 4.34 lp/mm) the
+        // collimator passes > 0.9 of the contrast: it is no limit for the frames.
+        assert!((f.sensor_nyquist_lp_per_mm_at_plate - 4.3414).abs() < 1e-3);
+        assert!(f.mtf_sensor_nyquist_sagittal["poly"] > 0.9, "{f:?}");
         assert!(f.strehl > 0.9 && f.strehl <= 1.0);
-        assert!(f.ee80_radius_um > 3.0 && f.ee80_radius_um < 6.0, "{f:?}");
+        // F/11.2: the Airy core is 2.3× the full aperture's.
+        assert!(f.ee80_radius_um > 7.0 && f.ee80_radius_um < 10.0, "{f:?}");
         let sum: f64 = psfs[0].iter().sum();
         assert!((sum - 1.0).abs() < 1e-12);
     }
-    assert!((r.diffraction_mtf38["650"] - 0.8482).abs() < 1e-4);
-    assert!((r.diffraction_mtf38["1100"] - 0.744).abs() < 1e-3);
+    assert!((r.f_number - 11.225).abs() < 1e-9 && r.stop_diameter_mm == 100.0);
+    assert!((r.diffraction_mtf38["650"] - 0.6516).abs() < 1e-4);
+    assert!((r.diffraction_mtf38["1100"] - 0.4253).abs() < 1e-4);
+    assert!((r.diffraction_mtf38_full_aperture["650"] - 0.8482).abs() < 1e-4);
+    assert!((r.diffraction_mtf38_full_aperture["1100"] - 0.744).abs() < 1e-3);
     // Distortion grows with field: zero on axis, −18.7 µm at 8.5° for k1 = −0.005.
     assert_eq!(r.fields[0].distortion_um, 0.0);
     assert!(
@@ -100,6 +123,55 @@ fn ee80_of_a_perfect_collimator_is_the_mean_airy() {
 }
 
 #[test]
+fn the_stops_on_axis_diffraction_mtf_is_the_circular_pupils() {
+    // The stop's OTF computed from its pupil (no aberration) against the analytic MTF of a
+    // circular pupil, (2/π)(acos ν − ν√(1 − ν²)), ν = f·λ·F#, written here.
+    let o = Config::default_scene().collimator_optics().unwrap();
+    let n = o.system.f_number();
+    assert!((n - 1122.5 / 100.0).abs() < 1e-12, "F/{n}");
+    let w = starplate::optics::zernike::Wavefront::default();
+    for nm in [400.0, 650.0, 1100.0] {
+        for freq in [5.0, 38.0, 90.0] {
+            let nu: f64 = freq * nm * 1e-6 * n;
+            let want = if nu >= 1.0 {
+                0.0
+            } else {
+                2.0 / std::f64::consts::PI * (nu.acos() - nu * (1.0 - nu * nu).sqrt())
+            };
+            for axis in [
+                starplate::optics::psf::Axis::X,
+                starplate::optics::psf::Axis::Y,
+            ] {
+                let got = starplate::optics::psf::mtf(&o.system, &w, nm, freq, axis);
+                assert!(
+                    (got - want).abs() < 1e-4,
+                    "{nm} nm, {freq} lp/mm: {got} vs {want}"
+                );
+            }
+        }
+    }
+    // Self-test: the full aperture's F-number would be told apart at 38 lp/mm.
+    let full: f64 = 38.0 * 650e-6 * 1122.5 / 232.0;
+    let full = 2.0 / std::f64::consts::PI * (full.acos() - full * (1.0 - full * full).sqrt());
+    let got =
+        starplate::optics::psf::mtf(&o.system, &w, 650.0, 38.0, starplate::optics::psf::Axis::X);
+    assert!((got - full).abs() > 0.1);
+}
+
+#[test]
+fn a_stop_whose_walk_off_overfills_the_element_is_refused() {
+    let mut cfg = Config::default_scene();
+    cfg.optics.collimator.exit_pupil_distance_mm = 800.0;
+    let e = cfg.validate().unwrap_err().to_string();
+    assert!(
+        e.contains("optics.collimator.aperture_mm") && e.contains("vignetted"),
+        "{e}"
+    );
+    cfg.optics.collimator.exit_pupil_distance_mm = 400.0;
+    cfg.validate().unwrap();
+}
+
+#[test]
 fn cli_writes_the_contract_and_its_files() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("optics");
@@ -123,11 +195,27 @@ fn cli_writes_the_contract_and_its_files() {
         ] {
             assert!(f[k].is_number(), "{k} in {f}");
         }
-        for set in ["mtf38_sagittal", "mtf38_tangential"] {
+        for set in [
+            "mtf38_sagittal",
+            "mtf38_tangential",
+            "mtf38_full_aperture_sagittal",
+            "mtf38_full_aperture_tangential",
+            "mtf_sensor_nyquist_sagittal",
+            "mtf_sensor_nyquist_tangential",
+        ] {
             for k in ["400", "650", "1100", "poly"] {
                 assert!(f[set][k].is_number(), "{set}.{k} in {f}");
             }
         }
+        assert!(f["sensor_nyquist_lp_per_mm_at_plate"].is_number(), "{f}");
+        let terms = f["zernike_noll_waves"].as_array().unwrap();
+        assert!(!terms.is_empty() && terms.iter().all(|t| t[0].is_number() && t[1].is_number()));
+    }
+    for k in ["stop_diameter_mm", "f_number"] {
+        assert!(v[k].is_number(), "{k}");
+    }
+    for k in ["400", "650", "1100"] {
+        assert!(v["diffraction_mtf38"][k].is_number(), "{k}");
     }
     let on_disk: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
@@ -156,7 +244,7 @@ fn bad_optics_are_refused_by_key() {
         ),
         ("[optics.bands]\ncount = 4\nweights = [1.0, 2.0]\n", "optics.bands.weights"),
         ("[optics.psf]\ngrid_n = 500\n", "optics.psf.grid_n"),
-        ("[optics.psf]\nstep_um = 2.0\n", "optics.psf.step_um"),
+        ("[optics.psf]\nstep_um = 3.0\n", "optics.psf.step_um"),
         ("[optics.psf]\nreport_field_deg = [9.0]\n", "optics.psf.report_field_deg[0]"),
     ] {
         let p = dir.path().join("bad.toml");

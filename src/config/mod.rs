@@ -369,12 +369,20 @@ impl Default for OpticsConfig {
 impl Config {
     /// The collimator's optics (checked).
     pub fn collimator_optics(&self) -> Result<CollimatorOptics> {
-        optics::collimator_optics(
+        let mut c = optics::collimator_optics(
             &self.optics.collimator,
             &self.optics.bands,
             &self.optics.psf,
             self.rig.collimator_focal_length_mm,
-        )
+            self.rig.collimator_field_deg,
+        )?;
+        // The sensor's Nyquist, 1/(2p) on its focal plane, is ν_s·f_s rad⁻¹, ν_s·f_s/f_c on
+        // the plate.
+        let s = &self.sensor;
+        c.sensor_nyquist_lp_per_mm_at_plate = 1.0 / (2.0 * s.pixel_pitch_um * 1e-3)
+            * s.focal_length_mm
+            / self.rig.collimator_focal_length_mm;
+        Ok(c)
     }
 }
 

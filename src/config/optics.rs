@@ -13,12 +13,24 @@ use crate::optics::pupil::Aperture;
 use crate::optics::zernike::Wavefront;
 
 /// The collimator.
+///
+/// **The stop** (DESIGN.md §1, corrected): the sensor's entrance pupil sits at the collimator's
+/// exit pupil, `exit_pupil_distance_mm` out, and each field's beam is that pupil's width
+/// (`stop_diameter_mm`): ~F/11.2, not the F/4.84 of the largest element. `aperture_mm` is that
+/// element's clear aperture, which must hold every field's footprint, the stop plus its
+/// walk-off 2·d·tan θ at the field's corner (100 + 2·400·tan 8.46° = 219 mm ≤ 232).
 #[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
 #[serde(deny_unknown_fields, default)]
 pub struct CollimatorOpticsConfig {
-    /// Clear aperture, mm (the paper's largest element, 232).
+    /// Clear aperture of the largest element, mm (the paper's 232): checked against each
+    /// field's beam footprint (vignetting).
     pub aperture_mm: f64,
-    /// Central obscuration diameter over the aperture (0: none; the paper's is refractive).
+    /// Diameter of the stop, mm: each field's beam (the paper's sensor entrance pupil, 100 mm,
+    /// which the exit pupil must exceed). The Zernike terms are normalised over it.
+    pub stop_diameter_mm: f64,
+    /// Distance of the exit pupil (the stop) from the collimator, mm (the paper's 400).
+    pub exit_pupil_distance_mm: f64,
+    /// Central obscuration diameter over the stop (0: none; the paper's is refractive).
     pub obscuration_ratio: f64,
     /// Spider vanes (0: none).
     pub spider_count: u32,
@@ -48,6 +60,8 @@ impl Default for CollimatorOpticsConfig {
     fn default() -> Self {
         Self {
             aperture_mm: 232.0,
+            stop_diameter_mm: 100.0,
+            exit_pupil_distance_mm: 400.0,
             obscuration_ratio: 0.0,
             spider_count: 0,
             spider_width_mm: 0.0,
@@ -118,12 +132,41 @@ pub fn collimator_optics(
     b: &BandsConfig,
     g: &PsfGridConfig,
     focal_length_mm: f64,
+    field_deg: f64,
 ) -> Result<CollimatorOptics> {
     check_range(
         "optics.collimator.aperture_mm",
         c.aperture_mm,
         Range::open_min(0.0, 1e4),
     )?;
+    check_range(
+        "optics.collimator.stop_diameter_mm",
+        c.stop_diameter_mm,
+        Range::open_min(0.0, c.aperture_mm),
+    )?;
+    check_range(
+        "optics.collimator.exit_pupil_distance_mm",
+        c.exit_pupil_distance_mm,
+        Range::closed(0.0, 1e4),
+    )?;
+    // Vignetting: the corner field's footprint on the largest element.
+    let corner = ((0.5 * field_deg).to_radians().tan() * std::f64::consts::SQRT_2).atan();
+    let footprint = c.stop_diameter_mm + 2.0 * c.exit_pupil_distance_mm * corner.tan();
+    if footprint > c.aperture_mm {
+        return Err(Error::Invalid {
+            key: "optics.collimator.aperture_mm".into(),
+            message: format!(
+                "the {:.2}° corner field's beam is {footprint:.1} mm wide on the largest element \
+                 (stop {} mm + 2 × {} mm × tan {:.2}°): more than its {} mm clear aperture \
+                 (the field would be vignetted)",
+                corner.to_degrees(),
+                c.stop_diameter_mm,
+                c.exit_pupil_distance_mm,
+                corner.to_degrees(),
+                c.aperture_mm
+            ),
+        });
+    }
     check_range(
         "optics.collimator.obscuration_ratio",
         c.obscuration_ratio,
@@ -229,7 +272,7 @@ pub fn collimator_optics(
     let system = System {
         focal_length_mm,
         aperture: Aperture {
-            diameter_mm: c.aperture_mm,
+            diameter_mm: c.stop_diameter_mm,
             obscuration_ratio: c.obscuration_ratio,
             spider_count: c.spider_count,
             spider_width_mm: c.spider_width_mm,
@@ -256,6 +299,9 @@ pub fn collimator_optics(
         )?;
     }
     Ok(CollimatorOptics {
+        clear_aperture_mm: c.aperture_mm,
+        exit_pupil_distance_mm: c.exit_pupil_distance_mm,
+        sensor_nyquist_lp_per_mm_at_plate: 0.0,
         system,
         table,
         distortion: c.distortion,

@@ -10,8 +10,15 @@ use crate::optics::psf::{Band, Grid, System};
 /// The collimator's optics as the model uses them.
 #[derive(Clone, Debug)]
 pub struct CollimatorOptics {
-    /// Focal length and pupil.
+    /// Focal length and stop (each field's beam).
     pub system: System,
+    /// Clear aperture of the largest element, mm (the full-aperture reading of the report).
+    pub clear_aperture_mm: f64,
+    /// Distance of the exit pupil from the collimator, mm.
+    pub exit_pupil_distance_mm: f64,
+    /// The star sensor's Nyquist frequency mapped to the plate, ν_s·f_s/f_c, lp/mm (0:
+    /// unknown): the collimator's MTF that matters for the frames.
+    pub sensor_nyquist_lp_per_mm_at_plate: f64,
     /// Wavefront over the field.
     pub table: FieldTable,
     /// Distortion.

@@ -1,7 +1,11 @@
 //! `starplate optics report`: the collimator against its specification, field point by field
 //! point (on +y) — wavefront PV and RMS, Strehl, the optical MTF at 38 lp/mm (no detector
-//! pixel, the full aperture, at the collimator's focal plane), the 80 % encircled-energy
-//! radius and the distortion — as JSON, CSV and PNG plots.
+//! pixel, at the collimator's focal plane) through the stop, each field's beam (DESIGN.md §1:
+//! ~F/11.2), and beside it the full-aperture reading (the 232 mm element, F/4.84, the only one
+//! under which the paper's "MTF > 0.8" can hold) and the MTF at the star sensor's Nyquist
+//! frequency mapped to the plate (what matters for the frames), the 80 % encircled-energy
+//! radius and the distortion — as JSON, CSV and PNG plots. Each field lists the Zernike terms
+//! (over the stop, at the reference wavelength) its MTF was computed from.
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -42,10 +46,23 @@ pub struct FieldReport {
     pub wavefront_rms_untilted_waves: f64,
     /// Strehl ratio at the reference wavelength (tilt removed).
     pub strehl: f64,
-    /// MTF at 38 lp/mm, frequency along x (sagittal for a field on +y).
+    /// MTF at 38 lp/mm through the stop, frequency along x (sagittal for a field on +y).
     pub mtf38_sagittal: MtfSet,
-    /// MTF at 38 lp/mm, frequency along y (tangential).
+    /// MTF at 38 lp/mm through the stop, frequency along y (tangential).
     pub mtf38_tangential: MtfSet,
+    /// The same through the full clear aperture (the same Zernike terms over it), sagittal.
+    pub mtf38_full_aperture_sagittal: MtfSet,
+    /// The same through the full clear aperture, tangential.
+    pub mtf38_full_aperture_tangential: MtfSet,
+    /// MTF through the stop at the sensor's Nyquist frequency on the plate, sagittal.
+    pub mtf_sensor_nyquist_sagittal: MtfSet,
+    /// The same, tangential.
+    pub mtf_sensor_nyquist_tangential: MtfSet,
+    /// The sensor's Nyquist frequency mapped to the plate, ν_s·f_s/f_c, lp/mm.
+    pub sensor_nyquist_lp_per_mm_at_plate: f64,
+    /// The wavefront the MTFs were computed from: [Noll j, waves at the reference wavelength],
+    /// over the stop.
+    pub zernike_noll_waves: Vec<[f64; 2]>,
     /// Radius around the polychromatic PSF's centroid holding 80 % of its energy, µm.
     pub ee80_radius_um: f64,
     /// Distorted image height minus f·tan θ, µm.
@@ -59,10 +76,18 @@ pub struct Report {
     pub fields: Vec<FieldReport>,
     /// Focal length, mm.
     pub focal_length_mm: f64,
-    /// Working F-number.
+    /// The stop's diameter, mm (each field's beam).
+    pub stop_diameter_mm: f64,
+    /// Working F-number, at the stop.
     pub f_number: f64,
-    /// The diffraction limit at 38 lp/mm of the unobstructed aperture, same keys as the MTFs.
+    /// The diffraction limit at 38 lp/mm of the unobstructed stop, same keys as the MTFs.
     pub diffraction_mtf38: MtfSet,
+    /// The largest element's clear aperture, mm.
+    pub clear_aperture_mm: f64,
+    /// F-number of the full clear aperture.
+    pub full_aperture_f_number: f64,
+    /// The diffraction limit at 38 lp/mm of the full clear aperture.
+    pub diffraction_mtf38_full_aperture: MtfSet,
     /// The polychromatic bands, [nm, weight].
     pub bands: Vec<[f64; 2]>,
     /// PSF grid: side (samples) and step (µm).
@@ -94,10 +119,42 @@ fn mtf_set(o: &CollimatorOptics, w: &Wavefront, freq: f64, axis: Axis) -> MtfSet
     m
 }
 
+/// `o` with its stop opened to the full clear aperture (the same wavefront terms over it).
+fn full_aperture(o: &CollimatorOptics) -> CollimatorOptics {
+    let mut f = o.clone();
+    f.system.aperture.diameter_mm = o.clear_aperture_mm;
+    f
+}
+
+/// The diffraction limit of `o` at `freq`, per report wavelength and polychromatic.
+fn diffraction_set(o: &CollimatorOptics, freq: f64) -> MtfSet {
+    let mut d: MtfSet = REPORT_WAVELENGTHS_NM
+        .iter()
+        .map(|&nm| {
+            (
+                key(nm),
+                psf::diffraction_mtf(freq, o.system.cutoff_per_mm(nm)),
+            )
+        })
+        .collect();
+    let total: f64 = o.bands.iter().map(|b| b.weight).sum();
+    d.insert(
+        "poly".into(),
+        o.bands
+            .iter()
+            .map(|b| b.weight * psf::diffraction_mtf(freq, o.system.cutoff_per_mm(b.wavelength_nm)))
+            .sum::<f64>()
+            / total,
+    );
+    d
+}
+
 /// Computes the report (no files). Also returns each field's polychromatic PSF.
 pub fn compute(o: &CollimatorOptics) -> Result<(Report, Vec<Vec<f64>>)> {
     let mut fields = Vec::new();
     let mut psfs = Vec::new();
+    let full = full_aperture(o);
+    let nyquist = o.sensor_nyquist_lp_per_mm_at_plate;
     for &h in &o.report_field_deg {
         let w = o.table.on_axis_y(h);
         let (pv, rms) = pupil::wavefront_stats(&o.system.aperture, &w, PV_SAMPLES);
@@ -114,41 +171,28 @@ pub fn compute(o: &CollimatorOptics) -> Result<(Report, Vec<Vec<f64>>)> {
             strehl: psf::strehl(&o.system, &w, o.system.reference_wavelength_nm),
             mtf38_sagittal: mtf_set(o, &w, NYQUIST_38_PER_MM, Axis::X),
             mtf38_tangential: mtf_set(o, &w, NYQUIST_38_PER_MM, Axis::Y),
+            mtf38_full_aperture_sagittal: mtf_set(&full, &w, NYQUIST_38_PER_MM, Axis::X),
+            mtf38_full_aperture_tangential: mtf_set(&full, &w, NYQUIST_38_PER_MM, Axis::Y),
+            mtf_sensor_nyquist_sagittal: mtf_set(o, &w, nyquist, Axis::X),
+            mtf_sensor_nyquist_tangential: mtf_set(o, &w, nyquist, Axis::Y),
+            sensor_nyquist_lp_per_mm_at_plate: nyquist,
+            zernike_noll_waves: w.terms.iter().map(|&(j, a)| [j as f64, a]).collect(),
             ee80_radius_um: psf::encircled_radius_um(&poly, o.grid, 0.8),
             distortion_um: o.distortion.radial_um(h, o.system.focal_length_mm),
         });
         psfs.push(poly);
     }
-    let mut diffraction: MtfSet = REPORT_WAVELENGTHS_NM
-        .iter()
-        .map(|&nm| {
-            (
-                key(nm),
-                psf::diffraction_mtf(NYQUIST_38_PER_MM, o.system.cutoff_per_mm(nm)),
-            )
-        })
-        .collect();
-    let total: f64 = o.bands.iter().map(|b| b.weight).sum();
-    diffraction.insert(
-        "poly".into(),
-        o.bands
-            .iter()
-            .map(|b| {
-                b.weight
-                    * psf::diffraction_mtf(
-                        NYQUIST_38_PER_MM,
-                        o.system.cutoff_per_mm(b.wavelength_nm),
-                    )
-            })
-            .sum::<f64>()
-            / total,
-    );
+    let diffraction = diffraction_set(o, NYQUIST_38_PER_MM);
     Ok((
         Report {
             fields,
             focal_length_mm: o.system.focal_length_mm,
+            stop_diameter_mm: o.system.aperture.diameter_mm,
             f_number: o.system.f_number(),
             diffraction_mtf38: diffraction,
+            clear_aperture_mm: o.clear_aperture_mm,
+            full_aperture_f_number: full.system.f_number(),
+            diffraction_mtf38_full_aperture: diffraction_set(&full, NYQUIST_38_PER_MM),
             bands: o
                 .bands
                 .iter()
