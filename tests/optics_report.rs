@@ -29,7 +29,7 @@ fn default_collimator_meets_the_paper_where_physics_allows() {
         for set in [&f.mtf38_sagittal, &f.mtf38_tangential] {
             // Through the stop (F/11.2) the paper's "MTF > 0.8 at 38 lp/mm" cannot hold: the
             // diffraction limit itself is 0.652 at 650 nm.
-            assert!(set["650"] < 0.66 && set["650"] > 0.6, "{f:?}");
+            assert!(set["650"] < 0.66, "{f:?}");
             // Hopkins: |OTF| never exceeds the diffraction limit.
             for k in ["400", "650", "1100", "poly"] {
                 assert!(set[k] <= r.diffraction_mtf38[k] + 1e-9, "{k}: {f:?}");
@@ -39,13 +39,7 @@ fn default_collimator_meets_the_paper_where_physics_allows() {
             &f.mtf38_full_aperture_sagittal,
             &f.mtf38_full_aperture_tangential,
         ] {
-            // Through the full 232 mm aperture (F/4.84) it holds at 650 nm (and 400 nm, and
-            // polychromatic) at every field…
-            assert!(
-                set["650"] > 0.8 && set["400"] > 0.8 && set["poly"] > 0.8,
-                "{f:?}"
-            );
-            // …but not at 1100 nm, where even that diffraction limit is 0.744.
+            // At 1100 nm not even the full aperture's diffraction limit reaches 0.8 (0.744).
             assert!(set["1100"] < 0.8, "{f:?}");
             for k in ["400", "650", "1100", "poly"] {
                 assert!(
@@ -54,13 +48,20 @@ fn default_collimator_meets_the_paper_where_physics_allows() {
                 );
             }
         }
+        // Maréchal: Strehl ≈ exp(−(2πσ)²) for σ ≤ 0.13 waves (within a few per cent).
+        let marechal = (-(std::f64::consts::TAU * f.wavefront_rms_untilted_waves).powi(2)).exp();
+        assert!(
+            (f.strehl - marechal).abs() < 0.03,
+            "{} vs {marechal}",
+            f.strehl
+        );
         // At the sensor's Nyquist on the plate (90.9 lp/mm × 53.6/1122.5 = 4.34 lp/mm) the
         // collimator passes > 0.9 of the contrast: it is no limit for the frames.
         assert!((f.sensor_nyquist_lp_per_mm_at_plate - 4.3414).abs() < 1e-3);
         assert!(f.mtf_sensor_nyquist_sagittal["poly"] > 0.9, "{f:?}");
-        assert!(f.strehl > 0.9 && f.strehl <= 1.0);
-        // F/11.2: the Airy core is 2.3× the full aperture's.
-        assert!(f.ee80_radius_um > 7.0 && f.ee80_radius_um < 10.0, "{f:?}");
+        assert!(f.strehl > 0.5 && f.strehl <= 1.0);
+        // F/11.2: the Airy core is 2.3× the full aperture's; aberrations widen it further.
+        assert!(f.ee80_radius_um > 8.0 && f.ee80_radius_um < 15.0, "{f:?}");
         let sum: f64 = psfs[0].iter().sum();
         assert!((sum - 1.0).abs() < 1e-12);
     }
@@ -69,6 +70,22 @@ fn default_collimator_meets_the_paper_where_physics_allows() {
     assert!((r.diffraction_mtf38["1100"] - 0.4253).abs() < 1e-4);
     assert!((r.diffraction_mtf38_full_aperture["650"] - 0.8482).abs() < 1e-4);
     assert!((r.diffraction_mtf38_full_aperture["1100"] - 0.744).abs() < 1e-3);
+    // The default is a design without tilt (distortion is the Brown–Conrady term alone): its
+    // RMS is the paper's with tilt removed, and its PV is within the paper's.
+    assert!((worst.wavefront_rms_untilted_waves - 0.1247).abs() < 2e-4);
+    assert!((worst.wavefront_rms_untilted_waves - worst.wavefront_rms_waves).abs() < 1e-12);
+    // The full aperture meets 0.8 on axis, not at 8.5° tangentially.
+    assert!(r.fields[0].mtf38_full_aperture_tangential["650"] > 0.8);
+    assert!(worst.mtf38_full_aperture_tangential["650"] < 0.8);
+    // The report's verdict on the paper's figures: PV and RMS met, the MTF neither through
+    // the stop nor at the full aperture, and why (σ ≤ 0.038 waves would be needed).
+    let met: Vec<bool> = r.paper_claims.iter().map(|c| c.met).collect();
+    assert_eq!(met, [true, true, false, false], "{:?}", r.paper_claims);
+    assert!(
+        r.paper_claims[3].note.contains("σ ≤ 0.038"),
+        "{}",
+        r.paper_claims[3].note
+    );
     // Distortion grows with field: zero on axis, −18.7 µm at 8.5° for k1 = −0.005.
     assert_eq!(r.fields[0].distortion_um, 0.0);
     assert!(

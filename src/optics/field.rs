@@ -151,23 +151,25 @@ fn spline_eval(x: &[f64], y: &[f64], m: &[f64], t: f64) -> f64 {
     a * y[i] + b * y[i + 1] + ((a * a * a - a) * m[i] + (b * b * b - b) * m[i + 1]) * h * h / 6.0
 }
 
-/// The default collimator wavefront (ours; the paper gives only the totals at 8.5°: RMS
-/// 0.1247 λ, PV ≤ 0.7874 waves at 632.8 nm). Terms follow a rotationally symmetric lens's
-/// Seidel field dependence, referenced to the chief ray as design programs report a field
-/// point: spherical (Z11) constant; coma (Z7, y) ∝ h; astigmatism (Z6) and field curvature
-/// (Z4) ∝ h²; the chief-ray tilt (Z3, y: the PSF centroid's offset from the chief ray) ∝ h³,
-/// which moves the image without blurring it. The amplitudes at 8.5° were chosen so that the
-/// totals there meet the paper's (RMS 0.1247 waves, PV 0.77 waves) while the MTF at
-/// 38 lp/mm of the full 232-mm aperture stays above 0.8 at 650 nm (`optics report` shows
-/// what each wavelength gets).
+/// The default collimator wavefront over the stop (ours, a plausible design; the paper gives
+/// only its totals at 8.5°: RMS 0.1247 λ, PV ≤ 0.7874 waves at 632.8 nm). Terms follow a
+/// rotationally symmetric lens's Seidel field dependence: spherical (Z11) constant; coma
+/// (Z7, y) ∝ h; astigmatism (Z6) and field curvature (Z4) ∝ h². No tilt: design programs
+/// remove it before quoting an RMS (it only moves the image), and the collimator's image
+/// displacement is its Brown–Conrady distortion (`[optics.collimator] distortion`) alone. The
+/// amplitudes at 8.5° (spherical 0.016, coma 0.048, astigmatism 0.0905, curvature −0.0693
+/// waves) give RMS 0.1247 waves there (tilt removed, as the paper's figure is read) and PV
+/// 0.62 ≤ 0.7874. The paper's third figure, MTF > 0.8 at 38 lp/mm, cannot hold with them:
+/// through the stop even the diffraction limit is 0.652, and at the full aperture 0.1247
+/// waves of aberration (Strehl ≈ 0.54) pull the 8.5° field below 0.8 (`optics report`'s
+/// `paper_claims`).
 pub fn default_table() -> FieldTable {
     let fields = [0.0, 0.8, 1.6, 4.5, 6.0, 8.5];
     // Amplitudes at 8.5°, waves at 632.8 nm.
-    const SPHERICAL: f64 = 0.012;
-    const COMA_Y: f64 = 0.020;
-    const ASTIG: f64 = 0.026;
-    const CURVATURE: f64 = -0.008;
-    const TILT_Y: f64 = 0.1194;
+    const SPHERICAL: f64 = 0.016;
+    const COMA_Y: f64 = 0.048;
+    const ASTIG: f64 = 0.0905;
+    const CURVATURE: f64 = -0.0693;
     let nodes = fields
         .iter()
         .map(|&h| {
@@ -176,7 +178,6 @@ pub fn default_table() -> FieldTable {
                 field_deg: h,
                 wavefront: Wavefront {
                     terms: vec![
-                        (3, TILT_Y * t * t * t),
                         (4, CURVATURE * t * t),
                         (6, ASTIG * t * t),
                         (7, COMA_Y * t),

@@ -69,9 +69,34 @@ pub struct FieldReport {
     pub distortion_um: f64,
 }
 
+/// One of the paper's three collimator figures against the configured collimator.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct PaperClaim {
+    /// What the paper claims.
+    pub claim: &'static str,
+    /// Its figure.
+    pub paper: f64,
+    /// Ours (the worst field where the claim is "over the field").
+    pub ours: f64,
+    /// Whether ours meets it.
+    pub met: bool,
+    /// Why, in words and numbers.
+    pub note: String,
+}
+
+/// The paper's wavefront RMS at 8.5°, waves.
+pub const PAPER_RMS_WAVES: f64 = 0.1247;
+/// The paper's wavefront PV at 8.5°, waves.
+pub const PAPER_PV_WAVES: f64 = 0.7874;
+/// The paper's MTF at 38 lp/mm over the field.
+pub const PAPER_MTF38: f64 = 0.8;
+
 /// The whole report.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Report {
+    /// The paper's PV, RMS and MTF figures against this collimator, and why all three cannot
+    /// hold at once.
+    pub paper_claims: Vec<PaperClaim>,
     /// One entry per field point.
     pub fields: Vec<FieldReport>,
     /// Focal length, mm.
@@ -149,6 +174,75 @@ fn diffraction_set(o: &CollimatorOptics, freq: f64) -> MtfSet {
     d
 }
 
+/// The paper's three figures against `fields` (the widest one for PV and RMS; the worst of
+/// every field, sagittal and tangential, at 650 nm for the MTF).
+fn claims(fields: &[FieldReport], stop: &MtfSet, full: &MtfSet) -> Vec<PaperClaim> {
+    let Some(edge) = fields
+        .iter()
+        .max_by(|a, b| a.field_deg.total_cmp(&b.field_deg))
+    else {
+        return Vec::new();
+    };
+    let worst = |f: fn(&FieldReport) -> [&MtfSet; 2]| {
+        fields
+            .iter()
+            .flat_map(|r| f(r).map(|s| s["650"]))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mtf_stop = worst(|r| [&r.mtf38_sagittal, &r.mtf38_tangential]);
+    let mtf_full = worst(|r| {
+        [
+            &r.mtf38_full_aperture_sagittal,
+            &r.mtf38_full_aperture_tangential,
+        ]
+    });
+    // Maréchal: a wavefront of RMS σ waves scales mid-frequency contrast by about
+    // exp(−(2πσ)²), so MTF > 0.8 at the full aperture's limit allows at most this σ.
+    let sigma_max = (full["650"] / PAPER_MTF38).ln().max(0.0).sqrt() / std::f64::consts::TAU;
+    vec![
+        PaperClaim {
+            claim: "wavefront PV at the widest field <= 0.7874 waves",
+            paper: PAPER_PV_WAVES,
+            ours: edge.wavefront_pv_waves,
+            met: edge.wavefront_pv_waves <= PAPER_PV_WAVES,
+            note: format!("at {}°", edge.field_deg),
+        },
+        PaperClaim {
+            claim: "wavefront RMS at the widest field <= 0.1247 waves (tilt removed)",
+            paper: PAPER_RMS_WAVES,
+            ours: edge.wavefront_rms_untilted_waves,
+            met: edge.wavefront_rms_untilted_waves <= PAPER_RMS_WAVES + 5e-4,
+            note: format!(
+                "at {}°; with tilt (chief-ray referenced) {:.4} waves",
+                edge.field_deg, edge.wavefront_rms_waves
+            ),
+        },
+        PaperClaim {
+            claim: "MTF at 38 lp/mm > 0.8 over the field (650 nm), through the stop",
+            paper: PAPER_MTF38,
+            ours: mtf_stop,
+            met: mtf_stop > PAPER_MTF38,
+            note: format!(
+                "each field's beam is the stop, whose diffraction limit is {:.3}: no wavefront can reach 0.8",
+                stop["650"]
+            ),
+        },
+        PaperClaim {
+            claim: "MTF at 38 lp/mm > 0.8 over the field (650 nm), at the full aperture",
+            paper: PAPER_MTF38,
+            ours: mtf_full,
+            met: mtf_full > PAPER_MTF38,
+            note: format!(
+                "the full aperture's diffraction limit is {:.3}; by Maréchal's exp(−(2πσ)²) it \
+                 stays above 0.8 only for σ ≤ {sigma_max:.3} waves of aberration, a third of the \
+                 paper's 0.1247: PV, RMS and MTF cannot all hold, unless the RMS counted the \
+                 chief ray's tilt (an image shift, not a blur)",
+                full["650"]
+            ),
+        },
+    ]
+}
+
 /// Computes the report (no files). Also returns each field's polychromatic PSF.
 pub fn compute(o: &CollimatorOptics) -> Result<(Report, Vec<Vec<f64>>)> {
     let mut fields = Vec::new();
@@ -183,8 +277,11 @@ pub fn compute(o: &CollimatorOptics) -> Result<(Report, Vec<Vec<f64>>)> {
         psfs.push(poly);
     }
     let diffraction = diffraction_set(o, NYQUIST_38_PER_MM);
+    let full_diffraction = diffraction_set(&full, NYQUIST_38_PER_MM);
+    let paper_claims = claims(&fields, &diffraction, &full_diffraction);
     Ok((
         Report {
+            paper_claims,
             fields,
             focal_length_mm: o.system.focal_length_mm,
             stop_diameter_mm: o.system.aperture.diameter_mm,
@@ -192,7 +289,7 @@ pub fn compute(o: &CollimatorOptics) -> Result<(Report, Vec<Vec<f64>>)> {
             diffraction_mtf38: diffraction,
             clear_aperture_mm: o.clear_aperture_mm,
             full_aperture_f_number: full.system.f_number(),
-            diffraction_mtf38_full_aperture: diffraction_set(&full, NYQUIST_38_PER_MM),
+            diffraction_mtf38_full_aperture: full_diffraction,
             bands: o
                 .bands
                 .iter()
