@@ -13,11 +13,15 @@
 //!    **X-CCD frames** as the spot at tan(2α)/k (eq. 5–7 inverted, rigorous form); all are
 //!    centroided and turned back into prism angles;
 //! 4. the decoupling core gives s = A⁻¹⊗B ("decoupled", the flange's drift free of the
-//!    fixture, which is the paper's "flange − mounting").
+//!    fixture, which is the paper's "flange − mounting"), and what the calibration is for:
+//!    **s⊗b = A⁻¹⊗raw**, the sensor's own drift with the fixture removed, and **b = B⁻¹⊗raw**,
+//!    the boresight relative to its flange. (The paper's eq. 9 subtracts s from the star-map
+//!    attitude, which leaves m⊗b: the fixture stays in. An erratum.)
 //!
 //! Then per axis and range (below / above the reference temperature) a least-squares line
-//! through the angles gives the rate and its standard error, beside the simulated truth (s's
-//! configured rates), the raw star-sensor rates (m⊗s⊗b: fixture included) and the fixture's.
+//! through the angles gives each rate and its standard error, beside the simulated truth (s's
+//! configured rates; s⊗b's and b's fitted through their true angles), the raw star-sensor
+//! rates (m⊗s⊗b: fixture included), the fixture's (prism A) and the flange's (prism B).
 
 use std::time::Instant;
 
@@ -124,6 +128,14 @@ pub struct TemperatureRow {
     pub truth_arcsec: [f64; 3],
     /// True m⊗s⊗b.
     pub truth_total_arcsec: [f64; 3],
+    /// s⊗b = A⁻¹⊗raw (measured): the sensor's own drift, fixture removed.
+    pub sensor_own_arcsec: [f64; 3],
+    /// True s⊗b.
+    pub truth_sensor_own_arcsec: [f64; 3],
+    /// b = B⁻¹⊗raw (measured): the boresight relative to its flange.
+    pub boresight_arcsec: [f64; 3],
+    /// True b.
+    pub truth_boresight_arcsec: [f64; 3],
     /// Largest |measured − true| of the prism angles, ″.
     pub prism_error_arcsec: f64,
 }
@@ -145,8 +157,22 @@ pub struct RateRow {
     pub stderr_arcsec_per_c: f64,
     /// Standard error of the raw rate.
     pub raw_stderr_arcsec_per_c: f64,
-    /// The fixture's (prism A) rate.
+    /// The fixture's (prism A, m) rate.
     pub fixture_arcsec_per_c: f64,
+    /// The flange's (prism B, m⊗s) rate.
+    pub flange_arcsec_per_c: f64,
+    /// The sensor's own drift, s⊗b = A⁻¹⊗raw.
+    pub sensor_own_arcsec_per_c: f64,
+    /// Its standard error.
+    pub sensor_own_stderr_arcsec_per_c: f64,
+    /// The simulated truth of s⊗b's rate (fitted through its true angles).
+    pub truth_sensor_own_arcsec_per_c: f64,
+    /// The boresight relative to its flange, b = B⁻¹⊗raw.
+    pub boresight_arcsec_per_c: f64,
+    /// Its standard error.
+    pub boresight_stderr_arcsec_per_c: f64,
+    /// The simulated truth of b's rate (fitted through its true angles).
+    pub truth_boresight_arcsec_per_c: f64,
 }
 
 /// The campaign's report.
@@ -372,6 +398,16 @@ pub fn run(
             decoupled_arcsec: arcsec(dec),
             truth_arcsec: arcsec(to_measurement_frame(mm, angles(s))),
             truth_total_arcsec: arcsec(angles(total)),
+            sensor_own_arcsec: arcsec(to_measurement_frame(
+                mm,
+                angles(rotation(pa).inverse() * rotation(raw)),
+            )),
+            truth_sensor_own_arcsec: arcsec(to_measurement_frame(mm, angles(s * b))),
+            boresight_arcsec: arcsec(to_measurement_frame(
+                mm,
+                angles(rotation(pb).inverse() * rotation(raw)),
+            )),
+            truth_boresight_arcsec: arcsec(to_measurement_frame(mm, angles(b))),
             prism_error_arcsec: prism_error,
         });
         progress(it + 1, p.temps_c.len());
@@ -405,6 +441,11 @@ pub fn run(
             let (dec, dec_se) = fit_line(&x, &col(|r| r.decoupled_arcsec));
             let (raw, raw_se) = fit_line(&x, &col(|r| r.raw_arcsec));
             let (fix, _) = fit_line(&x, &col(|r| r.prism_a_arcsec));
+            let (flange, _) = fit_line(&x, &col(|r| r.prism_b_arcsec));
+            let (own, own_se) = fit_line(&x, &col(|r| r.sensor_own_arcsec));
+            let (own_truth, _) = fit_line(&x, &col(|r| r.truth_sensor_own_arcsec));
+            let (bore, bore_se) = fit_line(&x, &col(|r| r.boresight_arcsec));
+            let (bore_truth, _) = fit_line(&x, &col(|r| r.truth_boresight_arcsec));
             // The truth: s's configured rates, in the measurement frame (eq. 8).
             let m = p.measurement_matrix;
             let (lo_r, hi_r) = (
@@ -421,6 +462,13 @@ pub fn run(
                 stderr_arcsec_per_c: dec_se,
                 raw_stderr_arcsec_per_c: raw_se,
                 fixture_arcsec_per_c: fix,
+                flange_arcsec_per_c: flange,
+                sensor_own_arcsec_per_c: own,
+                sensor_own_stderr_arcsec_per_c: own_se,
+                truth_sensor_own_arcsec_per_c: own_truth,
+                boresight_arcsec_per_c: bore,
+                boresight_stderr_arcsec_per_c: bore_se,
+                truth_boresight_arcsec_per_c: bore_truth,
             });
         }
     }

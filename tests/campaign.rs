@@ -28,9 +28,9 @@ fn decoupled_rates_match_the_truth_and_prisms_are_recovered() {
             "{x:?}"
         );
         // The fixture's rate is Table 2's mounting row; the raw star-sensor rate includes it,
-        // so raw − fixture ≈ truth about the well-measured cross axes (Y, Z).
+        // so raw − fixture ≈ the sensor's own drift s⊗b about the well-measured cross axes.
         if x.axis != "x" {
-            let d = x.raw_arcsec_per_c - x.fixture_arcsec_per_c - x.truth_arcsec_per_c;
+            let d = x.raw_arcsec_per_c - x.fixture_arcsec_per_c - x.truth_sensor_own_arcsec_per_c;
             assert!(d.abs() < 0.01, "{x:?}");
         }
     }
@@ -47,6 +47,74 @@ fn decoupled_rates_match_the_truth_and_prisms_are_recovered() {
         hot.sky_noise_adu,
         cold.sky_noise_adu
     );
+}
+
+#[test]
+fn the_sensors_own_drift_and_its_boresight_are_recovered_with_and_without_b() {
+    let Some(mut r) = renderer() else { return };
+    let temps: Vec<f64> = (0..10).map(|i| -25.0 + 9.5 * f64::from(i)).collect();
+    // The default thermal model has b ≠ 0 (s⊗b is Table 2's "ideal" row, Y-sign erratum).
+    let p = CampaignParams {
+        temps_c: temps.clone(),
+        ..Default::default()
+    };
+    let rep = run(&mut r, &Config::default_scene(), &p, |_, _| {}).unwrap();
+    for x in &rep.rates {
+        // About X (the boresight roll) a star frame measures the attitude ~20× worse than
+        // across it (tests/attitude.rs): there each rate is held to 4 of its standard errors.
+        let tol = |se: f64| {
+            if x.axis == "x" {
+                4.0 * se + 1e-3
+            } else {
+                0.005
+            }
+        };
+        let own = x.sensor_own_arcsec_per_c - x.truth_sensor_own_arcsec_per_c;
+        let bore = x.boresight_arcsec_per_c - x.truth_boresight_arcsec_per_c;
+        assert!(
+            own.abs() < tol(x.sensor_own_stderr_arcsec_per_c),
+            "s⊗b: {x:?}"
+        );
+        assert!(
+            bore.abs() < tol(x.boresight_stderr_arcsec_per_c),
+            "b: {x:?}"
+        );
+        // s⊗b is not s: b is seen (0.0047–0.0129 ″/°C across the boresight).
+        if x.axis != "x" {
+            assert!(
+                (x.truth_sensor_own_arcsec_per_c - x.truth_arcsec_per_c).abs() > 0.004,
+                "{x:?}"
+            );
+            assert!(
+                (x.sensor_own_arcsec_per_c - x.decoupled_arcsec_per_c).abs() > 0.002,
+                "{x:?}"
+            );
+        }
+    }
+    // With b = 0, s⊗b is s: its truth equals s's, and the estimate follows.
+    let no_b = CampaignParams {
+        temps_c: temps,
+        thermal: ThermalModel {
+            boresight: Rates::ZERO,
+            ..ThermalModel::default()
+        },
+        ..Default::default()
+    };
+    let rep = run(&mut r, &Config::default_scene(), &no_b, |_, _| {}).unwrap();
+    for x in &rep.rates {
+        assert!(
+            (x.truth_sensor_own_arcsec_per_c - x.truth_arcsec_per_c).abs() < 1e-6,
+            "{x:?}"
+        );
+        assert!(x.truth_boresight_arcsec_per_c.abs() < 1e-9, "{x:?}");
+        if x.axis != "x" {
+            assert!(
+                (x.sensor_own_arcsec_per_c - x.truth_arcsec_per_c).abs() < 0.005,
+                "{x:?}"
+            );
+            assert!(x.boresight_arcsec_per_c.abs() < 0.005, "{x:?}");
+        }
+    }
 }
 
 #[test]

@@ -235,8 +235,19 @@ fn campaign_json_keeps_its_contract() {
         "raw_arcsec_per_c",
         "decoupled_arcsec_per_c",
         "stderr_arcsec_per_c",
+        "fixture_arcsec_per_c",
+        "flange_arcsec_per_c",
+        "sensor_own_arcsec_per_c",
+        "truth_sensor_own_arcsec_per_c",
+        "boresight_arcsec_per_c",
+        "truth_boresight_arcsec_per_c",
     ] {
-        assert!(rates[0].get(k).is_some(), "rate lacks {k}");
+        let ok = if k == "range" || k == "axis" {
+            rates[0][k].is_string()
+        } else {
+            rates[0][k].is_number()
+        };
+        assert!(ok, "rate lacks {k}");
     }
     assert_eq!(rates[0]["range"], "0..20");
     assert_eq!(rates[3]["range"], "20..40");

@@ -42,14 +42,14 @@ struct Json<'a> {
 
 fn markdown(r: &CampaignReport) -> String {
     let mut s = format!(
-        "# starplate campaign\n\nRenderer: {}; {} temperatures in {:.1} s.\n\n| range | axis | truth ″/°C | raw (star sensor) | ± | decoupled | ± | fixture |\n|---|---|---|---|---|---|---|---|\n",
+        "# starplate campaign\n\nRenderer: {}; {} temperatures in {:.1} s. Rates ″/°C: s = A⁻¹⊗B (the paper's decoupled result), s⊗b = A⁻¹⊗raw (the sensor's own drift, fixture removed), b = B⁻¹⊗raw (the boresight relative to its flange), each beside its simulated truth.\n\n| range | axis | s truth | raw (star sensor) | ± | s | ± | fixture | s⊗b truth | s⊗b | ± | b truth | b | ± |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|\n",
         r.adapter,
         r.temperatures.len(),
         r.elapsed_s
     );
     for x in &r.rates {
         s.push_str(&format!(
-            "| {} | {} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} |\n",
+            "| {} | {} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} | {:.6} |\n",
             x.range,
             x.axis,
             x.truth_arcsec_per_c,
@@ -57,7 +57,13 @@ fn markdown(r: &CampaignReport) -> String {
             x.raw_stderr_arcsec_per_c,
             x.decoupled_arcsec_per_c,
             x.stderr_arcsec_per_c,
-            x.fixture_arcsec_per_c
+            x.fixture_arcsec_per_c,
+            x.truth_sensor_own_arcsec_per_c,
+            x.sensor_own_arcsec_per_c,
+            x.sensor_own_stderr_arcsec_per_c,
+            x.truth_boresight_arcsec_per_c,
+            x.boresight_arcsec_per_c,
+            x.boresight_stderr_arcsec_per_c
         ));
     }
     let worst = r

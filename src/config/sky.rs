@@ -480,7 +480,8 @@ pub struct ThermalConfig {
     pub flange_low: [f64; 3],
     /// … above T_ref.
     pub flange_high: [f64; 3],
-    /// The sensor's boresight relative to its flange, b, below T_ref (default 0).
+    /// The sensor's boresight relative to its flange, b, below T_ref (default: Table 2's
+    /// "ideal" row, its Y sign flipped, minus flange − mounting, so that s⊗b drifts at it).
     pub boresight_low: [f64; 3],
     /// … above T_ref.
     pub boresight_high: [f64; 3],
