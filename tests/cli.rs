@@ -242,10 +242,11 @@ fn campaign_json_keeps_its_contract() {
         "boresight_arcsec_per_c",
         "truth_boresight_arcsec_per_c",
     ] {
-        let ok = if k == "range" || k == "axis" {
-            rates[0][k].is_string()
-        } else {
-            rates[0][k].is_number()
+        // A range of two temperatures has no standard error (null); everything else is set.
+        let ok = match k {
+            "range" | "axis" => rates[0][k].is_string(),
+            "stderr_arcsec_per_c" => rates[0].get(k).is_some(),
+            _ => rates[0][k].is_number(),
         };
         assert!(ok, "rate lacks {k}");
     }
