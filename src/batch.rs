@@ -329,7 +329,7 @@ impl Faults {
 /// `events` hears of every frame done, every retry and a second failure. Rendering overlaps writing: a writer thread
 /// takes finished frames through a queue of two, and a syncer thread syncs their files and
 /// appends their manifest lines. `faults` provokes device losses (tests).
-#[allow(clippy::too_many_arguments, reason = "the CLI's options, one each")]
+#[expect(clippy::too_many_arguments, reason = "the CLI's options, one each")]
 pub fn run(
     renderer: &mut Renderer,
     mut reopen: impl FnMut() -> Result<Renderer>,

@@ -63,6 +63,10 @@ pub struct CampaignParams {
     pub spot_electrons_e: f64,
     /// σ of a return spot, px.
     pub spot_sigma_px: f64,
+    /// Star-sensor frames averaged at each temperature (the star frame's roll about the
+    /// boresight is ~20× noisier than its cross-boresight angles; averaging N frames divides
+    /// every raw angle's noise by √N).
+    pub star_frames_per_temperature: u32,
 }
 
 impl Default for CampaignParams {
@@ -76,6 +80,9 @@ impl Default for CampaignParams {
             measurement_matrix: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
             spot_electrons_e: 2e5,
             spot_sigma_px: 1.5,
+            // Our choice: 16 frames keep 18 temperatures at 2048² under a minute on lavapipe
+            // and bring the roll's rate error to ~0.001–0.004 ″/°C (BENCHMARKS.md).
+            star_frames_per_temperature: 16,
         }
     }
 }
@@ -296,59 +303,72 @@ pub fn run(
             rotation(th.boresight.angles_rad(t, th.t_ref_c)),
         );
         let total = m * s * b;
-        // Star-sensor frame: every pinhole turned by total⁻¹ in the sensor frame.
-        let mut moved: Vec<TruthStar> =
-            crate::scene::for_frame(&scene, cfg.render.seed, &stars, frame);
-        let inv = total.inverse();
-        for st in moved.iter_mut() {
-            let d = inv * glam::DVec3::from_array(cam.unit_vector(st.x_px, st.y_px));
-            if let Some((x, y)) = cam.project(d.to_array()) {
-                st.x_px = x;
-                st.y_px = y;
+        // Star-sensor frames: every pinhole turned by total⁻¹ in the sensor frame; the raw
+        // attitude is the mean of `star_frames_per_temperature` frames (independent noise,
+        // frame indices it·N + j), as a rig averages exposures on each temperature plateau.
+        let n_frames = p.star_frames_per_temperature.max(1);
+        let mut raws = Vec::with_capacity(n_frames as usize);
+        let mut first = None;
+        for j in 0..n_frames {
+            let star_frame = frame * n_frames + j;
+            let mut moved: Vec<TruthStar> =
+                crate::scene::for_frame(&scene, cfg.render.seed, &stars, star_frame);
+            let inv = total.inverse();
+            for st in moved.iter_mut() {
+                let d = inv * glam::DVec3::from_array(cam.unit_vector(st.x_px, st.y_px));
+                if let Some((x, y)) = cam.project(d.to_array()) {
+                    st.x_px = x;
+                    st.y_px = y;
+                }
+            }
+            let on_det: Vec<StarOnDetector> = moved.iter().map(|s| s.on_detector()).collect();
+            let spec = FrameSpec {
+                psf_atlas: None,
+                width_px: w,
+                height_px: h,
+                stars: &on_det,
+                detector: cfg.detector(),
+                seed: cfg.render.seed,
+                frame: star_frame,
+            };
+            let adu = renderer.render(&spec, &RenderOptions::default())?.adu;
+            let img = Image::new(w as usize, h as usize, &adu)?;
+            let mut cp = CentroidParams {
+                method: Method::Gauss,
+                ..Default::default()
+            };
+            cp.detect.gain_e_per_adu = Some(cfg.detector.gain_e_per_adu);
+            cp.detect.saturation_adu = Some(f64::from((1u32 << cfg.detector.bit_depth) - 1));
+            let star_report = centroid_frame(&img, &cp, None)?;
+            let found = star_report.stars;
+            let truth: Vec<TruthPoint> = reference
+                .iter()
+                .map(|&(i, _)| TruthPoint {
+                    id: i as u32,
+                    x_px: moved[i].x_px,
+                    y_px: moved[i].y_px,
+                })
+                .collect();
+            let obs: Vec<Observation> = match_stars(&truth, &found, 2.0)
+                .iter()
+                .filter(|q| found[q.detection].flags == 0)
+                .map(|q| {
+                    let c = &found[q.detection];
+                    Observation {
+                        sensor: cam.unit_vector(c.x, c.y),
+                        icrs: reference[q.truth].1,
+                        sigma_rad: cam.sigma_rad(c),
+                    }
+                })
+                .collect();
+            let sol = q_method(&obs)?;
+            raws.push(angles(sol.attitude.rotation().inverse()));
+            if first.is_none() {
+                first = Some((obs.len(), star_report.noise_adu));
             }
         }
-        let on_det: Vec<StarOnDetector> = moved.iter().map(|s| s.on_detector()).collect();
-        let spec = FrameSpec {
-            psf_atlas: None,
-            width_px: w,
-            height_px: h,
-            stars: &on_det,
-            detector: cfg.detector(),
-            seed: cfg.render.seed,
-            frame,
-        };
-        let adu = renderer.render(&spec, &RenderOptions::default())?.adu;
-        let img = Image::new(w as usize, h as usize, &adu)?;
-        let mut cp = CentroidParams {
-            method: Method::Gauss,
-            ..Default::default()
-        };
-        cp.detect.gain_e_per_adu = Some(cfg.detector.gain_e_per_adu);
-        cp.detect.saturation_adu = Some(f64::from((1u32 << cfg.detector.bit_depth) - 1));
-        let star_report = centroid_frame(&img, &cp, None)?;
-        let found = star_report.stars;
-        let truth: Vec<TruthPoint> = reference
-            .iter()
-            .map(|&(i, _)| TruthPoint {
-                id: i as u32,
-                x_px: moved[i].x_px,
-                y_px: moved[i].y_px,
-            })
-            .collect();
-        let obs: Vec<Observation> = match_stars(&truth, &found, 2.0)
-            .iter()
-            .filter(|q| found[q.detection].flags == 0)
-            .map(|q| {
-                let c = &found[q.detection];
-                Observation {
-                    sensor: cam.unit_vector(c.x, c.y),
-                    icrs: reference[q.truth].1,
-                    sigma_rad: cam.sigma_rad(c),
-                }
-            })
-            .collect();
-        let sol = q_method(&obs)?;
-        let raw = angles(sol.attitude.rotation().inverse());
+        let (n_obs, sky_noise_adu) = first.expect("at least one star frame");
+        let raw = [0, 1, 2].map(|a| raws.iter().map(|r| r[a]).sum::<f64>() / raws.len() as f64);
         // Prisms: autocollimator (tilts about Y, Z) and X-CCD (about X) spots.
         let mut spot = Spot {
             renderer,
@@ -389,9 +409,9 @@ pub fn run(
             * ARCSEC_PER_RAD;
         rows.push(TemperatureRow {
             temperature_c: t,
-            stars: obs.len(),
-            unmatched_stars: reference.len() - obs.len(),
-            sky_noise_adu: star_report.noise_adu,
+            stars: n_obs,
+            unmatched_stars: reference.len() - n_obs,
+            sky_noise_adu,
             raw_arcsec: arcsec(raw),
             prism_a_arcsec: arcsec(pa),
             prism_b_arcsec: arcsec(pb),

@@ -134,11 +134,10 @@ pub fn apply(
     let mut truth = Vec::with_capacity(stars.len() + p.false_stars as usize);
     let mut drawn = Vec::with_capacity(stars.len() + p.false_stars as usize);
     for s in stars {
-        let c = |d: u32| Counter {
-            index: s.id,
-            frame,
-            purpose: Purpose::Inject,
-            draw: d,
+        let c = |d: u32| {
+            Counter::new(Purpose::Inject, s.id)
+                .with_frame(frame)
+                .with_draw(d)
         };
         let (a, b) = (draw(seed, c(0)), draw(seed, c(1)));
         let (dx, dy) = normals(a[1], a[2]);
@@ -172,15 +171,7 @@ pub fn apply(
     let first_id = stars.iter().map(|s| s.id).max().unwrap_or(0) + 1;
     let (w, h) = (f64::from(scene.width_px), f64::from(scene.height_px));
     for k in 0..p.false_stars {
-        let u = draw(
-            seed,
-            Counter {
-                index: k,
-                frame,
-                purpose: Purpose::Ghost,
-                draw: 0,
-            },
-        );
+        let u = draw(seed, Counter::new(Purpose::Ghost, k).with_frame(frame));
         let mag = p.false_star_mag[0]
             + (p.false_star_mag[1] - p.false_star_mag[0]) * uniform_open01(u[2]);
         let ghost = TruthStar::new(

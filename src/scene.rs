@@ -108,15 +108,7 @@ pub fn build(spec: &SceneSpec) -> Result<Vec<TruthStar>> {
             log_count_slope_per_mag,
         } => (0..count as u32)
             .map(|i| {
-                let w = draw(
-                    seed,
-                    Counter {
-                        index: i,
-                        frame: 0,
-                        purpose: Purpose::Scene,
-                        draw: 0,
-                    },
-                );
+                let w = draw(seed, Counter::new(Purpose::Scene, i));
                 // Uniform over the frame's area [−½, W − ½) × [−½, H − ½).
                 let x = uniform_open01(w[0]) * f64::from(spec.width_px) - 0.5;
                 let y = uniform_open01(w[1]) * f64::from(spec.height_px) - 0.5;

@@ -17,6 +17,7 @@ fn decoupled_rates_match_the_truth_and_prisms_are_recovered() {
     let Some(mut r) = renderer() else { return };
     let p = CampaignParams {
         temps_c: vec![-25.0, -5.0, 20.0, 40.0, 60.0],
+        star_frames_per_temperature: 4,
         ..Default::default()
     };
     let rep = run(&mut r, &Config::default_scene(), &p, |_, _| {}).unwrap();
@@ -56,6 +57,7 @@ fn the_sensors_own_drift_and_its_boresight_are_recovered_with_and_without_b() {
     // The default thermal model has b ≠ 0 (s⊗b is Table 2's "ideal" row, Y-sign erratum).
     let p = CampaignParams {
         temps_c: temps.clone(),
+        star_frames_per_temperature: 8,
         ..Default::default()
     };
     let rep = run(&mut r, &Config::default_scene(), &p, |_, _| {}).unwrap();
@@ -94,6 +96,7 @@ fn the_sensors_own_drift_and_its_boresight_are_recovered_with_and_without_b() {
     // With b = 0, s⊗b is s: its truth equals s's, and the estimate follows.
     let no_b = CampaignParams {
         temps_c: temps,
+        star_frames_per_temperature: 4,
         thermal: ThermalModel {
             boresight: Rates::ZERO,
             ..ThermalModel::default()
@@ -122,6 +125,7 @@ fn a_campaign_without_deformation_reports_no_drift() {
     let Some(mut r) = renderer() else { return };
     let p = CampaignParams {
         temps_c: vec![-20.0, 0.0, 20.0, 40.0, 60.0],
+        star_frames_per_temperature: 4,
         thermal: ThermalModel {
             t_ref_c: 20.0,
             fixture: Rates::ZERO,
@@ -179,6 +183,7 @@ fn a_noiseless_campaign_recovers_the_configured_rotations() {
     };
     let p = CampaignParams {
         temps_c: vec![-25.0, 20.0, 60.0],
+        star_frames_per_temperature: 2,
         thermal,
         measurement_matrix: [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
         ..Default::default()

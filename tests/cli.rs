@@ -220,7 +220,15 @@ fn campaign_json_keeps_its_contract() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("camp");
     let r = starplate()
-        .args(["campaign", "--temps", "0:40:20", "--json", "--out"])
+        .args([
+            "campaign",
+            "--temps",
+            "0:40:20",
+            "--frames-per-temp",
+            "2",
+            "--json",
+            "--out",
+        ])
         .arg(&out)
         .output()
         .unwrap();

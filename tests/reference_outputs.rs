@@ -131,11 +131,13 @@ fn reference_sums() -> BTreeMap<String, String> {
         ]);
         sums.insert(format!("centroid-{method}.json"), json_sum(&s, tmp.path()));
     }
-    // A three-temperature campaign of the default scene.
+    // A three-temperature campaign of the default scene, two star frames a temperature.
     let s = run(&[
         "campaign",
         "--temps",
         "-25:55:40",
+        "--frames-per-temp",
+        "2",
         "--out",
         &dir("campaign"),
         "--json",

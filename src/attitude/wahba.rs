@@ -159,15 +159,7 @@ mod tests {
     /// `n` stars in a field of ±`half` rad in tan θ (or over the whole sphere when `half` is
     /// 0), observed with noise.
     fn problem(seed: u64, n: u32, noise_rad: f64, half: f64) -> (Attitude, Vec<Observation>) {
-        let r = draw(
-            seed,
-            Counter {
-                index: 0,
-                frame: 0,
-                purpose: Purpose::Scene,
-                draw: 70,
-            },
-        );
+        let r = draw(seed, Counter::new(Purpose::Scene, 0).with_draw(70));
         let truth = Attitude::from_ra_dec_roll(
             uniform_open01(r[0]) * std::f64::consts::TAU,
             (2.0 * uniform_open01(r[1]) - 1.0).asin(),
@@ -175,15 +167,7 @@ mod tests {
         );
         let obs = (0..n)
             .map(|i| {
-                let r = draw(
-                    seed,
-                    Counter {
-                        index: i + 1,
-                        frame: 0,
-                        purpose: Purpose::Scene,
-                        draw: 71,
-                    },
-                );
+                let r = draw(seed, Counter::new(Purpose::Scene, i + 1).with_draw(71));
                 let u = |k: usize| uniform_open01(r[k]) - 0.5;
                 let icrs = if half > 0.0 {
                     truth.unproject(2.0 * half * u(0), 2.0 * half * u(1))

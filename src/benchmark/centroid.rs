@@ -198,12 +198,9 @@ pub struct BenchReport {
 fn phase_draw(seed: u64, i: usize, d: u32) -> [f64; 2] {
     let r = draw(
         seed,
-        Counter {
-            index: i as u32,
-            frame: d,
-            purpose: Purpose::Scene,
-            draw: 11,
-        },
+        Counter::new(Purpose::Scene, i as u32)
+            .with_frame(d)
+            .with_draw(11),
     );
     [uniform_open01(r[0]) - 0.5, uniform_open01(r[1]) - 0.5]
 }

@@ -438,15 +438,7 @@ mod tests {
     fn gaussian_frame(w: usize, h: usize, level: f64, sigma: f64, seed: u64) -> Vec<f32> {
         (0..w * h)
             .map(|i| {
-                let r = draw(
-                    seed,
-                    Counter {
-                        index: i as u32,
-                        frame: 0,
-                        purpose: Purpose::Scene,
-                        draw: 7,
-                    },
-                );
+                let r = draw(seed, Counter::new(Purpose::Scene, i as u32).with_draw(7));
                 let (u1, u2) = (uniform_open01(r[0]), uniform_open01(r[1]));
                 let z = (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos();
                 (level + sigma * z) as f32

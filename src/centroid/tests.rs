@@ -35,15 +35,7 @@ fn noiseless(method: Method, sigma: Option<f64>) -> CentroidParams {
 fn grid(n: usize, flux: f64, sigma: f64, seed: u64) -> Vec<StarOnDetector> {
     (0..n * n)
         .map(|i| {
-            let r = draw(
-                seed,
-                Counter {
-                    index: i as u32,
-                    frame: 0,
-                    purpose: Purpose::Scene,
-                    draw: 3,
-                },
-            );
+            let r = draw(seed, Counter::new(Purpose::Scene, i as u32).with_draw(3));
             let (gx, gy) = ((i % n) as f64, (i / n) as f64);
             star(
                 12.0 + 24.0 * gx + uniform_open01(r[0]) - 0.5,

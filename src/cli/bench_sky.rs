@@ -52,15 +52,7 @@ pub fn run(a: &BenchSkyArgs) -> Result<()> {
     let n = a.pointings.max(1);
     let (mut tq, mut tb, mut count) = (Vec::new(), Vec::new(), 0usize);
     for k in 0..n {
-        let r = draw(
-            1,
-            Counter {
-                index: k,
-                frame: 0,
-                purpose: Purpose::Scene,
-                draw: 50,
-            },
-        );
+        let r = draw(1, Counter::new(Purpose::Scene, k).with_draw(50));
         let att = Attitude::from_ra_dec_roll(
             uniform_open01(r[0]) * std::f64::consts::TAU,
             (2.0 * uniform_open01(r[1]) - 1.0).asin(),

@@ -27,6 +27,9 @@ pub struct CampaignArgs {
     /// Print the JSON report.
     #[arg(long)]
     pub json: bool,
+    /// Star-sensor frames averaged at each temperature (1–1000).
+    #[arg(long, default_value_t = 16)]
+    pub frames_per_temp: u32,
     /// auto | vulkan | gl | cpu.
     #[arg(long, env = "STARPLATE_BACKEND", default_value = "auto", value_parser = super::parse_backend)]
     pub backend: BackendChoice,
@@ -124,10 +127,17 @@ pub fn run(a: &CampaignArgs) -> Result<()> {
     if let Some(w) = warning {
         eprintln!("{w}");
     }
+    if !(1..=1000).contains(&a.frames_per_temp) {
+        anyhow::bail!(
+            "--frames-per-temp {}: expected 1…1000 star frames a temperature",
+            a.frames_per_temp
+        );
+    }
     let p = CampaignParams {
         temps_c: temps,
         thermal: cfg.thermal.model(),
         measurement_matrix: cfg.thermal.measurement_matrix,
+        star_frames_per_temperature: a.frames_per_temp,
         ..Default::default()
     };
     let show = !a.json && std::io::stderr().is_terminal();

@@ -33,24 +33,8 @@ pub struct FrameParams {
 /// Frame `k`'s parameters under the job `cfg` (before validation).
 pub fn frame_params(cfg: &Config, k: u32) -> FrameParams {
     let b = &cfg.batch;
-    let w = draw(
-        b.seed,
-        Counter {
-            index: k,
-            frame: 0,
-            purpose: Purpose::Batch,
-            draw: 0,
-        },
-    );
-    let a = draw(
-        b.seed,
-        Counter {
-            index: k,
-            frame: 0,
-            purpose: Purpose::Batch,
-            draw: 1,
-        },
-    );
+    let w = draw(b.seed, Counter::new(Purpose::Batch, k));
+    let a = draw(b.seed, Counter::new(Purpose::Batch, k).with_draw(1));
     let range = |r: Option<[f64; 2]>, u: u32, base: f64| {
         r.map_or(base, |[lo, hi]| lo + (hi - lo) * uniform_open01(u))
     };

@@ -238,15 +238,7 @@ mod tests {
         // of the product, nor the sense of s).
         use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
         for k in 0..200 {
-            let w = draw(
-                7,
-                Counter {
-                    index: k,
-                    frame: 0,
-                    purpose: Purpose::Scene,
-                    draw: 0,
-                },
-            );
+            let w = draw(7, Counter::new(Purpose::Scene, k));
             let u = |i: usize| uniform_open01(w[i]);
             // A random attitude (uniform axis and angle) and a random s of up to 60″ an axis.
             let q0 = rotation([3.0 * (u(0) - 0.5), 3.0 * (u(1) - 0.5), 3.0 * (u(2) - 0.5)]);

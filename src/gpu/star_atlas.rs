@@ -151,7 +151,10 @@ impl StarAtlasPipeline {
     /// chunk: they do not depend on the band), then the band's pixels, one workgroup per
     /// active tile (`params.active_at` counts from the chunk's active list; the caller has
     /// cleared the band).
-    #[allow(clippy::too_many_arguments)]
+    #[expect(
+        clippy::too_many_arguments,
+        reason = "the pass's buffers, its parameters and its stamp switch, each distinct; a struct would only rename them"
+    )]
     pub fn encode(
         &self,
         ctx: &GpuContext,

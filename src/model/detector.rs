@@ -189,12 +189,9 @@ fn shot_noise(p: &DetectorParams, lambda: f64, u_inversion: f64, pair: u32, whic
     let mut words = [0u32; 4];
     poisson_ptrs(lambda, |attempt| {
         if attempt % 2 == 0 {
-            let counter = Counter {
-                index: pair,
-                frame: p.frame,
-                purpose,
-                draw: attempt / 2,
-            };
+            let counter = Counter::new(purpose, pair)
+                .with_frame(p.frame)
+                .with_draw(attempt / 2);
             words = draw(seed, counter);
             (words[0], words[1])
         } else {
@@ -300,12 +297,7 @@ pub fn digitise(p: &DetectorParams, expected_e: &[f64], column_offset_adu: &[f32
         .for_each(|(local, (o, e))| {
             let pair = p.band_pixel0 / 2 + local as u32;
             // One draw serves the pair: six 21-bit uniforms (`pair_uniforms`).
-            let counter = Counter {
-                index: pair,
-                frame: p.frame,
-                purpose: Purpose::PixelPair,
-                draw: 0,
-            };
+            let counter = Counter::new(Purpose::PixelPair, pair).with_frame(p.frame);
             let w = draw(seed, counter);
             let lambda_max = e.iter().fold(0.0f64, |m, &s| m.max(s.max(0.0) + b));
             let mode = PairMode {

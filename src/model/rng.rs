@@ -57,6 +57,28 @@ pub struct Counter {
     pub draw: u32,
 }
 
+impl Counter {
+    /// The first draw for `purpose` of element `index` in frame 0.
+    pub fn new(purpose: Purpose, index: u32) -> Self {
+        Self {
+            index,
+            frame: 0,
+            purpose,
+            draw: 0,
+        }
+    }
+
+    /// The same in frame `frame`.
+    pub fn with_frame(self, frame: u32) -> Self {
+        Self { frame, ..self }
+    }
+
+    /// The same, draw number `draw`.
+    pub fn with_draw(self, draw: u32) -> Self {
+        Self { draw, ..self }
+    }
+}
+
 fn round(c: [u32; 4], k: [u32; 2]) -> [u32; 4] {
     let p0 = u64::from(PHILOX_M0) * u64::from(c[0]);
     let p1 = u64::from(PHILOX_M1) * u64::from(c[2]);

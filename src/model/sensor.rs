@@ -113,15 +113,7 @@ fn generate(d: &Defects, width: u32, height: u32) -> FixedPattern {
     let seed = d.sensor_seed;
     let columns: Vec<(bool, f32)> = (0..width)
         .map(|c| {
-            let w = draw(
-                seed,
-                Counter {
-                    index: c,
-                    frame: 0,
-                    purpose: Purpose::Column,
-                    draw: 0,
-                },
-            );
+            let w = draw(seed, Counter::new(Purpose::Column, c));
             let bad = uniform_open01(w[0]) < d.bad_column_fraction;
             (
                 bad,
@@ -138,15 +130,7 @@ fn generate(d: &Defects, width: u32, height: u32) -> FixedPattern {
         .into_par_iter()
         .map(|p| {
             let (col, row) = ((p % width as usize) as u32, (p / width as usize) as u32);
-            let w = draw(
-                seed,
-                Counter {
-                    index: p as u32,
-                    frame: 0,
-                    purpose: Purpose::FixedPattern,
-                    draw: 0,
-                },
-            );
+            let w = draw(seed, Counter::new(Purpose::FixedPattern, p as u32));
             let dead = columns[col as usize].0 || uniform_open01(w[3]) < d.dead_fraction;
             if dead {
                 return 0;
@@ -240,12 +224,9 @@ pub fn cosmic_rays(d: &Defects, width: u32, height: u32, seed: u64, frame: u32) 
     let c = |index, k| {
         draw(
             seed,
-            Counter {
-                index,
-                frame,
-                purpose: Purpose::Cosmic,
-                draw: k,
-            },
+            Counter::new(Purpose::Cosmic, index)
+                .with_frame(frame)
+                .with_draw(k),
         )
     };
     let w = c(u32::MAX, 0);

@@ -252,15 +252,7 @@ pub fn synthetic_stars(
             seed,
         } => (0..*count)
             .map(|i| {
-                let r = draw(
-                    *seed,
-                    Counter {
-                        index: i as u32,
-                        frame: 0,
-                        purpose: Purpose::Scene,
-                        draw: 60,
-                    },
-                );
+                let r = draw(*seed, Counter::new(Purpose::Scene, i as u32).with_draw(60));
                 let u = |k: usize| uniform_open01(r[k]);
                 let v = if slope.abs() < 1e-12 || v_max <= v_min {
                     v_min + u(2) * (v_max - v_min)

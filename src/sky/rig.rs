@@ -224,15 +224,7 @@ impl RigParams {
     /// The source's multiplicative factor in frame `frame` (1 + instability·N(0, 1), Box–Muller
     /// on the Philox words of (seed, frame, source purpose)).
     pub fn jitter(&self, seed: u64, frame: u32) -> f64 {
-        let r = draw(
-            seed,
-            Counter {
-                index: 0,
-                frame,
-                purpose: Purpose::Source,
-                draw: 0,
-            },
-        );
+        let r = draw(seed, Counter::new(Purpose::Source, 0).with_frame(frame));
         let (z, _) = normals(r[0], r[1]);
         (1.0 + self.instability * z).max(0.0)
     }
