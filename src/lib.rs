@@ -88,6 +88,7 @@ pub mod render;
 pub mod rig;
 pub mod scene;
 pub mod sky;
+pub mod text;
 pub mod tiling;
 pub mod truth;
 pub mod types;

@@ -49,7 +49,7 @@ impl Walk<'_> {
         let (line, column) = span.map_or((1, 1), |s| super::line_column(self.text, s.start));
         let best = allowed
             .iter()
-            .map(|c| (super::edit_distance(key, c), *c))
+            .map(|c| (crate::text::edit_distance(key, c), *c))
             .min();
         let hint = match best {
             Some((d, c)) if d <= (c.len() / 3).max(1) => format!(" (did you mean `{c}`?)"),

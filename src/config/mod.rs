@@ -6,6 +6,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check_range, Error, Range, Result};
+use crate::text::edit_distance;
 
 pub mod batch_plan;
 pub mod build;
@@ -232,22 +233,6 @@ fn did_you_mean(message: &str) -> String {
         Some((d, c)) if d <= (c.len() / 3).max(1) => format!("{message} (did you mean `{c}`?)"),
         _ => message.to_owned(),
     }
-}
-
-/// Levenshtein distance.
-fn edit_distance(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut row: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut prev = row[0];
-        row[0] = i + 1;
-        for (j, cb) in b.iter().enumerate() {
-            let cur = row[j + 1];
-            row[j + 1] = (prev + usize::from(ca != *cb)).min(row[j] + 1).min(cur + 1);
-            prev = cur;
-        }
-    }
-    row[b.len()]
 }
 
 /// How a batch points the star sensor from frame to frame.

@@ -4,6 +4,8 @@
 
 use serde::Serialize;
 
+use crate::text::edit_distance;
+
 /// Temperature ranges of the table.
 pub const RANGES: [&str; 2] = ["-25..20", "20..60"];
 /// Axes.
@@ -84,22 +86,6 @@ pub struct Table2 {
     pub improvement_percent_y_sign_flipped: f64,
     /// Every discrepancy found, in words.
     pub errata: Vec<String>,
-}
-
-/// Levenshtein distance between two strings.
-fn edit_distance(a: &str, b: &str) -> usize {
-    let b: Vec<char> = b.chars().collect();
-    let mut row: Vec<usize> = (0..=b.len()).collect();
-    for (i, ca) in a.chars().enumerate() {
-        let mut prev = row[0];
-        row[0] = i + 1;
-        for (j, cb) in b.iter().enumerate() {
-            let cur = row[j + 1];
-            row[j + 1] = (prev + usize::from(ca != *cb)).min(row[j] + 1).min(cur + 1);
-            prev = cur;
-        }
-    }
-    row[b.len()]
 }
 
 /// The text's figure of range `r`, axis `a`, explained: the first of the candidates (each a
