@@ -3,16 +3,21 @@
 //!
 //! 1. the thermal model gives the fixture's deformation m(T), the flange's s(T) relative to it
 //!    and the boresight's b(T) relative to the flange ([`crate::decouple::thermal`]);
-//! 2. the **star-sensor frame** is rendered with the sensor turned by the total m⊗s⊗b: each
-//!    pinhole's direction in the sensor frame at the reference temperature, s₀, becomes
-//!    (m⊗s⊗b)⁻¹ s₀; the frame is centroided (Gaussian fit) and Wahba's problem against the s₀
-//!    gives the total rotation ("raw");
-//! 3. the **autocollimator frames** of prisms A (sees m) and B (sees m⊗s) are rendered as the
-//!    return spot where the prism's face reflects the beam (`optics::autocollimator`: a tilt
-//!    about Y moves it along the rows, about Z along the columns; eq. 1–4 read it back), and the
-//!    **X-CCD frames** as the spot at tan(2α)/k (eq. 5–7 inverted, rigorous form); all are
-//!    centroided and turned back into prism angles;
-//! 4. the decoupling core gives s = A⁻¹⊗B ("decoupled", the flange's drift free of the
+//! 2. the rig of the configuration is built with those rotations (prism A = m, prism B = m⊗s,
+//!    boresight b, replacing `[autocollimator]`'s) and the star sensor's detector at T, and
+//!    every frame is drawn by [`render_views`], the code behind `render --view all`: the
+//!    collimator, the camera, the PSF atlas, motion, injected errors and the whole
+//!    `[autocollimator]` table apply as they do there;
+//! 3. the **star-sensor frames** (each pinhole turned by (m⊗s⊗b)⁻¹) are centroided (Gaussian
+//!    fit) and Wahba's problem against the pinholes' directions at the reference temperature
+//!    gives the total rotation ("raw"); the **autocollimator and X-CCD frames** are centroided
+//!    and read back through eq. 1–4 and 5–7 in their rigorous forms
+//!    ([`crate::decouple::prism_tilt`], [`crate::decouple::prism_roll`]) against the zero, the
+//!    same frames at the reference temperature, which holds the prisms' mounting tilts
+//!    ([`crate::decouple::prism_rotation`]). The frames are drawn by the mirror reflection of
+//!    `optics::autocollimator` (vectors) and read by the paper's equations: two independent
+//!    forms, so an axis swap or a factor of two on either side shows against the truth;
+////! 4. the decoupling core gives s = A⁻¹⊗B ("decoupled", the flange's drift free of the
 //!    fixture, which is the paper's "flange − mounting"), and what the calibration is for:
 //!    **s⊗b = A⁻¹⊗raw**, the sensor's own drift with the fixture removed, and **b = B⁻¹⊗raw**,
 //!    the boresight relative to its flange. (The paper's eq. 9 subtracts s from the star-map
@@ -34,35 +39,27 @@ use crate::centroid::{centroid_frame, CentroidParams, Method};
 use crate::config::Config;
 use crate::decouple::thermal::{ThermalModel, ARCSEC_PER_RAD};
 use crate::decouple::{
-    angles, decoupled, prism_roll, prism_tilt, rotation, to_measurement_frame, Variant,
+    angles, decoupled, prism_roll, prism_rotation, prism_tilt, rotation, to_measurement_frame,
+    Variant,
 };
 use crate::error::{Error, Result};
-use crate::frame::{FrameSpec, RenderOptions};
-use crate::model::star::StarOnDetector;
-use crate::optics::autocollimator::return_offset_mm;
-use crate::render::Renderer;
-use crate::truth::TruthStar;
+use crate::frame::RenderOptions;
+use crate::render::{build_atlas, Renderer};
+use crate::rig::Rig;
+use crate::views::{render_views, View};
+use glam::DQuat;
 
-/// What the campaign runs.
+/// What the campaign runs. The rig itself (collimator, camera, detector, PSF, motion,
+/// injected errors, the autocollimator and the X-CCD) is the configuration's.
 #[derive(Clone, Debug, PartialEq)]
 pub struct CampaignParams {
     /// Temperatures, °C.
     pub temps_c: Vec<f64>,
     /// The thermal model.
     pub thermal: ThermalModel,
-    /// Autocollimator and X-CCD focal length, mm (the collimator's: "through the same optics").
-    pub ac_focal_length_mm: f64,
-    /// Their pixel pitch, µm.
-    pub ac_pixel_pitch_um: f64,
-    /// Their frame side, px.
-    pub ac_side_px: u32,
     /// M, mechanical → measurement frame (eq. 8), rows: the decoupled angles and their truth
     /// are reported in the measurement frame.
     pub measurement_matrix: [[f64; 3]; 3],
-    /// Electrons of a return spot.
-    pub spot_electrons_e: f64,
-    /// σ of a return spot, px.
-    pub spot_sigma_px: f64,
     /// Star-sensor frames averaged at each temperature (the star frame's roll about the
     /// boresight is ~20× noisier than its cross-boresight angles; averaging N frames divides
     /// every raw angle's noise by √N).
@@ -74,12 +71,7 @@ impl Default for CampaignParams {
         Self {
             temps_c: (0..18).map(|i| -25.0 + 5.0 * f64::from(i)).collect(),
             thermal: ThermalModel::default(),
-            ac_focal_length_mm: 1122.5,
-            ac_pixel_pitch_um: 5.5,
-            ac_side_px: 256,
             measurement_matrix: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
-            spot_electrons_e: 2e5,
-            spot_sigma_px: 1.5,
             // Our choice: 16 frames keep 18 temperatures at 2048² under a minute on lavapipe
             // and bring the roll's rate error to ~0.001–0.004 ″/°C (BENCHMARKS.md).
             star_frames_per_temperature: 16,
@@ -220,53 +212,143 @@ pub fn fit_line(x: &[f64], y: &[f64]) -> (f64, f64) {
     (slope, (rss / (n - 2.0) / sxx).sqrt())
 }
 
-struct Spot<'a> {
-    renderer: &'a mut Renderer,
-    cfg: &'a Config,
-    p: &'a CampaignParams,
-    seed: u64,
+/// The campaign's own settings for what it reads off the return views: the centroid
+/// method for a reticle's image, and how far a return may move from the zero's between two
+/// temperatures, px. The Gaussian fit: a cross-hair is symmetric about its centre, so the
+/// least-squares fit of a symmetric model is stationary there, and the fit converges to
+/// 1e-6 px; on a noiseless 2.2 px cross-hair it lands within 0.004 px of the centre at any
+/// pixel phase (the windowed IWC, whose square window cuts the arms unevenly, within 0.006 px).
+const RETURN_METHOD: Method = Method::Gauss;
+const RETURN_SEARCH_PX: f64 = 24.0;
+
+/// What the error-measurement path reads for one prism: its tilts (β, γ) from the
+/// autocollimator frame (eq. 1–4, rigorous) and its rotation α about X from the X-CCD frame
+/// (eq. 5–7, rigorous), rad, and where the two returns were found, px.
+#[derive(Clone, Copy, Debug)]
+struct PrismReading {
+    tilt_rad: (f64, f64),
+    roll_rad: f64,
+    autocollimator_px: (f64, f64),
+    x_ccd_px: (f64, f64),
 }
 
-impl Spot<'_> {
-    /// Renders one spot at (x, y) px of an autocollimator / X-CCD frame and measures it.
-    fn measure(&mut self, x: f64, y: f64, frame: u32) -> Result<(f64, f64)> {
-        let side = self.p.ac_side_px;
-        let star = [StarOnDetector {
-            x_px: x,
-            y_px: y,
-            electrons_e: self.p.spot_electrons_e,
-            sigma_px: self.p.spot_sigma_px,
-        }];
-        let spec = FrameSpec {
-            psf_atlas: None,
-            width_px: side,
-            height_px: side,
-            stars: &star,
-            detector: self.cfg.detector(),
-            seed: self.seed,
-            frame,
-        };
-        let adu = self.renderer.render(&spec, &RenderOptions::default())?.adu;
-        let img = Image::new(side as usize, side as usize, &adu)?;
-        let mut cp = CentroidParams {
-            method: Method::Gauss,
-            ..Default::default()
-        };
-        cp.detect.gain_e_per_adu = Some(self.cfg.detector.gain_e_per_adu);
-        let found = centroid_frame(&img, &cp, None)?.stars;
-        found
-            .iter()
-            .max_by(|a, b| a.flux.total_cmp(&b.flux))
-            .map(|c| (c.x, c.y))
-            .ok_or_else(|| Error::Invalid {
-                key: "campaign".into(),
-                message: format!("no return spot found in autocollimator frame {frame} (spot at {x:.1}, {y:.1} px)"),
-            })
+/// The measured centres of the detections in `frame` (centroided as a user would: the
+/// campaign's return method, the CCD's gain), brightest first.
+fn centroids(
+    frame: &crate::views::ViewFrame,
+    method: Method,
+    rig: &Rig,
+) -> Result<Vec<(f64, f64, f64)>> {
+    let f = &frame.frame;
+    let img = Image::new(f.width_px as usize, f.height_px as usize, &f.adu)?;
+    let mut cp = CentroidParams {
+        method,
+        ..Default::default()
+    };
+    cp.detect.gain_e_per_adu = Some(rig.detector.gain_e_per_adu);
+    cp.detect.saturation_adu = Some(f64::from((1u32 << rig.detector.bit_depth) - 1));
+    let mut v: Vec<(f64, f64, f64)> = centroid_frame(&img, &cp, None)?
+        .stars
+        .iter()
+        .filter(|c| c.flags == 0)
+        .map(|c| (c.x, c.y, c.flux))
+        .collect();
+    v.sort_by(|a, b| b.2.total_cmp(&a.2));
+    Ok(v)
+}
+
+/// The brightest detection within [`RETURN_SEARCH_PX`] of `near`.
+fn spot_near(
+    found: &[(f64, f64, f64)],
+    near: (f64, f64),
+    what: &str,
+    frame: u32,
+) -> Result<(f64, f64)> {
+    found
+        .iter()
+        .find(|c| (c.0 - near.0).hypot(c.1 - near.1) <= RETURN_SEARCH_PX)
+        .map(|c| (c.0, c.1))
+        .ok_or_else(|| Error::Invalid {
+            key: "campaign".into(),
+            message: format!(
+                "no return found in the {what} frame {frame} within {RETURN_SEARCH_PX} px of ({:.1}, {:.1}) px: \
+                 is the return too faint, off the CCD, or lost in the noise? ([autocollimator])",
+                near.0, near.1
+            ),
+        })
+}
+
+/// Renders the autocollimator and X-CCD views of `rig` (frame `frame`) and reads prisms A and
+/// B off them. `near` are where to look for each prism's returns (autocollimator, X-CCD).
+fn read_prisms(
+    renderer: &mut Renderer,
+    rig: &Rig,
+    frame: u32,
+    near: [((f64, f64), (f64, f64)); 2],
+) -> Result<[PrismReading; 2]> {
+    let views = render_views(
+        renderer,
+        rig,
+        &[],
+        &[View::Autocollimator, View::XCcd],
+        frame,
+        &RenderOptions::default(),
+        None,
+    )?;
+    let ac = &rig.autocollimator;
+    let f_mm = rig.geometry.collimator.focal_length_mm;
+    let pitch_mm = ac.pixel_pitch_um * 1e-3;
+    let k = pitch_mm / f_mm;
+    let (cx, cy) = (
+        0.5 * (f64::from(ac.width_px) - 1.0),
+        0.5 * (f64::from(ac.height_px) - 1.0),
+    );
+    let acf = centroids(&views[0], RETURN_METHOD, rig)?;
+    let xcf = centroids(&views[1], RETURN_METHOD, rig)?;
+    let read = |n: ((f64, f64), (f64, f64))| -> Result<PrismReading> {
+        let a = spot_near(&acf, n.0, "autocollimator", frame)?;
+        let x = spot_near(&xcf, n.1, "X-CCD", frame)?;
+        Ok(PrismReading {
+            tilt_rad: prism_tilt(
+                (a.0 - cx) * pitch_mm,
+                (a.1 - cy) * pitch_mm,
+                f_mm,
+                Variant::Rigorous,
+            ),
+            roll_rad: prism_roll(x.0 - cx, x.1 - cy, k, k, f_mm, Variant::Rigorous),
+            autocollimator_px: a,
+            x_ccd_px: x,
+        })
+    };
+    Ok([read(near[0])?, read(near[1])?])
+}
+
+/// The rig of `cfg` with the thermal model's rotations at temperature `t` (prism A = m,
+/// prism B = m⊗s, boresight b: they replace `[autocollimator]`'s rotations) and the star
+/// sensor's detector at `t` when `sensor_at_t` (the autocollimator and the X-CCD sit outside
+/// the thermal chamber, at the collimator's focus: their CCDs stay at the configured
+/// temperature).
+fn rig_at(cfg: &Config, th: &ThermalModel, t: f64, sensor_at_t: bool) -> Result<(Rig, [DQuat; 3])> {
+    let (m, s, b) = (
+        rotation(th.fixture.angles_rad(t, th.t_ref_c)),
+        rotation(th.flange.angles_rad(t, th.t_ref_c)),
+        rotation(th.boresight.angles_rad(t, th.t_ref_c)),
+    );
+    let mut c = cfg.clone();
+    if sensor_at_t {
+        c.detector.temperature_c = t;
     }
+    c.autocollimator.prism_a_arcsec = arcsec(angles(m));
+    c.autocollimator.prism_b_arcsec = arcsec(angles(m * s));
+    c.autocollimator.boresight_arcsec = arcsec(angles(b));
+    Ok((c.rig()?, [m, s, b]))
 }
 
-/// Runs the campaign on the scene of `cfg` (its stars at the reference temperature).
-/// `progress(done, total)` is called after each temperature.
+/// Runs the campaign on the rig of `cfg` (its scene's stars at the reference temperature):
+/// every frame is drawn by [`render_views`], as `render --view all` draws it (the collimator,
+/// the camera, the PSF atlas, motion, injected errors and `[autocollimator]` all apply), and
+/// every angle comes from the centroider's measurements on those frames. `progress(done,
+/// total)` is called after each temperature.
 pub fn run(
     renderer: &mut Renderer,
     cfg: &Config,
@@ -274,89 +356,105 @@ pub fn run(
     mut progress: impl FnMut(usize, usize),
 ) -> Result<CampaignReport> {
     let t0 = Instant::now();
-    let scene = cfg.scene_spec();
-    let stars = crate::scene::build(&scene)?;
-    let (w, h) = (cfg.frame.width_px, cfg.frame.height_px);
-    let cam = cfg.camera();
-    // Reference directions: single-star pinholes only (merged ones sit between two stars).
-    let reference: Vec<(usize, [f64; 3])> = stars
-        .iter()
-        .enumerate()
-        .filter(|(_, s)| s.sky.as_ref().is_none_or(|k| k.merged_hip.is_empty()))
-        .map(|(i, s)| (i, cam.unit_vector(s.x_px, s.y_px)))
-        .collect();
+    cfg.validate()?;
     let th = &p.thermal;
-    let ac_c = 0.5 * (f64::from(p.ac_side_px) - 1.0);
-    let pitch_mm = p.ac_pixel_pitch_um * 1e-3;
-    let k = pitch_mm / p.ac_focal_length_mm;
+    let (base, _) = rig_at(cfg, th, th.t_ref_c, false)?;
+    let stars = crate::scene::build(&base.scene)?;
+    let atlas = build_atlas(&base, renderer)?;
+    let cam = base.geometry.camera;
+    // Reference directions: single-star pinholes only (merged ones sit between two stars).
+    let reference: std::collections::HashMap<u32, [f64; 3]> = stars
+        .iter()
+        .filter(|s| s.sky.as_ref().is_none_or(|k| k.merged_hip.is_empty()))
+        .map(|s| (s.id, cam.unit_vector(s.x_px, s.y_px)))
+        .collect();
+    let n_temps = p.temps_c.len() as u32;
+    // The zero of the error-measurement path: its frames at the reference temperature (frame
+    // index n_temps, after the sweep's), where m = s = b = 0; a rig zeroes its autocollimator
+    // there. Which detection is which prism is told by the returns' nominal places (the zero
+    // frame's truth rows: labelling only, never a measurement); later frames look near the
+    // zero's measured returns.
+    let zero_views = render_views(
+        renderer,
+        &base,
+        &[],
+        &[View::Autocollimator, View::XCcd],
+        n_temps,
+        &RenderOptions::default(),
+        None,
+    )?;
+    let nominal = |v: usize, id: u32| {
+        let r = zero_views[v]
+            .truth_stars
+            .iter()
+            .find(|s| s.id == id)
+            .expect("a return for each prism");
+        (r.x_px, r.y_px)
+    };
+    let near0 = [1, 2].map(|id| (nominal(0, id), nominal(1, id)));
+    let zero = read_prisms(renderer, &base, n_temps, near0)?;
+    let near = zero.map(|z| (z.autocollimator_px, z.x_ccd_px));
     let adapter = renderer.adapter();
     let mut rows = Vec::new();
     for (it, &t) in p.temps_c.iter().enumerate() {
         let frame = it as u32;
-        // The detector at the step's temperature: its dark current follows it.
-        let mut at_t = cfg.clone();
-        at_t.detector.temperature_c = t;
-        let cfg = &at_t;
-        let (m, s, b) = (
-            rotation(th.fixture.angles_rad(t, th.t_ref_c)),
-            rotation(th.flange.angles_rad(t, th.t_ref_c)),
-            rotation(th.boresight.angles_rad(t, th.t_ref_c)),
-        );
+        let (rig, [m, s, b]) = rig_at(cfg, th, t, true)?;
         let total = m * s * b;
-        // Star-sensor frames: every pinhole turned by total⁻¹ in the sensor frame; the raw
-        // attitude is the mean of `star_frames_per_temperature` frames (independent noise,
-        // frame indices it·N + j), as a rig averages exposures on each temperature plateau.
+        // Star-sensor frames: the raw attitude is the mean of `star_frames_per_temperature`
+        // frames (independent noise, frame indices it·N + j), as a rig averages exposures on
+        // each temperature plateau.
         let n_frames = p.star_frames_per_temperature.max(1);
         let mut raws = Vec::with_capacity(n_frames as usize);
         let mut first = None;
         for j in 0..n_frames {
             let star_frame = frame * n_frames + j;
-            let mut moved: Vec<TruthStar> =
-                crate::scene::for_frame(&scene, cfg.render.seed, &stars, star_frame);
-            let inv = total.inverse();
-            for st in moved.iter_mut() {
-                let d = inv * glam::DVec3::from_array(cam.unit_vector(st.x_px, st.y_px));
-                if let Some((x, y)) = cam.project(d.to_array()) {
-                    st.x_px = x;
-                    st.y_px = y;
-                }
-            }
-            let on_det: Vec<StarOnDetector> = moved.iter().map(|s| s.on_detector()).collect();
-            let spec = FrameSpec {
-                psf_atlas: None,
-                width_px: w,
-                height_px: h,
-                stars: &on_det,
-                detector: cfg.detector(),
-                seed: cfg.render.seed,
-                frame: star_frame,
-            };
-            let adu = renderer.render(&spec, &RenderOptions::default())?.adu;
-            let img = Image::new(w as usize, h as usize, &adu)?;
+            let vf = render_views(
+                renderer,
+                &rig,
+                &stars,
+                &[View::StarSensor],
+                star_frame,
+                &RenderOptions::default(),
+                atlas.as_ref(),
+            )?
+            .pop()
+            .expect("the star-sensor view");
+            let f = &vf.frame;
+            let img = Image::new(f.width_px as usize, f.height_px as usize, &f.adu)?;
             let mut cp = CentroidParams {
                 method: Method::Gauss,
                 ..Default::default()
             };
-            cp.detect.gain_e_per_adu = Some(cfg.detector.gain_e_per_adu);
-            cp.detect.saturation_adu = Some(f64::from((1u32 << cfg.detector.bit_depth) - 1));
+            cp.detect.gain_e_per_adu = Some(rig.detector.gain_e_per_adu);
+            cp.detect.saturation_adu = Some(f64::from((1u32 << rig.detector.bit_depth) - 1));
             let star_report = centroid_frame(&img, &cp, None)?;
             let found = star_report.stars;
-            let truth: Vec<TruthPoint> = reference
+            // The truth rows say where each reference star was drawn: matching only.
+            let truth: Vec<(TruthPoint, [f64; 3])> = vf
+                .truth_stars
                 .iter()
-                .map(|&(i, _)| TruthPoint {
-                    id: i as u32,
-                    x_px: moved[i].x_px,
-                    y_px: moved[i].y_px,
+                .filter_map(|t| {
+                    reference.get(&t.id).map(|d| {
+                        (
+                            TruthPoint {
+                                id: t.id,
+                                x_px: t.x_px,
+                                y_px: t.y_px,
+                            },
+                            *d,
+                        )
+                    })
                 })
                 .collect();
-            let obs: Vec<Observation> = match_stars(&truth, &found, 2.0)
+            let points: Vec<TruthPoint> = truth.iter().map(|t| t.0).collect();
+            let obs: Vec<Observation> = match_stars(&points, &found, 2.0)
                 .iter()
                 .filter(|q| found[q.detection].flags == 0)
                 .map(|q| {
                     let c = &found[q.detection];
                     Observation {
                         sensor: cam.unit_vector(c.x, c.y),
-                        icrs: reference[q.truth].1,
+                        icrs: truth[q.truth].1,
                         sigma_rad: cam.sigma_rad(c),
                     }
                 })
@@ -369,37 +467,17 @@ pub fn run(
         }
         let (n_obs, sky_noise_adu) = first.expect("at least one star frame");
         let raw = [0, 1, 2].map(|a| raws.iter().map(|r| r[a]).sum::<f64>() / raws.len() as f64);
-        // Prisms: autocollimator (tilts about Y, Z) and X-CCD (about X) spots.
-        let mut spot = Spot {
-            renderer,
-            cfg,
-            p,
-            seed: cfg.render.seed ^ 0x5ca1ab1e,
+        // Prisms: the return views at this temperature, read against the zero.
+        let (ret_rig, _) = rig_at(cfg, th, t, false)?;
+        let now = read_prisms(renderer, &ret_rig, frame, near)?;
+        let prism = |i: usize| {
+            prism_rotation(
+                now[i].tilt_rad,
+                zero[i].tilt_rad,
+                now[i].roll_rad - zero[i].roll_rad,
+            )
         };
-        let mut prism = |q: glam::DQuat, n: u32| -> Result<[f64; 3]> {
-            let tru = angles(q);
-            let (dy, dz) = return_offset_mm(tru, p.ac_focal_length_mm);
-            let (x, y) = spot.measure(ac_c + dy / pitch_mm, ac_c + dz / pitch_mm, 4 * frame + n)?;
-            let (beta, gamma) = prism_tilt(
-                (x - ac_c) * pitch_mm,
-                (y - ac_c) * pitch_mm,
-                p.ac_focal_length_mm,
-                Variant::Rigorous,
-            );
-            let y_ccd = (2.0 * tru[0]).tan() / k;
-            let (xc, yc) = spot.measure(ac_c, ac_c + y_ccd, 4 * frame + n + 2)?;
-            let alpha = prism_roll(
-                xc - ac_c,
-                yc - ac_c,
-                k,
-                k,
-                p.ac_focal_length_mm,
-                Variant::Rigorous,
-            );
-            Ok([alpha, beta, gamma])
-        };
-        let pa = prism(m, 0)?;
-        let pb = prism(m * s, 1)?;
+        let (pa, pb) = (prism(0), prism(1));
         let mm = p.measurement_matrix;
         let dec = to_measurement_frame(mm, decoupled(pa, pb, Variant::Rigorous));
         let (ta, tb) = (angles(m), angles(m * s));

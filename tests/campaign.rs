@@ -36,7 +36,11 @@ fn decoupled_rates_match_the_truth_and_prisms_are_recovered() {
         }
     }
     for t in &rep.temperatures {
-        assert!(t.prism_error_arcsec < 0.01, "{t:?}");
+        // Each prism angle is half a return's angle, read against the zero's: the Gaussian fit
+        // of the default cross-hair (2e5 e⁻, σ 2.2 px) has a position σ of ~0.017 px (its
+        // reported error), so an angle's σ ≈ 0.5 · 1.01″/px · 0.017 · √2 ≈ 0.012″; the largest
+        // of six stays under 4σ.
+        assert!(t.prism_error_arcsec < 0.05, "{t:?}");
         assert!(t.stars >= 20);
     }
     // Dark current doubles every 6 °C: at 60 °C it adds ~100 e⁻ a pixel in 0.1 s, raising the
@@ -186,16 +190,18 @@ fn a_noiseless_campaign_recovers_the_configured_rotations() {
         star_frames_per_temperature: 2,
         thermal,
         measurement_matrix: [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
-        ..Default::default()
     };
     let rep = run(&mut r, &cfg, &p, |_, _| {}).unwrap();
     const ARCSEC: f64 = 1.0;
     for t in &rep.temperatures {
-        // Prism angles from noiseless spot frames: ADU rounding alone, ~3e-5″ (1e-3″ target).
-        assert!(t.prism_error_arcsec < 1e-3 * ARCSEC, "{t:?}");
+        // Prism angles from noiseless return frames: the Gaussian fit of a cross-hair lands
+        // within 0.004 px of its centre at any pixel phase (campaign::RETURN_METHOD), at the
+        // reading and at the zero: 0.5 · 1.01″/px · 2 · 0.004 px ≈ 0.004″; s, a difference
+        // of two prisms, twice that.
+        assert!(t.prism_error_arcsec < 5e-3 * ARCSEC, "{t:?}");
         for i in 0..3 {
             assert!(
-                (t.decoupled_arcsec[i] - t.truth_arcsec[i]).abs() < 2e-3 * ARCSEC,
+                (t.decoupled_arcsec[i] - t.truth_arcsec[i]).abs() < 1e-2 * ARCSEC,
                 "{t:?}"
             );
         }
@@ -206,5 +212,40 @@ fn a_noiseless_campaign_recovers_the_configured_rotations() {
                 "{t:?}"
             );
         }
+    }
+}
+
+#[test]
+fn the_campaign_draws_and_reads_the_configured_error_measurement_path() {
+    let Some(mut r) = renderer() else { return };
+    // Not the defaults: another CCD (7.4 µm pixels, 640 × 480), a pinhole reticle, a smaller
+    // prism face and other mounting tilts. Were any of them hard-coded on either side (the
+    // frames or the reading), the angles would miss by the ratio (7.4/5.5) or the spots would
+    // not be found.
+    let mut cfg = Config::default_scene();
+    cfg.detector.shot_noise = false;
+    cfg.detector.read_noise = false;
+    let ac = &mut cfg.autocollimator;
+    ac.pixel_pitch_um = 7.4;
+    ac.width_px = 640;
+    ac.height_px = 480;
+    ac.reticle = starplate::optics::autocollimator::Reticle::Pinhole;
+    ac.prism_aperture_mm = 15.0;
+    ac.prism_a_offset_arcsec = [-40.0, 30.0];
+    ac.prism_b_offset_arcsec = [50.0, -20.0];
+    // Configured rotations are replaced by the thermal model's.
+    ac.prism_a_arcsec = [100.0, 100.0, 100.0];
+    let p = CampaignParams {
+        temps_c: vec![-25.0, 60.0],
+        star_frames_per_temperature: 1,
+        ..Default::default()
+    };
+    let rep = run(&mut r, &cfg, &p, |_, _| {}).unwrap();
+    for t in &rep.temperatures {
+        // A pinhole of σ = 0.42·650 nm·1122.5 mm/15 mm = 20.4 µm (2.8 px) is fitted within
+        // ~0.002 px; 0.5 · 1.36″/px · 2 · 0.002 ≈ 0.003″.
+        assert!(t.prism_error_arcsec < 5e-3, "{t:?}");
+        // The rotations are the thermal model's (several arcsec at −25 °C), not the 100″.
+        assert!(t.prism_a_arcsec.iter().all(|a| a.abs() < 10.0), "{t:?}");
     }
 }

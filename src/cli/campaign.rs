@@ -138,7 +138,6 @@ pub fn run(a: &CampaignArgs) -> Result<()> {
         thermal: cfg.thermal.model(),
         measurement_matrix: cfg.thermal.measurement_matrix,
         star_frames_per_temperature: a.frames_per_temp,
-        ..Default::default()
     };
     let show = !a.json && std::io::stderr().is_terminal();
     let bar = indicatif::ProgressBar::new(p.temps_c.len() as u64);

@@ -76,6 +76,46 @@ pub fn prism_roll(x_px: f64, y_px: f64, kx: f64, ky: f64, f_mm: f64, v: Variant)
     }
 }
 
+/// A prism's rotation relative to its zero from what the error-measurement path reads: its
+/// tilts `(β, γ)` now and at the zero (each from [`prism_tilt`] on its autocollimator return;
+/// the zero, read at the reference temperature, holds the nominal mounting tilt), and its
+/// rotation `alpha_rad` about X from the X-CCD ([`prism_roll`], zero subtracted). The
+/// autocollimator sees only the face's normal (2 degrees of freedom), so a is the rotation
+/// with X component α that takes the zero's normal n₀ = R(0, β₀, γ₀)·X̂ onto
+/// n = R(0, β, γ)·X̂; its Y and Z components are solved by Newton's method from the
+/// small-angle guess (β − β₀, γ − γ₀), which is off by ~α·|mounting tilt| (3e-4″ for 1″ of
+/// roll and 60″ of tilt).
+pub fn prism_rotation(tilt_rad: (f64, f64), zero_tilt_rad: (f64, f64), alpha_rad: f64) -> [f64; 3] {
+    let normal = |b: f64, g: f64| rotation([0.0, b, g]) * DVec3::X;
+    let (n, n0) = (
+        normal(tilt_rad.0, tilt_rad.1),
+        normal(zero_tilt_rad.0, zero_tilt_rad.1),
+    );
+    let resid = |y: f64, z: f64| {
+        let m = rotation([alpha_rad, y, z]) * n0 - n;
+        (m.y, m.z)
+    };
+    let (mut y, mut z) = (tilt_rad.0 - zero_tilt_rad.0, tilt_rad.1 - zero_tilt_rad.1);
+    for _ in 0..8 {
+        let (fy, fz) = resid(y, z);
+        if fy.hypot(fz) < 1e-16 {
+            break;
+        }
+        // Numerical Jacobian: the residual is smooth and near-linear at these angles.
+        let h = 1e-7;
+        let (ay, az) = resid(y + h, z);
+        let (by, bz) = resid(y, z + h);
+        let (j11, j21, j12, j22) = ((ay - fy) / h, (az - fz) / h, (by - fy) / h, (bz - fz) / h);
+        let det = j11 * j22 - j12 * j21;
+        if det.abs() < 1e-30 {
+            break;
+        }
+        y -= (j22 * fy - j12 * fz) / det;
+        z -= (-j21 * fy + j11 * fz) / det;
+    }
+    [alpha_rad, y, z]
+}
+
 /// Eq. 8: angles into the star sensor's measurement frame through M (mechanical →
 /// measurement).
 pub fn to_measurement_frame(m: [[f64; 3]; 3], d: [f64; 3]) -> [f64; 3] {
@@ -168,6 +208,43 @@ mod tests {
         let d = -DVec3::X;
         let t = d - 2.0 * d.dot(n) * n;
         (f * t.y / t.x, f * t.z / t.x)
+    }
+
+    #[test]
+    fn a_prisms_rotation_comes_back_from_its_returns_beside_its_mounting_tilt() {
+        let f = 1122.5;
+        // The reading of a face whose normal is n: its mirror return's offset, then eq. 1–4.
+        let read = |n: DVec3| {
+            let t = -DVec3::X + 2.0 * n.x * n;
+            prism_tilt(f * t.y / t.x, f * t.z / t.x, f, Variant::Rigorous)
+        };
+        let mut worst_naive: f64 = 0.0;
+        for (i, a) in [
+            [1.5, -2.0, 0.7],
+            [-3.0, 0.4, 2.5],
+            [0.0, 1.0, -1.0],
+            [2.0, 0.0, 0.0],
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let a = a.map(|v| v * ARCSEC);
+            let mount = rotation([
+                0.0,
+                [-60.0, 60.0, 100.0, -45.0][i] * ARCSEC,
+                [0.0, 30.0, -80.0, 10.0][i] * ARCSEC,
+            ]);
+            let zero = read(mount * DVec3::X);
+            let now = read(rotation(a) * mount * DVec3::X);
+            let got = prism_rotation(now, zero, a[0]);
+            for k in 0..3 {
+                assert!((got[k] - a[k]).abs() < 1e-13, "{i}: {got:?} vs {a:?}");
+            }
+            let naive = [now.0 - zero.0, now.1 - zero.1];
+            worst_naive = worst_naive.max((naive[0] - a[1]).abs().max((naive[1] - a[2]).abs()));
+        }
+        // The small-angle difference misses by α × tilt (~1e-4″): the solve is what removes it.
+        assert!(worst_naive > 1e-10, "{worst_naive}");
     }
 
     #[test]
