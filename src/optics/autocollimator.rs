@@ -15,7 +15,10 @@
 //!   the angles by their spot's axis), kept as `decouple::Variant::PaperLiteral`.
 //! - **X-CCD**: a prism rotated by α about X puts its spot tan(2α)/k_y rows from the centre
 //!   (eq. 5–7 inverted, rigorous form), k = pitch/f rad/px; A's spot sits half the configured
-//!   separation left of the centre, B's right.
+//!   separation left of the centre, B's right. This is the paper's model, not a derivation: a
+//!   plane face turned about the beam's own axis (X) returns the beam unchanged, so a real
+//!   X-CCD needs an arrangement the paper does not describe (a face inclined to X, a roof
+//!   prism); the spot at tan(2α)/k stands for it.
 //!
 //! The reticle is a pinhole (one Gaussian of the return's σ), a cross-hair (two lines of
 //! sub-stars 0.25 px apart), or both.
