@@ -1,7 +1,8 @@
 // The PSF atlas: pupil fields A·exp(i·2π·W·λ_ref/λ) of a batch of jobs (one per spectral
-// band of one field node), and their polychromatic sum Σ gain_b·|FFT|², fft-shifted, into one
-// slot of the atlas. The FFT between them is `fft.wgsl`.
-// CPU twin: `optics::pupil::sample_view` and `optics::psf::polychromatic_view`.
+// band of one field node), and their polychromatic sums Σ gain_cb·|FFT_b|², fft-shifted, one a
+// colour c (each colour its own run of `job_count` jobs, its own gains), into consecutive
+// slots of the atlas. The FFT between them is `fft.wgsl`.
+// CPU twin: `optics::pupil::sample_view` and `optics::psf::polychromatic_colours`.
 
 struct Params {
     // Grid side, samples.
@@ -21,7 +22,9 @@ struct Params {
     // First row and column of the square the pupils lie in (the rest of the field buffer is
     // cleared by the host and stays zero).
     box_lo: u32,
-    _pad0: u32,
+    // Colours summed (1…MAX_COLOURS): colour c's gains are jobs job_base + c·job_count + b,
+    // its sum goes to slot out_slot + c.
+    colour_count: u32,
     _pad1: u32,
     _pad2: u32,
 }
@@ -160,6 +163,9 @@ fn pupil(@builtin(global_invocation_id) gid_in: vec3<u32>) {
     field[gid.z * n * n + gid.y * n + gid.x] = out;
 }
 
+// Colours an accumulation sums at most (`[optics.atlas] colour_temperatures_k`: 1–16).
+const MAX_COLOURS: u32 = 16u;
+
 @compute @workgroup_size(16, 16)
 fn accumulate(@builtin(global_invocation_id) gid: vec3<u32>) {
     let n = p.n;
@@ -169,10 +175,16 @@ fn accumulate(@builtin(global_invocation_id) gid: vec3<u32>) {
     // Output (row, col) holds frequency ((row + n/2) mod n, (col + n/2) mod n).
     let h = n / 2u;
     let src = ((gid.y + h) % n) * n + (gid.x + h) % n;
-    var s = 0.0;
+    // Each band's |FFT|² is read once and added to every colour's sum.
+    var s: array<f32, MAX_COLOURS>;
     for (var k = 0u; k < p.job_count; k++) {
         let z = field[k * n * n + src];
-        s += jobs[p.job_base + k].gain * dot(z, z);
+        let e = dot(z, z);
+        for (var c = 0u; c < p.colour_count; c++) {
+            s[c] += jobs[p.job_base + c * p.job_count + k].gain * e;
+        }
     }
-    atlas[p.out_slot * n * n + gid.y * n + gid.x] = s;
+    for (var c = 0u; c < p.colour_count; c++) {
+        atlas[(p.out_slot + c) * n * n + gid.y * n + gid.x] = s[c];
+    }
 }

@@ -1,6 +1,7 @@
 // star_atlas.wgsl: the star pass through the PSF atlas. Expected electrons per pixel from a
 // list of stars, each drawn with the atlas PSF of its field (bilinear between the four nearest
-// field nodes), integrated exactly over each pixel from the nodes' summed-area tables.
+// field nodes) and its colour (linear between the two colours around its rms wavelength),
+// integrated exactly over each pixel from the nodes' summed-area tables.
 // CPU twin: src/optics/atlas.rs `render_expected`. Pipelines: gpu::StarAtlasPipeline, label
 // "starplate.star_atlas", entry points `stamp` then `main` (or `accumulate` for later chunks).
 //
@@ -43,8 +44,9 @@ struct AtlasParams {
     // Index in `tiles` of the band's first active tile (after the entries), and their count.
     active_at: u32,
     active_count: u32,
-    _pad0: u32,
-    _pad1: u32,
+    // Nodes a colour: colour c + 1's tables start this many nodes after colour c's.
+    colour_stride: u32,
+    _pad: u32,
 }
 
 struct AtlasStar {
@@ -55,13 +57,15 @@ struct AtlasStar {
     dx_px: f32,
     dy_px: f32,
     electrons_e: f32,
-    // Lower-left field node, j·nodes_x + i, and the fractions towards i + 1 and j + 1.
+    // Lower-left field node of the star's colour c, c·colour_stride + j·nodes_x + i, and the
+    // fractions towards i + 1 and j + 1.
     node: u32,
     fx: f32,
     fy: f32,
     // Where the star's stamp starts in `stamps` (vec4 rows).
     stamp_at: u32,
-    _pad: u32,
+    // Fraction towards colour c + 1 (0: colour c alone, and its tables only are read).
+    fc: f32,
 }
 
 @group(0) @binding(0) var<uniform> params: AtlasParams;
@@ -98,12 +102,20 @@ fn stamp_blocks(s: AtlasStar) -> vec4<u32> {
     return vec4<u32>(b0, b1 - b0 + 1u);
 }
 
-// The node-weighted integral F at the pixel corner (col − ½, row − ½).
-fn corner(s: AtlasStar, w: vec4<f32>, bases: vec4<u32>, col: i32, row: i32) -> f32 {
+// The node- and colour-weighted integral F at the pixel corner (col − ½, row − ½): the four
+// field nodes of colour c weighted by w, and when the star blends (fc > 0) those of colour
+// c + 1 (`next` more in the table) weighted by w2.
+fn corner(s: AtlasStar, w: vec4<f32>, w2: vec4<f32>, bases: vec4<u32>, next: u32, col: i32, row: i32) -> f32 {
     let ex = (f32(col - s.box_x0) - 0.5 - s.dx_px - params.origin_px) * params.oversample;
     let ey = (f32(row - s.box_y0) - 0.5 - s.dy_px - params.origin_px) * params.oversample;
-    return w.x * integral(bases.x, ex, ey) + w.y * integral(bases.y, ex, ey)
+    var f = w.x * integral(bases.x, ex, ey) + w.y * integral(bases.y, ex, ey)
         + w.z * integral(bases.z, ex, ey) + w.w * integral(bases.w, ex, ey);
+    if (s.fc > 0.0) {
+        let b = bases + vec4<u32>(next);
+        f += w2.x * integral(b.x, ex, ey) + w2.y * integral(b.y, ex, ey)
+            + w2.z * integral(b.z, ex, ey) + w2.w * integral(b.w, ex, ey);
+    }
+    return f;
 }
 
 @compute @workgroup_size(64, 1, 1)
@@ -121,19 +133,22 @@ fn stamp(
     let row0 = i32(blocks.y * BLOCK);
     let cols = blocks.z * BLOCK;
     let rows = blocks.w * BLOCK;
-    let w = vec4<f32>((1.0 - s.fx) * (1.0 - s.fy), s.fx * (1.0 - s.fy), (1.0 - s.fx) * s.fy, s.fx * s.fy);
+    let wf = vec4<f32>((1.0 - s.fx) * (1.0 - s.fy), s.fx * (1.0 - s.fy), (1.0 - s.fx) * s.fy, s.fx * s.fy);
+    let w = (1.0 - s.fc) * wf;
+    let w2 = s.fc * wf;
     let table = params.side * params.side;
+    let next = params.colour_stride * table;
     let bases = vec4<u32>(s.node, s.node + 1u, s.node + params.nodes_x, s.node + params.nodes_x + 1u) * table;
     // The corners of the row above the current pixel row.
     var above: array<f32, MAX_STAMP_CORNERS>;
     for (var c = 0u; c <= cols; c = c + 1u) {
-        above[c] = corner(s, w, bases, col0 + i32(c), row0);
+        above[c] = corner(s, w, w2, bases, next, col0 + i32(c), row0);
     }
     for (var r = 0u; r < rows; r = r + 1u) {
-        var left = corner(s, w, bases, col0, row0 + i32(r) + 1);
+        var left = corner(s, w, w2, bases, next, col0, row0 + i32(r) + 1);
         var v: vec4<f32>;
         for (var c = 0u; c < cols; c = c + 1u) {
-            let right = corner(s, w, bases, col0 + i32(c) + 1, row0 + i32(r) + 1);
+            let right = corner(s, w, w2, bases, next, col0 + i32(c) + 1, row0 + i32(r) + 1);
             v[c % BLOCK] = s.electrons_e * ((right - left) - (above[c + 1u] - above[c]));
             above[c] = left;
             left = right;

@@ -158,17 +158,32 @@ pub fn build_atlas(rig: &Rig, renderer: &Renderer) -> Result<Option<Atlas>> {
             let (_, grid) = spec.fine_grid()?;
             let gpu = GpuPsf::new(&g.ctx, grid.n)?;
             let views = spec.views()?;
-            // Views in groups whose PSFs fit 64 MiB of device memory at once.
-            let per = ((64 << 20) / (grid.n * grid.n * 4)).max(1);
-            let mut fine: Vec<Vec<f64>> = Vec::with_capacity(views.len());
+            let weights = spec.colour_weights();
+            let k = weights.len();
+            // Views in groups whose PSFs (every colour's) fit 64 MiB of device memory at once.
+            let per = ((64 << 20) / (grid.n * grid.n * 4 * k)).max(1);
+            let mut per_view: Vec<Vec<Vec<f64>>> = Vec::with_capacity(views.len());
             for group in views.chunks(per) {
-                let psfs = gpu.polychromatic(&g.ctx, &spec.sensor, group, &spec.bands, grid)?;
-                fine.extend(
-                    psfs.into_iter()
-                        .map(|p| p.into_iter().map(f64::from).collect()),
-                );
+                let psfs = gpu.polychromatic_colours(
+                    &g.ctx,
+                    &spec.sensor,
+                    group,
+                    &spec.bands,
+                    &weights,
+                    grid,
+                )?;
+                let mut it = psfs.into_iter();
+                for _ in group {
+                    per_view.push(
+                        (&mut it)
+                            .take(k)
+                            .map(|p| p.into_iter().map(f64::from).collect())
+                            .collect(),
+                    );
+                }
             }
-            spec.from_fine(&fine).map(with_camera)
+            spec.from_fine(&crate::optics::atlas::colour_major(per_view))
+                .map(with_camera)
         }
     }
 }

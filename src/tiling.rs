@@ -184,6 +184,7 @@ pub fn atlas_chunks(
         }
         entries += tiles;
         let nw = atlas.node_weights(s.x_px, s.y_px);
+        let (colour, fc) = atlas.colour_weights(s.colour_nm);
         out.push(AtlasStar {
             box_x0: b[0] as i32,
             box_y0: b[1] as i32,
@@ -192,11 +193,11 @@ pub fn atlas_chunks(
             dx_px: (s.x_px - b[0] as f64) as f32,
             dy_px: (s.y_px - b[1] as f64) as f32,
             electrons_e: s.electrons_e as f32,
-            node: (nw.j * atlas.nodes[0] + nw.i) as u32,
+            node: (colour * atlas.nodes_per_colour() + nw.j * atlas.nodes[0] + nw.i) as u32,
             fx: nw.fx as f32,
             fy: nw.fy as f32,
             stamp_at: stamp_rows as u32,
-            pad: 0,
+            fc: fc as f32,
         });
         stamp_rows += rows;
         boxes.push(GpuStar {

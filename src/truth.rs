@@ -57,6 +57,7 @@ impl TruthStar {
             y_px: self.y_px,
             electrons_e: self.electrons_e,
             sigma_px: self.sigma_px,
+            colour_nm: self.sky.as_ref().map(|k| k.rms_wavelength_nm),
         }
     }
 }
@@ -118,6 +119,10 @@ pub struct SkyTruth {
     pub star_electrons_e: f64,
     /// Electrons per band (the polychromatic PSF's weights), before the frame's jitter.
     pub band_electrons_e: Vec<f64>,
+    /// The rms wavelength of the electrons the pinhole (rig) or star (sky) gives over
+    /// 400–1100 nm, nm: the colour the PSF atlas draws it in
+    /// (`sky::photometry::rms_wavelength_nm`).
+    pub rms_wavelength_nm: f64,
     /// HIP numbers merged into this pinhole, `;`-separated.
     pub merged_hip: String,
 }

@@ -169,8 +169,11 @@ pub struct AtlasParams {
     pub active_at: u32,
     /// Active tiles in the band: the tile pass's workgroups.
     pub active_count: u32,
+    /// Nodes a colour, nodes_x·nodes_y: colour c + 1's tables start this many nodes after
+    /// colour c's.
+    pub colour_stride: u32,
     /// Padding to 16 bytes.
-    pub _pad: [u32; 2],
+    pub _pad: u32,
 }
 
 /// `AtlasStar` of `star_atlas.wgsl`.
@@ -191,7 +194,7 @@ pub struct AtlasStar {
     pub dy_px: f32,
     /// Electrons.
     pub electrons_e: f32,
-    /// Lower-left node.
+    /// Lower-left node of the star's colour c: c·nodes_x·nodes_y + j·nodes_x + i.
     pub node: u32,
     /// Fraction towards node i + 1.
     pub fx: f32,
@@ -199,6 +202,6 @@ pub struct AtlasStar {
     pub fy: f32,
     /// Where the star's stamp starts, in vec4 rows of `stamps`.
     pub stamp_at: u32,
-    /// Padding.
-    pub pad: u32,
+    /// Fraction towards colour c + 1 (0: the star's PSF is colour c's alone).
+    pub fc: f32,
 }

@@ -7,7 +7,7 @@ mod common;
 use starplate::config::{Config, PsfModel};
 use starplate::frame::{FrameSpec, RenderOptions};
 use starplate::model::star::StarOnDetector;
-use starplate::optics::atlas::{self, Atlas, AtlasSpec};
+use starplate::optics::atlas::{self, Atlas, AtlasColour, AtlasSpec};
 use starplate::optics::field::{FieldNode, FieldTable};
 use starplate::optics::psf;
 use starplate::optics::zernike::Wavefront;
@@ -29,6 +29,10 @@ fn spec() -> AtlasSpec {
             },
         })
         .collect();
+    let bands = psf::flat_bands(400.0, 1100.0, 4);
+    let colours =
+        [[0.4, 0.3, 0.2, 0.1], [0.1, 0.2, 0.3, 0.4]].map(|w: [f64; 4]| colour(&bands, &w));
+    let reference_colour_nm = 0.5 * (colours[0].rms_wavelength_nm + colours[1].rms_wavelength_nm);
     AtlasSpec {
         sensor: atlas::circular(53.6, 30.0),
         sensor_wavefront: Wavefront {
@@ -36,7 +40,9 @@ fn spec() -> AtlasSpec {
         },
         collimator: Some((FieldTable::new(632.8, nodes, "t").unwrap(), 232.0)),
         pupil_offset_mm: 1200.0,
-        bands: psf::flat_bands(400.0, 1100.0, 4),
+        bands,
+        colours: colours.to_vec(),
+        reference_colour_nm,
         pixel_pitch_um: 5.5,
         rotation_rad: 0.0,
         width_px: W,
@@ -46,6 +52,20 @@ fn spec() -> AtlasSpec {
         footprint_px: 10,
         grid_n: 256,
         pinhole_um: 0.0,
+    }
+}
+
+/// A colour of band weights `w` (unit sum) and its rms wavelength √(Σ w·λ²).
+fn colour(bands: &[psf::Band], w: &[f64]) -> AtlasColour {
+    let ms: f64 = bands
+        .iter()
+        .zip(w)
+        .map(|(b, w)| w * b.wavelength_nm.powi(2))
+        .sum();
+    AtlasColour {
+        label: "test".into(),
+        rms_wavelength_nm: ms.sqrt(),
+        weights: w.to_vec(),
     }
 }
 
@@ -74,6 +94,7 @@ fn star(x: f64, y: f64) -> StarOnDetector {
         y_px: y,
         electrons_e: 1e5,
         sigma_px: 1.0,
+        colour_nm: None,
     }
 }
 
@@ -81,7 +102,9 @@ fn star(x: f64, y: f64) -> StarOnDetector {
 fn nodes_sum_to_one_and_flux_is_conserved() {
     let a = spec().build_cpu().unwrap();
     let stride = a.side + 1;
-    for node in 0..9 {
+    // Every table: 9 nodes × 2 colours.
+    assert_eq!(a.sat.len(), 18 * stride * stride);
+    for node in 0..18 {
         let last = a.sat[node * stride * stride + stride * stride - 1];
         assert!((last - 1.0).abs() < 1e-12, "node {node}: {last}");
     }
@@ -177,13 +200,23 @@ fn gpu_build_matches_the_cpu_build() {
     let cpu = s.build_cpu().unwrap();
     let (_, grid) = s.fine_grid().unwrap();
     let gpu = starplate::gpu::psf::GpuPsf::new(&g.ctx, grid.n).unwrap();
-    let fine: Vec<Vec<f64>> = gpu
-        .polychromatic(&g.ctx, &s.sensor, &s.views().unwrap(), &s.bands, grid)
+    let k = s.colours.len();
+    let flat: Vec<Vec<f64>> = gpu
+        .polychromatic_colours(
+            &g.ctx,
+            &s.sensor,
+            &s.views().unwrap(),
+            &s.bands,
+            &s.colour_weights(),
+            grid,
+        )
         .unwrap()
         .into_iter()
         .map(|p| p.into_iter().map(f64::from).collect())
         .collect();
-    let built = s.from_fine(&fine).unwrap();
+    let per_view: Vec<Vec<Vec<f64>>> = flat.chunks(k).map(<[Vec<f64>]>::to_vec).collect();
+    let built = s.from_fine(&atlas::colour_major(per_view)).unwrap();
+    assert_eq!(built.sat.len(), cpu.sat.len());
     let worst = cpu
         .sat
         .iter()
@@ -205,6 +238,16 @@ fn gpu_star_pass_matches_the_f64_twin() {
     let mut stars = common::random_stars(5, 60, W, H);
     stars.push(star(0.1, 0.2));
     stars.push(star(f64::from(W) - 0.7, f64::from(H) - 0.2));
+    // Colours below, inside and above the atlas's two, and none (the reference).
+    let (blue, red) = (a.colour_nm[0], a.colour_nm[1]);
+    for (i, s) in stars.iter_mut().enumerate() {
+        s.colour_nm = match i % 4 {
+            0 => None,
+            1 => Some(blue - 20.0),
+            2 => Some(blue + (red - blue) * (i as f64 / 64.0)),
+            _ => Some(red + 5.0),
+        };
+    }
     let spec = through(&a, &stars);
     let opts = EXPECTED;
     let got = g.render(&spec, &opts).unwrap().expected_e.unwrap();
@@ -554,4 +597,127 @@ fn off_axis_nodes_of_a_turned_detector_see_the_rig_field() {
         // detector about the beam changes nothing.
         assert!((same.0 - c90.0).hypot(same.1 - c90.1) < 2e-3);
     }
+}
+
+/// Simpson's rule over [a, b] nm in 1 nm steps (the test's own integration).
+fn simpson(a: f64, b: f64, f: impl Fn(f64) -> f64) -> f64 {
+    let n = (b - a).round() as usize;
+    let n = n + n % 2;
+    let h = (b - a) / n as f64;
+    let mut s = f(a) + f(b);
+    for i in 1..n {
+        s += if i % 2 == 1 { 4.0 } else { 2.0 } * f(a + i as f64 * h);
+    }
+    s * h / 3.0
+}
+
+/// A black body's photon radiance at λ nm (unnormalised: 1/λ⁴ · 1/(exp(hc/λkT) − 1)).
+fn planck(l_nm: f64, t_k: f64) -> f64 {
+    let x = 6.626_070_15e-34 * 299_792_458.0 / (l_nm * 1e-9 * 1.380_649e-23 * t_k);
+    1.0 / (l_nm.powi(4) * x.exp_m1())
+}
+
+/// The second moment Σv·r²/Σv of an image about its own centroid, px².
+fn second_moment(img: &[f64]) -> f64 {
+    let (mut s, mut sx, mut sy) = (0.0, 0.0, 0.0);
+    for (i, v) in img.iter().enumerate() {
+        s += v;
+        sx += v * (i % W as usize) as f64;
+        sy += v * (i / W as usize) as f64;
+    }
+    let (cx, cy) = (sx / s, sy / s);
+    img.iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let (x, y) = ((i % W as usize) as f64 - cx, (i / W as usize) as f64 - cy);
+            v * (x * x + y * y)
+        })
+        .sum::<f64>()
+        / s
+}
+
+/// Issue #19 item 3(e): a red and a blue star's PSFs differ by what their own band weights
+/// predict. The default configuration's atlas (its 16 bands, its five black-body colours,
+/// the collimator and the pinhole) draws an M star (3500 K) and a B star (20000 K) on the
+/// axis, each at the rms wavelength of its detected photons; the prediction is Σ_b w_b·M_b,
+/// the star's own electrons per band (Planck × the default QE, integrated here by Simpson's
+/// rule) times the second moment of each band's PSF alone (the same atlas built with one
+/// colour a band). A mixture's second moment about a common centre is exactly that sum, so
+/// what is left is the colour blend's: two black bodies of the star's rms wavelength mixed
+/// instead of its own spectrum, which `sky::photometry::rms_wavelength_nm` makes exact for
+/// M_b = a·λ_b² + g (diffraction plus geometry); the footprint's cut of the Airy wings
+/// breaks that by ~1 % (measured: below 0.5 % of M). Must fail: drawn without their colours
+/// (both in the reference spectrum) the two stars have one moment.
+#[test]
+fn a_red_and_a_blue_star_get_the_psfs_their_band_weights_predict() {
+    let mut cfg = Config::default_scene();
+    cfg.frame.width_px = W;
+    cfg.frame.height_px = H;
+    cfg.optics.psf_model = PsfModel::Atlas;
+    cfg.optics.atlas.nodes_x = 2;
+    cfg.optics.atlas.nodes_y = 2;
+    let spec = cfg.atlas_spec().unwrap().unwrap();
+    let a = spec.build_cpu().unwrap();
+    let nb = spec.bands.len();
+    assert_eq!(nb, 16);
+    // Each band alone: one colour a band, its rms wavelength the band's centre.
+    let one_hot = AtlasSpec {
+        colours: (0..nb)
+            .map(|b| {
+                let mut w = vec![0.0; nb];
+                w[b] = 1.0;
+                colour(&spec.bands, &w)
+            })
+            .collect(),
+        ..spec.clone()
+    }
+    .build_cpu()
+    .unwrap();
+    let (x, y) = (a.centre_px[0] + 0.21, a.centre_px[1] - 0.37);
+    let draw = |at: &Atlas, colour_nm: Option<f64>| {
+        let s = StarOnDetector {
+            colour_nm,
+            ..star(x, y)
+        };
+        atlas::render_expected(at, W, H, &[s])
+    };
+    let band_m: Vec<f64> = one_hot
+        .colour_nm
+        .iter()
+        .map(|&l| second_moment(&draw(&one_hot, Some(l))))
+        .collect();
+    let qe =
+        |l: f64| starplate::sky::photometry::interp(&starplate::sky::photometry::DEFAULT_QE, l);
+    let (lo, hi) = (cfg.optics.bands.min_nm, cfg.optics.bands.max_nm);
+    let width = (hi - lo) / nb as f64;
+    let mut measured = Vec::new();
+    let mut predicted = Vec::new();
+    for t in [3500.0, 20000.0] {
+        let n = |l: f64| planck(l, t) * qe(l);
+        let rms = (simpson(400.0, 1100.0, |l| l * l * n(l)) / simpson(400.0, 1100.0, n)).sqrt();
+        let w: Vec<f64> = (0..nb)
+            .map(|b| simpson(lo + b as f64 * width, lo + (b + 1) as f64 * width, n))
+            .collect();
+        let total: f64 = w.iter().sum();
+        predicted.push(w.iter().zip(&band_m).map(|(w, m)| w * m).sum::<f64>() / total);
+        measured.push(second_moment(&draw(&a, Some(rms))));
+        eprintln!(
+            "{t} K: rms {rms:.1} nm, M {:.4} px², predicted {:.4}",
+            measured.last().unwrap(),
+            predicted.last().unwrap()
+        );
+    }
+    for (m, p) in measured.iter().zip(&predicted) {
+        assert!((m / p - 1.0).abs() < 0.01, "measured {m}, predicted {p}");
+    }
+    // The red star's PSF is wider, by what the weights say (10 % of the difference).
+    let (dm, dp) = (measured[0] - measured[1], predicted[0] - predicted[1]);
+    assert!(dp > 0.05 * predicted[1], "predicted difference {dp}");
+    assert!(
+        (dm / dp - 1.0).abs() < 0.1,
+        "measured difference {dm}, predicted {dp}"
+    );
+    // Self-test: without their colours the two stars are drawn alike.
+    let plain = second_moment(&draw(&a, None));
+    assert!((plain - measured[0]).abs() > 0.3 * dp && (plain - measured[1]).abs() > 0.3 * dp);
 }

@@ -34,6 +34,7 @@ fn grid(snr: f64, seed: u64) -> (Vec<StarOnDetector>, f64) {
                 y_px: 24.0 * f64::from(i / 16) + 12.0 + uniform_open01(r[1]) - 0.5,
                 electrons_e: flux,
                 sigma_px: 1.0,
+                colour_nm: None,
             }
         })
         .collect();

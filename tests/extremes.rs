@@ -20,6 +20,7 @@ fn star(x: f64, y: f64, e: f64) -> StarOnDetector {
         y_px: y,
         electrons_e: e,
         sigma_px: 1.0,
+        colour_nm: None,
     }
 }
 

@@ -85,6 +85,7 @@ fn a_smear_has_the_predicted_length_and_conserves_flux() {
         y_px: 0.5 * (f64::from(H) - 1.0),
         electrons_e: 1e6,
         sigma_px: 1.2,
+        colour_nm: None,
     };
     let (s0, _, _, vx0, vy0) = moments(&render(&[star]));
     // About +Z at ω: the trail runs along the columns, length 2 f tan(ωT/2) ≈ f ω T.
@@ -126,6 +127,7 @@ fn a_rolling_shutter_stretches_and_shifts_a_trail_along_the_rows() {
         y_px: 30.0,
         electrons_e: 1e6,
         sigma_px: 1.2,
+        colour_nm: None,
     };
     let (_, _, _, _, vy0) = moments(&render(&[star]));
     // About +Y the stars run down the rows at v ≈ f ω (near the centre).

@@ -60,8 +60,9 @@ fn default_collimator_meets_the_paper_where_physics_allows() {
         assert!((f.sensor_nyquist_lp_per_mm_at_plate - 4.3414).abs() < 1e-3);
         assert!(f.mtf_sensor_nyquist_sagittal["poly"] > 0.9, "{f:?}");
         assert!(f.strehl > 0.5 && f.strehl <= 1.0);
-        // F/11.2: the Airy core is 2.3× the full aperture's; aberrations widen it further.
-        assert!(f.ee80_radius_um > 8.0 && f.ee80_radius_um < 15.0, "{f:?}");
+        // F/11.2: the Airy core is 2.3× the full aperture's (EE80 ≈ 1.0·λ·F#: 7.6 µm at the
+        // reference spectrum's ~680 nm); aberrations widen it further.
+        assert!(f.ee80_radius_um > 7.0 && f.ee80_radius_um < 15.0, "{f:?}");
         let sum: f64 = psfs[0].iter().sum();
         assert!((sum - 1.0).abs() < 1e-12);
     }
@@ -95,8 +96,12 @@ fn default_collimator_meets_the_paper_where_physics_allows() {
     );
 }
 
-/// EE80 of the unaberrated polychromatic PSF is the flat-weighted Airy's: each band's Airy
-/// EE(r) averaged, solved for 0.8 (bisection), within 1 %.
+/// EE80 of the unaberrated polychromatic PSF is the band-weighted Airy's: each band's Airy
+/// EE(r) averaged with the bands' weights (the reference spectrum's electrons, which must not
+/// be flat: the blue-weighted mean is the narrower), solved for 0.8 (bisection). The report
+/// integrates the sampled PSF as cell-constant, i.e. convolved with one sample's box (h = 2.24
+/// µm: Nyquist at 400 nm for F/11.2), which moves a radius of 3–4 samples outwards by about
+/// h²/(6r)/2 ≈ 1 % (measured +1.35 % at the reference spectrum's 7.4 µm): outwards, within 2 %.
 #[test]
 fn ee80_of_a_perfect_collimator_is_the_mean_airy() {
     let mut cfg = Config::default_scene();
@@ -108,14 +113,22 @@ fn ee80_of_a_perfect_collimator_is_the_mean_airy() {
     let o = cfg.collimator_optics().unwrap();
     let (r, _) = report::compute(&o).unwrap();
     let f_number = o.system.f_number();
+    let total: f64 = o.bands.iter().map(|b| b.weight).sum();
+    let (w_lo, w_hi) = (o.bands[0].weight / total, o.bands[15].weight / total);
+    assert!(w_lo > 4.0 * w_hi, "400 nm {w_lo}, 1100 nm {w_hi}");
     let ee = |radius: f64| {
         o.bands
             .iter()
             .map(|b| {
-                starplate::optics::psf::airy_encircled_energy(radius, b.wavelength_nm, f_number)
+                b.weight
+                    * starplate::optics::psf::airy_encircled_energy(
+                        radius,
+                        b.wavelength_nm,
+                        f_number,
+                    )
             })
             .sum::<f64>()
-            / o.bands.len() as f64
+            / total
     };
     let (mut lo, mut hi) = (0.0, 20.0);
     for _ in 0..60 {
@@ -128,7 +141,7 @@ fn ee80_of_a_perfect_collimator_is_the_mean_airy() {
     }
     let got = r.fields[0].ee80_radius_um;
     assert!(
-        (got / lo - 1.0).abs() < 0.01,
+        got > lo && got / lo - 1.0 < 0.02,
         "EE80 {got} µm, Airy mean {lo} µm"
     );
     for k in ["400", "650", "1100", "poly"] {

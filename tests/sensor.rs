@@ -272,6 +272,7 @@ fn blooming_bands_end_where_no_bloom_crosses() {
         y_px: 94.4,
         electrons_e: 1e5,
         sigma_px: 1.0,
+        colour_nm: None,
     };
     stars.push(bright);
     let defects = Defects {
@@ -399,6 +400,7 @@ fn bloom_total(mut render: impl FnMut(&FrameSpec) -> Vec<u16>) -> (f64, f64, usi
         y_px: 64.0,
         electrons_e: 4e6,
         sigma_px: 1.0,
+        colour_nm: None,
     }];
     let d = Defects {
         blooming: true,
@@ -449,6 +451,7 @@ fn blooming_conserves_charge_on_both_backends() {
         y_px: 64.0,
         electrons_e: 4e6,
         sigma_px: 1.0,
+        colour_nm: None,
     }];
     let det = Detector {
         background_e: 0.0,

@@ -188,6 +188,11 @@ fn shared_constants() -> Vec<SharedConstants> {
                 ("MAX_STAMP_CORNERS", star_atlas::MAX_STAMP_CORNERS as f64),
             ],
         ),
+        (
+            "psf",
+            shaders::validate(&shaders::psf()).unwrap(),
+            vec![("MAX_COLOURS", starplate::gpu::psf::MAX_COLOURS as f64)],
+        ),
     ]
 }
 

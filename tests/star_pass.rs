@@ -142,12 +142,14 @@ fn zero_stars_and_stars_wholly_outside_give_a_zero_frame() {
             y_px: 10.0,
             electrons_e: 1e6,
             sigma_px: 1.0,
+            colour_nm: None,
         },
         StarOnDetector {
             x_px: 10.0,
             y_px: 1e5,
             electrons_e: 1e6,
             sigma_px: 2.0,
+            colour_nm: None,
         },
     ];
     for stars in [&[][..], &outside[..]] {
@@ -173,18 +175,21 @@ fn stars_on_the_edges_lose_exactly_their_outside_flux() {
             y_px: 20.0,
             electrons_e: 1e5,
             sigma_px: 1.3,
+            colour_nm: None,
         }, // half off the left edge
         StarOnDetector {
             x_px: 49.5,
             y_px: 39.5,
             electrons_e: 1e5,
             sigma_px: 1.0,
+            colour_nm: None,
         }, // quarter on, corner
         StarOnDetector {
             x_px: 25.0,
             y_px: -3.0,
             electrons_e: 1e5,
             sigma_px: 1.0,
+            colour_nm: None,
         }, // mostly off the top
     ];
     for s in &stars {
@@ -224,6 +229,7 @@ fn flux_is_conserved_for_stars_inside_the_frame() {
             y_px: 25.0 + f64::from(i) * 0.11,
             electrons_e: 5e4,
             sigma_px: 0.5 + 0.1 * f64::from(i),
+            colour_nm: None,
         })
         .collect();
     for s in &stars {
@@ -272,6 +278,7 @@ fn noiseless_centroid_equals_truth_at_random_subpixel_phases() {
             y_px: 20.0 + u(1) * 8.0,
             electrons_e: 1e4,
             sigma_px: 0.6 + 1.4 * u(2),
+            colour_nm: None,
         };
         let (cx, cy) = centroid(w as usize, &render_expected(w, h, &[s]));
         assert!(
@@ -325,6 +332,7 @@ fn undersampled_centroid_bias_follows_the_analytic_s_curve() {
                 y_px: 24.0,
                 electrons_e: 1.0,
                 sigma_px: sigma,
+                colour_nm: None,
             }],
         );
         let (cx, _) = centroid(48, &img);

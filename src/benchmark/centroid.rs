@@ -261,6 +261,7 @@ fn accuracy(
                     y_px: SPACING_PX * ((i / n) as f64 + 0.5) + py,
                     electrons_e: flux,
                     sigma_px: sigma,
+                    colour_nm: None,
                 }
             })
             .collect();
@@ -322,6 +323,7 @@ fn scurve(r: &mut Renderer, bp: &BenchParams, sigma: f64, out: &mut Vec<ScurveRo
             y_px: SPACING_PX * 0.5,
             electrons_e: flux,
             sigma_px: sigma,
+            colour_nm: None,
         })
         .collect();
     let (w, h) = ((SPACING_PX as usize * m) as u32, SPACING_PX as u32);
@@ -389,6 +391,7 @@ pub fn run(r: &mut Renderer, bp: &BenchParams) -> Result<BenchReport> {
                 y_px: (v + 0.5) * f64::from(side) - 0.5,
                 electrons_e: zp_e * 10f64.powf(-0.4 * mags[i]),
                 sigma_px: 1.0,
+                colour_nm: None,
             }
         })
         .collect();

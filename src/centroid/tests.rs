@@ -18,6 +18,7 @@ fn star(x: f64, y: f64, e: f64, s: f64) -> StarOnDetector {
         y_px: y,
         electrons_e: e,
         sigma_px: s,
+        colour_nm: None,
     }
 }
 

@@ -202,6 +202,78 @@ impl Config {
 }
 
 impl Config {
+    /// The atlas's colours and the reference spectrum's rms wavelength (`[optics.atlas]
+    /// colour_temperatures_k`; one colour of the configured weights when `[optics.bands]
+    /// weights` are given).
+    fn atlas_colours(
+        &self,
+        bands: &[crate::optics::psf::Band],
+    ) -> Result<(Vec<crate::optics::atlas::AtlasColour>, f64)> {
+        use crate::sky::photometry::{band_weights, rms_wavelength_nm};
+        let b = &self.optics.bands;
+        if !b.weights.is_empty() {
+            let total: f64 = b.weights.iter().sum();
+            let ms: f64 = bands
+                .iter()
+                .zip(&b.weights)
+                .map(|(band, w)| w * band.wavelength_nm.powi(2))
+                .sum::<f64>()
+                / total;
+            let colour = crate::optics::atlas::AtlasColour {
+                label: "optics.bands.weights".into(),
+                rms_wavelength_nm: ms.sqrt(),
+                weights: b.weights.iter().map(|w| w / total).collect(),
+            };
+            let rms = colour.rms_wavelength_nm;
+            return Ok((vec![colour], rms));
+        }
+        let t = &self.optics.atlas.colour_temperatures_k;
+        check_range(
+            "optics.atlas.colour_temperatures_k",
+            t.len() as f64,
+            Range::closed(1.0, 15.0),
+        )?;
+        for (i, &k) in t.iter().enumerate() {
+            check_range(
+                &format!("optics.atlas.colour_temperatures_k[{i}]"),
+                k,
+                Range::closed(1000.0, 100_000.0),
+            )?;
+            if i > 0 && k <= t[i - 1] {
+                return Err(Error::Invalid {
+                    key: format!("optics.atlas.colour_temperatures_k[{i}]"),
+                    message: format!("{k} K does not exceed {} K: list them ascending", t[i - 1]),
+                });
+            }
+        }
+        let qe = self.sensor_qe_fn();
+        let colour =
+            |label: String, spectrum: &dyn Fn(f64) -> f64| crate::optics::atlas::AtlasColour {
+                label,
+                rms_wavelength_nm: rms_wavelength_nm(spectrum, &qe),
+                weights: band_weights(spectrum, &qe, b.min_nm, b.max_nm, b.count),
+            };
+        let mut colours: Vec<crate::optics::atlas::AtlasColour> = t
+            .iter()
+            .map(|&k| colour(format!("black body {k} K"), &super::black_body(k)))
+            .collect();
+        // The reference spectrum is a colour of its own: stars without a spectrum (random and
+        // list scenes) are then drawn from one colour's tables, exactly, at no blending cost.
+        let reference = colour(
+            "the reference spectrum (B−V 0.65)".into(),
+            &super::reference_spectrum(),
+        );
+        let reference_nm = reference.rms_wavelength_nm;
+        if colours
+            .iter()
+            .all(|c| (c.rms_wavelength_nm - reference_nm).abs() > 1e-9)
+        {
+            colours.push(reference);
+        }
+        colours.sort_by(|a, b| a.rms_wavelength_nm.total_cmp(&b.rms_wavelength_nm));
+        Ok((colours, reference_nm))
+    }
+
     /// The atlas this configuration asks for (`None` for the Gaussian PSF), checked.
     pub fn atlas_spec(&self) -> Result<Option<crate::optics::atlas::AtlasSpec>> {
         if self.optics.psf_model != PsfModel::Atlas {
@@ -265,6 +337,7 @@ impl Config {
                 ),
             });
         }
+        let (colours, reference_colour_nm) = self.atlas_colours(&c.bands)?;
         let spec = crate::optics::atlas::AtlasSpec {
             sensor: crate::optics::atlas::circular(
                 self.sensor.focal_length_mm,
@@ -276,6 +349,8 @@ impl Config {
                 .then(|| (c.table.clone(), c.system.aperture.diameter_mm)),
             pupil_offset_mm: a.pupil_offset_mm,
             bands: c.bands.clone(),
+            colours,
+            reference_colour_nm,
             pixel_pitch_um: self.sensor.pixel_pitch_um,
             rotation_rad: self.sensor.rotation_deg.to_radians(),
             width_px: self.frame.width_px,

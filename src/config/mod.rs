@@ -351,7 +351,26 @@ impl Default for OpticsConfig {
     }
 }
 
+/// The reference spectrum's photon spectrum (unit scale: only its shape is used): a black body
+/// of B−V = `sky::photometry::REFERENCE_B_V`.
+pub fn reference_spectrum() -> impl Fn(f64) -> f64 {
+    black_body(crate::sky::photometry::teff_from_bv(
+        crate::sky::photometry::REFERENCE_B_V,
+    ))
+}
+
+/// A black body's photon spectrum of temperature `teff_k` (unit scale).
+pub fn black_body(teff_k: f64) -> impl Fn(f64) -> f64 {
+    move |l| crate::sky::photometry::planck_photons_per_nm(l, teff_k)
+}
+
 impl Config {
+    /// The sensor's quantum efficiency as a function of λ, nm.
+    pub fn sensor_qe_fn(&self) -> impl Fn(f64) -> f64 {
+        let qe = self.sensor.qe();
+        move |l| crate::sky::photometry::interp(&qe, l)
+    }
+
     /// The collimator's optics (checked).
     pub fn collimator_optics(&self) -> Result<CollimatorOptics> {
         let mut c = optics::collimator_optics(
@@ -361,6 +380,21 @@ impl Config {
             self.rig.collimator_focal_length_mm,
             self.rig.collimator_field_deg,
         )?;
+        // Without configured weights, the bands are weighted by the electrons of the reference
+        // spectrum (a black body of B−V 0.65) through the sensor's QE: the report's "poly".
+        if self.optics.bands.weights.is_empty() {
+            let b = &self.optics.bands;
+            let w = crate::sky::photometry::band_weights(
+                reference_spectrum(),
+                self.sensor_qe_fn(),
+                b.min_nm,
+                b.max_nm,
+                b.count,
+            );
+            for (band, w) in c.bands.iter_mut().zip(w) {
+                band.weight = w;
+            }
+        }
         // The sensor's Nyquist, 1/(2p) on its focal plane, is ν_s·f_s rad⁻¹, ν_s·f_s/f_c on
         // the plate.
         let s = &self.sensor;

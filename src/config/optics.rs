@@ -88,8 +88,10 @@ pub struct BandsConfig {
     pub max_nm: f64,
     /// Number of equal-width bands, sampled at their centres.
     pub count: usize,
-    /// Relative photon weight of each band (empty: flat in photon count, until the
-    /// radiometry chain supplies them).
+    /// Relative photon weight of each band. Empty (the default): the electrons of the
+    /// reference spectrum (a black body of B−V 0.65) through the sensor's QE for the report's
+    /// "poly" MTF, and each star's own colour in the PSF atlas (`[optics.atlas]
+    /// colour_temperatures_k`). Given: every star's PSF and the report use these.
     pub weights: Vec<f64>,
 }
 
@@ -349,6 +351,18 @@ pub struct AtlasConfig {
     /// Whether the star plate's pinhole (`rig.pinhole_diameter_um`, seen at d·f_s/f_c) is
     /// convolved in.
     pub pinhole: bool,
+    /// The atlas's colours: black bodies of these temperatures, K (1000–100000, ascending,
+    /// 1–15 of them), each weighting the bands by its electrons through the sensor's QE, and
+    /// the reference spectrum (B−V 0.65) besides, which draws the stars that have no spectrum
+    /// of their own (random and list scenes) from one colour. A star
+    /// is drawn with the blend of the two colours around the rms wavelength of its own
+    /// detected photons, so a red and a blue star get different PSFs. Our choice of default:
+    /// an M star (3000 K: 777 nm through the default QE) to the blue limit of a hot black body
+    /// (100000 K, nearly Rayleigh–Jeans: 600 nm), which the rig's pinholes need (a white LED
+    /// behind a long-pass filter: 604–621 nm on the default plate, bluer than any star); a star
+    /// beyond either end takes the end's PSF. Ignored when `[optics.bands] weights` are given: those
+    /// weights are then the one colour of every star.
+    pub colour_temperatures_k: Vec<f64>,
 }
 
 impl Default for AtlasConfig {
@@ -364,6 +378,7 @@ impl Default for AtlasConfig {
             pupil_offset_mm: 0.0,
             through_collimator: true,
             pinhole: true,
+            colour_temperatures_k: vec![3000.0, 4500.0, 6500.0, 12000.0, 100000.0],
         }
     }
 }

@@ -314,6 +314,7 @@ mod tests {
             y_px: y,
             electrons_e: e,
             sigma_px: 1.0,
+            colour_nm: None,
         }
     }
 

@@ -14,6 +14,10 @@ use crate::optics::psf::{Band, Grid, System};
 use crate::optics::pupil::{self, PupilWavefront};
 use crate::optics::zernike::{Term, Wavefront};
 
+/// Colours one accumulation sums at most (`psf.wgsl`'s `MAX_COLOURS`; the configuration allows
+/// 1–15 `[optics.atlas] colour_temperatures_k` and the reference spectrum).
+pub const MAX_COLOURS: usize = 16;
+
 /// `Params` of `psf.wgsl`.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Pod, Zeroable)]
@@ -36,8 +40,11 @@ pub struct PsfParams {
     pub out_slot: u32,
     /// First row and column of the pupils' square.
     pub box_lo: u32,
+    /// Colours the accumulation sums (their runs of jobs follow each other; their sums go to
+    /// consecutive slots).
+    pub colour_count: u32,
     /// Padding.
-    pub pad: [u32; 3],
+    pub pad: [u32; 2],
 }
 
 /// `Job` of `psf.wgsl`: one band of one field node.
@@ -292,6 +299,23 @@ impl GpuPsf {
         bands: &[Band],
         grid: Grid,
     ) -> Result<Vec<Vec<f32>>> {
+        let weights: Vec<f64> = bands.iter().map(|b| b.weight).collect();
+        self.polychromatic_colours(ctx, system, views, bands, &[weights], grid)
+    }
+
+    /// The polychromatic PSFs of each of `views` in each colour (a colour: one weight a band),
+    /// view-major (view v's colour c at v·colours + c), as
+    /// `optics::psf::polychromatic_colours` computes them in f64. Each band's pupil is
+    /// transformed once a view, and one pass adds each band's |FFT|² to every colour's sum.
+    pub fn polychromatic_colours(
+        &self,
+        ctx: &GpuContext,
+        system: &System,
+        views: &[PupilWavefront],
+        bands: &[Band],
+        colours: &[Vec<f64>],
+        grid: Grid,
+    ) -> Result<Vec<Vec<f32>>> {
         if grid.n != self.n as usize {
             return Err(Error::Invalid {
                 key: "optics.psf.grid_n".into(),
@@ -303,8 +327,9 @@ impl GpuPsf {
         }
         let n = grid.n;
         let nn = n * n;
+        let nb = bands.len();
+        let kc = colours.len();
         let r = system.aperture.radius_mm();
-        let total: f64 = bands.iter().map(|b| b.weight).sum();
         // Σ|A|² per band (it depends on the sampling only), in f64 as the CPU twin has it.
         let energies: Vec<f64> = bands
             .iter()
@@ -315,35 +340,39 @@ impl GpuPsf {
             .collect();
         let mut terms = Vec::new();
         let mut jobs = Vec::new();
+        // Per view, one run of `nb` jobs a colour (the same pupils, the colour's gains): the
+        // pupil and FFT passes read the first run, each colour's accumulation its own.
         for v in views {
             let (own_first, own_count) = pack_terms(&v.own, &mut terms)?;
             let (outer_first, outer_count) = pack_terms(&v.outer, &mut terms)?;
-            for (b, e) in bands.iter().zip(&energies) {
-                jobs.push(PsfJob {
-                    scale: (system.reference_wavelength_nm / b.wavelength_nm) as f32,
-                    step: (grid.pupil_step_mm(system, b.wavelength_nm) / r) as f32,
-                    gain: (b.weight / (total * nn as f64 * e)) as f32,
-                    sub_scale: v.sub_scale as f32,
-                    sub_offset: [v.sub_offset[0] as f32, v.sub_offset[1] as f32],
-                    own_first,
-                    own_count,
-                    outer_first,
-                    outer_count,
-                    pad: [0; 2],
-                });
+            for w in colours {
+                let total: f64 = w.iter().sum();
+                for ((b, e), wb) in bands.iter().zip(&energies).zip(w) {
+                    jobs.push(PsfJob {
+                        scale: (system.reference_wavelength_nm / b.wavelength_nm) as f32,
+                        step: (grid.pupil_step_mm(system, b.wavelength_nm) / r) as f32,
+                        gain: (wb / (total * nn as f64 * e)) as f32,
+                        sub_scale: v.sub_scale as f32,
+                        sub_offset: [v.sub_offset[0] as f32, v.sub_offset[1] as f32],
+                        own_first,
+                        own_count,
+                        outer_first,
+                        outer_count,
+                        pad: [0; 2],
+                    });
+                }
             }
         }
         let a = &system.aperture;
         let terms_buf = storage_init(ctx, "starplate.psf.terms", bytemuck::cast_slice(&terms));
         let jobs_buf = storage_init(ctx, "starplate.psf.jobs", bytemuck::cast_slice(&jobs));
-        let nb = bands.len() as u64;
         let field = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("starplate.psf.field"),
-            size: nb * nn as u64 * 8,
+            size: nb as u64 * nn as u64 * 8,
             usage: STORAGE,
             mapped_at_creation: false,
         });
-        let atlas_bytes = (views.len() * nn * 4) as u64;
+        let atlas_bytes = (views.len() * kc * nn * 4) as u64;
         let atlas = ctx.device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("starplate.psf.atlas"),
             size: atlas_bytes.max(256),
@@ -359,14 +388,20 @@ impl GpuPsf {
         let mut enc = ctx.device.create_command_encoder(&Default::default());
         let groups = (n as u32).div_ceil(16);
         let box_groups = box_side.div_ceil(16);
-        for slot in 0..views.len() {
-            let params = uniform(
+        if kc == 0 || kc > MAX_COLOURS {
+            return Err(Error::Invalid {
+                key: "optics.atlas.colour_temperatures_k".into(),
+                message: format!("{kc} colours: the atlas sums 1…{MAX_COLOURS}"),
+            });
+        }
+        let params_of = |job_base: usize, out_slot: usize| {
+            uniform(
                 ctx,
                 "starplate.psf.params",
                 &PsfParams {
                     n: n as u32,
-                    job_base: (slot * bands.len()) as u32,
-                    job_count: bands.len() as u32,
+                    job_base: job_base as u32,
+                    job_count: nb as u32,
                     spider_count: if a.spider_width_mm > 0.0 {
                         a.spider_count
                     } else {
@@ -375,16 +410,21 @@ impl GpuPsf {
                     obscuration: a.obscuration_ratio as f32,
                     spider_half_width: (0.5 * a.spider_width_mm / r) as f32,
                     spider_angle: a.spider_angle_deg.to_radians() as f32,
-                    out_slot: slot as u32,
+                    out_slot: out_slot as u32,
                     box_lo,
-                    pad: [0; 3],
+                    colour_count: kc as u32,
+                    pad: [0; 2],
                 },
-            );
+            )
+        };
+        for slot in 0..views.len() {
+            let first = slot * kc;
+            let params = params_of(first * nb, first);
             let bg = self
                 .pupil
                 .bind(ctx, &[&params, &jobs_buf, &terms_buf, &field, &atlas]);
             enc.clear_buffer(&field, 0, None);
-            let z = bands.len() as u32;
+            let z = nb as u32;
             self.pupil
                 .dispatch(&mut enc, &bg, [box_groups, box_groups, z]);
             self.record_fft2(ctx, &mut enc, &field, z, box_lo);

@@ -96,7 +96,10 @@ impl StarAtlasPipeline {
     /// Refuses a table larger than one binding, naming the keys that size it.
     pub fn table(&mut self, ctx: &GpuContext, atlas: &Atlas) -> Result<wgpu::Buffer> {
         if self.table.as_ref().is_none_or(|(id, _)| *id != atlas.id) {
-            let bytes = (atlas.nodes[0] * atlas.nodes[1] * atlas.side * atlas.side * 16) as u64;
+            let bytes = (atlas.sat.len() / ((atlas.side + 1) * (atlas.side + 1))
+                * atlas.side
+                * atlas.side
+                * 16) as u64;
             let limit = ctx
                 .limits
                 .max_storage_buffer_binding_size
@@ -105,7 +108,7 @@ impl StarAtlasPipeline {
                 return Err(Error::Invalid {
                     key: "optics.atlas".into(),
                     message: format!(
-                        "the atlas's table ({bytes} bytes: nodes_x × nodes_y × (footprint_px × oversample)² × 16) exceeds the adapter's {limit}-byte binding"
+                        "the atlas's table ({bytes} bytes: colours × nodes_x × nodes_y × (footprint_px × oversample)² × 16) exceeds the adapter's {limit}-byte binding"
                     ),
                 });
             }
@@ -228,6 +231,7 @@ impl StarPass for StarAtlasPipeline {
             height_px: plan.height_px,
             tiles_x: plan.width_px.div_ceil(TILE_PX),
             nodes_x: atlas.nodes[0] as u32,
+            colour_stride: atlas.nodes_per_colour() as u32,
             side: atlas.side as u32,
             oversample: atlas.oversample as f32,
             origin_px: atlas.origin_px as f32,

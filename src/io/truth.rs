@@ -92,6 +92,10 @@ pub struct TruthRow {
     /// Electrons the frame shows of the star.
     #[serde(default)]
     pub rendered_electrons_e: Option<f64>,
+    /// The rms wavelength of the star's detected photons, nm: the colour of its atlas PSF
+    /// (sky scenes; empty for others, which the atlas draws in its reference spectrum).
+    #[serde(default)]
+    pub rms_wavelength_nm: Option<f64>,
 }
 
 /// The truth rows of `stars` on a `width` × `height` frame.
@@ -137,6 +141,7 @@ pub fn truth_rows(stars: &[TruthStar], width: u32, height: u32) -> Vec<TruthRow>
                 rendered_x_px: s.injected.map(|i| i.rendered_x_px),
                 rendered_y_px: s.injected.map(|i| i.rendered_y_px),
                 rendered_electrons_e: s.injected.map(|i| i.rendered_electrons_e),
+                rms_wavelength_nm: k.map(|k| k.rms_wavelength_nm),
             }
         })
         .collect()

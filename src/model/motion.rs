@@ -116,6 +116,7 @@ impl Motion {
                     y_px: y,
                     electrons_e: e,
                     sigma_px: star.sigma_px,
+                    colour_nm: None,
                 })
             })
             .collect()
@@ -159,6 +160,7 @@ mod tests {
             y_px: 512.0,
             electrons_e: 1e4,
             sigma_px: 1.0,
+            colour_nm: None,
         });
         let len = subs.last().unwrap().x_px - subs[0].x_px;
         // Midpoints: the first and last sub-stars are half a step inside the ends.
@@ -243,6 +245,7 @@ mod tests {
             y_px: 4.0,
             electrons_e: 5.0,
             sigma_px: 1.0,
+            colour_nm: None,
         };
         assert_eq!(m.apply(&[s]), vec![s]);
     }

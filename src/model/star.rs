@@ -26,6 +26,10 @@ pub struct StarOnDetector {
     pub electrons_e: f64,
     /// Gaussian PSF σ, px.
     pub sigma_px: f64,
+    /// The rms wavelength of its detected photons, nm (`sky::photometry::rms_wavelength_nm`):
+    /// the PSF atlas draws it with the PSF of that colour. `None`: the atlas's reference
+    /// spectrum. The Gaussian PSF ignores it (σ is the star's own).
+    pub colour_nm: Option<f64>,
 }
 
 /// A star's footprint, clipped to the frame: inclusive pixel index ranges.
@@ -180,6 +184,7 @@ mod tests {
             y_px: 5.0,
             electrons_e: 1.0,
             sigma_px: 1.0,
+            colour_nm: None,
         };
         let f = footprint(&s, 10, 10).unwrap();
         assert_eq!((f.x0, f.x1, f.y0, f.y1), (0, 6, 0, 9));
@@ -194,6 +199,7 @@ mod tests {
             y_px: 50.0,
             electrons_e: 1.0,
             sigma_px: 1.5,
+            colour_nm: None,
         };
         assert!((fraction_in_frame(&s, 100, 100) - 0.5).abs() < 1e-12);
     }

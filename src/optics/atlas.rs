@@ -46,8 +46,14 @@ pub struct AtlasSpec {
     pub collimator: Option<(FieldTable, f64)>,
     /// Distance of the sensor's pupil from the collimator's exit pupil, mm.
     pub pupil_offset_mm: f64,
-    /// Spectral bands.
+    /// Spectral bands (their wavelengths; each colour has its own weights).
     pub bands: Vec<Band>,
+    /// The PSF's colours, sorted by rms wavelength: a star is drawn with the blend of the two
+    /// around its own ([`Atlas::colour_weights`]). At least one.
+    pub colours: Vec<AtlasColour>,
+    /// The rms wavelength of the reference spectrum, nm: the colour of a star without its own
+    /// (random and list scenes).
+    pub reference_colour_nm: f64,
     /// Pixel pitch, µm.
     pub pixel_pitch_um: f64,
     /// The detector's rotation about the boresight, rad (`sensor.rotation_deg`). The nodes
@@ -69,6 +75,18 @@ pub struct AtlasSpec {
     /// The star plate's pinhole as the sensor sees it: a uniform disk of this diameter in the
     /// sensor's focal plane (d·f_s/f_c), µm; 0: a point source.
     pub pinhole_um: f64,
+}
+
+/// One colour of the atlas: the photon weight of each band, and the rms wavelength of the
+/// detected photons it stands for (`sky::photometry::rms_wavelength_nm`).
+#[derive(Clone, Debug, PartialEq, serde::Serialize)]
+pub struct AtlasColour {
+    /// What it is (e.g. `black body 5800 K`).
+    pub label: String,
+    /// rms wavelength, nm.
+    pub rms_wavelength_nm: f64,
+    /// One weight a band (unit sum).
+    pub weights: Vec<f64>,
 }
 
 /// A built atlas.
@@ -93,8 +111,13 @@ pub struct Atlas {
     /// −(side/2 + 1/(2k))/oversample (the fine grid's samples are centred on the chief ray,
     /// so k × k bins start half a fine sample off it).
     pub origin_px: f64,
-    /// Summed-area tables, (side + 1)² per node, node (i, j) at index j·nodes_x + i.
+    /// Summed-area tables, (side + 1)² per node and colour: node (i, j) of colour c at index
+    /// c·nodes_x·nodes_y + j·nodes_x + i.
     pub sat: Vec<f64>,
+    /// The colours' rms wavelengths, nm, ascending.
+    pub colour_nm: Vec<f64>,
+    /// The reference spectrum's, nm (stars without a colour).
+    pub reference_colour_nm: f64,
     /// The camera that turns a star's pixel into its field tangents, in the detector's axes,
     /// for the node weights (built: the centred ideal camera of `centre_px` and `tan_per_px`;
     /// `render::build_atlas` sets the configuration's, with its principal point and
@@ -195,21 +218,39 @@ impl AtlasSpec {
         Ok(v)
     }
 
+    /// Each colour's band weights.
+    pub fn colour_weights(&self) -> Vec<Vec<f64>> {
+        self.colours.iter().map(|c| c.weights.clone()).collect()
+    }
+
     /// Builds the atlas on the CPU (f64, rustfft): the reference of the GPU build.
     pub fn build_cpu(&self) -> Result<Atlas> {
         let (_, grid) = self.fine_grid()?;
         let views = self.views()?;
-        let fine: Vec<Vec<f64>> = views
+        let weights = self.colour_weights();
+        let per_view: Vec<Vec<Vec<f64>>> = views
             .par_iter()
-            .map(|v| psf::polychromatic_view(&self.sensor, v, &self.bands, grid))
+            .map(|v| psf::polychromatic_colours(&self.sensor, v, &self.bands, &weights, grid))
             .collect::<Result<_>>()?;
-        self.from_fine(&fine)
+        self.from_fine(&colour_major(per_view))
     }
 
-    /// Bins, cuts and integrates fine-grid PSFs (one per node, in [`Self::views`] order),
-    /// after convolving them with the pinhole's disk.
+    /// Bins, cuts and integrates fine-grid PSFs (one per colour and node, colour-major: colour
+    /// c's node n at c·nodes + n, nodes in [`Self::views`] order), after convolving them with
+    /// the pinhole's disk.
     pub fn from_fine(&self, fine: &[Vec<f64>]) -> Result<Atlas> {
         let (k, grid) = self.fine_grid()?;
+        let nodes = self.nodes[0] * self.nodes[1];
+        if fine.len() != nodes * self.colours.len() {
+            return Err(Error::Invalid {
+                key: "optics.atlas".into(),
+                message: format!(
+                    "{} fine PSFs for {nodes} nodes × {} colours",
+                    fine.len(),
+                    self.colours.len()
+                ),
+            });
+        }
         let n = grid.n;
         let convolved: Vec<Vec<f64>>;
         let fine = if self.pinhole_um > 0.0 {
@@ -265,8 +306,23 @@ impl AtlasSpec {
             side,
             origin_px: -((side / 2) as f64 + 0.5 / k as f64) / self.oversample as f64,
             sat,
+            colour_nm: self.colours.iter().map(|c| c.rms_wavelength_nm).collect(),
+            reference_colour_nm: self.reference_colour_nm,
         })
     }
+}
+
+/// Per-view, per-colour PSFs (`[view][colour]`) reordered colour-major, as
+/// [`AtlasSpec::from_fine`] takes them.
+pub fn colour_major<T>(per_view: Vec<Vec<T>>) -> Vec<T> {
+    let k = per_view.first().map_or(0, Vec::len);
+    let mut cols: Vec<Vec<T>> = (0..k).map(|_| Vec::with_capacity(per_view.len())).collect();
+    for v in per_view {
+        for (c, p) in v.into_iter().enumerate() {
+            cols[c].push(p);
+        }
+    }
+    cols.into_iter().flatten().collect()
 }
 
 /// Bilinear node weights of a star: the lower-left node (i, j) and the fractions (fx, fy).
@@ -303,6 +359,30 @@ impl Atlas {
         NodeWeights { i, j, fx, fy }
     }
 
+    /// The colour blend of a star of rms wavelength `colour_nm` (`None`: the reference
+    /// spectrum's): the lower colour c and the fraction f towards c + 1, linear in the rms
+    /// wavelength, clamped to the colours' range (f = 0 beyond either end).
+    pub fn colour_weights(&self, colour_nm: Option<f64>) -> (usize, f64) {
+        let l = colour_nm.unwrap_or(self.reference_colour_nm);
+        let c = &self.colour_nm;
+        if c.len() < 2 || !l.is_finite() || l <= c[0] {
+            return (0, 0.0);
+        }
+        if l >= c[c.len() - 1] {
+            return (c.len() - 1, 0.0);
+        }
+        let k = c
+            .windows(2)
+            .position(|w| l < w[1])
+            .expect("l lies inside the colours' range");
+        (k, (l - c[k]) / (c[k + 1] - c[k]))
+    }
+
+    /// Field nodes a colour (the tables of colour c start at c times this).
+    pub fn nodes_per_colour(&self) -> usize {
+        self.nodes[0] * self.nodes[1]
+    }
+
     /// ∫ of node `node`'s PSF over [0, tx) × [0, ty) in table units (bilinear in the SAT).
     pub fn integral(&self, node: usize, tx: f64, ty: f64) -> f64 {
         let s = self.side as f64;
@@ -321,7 +401,7 @@ impl Atlas {
 }
 
 /// The CPU twin of `shaders/star_atlas.wgsl`: expected electrons per pixel with every star
-/// drawn through the atlas (each star's σ is ignored).
+/// drawn through the atlas in its colour (each star's σ is ignored).
 pub fn render_expected(
     atlas: &Atlas,
     width: u32,
@@ -338,12 +418,26 @@ pub fn render_expected(
         };
         let nw = atlas.node_weights(star.x_px, star.y_px);
         let nx = atlas.nodes[0];
-        let corners = [
+        let (colour, fc) = atlas.colour_weights(star.colour_nm);
+        let field = [
             (nw.j * nx + nw.i, (1.0 - nw.fx) * (1.0 - nw.fy)),
             (nw.j * nx + nw.i + 1, nw.fx * (1.0 - nw.fy)),
             (nw.j * nx + nx + nw.i, (1.0 - nw.fx) * nw.fy),
             (nw.j * nx + nx + nw.i + 1, nw.fx * nw.fy),
         ];
+        // The four field nodes of the star's colour, and of the next when it blends.
+        let stride = atlas.nodes_per_colour();
+        let mut corners: Vec<(usize, f64)> = field
+            .iter()
+            .map(|&(n, w)| (colour * stride + n, (1.0 - fc) * w))
+            .collect();
+        if fc > 0.0 {
+            corners.extend(
+                field
+                    .iter()
+                    .map(|&(n, w)| ((colour + 1) * stride + n, fc * w)),
+            );
+        }
         for row in b[1]..=b[3] {
             let y0 = ((row as f64 - 0.5 - star.y_px) - origin) * os;
             let y1 = y0 + os;

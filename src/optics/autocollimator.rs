@@ -212,6 +212,7 @@ pub fn reticle_image(ac: &AutocollimatorConfig, f_mm: f64, x: f64, y: f64) -> Ve
         y_px,
         electrons_e,
         sigma_px: sigma,
+        colour_nm: None,
     };
     let (pin, cross) = match ac.reticle {
         Reticle::Pinhole => (1.0, 0.0),

@@ -215,6 +215,32 @@ pub fn polychromatic_view(
     Ok(out)
 }
 
+/// The polychromatic PSFs of `wavefront` in several colours at once: colour c is
+/// Σ_b w_cb·PSF_b / Σ_b w_cb (`colours[c]` holds one weight a band of `bands`, whose own weights
+/// are unused). Each band's PSF is computed once.
+pub fn polychromatic_colours(
+    system: &System,
+    wavefront: &PupilWavefront,
+    bands: &[Band],
+    colours: &[Vec<f64>],
+    grid: Grid,
+) -> Result<Vec<Vec<f64>>> {
+    let mut out = vec![vec![0.0; grid.n * grid.n]; colours.len()];
+    let totals: Vec<f64> = colours.iter().map(|w| w.iter().sum()).collect();
+    let mut mono = vec![0.0; grid.n * grid.n];
+    for (b, band) in bands.iter().enumerate() {
+        mono.iter_mut().for_each(|v| *v = 0.0);
+        add_monochromatic_view(system, wavefront, band.wavelength_nm, grid, 1.0, &mut mono)?;
+        for (c, o) in out.iter_mut().enumerate() {
+            let w = colours[c][b] / totals[c];
+            if w != 0.0 {
+                o.iter_mut().zip(&mono).for_each(|(o, m)| *o += w * m);
+            }
+        }
+    }
+    Ok(out)
+}
+
 /// Strehl ratio |⟨A·e^{iφ}⟩|²/⟨A⟩² with piston and tilt (Z1–Z3) removed, so the peak is
 /// measured wherever the image lies.
 pub fn strehl(system: &System, wavefront: &Wavefront, wavelength_nm: f64) -> f64 {

@@ -226,6 +226,41 @@ pub fn integrate_nm(a: f64, b: f64, f: impl Fn(f64) -> f64) -> f64 {
     s * h
 }
 
+/// The rms wavelength of the electrons a photon spectrum gives through `throughput(λ)`
+/// (transmission × QE) over 400–1100 nm: √(∫λ²·N·T dλ / ∫N·T dλ), nm (1 nm trapezoids).
+///
+/// The PSF atlas picks a star's colour by it. A polychromatic PSF is Σ_b w_b·PSF_b, so its
+/// second moment is Σ_b w_b·M_b; diffraction makes M_b grow as λ_b² and a geometric aberration
+/// adds a part free of λ (M_b ≈ a·λ_b² + g), so two spectra of equal ⟨λ²⟩ give PSFs of equal
+/// second moment, whatever their shapes (a rig's narrow LED × filter band, a star's black
+/// body).
+pub fn rms_wavelength_nm(spectrum: impl Fn(f64) -> f64, throughput: impl Fn(f64) -> f64) -> f64 {
+    let (a, b) = BAND_NM;
+    let n = integrate_nm(a, b, |l| spectrum(l) * throughput(l));
+    let n2 = integrate_nm(a, b, |l| l * l * spectrum(l) * throughput(l));
+    (n2 / n).sqrt()
+}
+
+/// Photon weights of a spectrum through `throughput` in `count` equal-width bands over
+/// [lo, hi] nm (the PSF's bands, `[optics.bands]`), normalised to unit sum.
+pub fn band_weights(
+    spectrum: impl Fn(f64) -> f64,
+    throughput: impl Fn(f64) -> f64,
+    lo_nm: f64,
+    hi_nm: f64,
+    count: usize,
+) -> Vec<f64> {
+    let w = (hi_nm - lo_nm) / count as f64;
+    let v: Vec<f64> = (0..count)
+        .map(|i| {
+            let a = lo_nm + i as f64 * w;
+            integrate_nm(a, a + w, |l| spectrum(l) * throughput(l))
+        })
+        .collect();
+    let total: f64 = v.iter().sum();
+    v.into_iter().map(|x| x / total).collect()
+}
+
 /// Equal-width bands over 400–1100 nm.
 pub fn bands(n: usize) -> Vec<(f64, f64)> {
     let (a, b) = BAND_NM;

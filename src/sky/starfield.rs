@@ -14,7 +14,9 @@ use crate::error::Result;
 use crate::optics::geometry::RigGeometry;
 use crate::sky::catalog::Catalog;
 use crate::sky::field_query::{query, FieldParams};
-use crate::sky::photometry::{bands, electrons_per_band, interp, teff_from_bv, StarSpectrum};
+use crate::sky::photometry::{
+    bands, electrons_per_band, interp, rms_wavelength_nm, teff_from_bv, StarSpectrum,
+};
 use crate::sky::plate::{make_plate, synthetic_stars, PlateParams, SyntheticPlate};
 use crate::sky::pointing::Attitude;
 use crate::sky::rig::RigParams;
@@ -167,13 +169,18 @@ pub fn build(sky: &SkySpec, scene: &SkyFrame) -> Result<Vec<TruthStar>> {
                 electrons_per_band(|l| star.at(l), throughput, area_m2, exposure, &band_edges);
             let star_e: f64 = star_bands.iter().sum();
             let (tx, ty) = (dir[1] / dir[0], dir[2] / dir[0]);
-            let (report, band_e) = match sky.source {
+            let (report, band_e, rms_nm) = match sky.source {
                 SkySource::Rig => {
                     let (rep, spec) = rig.star(ph.v_mag, teff);
+                    let rms = rms_wavelength_nm(&spec, throughput);
                     let b = electrons_per_band(spec, throughput, area_m2, exposure, &band_edges);
-                    (Some(rep), b)
+                    (Some(rep), b, rms)
                 }
-                SkySource::Sky => (None, star_bands),
+                SkySource::Sky => (
+                    None,
+                    star_bands,
+                    rms_wavelength_nm(|l| star.at(l), throughput),
+                ),
             };
             let electrons: f64 = band_e.iter().sum();
             TruthStar {
@@ -202,6 +209,7 @@ pub fn build(sky: &SkySpec, scene: &SkyFrame) -> Result<Vec<TruthStar>> {
                     colour_error_mag: report.as_ref().map_or(0.0, |r| r.colour_error_mag),
                     star_electrons_e: star_e,
                     band_electrons_e: band_e,
+                    rms_wavelength_nm: rms_nm,
                     merged_hip: ph.merged_hip.clone(),
                 })),
                 injected: None,

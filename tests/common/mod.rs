@@ -66,6 +66,7 @@ pub fn random_stars(seed: u64, n: u32, w: u32, h: u32) -> Vec<StarOnDetector> {
                 y_px: u(1) * (f64::from(h) + 20.0) - 10.5,
                 electrons_e: 10f64.powf(2.0 + 4.0 * u(2)),
                 sigma_px: 0.5 + 2.5 * u(3),
+                colour_nm: None,
             }
         })
         .collect()
