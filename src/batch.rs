@@ -211,6 +211,8 @@ pub enum BatchEvent<'a> {
         /// The syncer's error.
         message: String,
     },
+    /// The job's PSF atlas came from (or went into) the atlas cache.
+    Atlas(crate::io::atlas_cache::CacheOutcome),
 }
 
 /// A rendered frame on its way to the writer.
@@ -328,7 +330,8 @@ impl Faults {
 /// manifest then lists exactly the frames whose files are in place, so `--resume` goes on).
 /// `events` hears of every frame done, every retry and a second failure. Rendering overlaps writing: a writer thread
 /// takes finished frames through a queue of two, and a syncer thread syncs their files and
-/// appends their manifest lines. `faults` provokes device losses (tests).
+/// appends their manifest lines. `faults` provokes device losses (tests). The job's PSF
+/// atlas, if it asks for one, comes from `atlas_cache` when that holds it.
 #[expect(clippy::too_many_arguments, reason = "the CLI's options, one each")]
 pub fn run(
     renderer: &mut Renderer,
@@ -338,6 +341,7 @@ pub fn run(
     shard: Shard,
     resume: bool,
     faults: Faults,
+    atlas_cache: &crate::io::atlas_cache::AtlasCache,
     mut events: impl FnMut(BatchEvent),
 ) -> Result<BatchReport> {
     if faults.any() && matches!(renderer, Renderer::Cpu) {
@@ -405,7 +409,10 @@ pub fn run(
     };
     let (backend, adapter) = (renderer.backend_name(), renderer.adapter());
     // One atlas for the job (frames vary exposure, temperature and stars, not the optics).
-    let atlas = crate::render::build_atlas(&cfg.rig()?, renderer)?;
+    let (atlas, outcome) = crate::render::build_atlas_cached(&cfg.rig()?, renderer, atlas_cache)?;
+    if let Some(o) = outcome {
+        events(BatchEvent::Atlas(o));
+    }
     // Three stages: this thread renders; a writer writes each frame's files (renamed into
     // place, their syncs deferred) and checksums them; a syncer syncs them and only then
     // appends the frame's manifest line. Disk latency (a few fsyncs a frame) then overlaps the

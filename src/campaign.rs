@@ -44,7 +44,7 @@ use crate::decouple::{
 };
 use crate::error::{Error, Result};
 use crate::frame::RenderOptions;
-use crate::render::{build_atlas, Renderer};
+use crate::render::{build_atlas_cached, Renderer};
 use crate::rig::Rig;
 use crate::views::{render_views, View};
 use glam::DQuat;
@@ -64,6 +64,8 @@ pub struct CampaignParams {
     /// boresight is ~20× noisier than its cross-boresight angles; averaging N frames divides
     /// every raw angle's noise by √N).
     pub star_frames_per_temperature: u32,
+    /// Where the star sensor's PSF atlas is cached (`Off`: built each run).
+    pub atlas_cache: crate::io::atlas_cache::AtlasCache,
 }
 
 impl Default for CampaignParams {
@@ -75,6 +77,7 @@ impl Default for CampaignParams {
             // Our choice: 16 frames keep 18 temperatures at 2048² under a minute on lavapipe
             // and bring the roll's rate error to ~0.001–0.004 ″/°C (BENCHMARKS.md).
             star_frames_per_temperature: 16,
+            atlas_cache: crate::io::atlas_cache::AtlasCache::Off,
         }
     }
 }
@@ -360,7 +363,7 @@ pub fn run(
     let th = &p.thermal;
     let (base, _) = rig_at(cfg, th, th.t_ref_c, false)?;
     let stars = crate::scene::build(&base.scene)?;
-    let atlas = build_atlas(&base, renderer)?;
+    let (atlas, _) = build_atlas_cached(&base, renderer, &p.atlas_cache)?;
     let cam = base.geometry.camera;
     // Reference directions: single-star pinholes only (merged ones sit between two stars).
     let reference: std::collections::HashMap<u32, [f64; 3]> = stars

@@ -140,6 +140,33 @@ pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
     }
 }
 
+/// The PSF atlas `rig` asks for (`None`: the Gaussian PSF), from `cache` when it holds one
+/// built from the same inputs by the same builder, else built ([`build_atlas`]) and stored
+/// there (`io::atlas_cache`). The outcome says which (`None` without a cache or an atlas).
+pub fn build_atlas_cached(
+    rig: &Rig,
+    renderer: &Renderer,
+    cache: &crate::io::atlas_cache::AtlasCache,
+) -> Result<(Option<Atlas>, Option<crate::io::atlas_cache::CacheOutcome>)> {
+    use crate::io::atlas_cache::{key, load_or_build, AtlasCache};
+    let (Some(spec), AtlasCache::Dir(dir)) = (&rig.atlas, cache) else {
+        return Ok((build_atlas(rig, renderer)?, None));
+    };
+    let builder = match renderer {
+        Renderer::Cpu => "cpu f64".to_owned(),
+        Renderer::Gpu(_) => format!("gpu {}", renderer.adapter()),
+    };
+    let k = key(spec, &builder);
+    let (mut atlas, outcome) = load_or_build(dir, &k, || {
+        build_atlas(rig, renderer)?.ok_or_else(|| Error::Invalid {
+            key: "optics.atlas".into(),
+            message: "the rig asks for an atlas and none was built".into(),
+        })
+    })?;
+    atlas.camera = rig.geometry.camera;
+    Ok((Some(atlas), Some(outcome)))
+}
+
 /// Builds the PSF atlas `rig` asks for (`None`: the Gaussian PSF): on the renderer's GPU
 /// (`gpu::psf::GpuPsf`), or in f64 on the CPU.
 pub fn build_atlas(rig: &Rig, renderer: &Renderer) -> Result<Option<Atlas>> {

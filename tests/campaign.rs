@@ -190,6 +190,7 @@ fn a_noiseless_campaign_recovers_the_configured_rotations() {
         star_frames_per_temperature: 2,
         thermal,
         measurement_matrix: [[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]],
+        ..Default::default()
     };
     let rep = run(&mut r, &cfg, &p, |_, _| {}).unwrap();
     const ARCSEC: f64 = 1.0;

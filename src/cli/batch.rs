@@ -33,6 +33,10 @@ pub struct BatchArgs {
     /// auto | vulkan | gl | cpu.
     #[arg(long, env = "STARPLATE_BACKEND", default_value = "auto", value_parser = super::parse_backend)]
     pub backend: BackendChoice,
+    /// Where the PSF atlas is cached: a folder, or `off` (default: the user's cache,
+    /// $XDG_CACHE_HOME/starplate/atlas or ~/.cache/starplate/atlas).
+    #[arg(long, env = "STARPLATE_ATLAS_CACHE")]
+    pub atlas_cache: Option<String>,
     /// Print one JSON report; no progress bar.
     #[arg(long)]
     pub json: bool,
@@ -122,6 +126,7 @@ pub fn run(args: &BatchArgs) -> Result<()> {
         shard,
         args.resume,
         faults,
+        &super::atlas_cache(&args.atlas_cache),
         |e| match e {
             batch::BatchEvent::Progress { done, .. } => pb.set_position(u64::from(done)),
             batch::BatchEvent::Retrying { frame, message } => pb.suspend(|| {
@@ -129,6 +134,9 @@ pub fn run(args: &BatchArgs) -> Result<()> {
             }),
             batch::BatchEvent::SyncerFailed { message } => {
                 pb.suspend(|| eprintln!("batch: the syncer failed as well: {message}"))
+            }
+            batch::BatchEvent::Atlas(o) => {
+                pb.suspend(|| eprintln!("{}", super::describe_atlas(&o)))
             }
         },
     )?;
@@ -225,6 +233,7 @@ pub fn run_bench(args: &BenchBatchArgs) -> Result<()> {
         Shard::ALL,
         false,
         batch::Faults::default(),
+        &starplate::io::atlas_cache::AtlasCache::Off,
         |e| match e {
             batch::BatchEvent::Progress { .. } => {}
             batch::BatchEvent::Retrying { frame, message } => {
@@ -233,6 +242,7 @@ pub fn run_bench(args: &BenchBatchArgs) -> Result<()> {
             batch::BatchEvent::SyncerFailed { message } => {
                 eprintln!("batch: the syncer failed as well: {message}")
             }
+            batch::BatchEvent::Atlas(_) => {}
         },
     )?;
     let out = BenchReport {

@@ -33,6 +33,10 @@ pub struct CampaignArgs {
     /// auto | vulkan | gl | cpu.
     #[arg(long, env = "STARPLATE_BACKEND", default_value = "auto", value_parser = super::parse_backend)]
     pub backend: BackendChoice,
+    /// Where the PSF atlas is cached: a folder, or `off` (default: the user's cache,
+    /// $XDG_CACHE_HOME/starplate/atlas or ~/.cache/starplate/atlas).
+    #[arg(long, env = "STARPLATE_ATLAS_CACHE")]
+    pub atlas_cache: Option<String>,
 }
 
 #[derive(Serialize)]
@@ -138,6 +142,7 @@ pub fn run(a: &CampaignArgs) -> Result<()> {
         thermal: cfg.thermal.model(),
         measurement_matrix: cfg.thermal.measurement_matrix,
         star_frames_per_temperature: a.frames_per_temp,
+        atlas_cache: super::atlas_cache(&a.atlas_cache),
     };
     let show = !a.json && std::io::stderr().is_terminal();
     let bar = indicatif::ProgressBar::new(p.temps_c.len() as u64);

@@ -52,6 +52,28 @@ pub enum Command {
     Validate(config::ValidateArgs),
 }
 
+/// The atlas cache a `--atlas-cache` value names: `off`, a folder, or (absent) the user's.
+pub fn atlas_cache(arg: &Option<String>) -> starplate::io::atlas_cache::AtlasCache {
+    use starplate::io::atlas_cache::AtlasCache;
+    arg.as_deref()
+        .map_or_else(AtlasCache::user, AtlasCache::parse)
+}
+
+/// One line on what the atlas cache did.
+pub fn describe_atlas(o: &starplate::io::atlas_cache::CacheOutcome) -> String {
+    use starplate::io::atlas_cache::CacheOutcome;
+    match o {
+        CacheOutcome::Hit(p) => format!("atlas: from the cache, {}", p.display()),
+        CacheOutcome::Stored(p) => format!("atlas: built and cached, {}", p.display()),
+        CacheOutcome::Replaced(p, why) => {
+            format!(
+                "atlas: the cached file was not usable ({why}): rebuilt, {}",
+                p.display()
+            )
+        }
+    }
+}
+
 /// Parses a `--backend` value.
 pub fn parse_backend(s: &str) -> Result<starplate::render::BackendChoice, String> {
     s.parse().map_err(|e: starplate::Error| e.to_string())

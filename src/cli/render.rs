@@ -32,6 +32,10 @@ pub struct RenderArgs {
     /// auto | vulkan | gl | cpu.
     #[arg(long, env = "STARPLATE_BACKEND", default_value = "auto", value_parser = super::parse_backend)]
     pub backend: BackendChoice,
+    /// Where the PSF atlas is cached: a folder, or `off` (default: the user's cache,
+    /// $XDG_CACHE_HOME/starplate/atlas or ~/.cache/starplate/atlas).
+    #[arg(long, env = "STARPLATE_ATLAS_CACHE")]
+    pub atlas_cache: Option<String>,
 }
 
 /// Which views `render` writes.
@@ -72,7 +76,14 @@ pub fn run(args: &RenderArgs) -> Result<()> {
         renderer.adapter(),
         renderer.backend_name()
     );
-    let atlas = starplate::render::build_atlas(&rig, &renderer)?;
+    let (atlas, outcome) = starplate::render::build_atlas_cached(
+        &rig,
+        &renderer,
+        &super::atlas_cache(&args.atlas_cache),
+    )?;
+    if let Some(o) = outcome {
+        eprintln!("{}", super::describe_atlas(&o));
+    }
     let views = &args.view.0;
     let dir_of = |v: View| match v {
         View::StarSensor => args.out.clone(),

@@ -1,6 +1,7 @@
-//! Writers of a frame's files: FITS, 16-bit PNG, EXR and truth (CSV, JSON), each atomic.
-//! No wgpu here.
+//! Writers of a frame's files: FITS, 16-bit PNG, EXR and truth (CSV, JSON), each atomic, their
+//! readers, and the PSF atlas's cache file. No wgpu here.
 
+pub mod atlas_cache;
 pub mod atomic;
 pub mod exr;
 pub mod fits;

@@ -127,6 +127,11 @@ pub struct Atlas {
 
 static NEXT_ID: AtomicU64 = AtomicU64::new(1);
 
+/// A fresh atlas id (each built or loaded atlas has its own: the GPU caches its upload by it).
+pub fn next_id() -> u64 {
+    NEXT_ID.fetch_add(1, Ordering::Relaxed)
+}
+
 impl AtlasSpec {
     /// Fine-grid binning factor k and the fine grid.
     pub fn fine_grid(&self) -> Result<(usize, Grid)> {
@@ -288,7 +293,7 @@ impl AtlasSpec {
             }
         }
         Ok(Atlas {
-            id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
+            id: next_id(),
             nodes: self.nodes,
             half_tan: self.half_tan(),
             centre_px: [
