@@ -246,6 +246,32 @@ fn bench_centroid_keeps_its_contract_and_writes_its_plots() {
     for k in ["method", "width", "height", "stars", "ms_per_frame"] {
         assert!(v["throughput"].get(k).is_some(), "throughput lacks {k}");
     }
+    let tm = v["throughput_methods"].as_array().unwrap();
+    let methods: Vec<&str> = tm.iter().map(|m| m["method"].as_str().unwrap()).collect();
+    assert_eq!(methods, ["cog", "iwc", "gauss", "psf"]);
+    for m in tm {
+        for k in ["ms_per_frame", "us_per_star", "threads"] {
+            assert!(
+                m[k].as_f64().is_some_and(|x| x > 0.0),
+                "throughput_methods: {m}"
+            );
+        }
+    }
+    let det = v["detection"].as_array().unwrap();
+    assert_eq!(det.len(), 6 * 2, "six SNRs, two PSF widths");
+    for k in [
+        "psf_sigma_px",
+        "snr",
+        "completeness",
+        "false_alarms_per_mpix",
+    ] {
+        assert!(det[0].get(k).is_some(), "detection lacks {k}");
+    }
+    // Completeness rises with SNR: all of the SNR-20 stars, few of the SNR-3 ones.
+    for w in det.chunks(6) {
+        let c = |i: usize| w[i]["completeness"].as_f64().unwrap();
+        assert!(c(5) > 0.9 && c(0) < 0.5, "{w:?}");
+    }
     let mut names: Vec<String> = std::fs::read_dir(&out)
         .unwrap()
         .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())

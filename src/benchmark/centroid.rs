@@ -47,6 +47,10 @@ pub struct BenchParams {
     pub field_stars: usize,
     /// Timed runs of the throughput measurement.
     pub throughput_runs: usize,
+    /// SNRs of the detection frames (completeness against SNR).
+    pub detection_snrs: Vec<f64>,
+    /// PSF σ of the detection frames, px.
+    pub detection_sigmas_px: Vec<f64>,
     /// Seed of the star phases and of the noise.
     pub seed: u64,
 }
@@ -62,6 +66,9 @@ impl Default for BenchParams {
             field_px: 2048,
             field_stars: 1000,
             throughput_runs: 7,
+            detection_snrs: vec![3.0, 5.0, 7.0, 10.0, 15.0, 20.0],
+            // σ = 0.5 px: the sharp stars of issue #22 (FWHM 1.2 px).
+            detection_sigmas_px: vec![0.5, 1.0],
             seed: 20261214,
         }
     }
@@ -178,6 +185,44 @@ pub struct ThroughputRow {
     pub threads: usize,
 }
 
+/// Completeness at one SNR and PSF width (the `detection` table; keys are the contract).
+///
+/// SNR is the background-limited optimum of a PSF-weighted measurement of a Gaussian star,
+/// F/√(F + 4π(σ² + 1/12)·v) with v the pixel variance of sky, read noise and ADC rounding
+/// (`centroid::crlb::flux_of_snr`): the SNR a matched filter attains, the same for every method.
+#[derive(Clone, Debug, Serialize)]
+pub struct DetectionRow {
+    /// PSF σ, px.
+    pub psf_sigma_px: f64,
+    /// SNR of each star.
+    pub snr: f64,
+    /// Stars placed (one a 24-px cell, random sub-pixel phases).
+    pub stars: usize,
+    /// Of those, matched within 2 px by the default detection (IWC).
+    pub matched: usize,
+    /// matched / stars.
+    pub completeness: f64,
+    /// Its binomial standard error.
+    pub completeness_stderr: f64,
+    /// Detections per megapixel on the star-free frame at the same threshold and minimum area.
+    pub false_alarms_per_mpix: f64,
+}
+
+/// One method's throughput on the throughput frame (the `throughput_methods` table).
+#[derive(Clone, Debug, Serialize)]
+pub struct MethodThroughputRow {
+    /// Method.
+    pub method: Method,
+    /// Median wall time of detection + centroids, ms.
+    pub ms_per_frame: f64,
+    /// Median of the centroid step per measured star, µs.
+    pub us_per_star: f64,
+    /// Stars measured.
+    pub stars_measured: usize,
+    /// Rayon threads.
+    pub threads: usize,
+}
+
 /// The whole report.
 #[derive(Clone, Debug, Serialize)]
 pub struct BenchReport {
@@ -193,6 +238,56 @@ pub struct BenchReport {
     pub noise_frame: NoiseFrameRow,
     /// Throughput.
     pub throughput: ThroughputRow,
+    /// Every method's throughput on the same frame (the PSF fit with σ = 1 px given; the
+    /// others estimate it).
+    pub throughput_methods: Vec<MethodThroughputRow>,
+    /// Completeness against SNR, and false alarms.
+    pub detection: Vec<DetectionRow>,
+}
+
+/// Completeness against SNR at PSF σ `sigma`: a grid of stars of one SNR a frame.
+fn detection(
+    r: &mut Renderer,
+    bp: &BenchParams,
+    sigma: f64,
+    false_alarms_per_mpix: f64,
+    out: &mut Vec<DetectionRow>,
+) -> Result<()> {
+    let det = bench_detector();
+    let n = bp.grid_side;
+    let side = (n as f64 * SPACING_PX) as u32;
+    let var = sky_variance_e2(&det);
+    for (k, &snr) in bp.detection_snrs.iter().enumerate() {
+        let flux = flux_of_snr(snr, var, sigma);
+        let stars: Vec<StarOnDetector> = (0..n * n)
+            .map(|i| {
+                let [px, py] = phase_draw(bp.seed, i, 100 + k as u32);
+                StarOnDetector {
+                    x_px: SPACING_PX * ((i % n) as f64 + 0.5) + px,
+                    y_px: SPACING_PX * ((i / n) as f64 + 0.5) + py,
+                    electrons_e: flux,
+                    sigma_px: sigma,
+                    colour_nm: None,
+                }
+            })
+            .collect();
+        let frame = 3000 + 100 * (sigma * 10.0).round() as u32 + k as u32;
+        let adu = render_adu(r, side, side, &stars, det, bp.seed, frame)?;
+        let img = Image::new(side as usize, side as usize, &adu)?;
+        let rep = centroid_frame(&img, &params(Method::Iwc, None, &det), None)?;
+        let matched = match_stars(&truth_points(&stars), &rep.stars, 2.0).len();
+        let c = matched as f64 / stars.len() as f64;
+        out.push(DetectionRow {
+            psf_sigma_px: sigma,
+            snr,
+            stars: stars.len(),
+            matched,
+            completeness: c,
+            completeness_stderr: (c * (1.0 - c) / stars.len() as f64).sqrt(),
+            false_alarms_per_mpix,
+        });
+    }
+    Ok(())
 }
 
 fn phase_draw(seed: u64, i: usize, d: u32) -> [f64; 2] {
@@ -453,6 +548,29 @@ pub fn run(r: &mut Renderer, bp: &BenchParams) -> Result<BenchReport> {
         measure_ms: median(times.iter().map(|t| t.1.measure_ms).collect()),
         threads: rayon::current_num_threads(),
     };
+    // Every method on the same frame: the centroid step per measured star.
+    let mut throughput_methods = Vec::new();
+    for method in Method::ALL {
+        let q = params(method, (method == Method::Psf).then_some(1.0), &det);
+        let mut runs = Vec::new();
+        for _ in 0..bp.throughput_runs.clamp(1, 3) {
+            let t = Instant::now();
+            let rr = centroid_frame(&img, &q, None)?;
+            runs.push((
+                t.elapsed().as_secs_f64() * 1e3,
+                rr.timings.measure_ms,
+                rr.stars.len(),
+            ));
+        }
+        let measured = runs[0].2;
+        throughput_methods.push(MethodThroughputRow {
+            method,
+            ms_per_frame: median(runs.iter().map(|t| t.0).collect()),
+            us_per_star: median(runs.iter().map(|t| t.1).collect()) * 1e3 / measured.max(1) as f64,
+            stars_measured: measured,
+            threads: rayon::current_num_threads(),
+        });
+    }
     // A star-free frame.
     let noise = render_adu(r, side, side, &[], det, bp.seed, 7000)?;
     let img = Image::new(side as usize, side as usize, &noise)?;
@@ -470,6 +588,11 @@ pub fn run(r: &mut Renderer, bp: &BenchParams) -> Result<BenchReport> {
         detections_area1: count(1)?,
         expected_area1: pixels as f64 * normal_tail(k),
     };
+    let false_alarms_per_mpix = noise_frame.detections as f64 / pixels as f64 * 1e6;
+    let mut detections = Vec::new();
+    for &s in &bp.detection_sigmas_px {
+        detection(r, bp, s, false_alarms_per_mpix, &mut detections)?;
+    }
     Ok(BenchReport {
         adapter: r.adapter(),
         accuracy: acc,
@@ -477,6 +600,8 @@ pub fn run(r: &mut Renderer, bp: &BenchParams) -> Result<BenchReport> {
         completeness,
         noise_frame,
         throughput,
+        throughput_methods,
+        detection: detections,
     })
 }
 
@@ -526,5 +651,31 @@ pub fn markdown(rep: &BenchReport) -> String {
         "\n## Throughput\n\n{} x {} px, {} stars, {}: {:.2} ms per frame (background {:.2}, detection {:.2}, centroids {:.2}; {} threads)\n",
         t.width, t.height, t.stars, t.method.name(), t.ms_per_frame, t.background_ms, t.detect_ms, t.measure_ms, t.threads
     ));
+    s.push_str(
+        "\n| method | ms per frame | µs per star | stars | threads |\n|---|---|---|---|---|\n",
+    );
+    for m in &rep.throughput_methods {
+        s.push_str(&format!(
+            "| {} | {:.2} | {:.1} | {} | {} |\n",
+            m.method.name(),
+            m.ms_per_frame,
+            m.us_per_star,
+            m.stars_measured,
+            m.threads
+        ));
+    }
+    s.push_str("\n## Detection: completeness against SNR (default detection, IWC)\n\n| σ px | SNR | stars | matched | completeness | ± | false alarms / Mpx |\n|---|---|---|---|---|---|---|\n");
+    for d in &rep.detection {
+        s.push_str(&format!(
+            "| {} | {} | {} | {} | {:.3} | {:.3} | {:.2} |\n",
+            d.psf_sigma_px,
+            d.snr,
+            d.stars,
+            d.matched,
+            d.completeness,
+            d.completeness_stderr,
+            d.false_alarms_per_mpix
+        ));
+    }
     s
 }
