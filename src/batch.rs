@@ -49,6 +49,13 @@ pub struct Shard {
     pub count: u32,
 }
 
+impl Default for Shard {
+    /// The whole job.
+    fn default() -> Self {
+        Self::ALL
+    }
+}
+
 impl Shard {
     /// The whole job.
     pub const ALL: Shard = Shard { index: 0, count: 1 };
@@ -325,25 +332,36 @@ impl Faults {
     }
 }
 
-/// Runs the shard `shard` of the job `cfg` into `out`. `reopen` gives a fresh renderer after
+/// How [`run`] runs a job: which shard, whether it resumes, the faults it provokes and where
+/// the PSF atlas is cached.
+#[derive(Clone, Debug, Default)]
+pub struct RunOptions {
+    /// The shard of the job's frames.
+    pub shard: Shard,
+    /// Keep the verified frames of an earlier run of this shard.
+    pub resume: bool,
+    /// Device faults to provoke (tests).
+    pub faults: Faults,
+    /// Where the job's PSF atlas is cached.
+    pub atlas_cache: crate::io::atlas_cache::AtlasCache,
+}
+
+/// Runs the shard `o.shard` of the job `cfg` into `out`. `reopen` gives a fresh renderer after
 /// a GPU error (the frame is retried once on it, then the run stops with the error; the
 /// manifest then lists exactly the frames whose files are in place, so `--resume` goes on).
 /// `events` hears of every frame done, every retry and a second failure. Rendering overlaps writing: a writer thread
 /// takes finished frames through a queue of two, and a syncer thread syncs their files and
-/// appends their manifest lines. `faults` provokes device losses (tests). The job's PSF
-/// atlas, if it asks for one, comes from `atlas_cache` when that holds it.
-#[expect(clippy::too_many_arguments, reason = "the CLI's options, one each")]
+/// appends their manifest lines. `o.faults` provokes device losses (tests). The job's PSF
+/// atlas, if it asks for one, comes from `o.atlas_cache` when that holds it.
 pub fn run(
     renderer: &mut Renderer,
     mut reopen: impl FnMut() -> Result<Renderer>,
     cfg: &Config,
     out: &Path,
-    shard: Shard,
-    resume: bool,
-    faults: Faults,
-    atlas_cache: &crate::io::atlas_cache::AtlasCache,
+    o: &RunOptions,
     mut events: impl FnMut(BatchEvent),
 ) -> Result<BatchReport> {
+    let (shard, resume, faults) = (o.shard, o.resume, o.faults);
     if faults.any() && matches!(renderer, Renderer::Cpu) {
         return Err(Error::Invalid {
             key: "--inject-device-loss / --inject-validation-error".into(),
@@ -409,7 +427,8 @@ pub fn run(
     };
     let (backend, adapter) = (renderer.backend_name(), renderer.adapter());
     // One atlas for the job (frames vary exposure, temperature and stars, not the optics).
-    let (atlas, outcome) = crate::render::build_atlas_cached(&cfg.rig()?, renderer, atlas_cache)?;
+    let (atlas, outcome) =
+        crate::render::build_atlas_cached(&cfg.rig()?, renderer, &o.atlas_cache)?;
     if let Some(o) = outcome {
         events(BatchEvent::Atlas(o));
     }

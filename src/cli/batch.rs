@@ -123,10 +123,12 @@ pub fn run(args: &BatchArgs) -> Result<()> {
         || Renderer::open(args.backend).map(|r| r.0),
         &cfg,
         &args.out,
-        shard,
-        args.resume,
-        faults,
-        &super::atlas_cache(&args.atlas_cache),
+        &batch::RunOptions {
+            shard,
+            resume: args.resume,
+            faults,
+            atlas_cache: super::atlas_cache(&args.atlas_cache),
+        },
         |e| match e {
             batch::BatchEvent::Progress { done, .. } => pb.set_position(u64::from(done)),
             batch::BatchEvent::Retrying { frame, message } => pb.suspend(|| {
@@ -230,10 +232,7 @@ pub fn run_bench(args: &BenchBatchArgs) -> Result<()> {
         || Renderer::open(args.backend).map(|r| r.0),
         &cfg,
         dir.path(),
-        Shard::ALL,
-        false,
-        batch::Faults::default(),
-        &starplate::io::atlas_cache::AtlasCache::Off,
+        &batch::RunOptions::default(),
         |e| match e {
             batch::BatchEvent::Progress { .. } => {}
             batch::BatchEvent::Retrying { frame, message } => {
