@@ -86,8 +86,16 @@ impl Grid {
 
 /// In-place 2-D forward FFT of an n × n row-major array (rows, then columns).
 pub fn fft2(data: &mut [Complex64], n: usize) {
+    fft2_rows_within(data, n, 0..n);
+}
+
+/// [`fft2`] of an array whose rows outside `rows` are zero: their row transforms are zero and
+/// are skipped (a pupil padded ≥ 2× fills at most half of them).
+pub fn fft2_rows_within(data: &mut [Complex64], n: usize, rows: std::ops::Range<usize>) {
     let fft = FftPlanner::<f64>::new().plan_fft_forward(n);
-    data.par_chunks_mut(n).for_each(|row| fft.process(row));
+    data[rows.start * n..rows.end * n]
+        .par_chunks_mut(n)
+        .for_each(|row| fft.process(row));
     let mut t = vec![Complex64::new(0.0, 0.0); n * n];
     transpose(data, &mut t, n);
     t.par_chunks_mut(n).for_each(|row| fft.process(row));
@@ -163,7 +171,7 @@ pub fn add_monochromatic_view(
             message: "the aperture transmits nothing".into(),
         });
     }
-    fft2(&mut p.field, grid.n);
+    fft2_rows_within(&mut p.field, grid.n, p.support.clone());
     let nn = (grid.n * grid.n) as f64;
     accumulate_shifted(&p.field, grid.n, weight / (nn * p.energy), out);
     Ok(())

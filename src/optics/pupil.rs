@@ -109,6 +109,9 @@ pub struct PupilField {
     pub field: Vec<Complex64>,
     /// Σ|A|² over the grid.
     pub energy: f64,
+    /// The rows (and columns) that can transmit: every sample outside this square of the grid
+    /// is exactly zero.
+    pub support: std::ops::Range<usize>,
 }
 
 /// The wavefront a pupil sees, in waves at λ_ref, as a function of normalised pupil
@@ -203,9 +206,21 @@ pub fn sample_view(
     let mut field = vec![Complex64::new(0.0, 0.0); n * n];
     let mut energy = 0.0;
     let half = (n / 2) as f64;
+    // A cell whose centre lies more than r + step from the centre along either axis is beyond
+    // r + half its diagonal: `cell_fraction` gives it 0. Only the square within is sampled.
+    let m = ((r + step_mm) / step_mm).floor() as usize + 1;
+    let support = (n / 2).saturating_sub(m)..(n / 2 + m + 1).min(n);
     for (row, line) in field.chunks_mut(n).enumerate() {
+        if !support.contains(&row) {
+            continue;
+        }
         let v = (row as f64 - half) * step_mm;
-        for (col, out) in line.iter_mut().enumerate() {
+        for (col, out) in line
+            .iter_mut()
+            .enumerate()
+            .take(support.end)
+            .skip(support.start)
+        {
             let u = (col as f64 - half) * step_mm;
             let a = aperture.cell_fraction(u, v, step_mm);
             if a == 0.0 {
@@ -221,6 +236,7 @@ pub fn sample_view(
         step_mm,
         field,
         energy,
+        support,
     }
 }
 
