@@ -235,13 +235,12 @@ struct PrismReading {
     x_ccd_px: (f64, f64),
 }
 
-/// The measured centres of the detections in `frame` (centroided as a user would: the
-/// campaign's return method, the CCD's gain), brightest first.
-fn centroids(
+/// Centroids `frame` as a user would: `method`, the rig detector's gain and saturation.
+fn centroid_view(
     frame: &crate::views::ViewFrame,
     method: Method,
     rig: &Rig,
-) -> Result<Vec<(f64, f64, f64)>> {
+) -> Result<crate::centroid::CentroidReport> {
     let f = &frame.frame;
     let img = Image::new(f.width_px as usize, f.height_px as usize, &f.adu)?;
     let mut cp = CentroidParams {
@@ -250,7 +249,17 @@ fn centroids(
     };
     cp.detect.gain_e_per_adu = Some(rig.detector.gain_e_per_adu);
     cp.detect.saturation_adu = Some(f64::from((1u32 << rig.detector.bit_depth) - 1));
-    let mut v: Vec<(f64, f64, f64)> = centroid_frame(&img, &cp, None)?
+    centroid_frame(&img, &cp, None)
+}
+
+/// The measured centres of the detections in `frame` (centroided as a user would: the
+/// campaign's return method, the CCD's gain), brightest first.
+fn centroids(
+    frame: &crate::views::ViewFrame,
+    method: Method,
+    rig: &Rig,
+) -> Result<Vec<(f64, f64, f64)>> {
+    let mut v: Vec<(f64, f64, f64)> = centroid_view(frame, method, rig)?
         .stars
         .iter()
         .filter(|c| c.flags == 0)
@@ -422,15 +431,7 @@ pub fn run(
             )?
             .pop()
             .expect("the star-sensor view");
-            let f = &vf.frame;
-            let img = Image::new(f.width_px as usize, f.height_px as usize, &f.adu)?;
-            let mut cp = CentroidParams {
-                method: Method::Gauss,
-                ..Default::default()
-            };
-            cp.detect.gain_e_per_adu = Some(rig.detector.gain_e_per_adu);
-            cp.detect.saturation_adu = Some(f64::from((1u32 << rig.detector.bit_depth) - 1));
-            let star_report = centroid_frame(&img, &cp, None)?;
+            let star_report = centroid_view(&vf, Method::Gauss, &rig)?;
             let found = star_report.stars;
             // The truth rows say where each reference star was drawn: matching only.
             let truth: Vec<(TruthPoint, [f64; 3])> = vf

@@ -245,6 +245,24 @@ pub struct BenchReport {
     pub detection: Vec<DetectionRow>,
 }
 
+/// A `grid_side`² grid of stars of `flux` e⁻ and σ `sigma`, one a cell of [`SPACING_PX`], each at
+/// its own random sub-pixel phase (draw `draw` of the seed).
+fn grid_stars(bp: &BenchParams, flux: f64, sigma: f64, draw: u32) -> Vec<StarOnDetector> {
+    let n = bp.grid_side;
+    (0..n * n)
+        .map(|i| {
+            let [px, py] = phase_draw(bp.seed, i, draw);
+            StarOnDetector {
+                x_px: SPACING_PX * ((i % n) as f64 + 0.5) + px,
+                y_px: SPACING_PX * ((i / n) as f64 + 0.5) + py,
+                electrons_e: flux,
+                sigma_px: sigma,
+                colour_nm: None,
+            }
+        })
+        .collect()
+}
+
 /// Completeness against SNR at PSF σ `sigma`: a grid of stars of one SNR a frame.
 fn detection(
     r: &mut Renderer,
@@ -259,18 +277,7 @@ fn detection(
     let var = sky_variance_e2(&det);
     for (k, &snr) in bp.detection_snrs.iter().enumerate() {
         let flux = flux_of_snr(snr, var, sigma);
-        let stars: Vec<StarOnDetector> = (0..n * n)
-            .map(|i| {
-                let [px, py] = phase_draw(bp.seed, i, 100 + k as u32);
-                StarOnDetector {
-                    x_px: SPACING_PX * ((i % n) as f64 + 0.5) + px,
-                    y_px: SPACING_PX * ((i / n) as f64 + 0.5) + py,
-                    electrons_e: flux,
-                    sigma_px: sigma,
-                    colour_nm: None,
-                }
-            })
-            .collect();
+        let stars = grid_stars(bp, flux, sigma, 100 + k as u32);
         let frame = 3000 + 100 * (sigma * 10.0).round() as u32 + k as u32;
         let adu = render_adu(r, side, side, &stars, det, bp.seed, frame)?;
         let img = Image::new(side as usize, side as usize, &adu)?;
@@ -348,18 +355,7 @@ fn accuracy(
     let psf = GaussianPsf { sigma_px: sigma };
     for (k, &snr) in bp.snrs.iter().enumerate() {
         let flux = flux_of_snr(snr, var, sigma);
-        let stars: Vec<StarOnDetector> = (0..n * n)
-            .map(|i| {
-                let [px, py] = phase_draw(bp.seed, i, k as u32);
-                StarOnDetector {
-                    x_px: SPACING_PX * ((i % n) as f64 + 0.5) + px,
-                    y_px: SPACING_PX * ((i / n) as f64 + 0.5) + py,
-                    electrons_e: flux,
-                    sigma_px: sigma,
-                    colour_nm: None,
-                }
-            })
-            .collect();
+        let stars = grid_stars(bp, flux, sigma, k as u32);
         let adu = render_adu(r, side, side, &stars, det, bp.seed, 1000 + k as u32)?;
         let img = Image::new(side as usize, side as usize, &adu)?;
         // The bound at each star's own phase, averaged in variance.
