@@ -17,6 +17,10 @@ use serde::Serialize;
 
 use crate::benchmark::median;
 use crate::centroid::crlb::{crlb_position, flux_of_snr, CrlbInput};
+use crate::centroid::detect::DetectionFilter;
+use crate::centroid::filter::{
+    detection_probability, normal_tail, MatchedFilter, DEFAULT_FILTER_SIGMA_PX,
+};
 use crate::centroid::fit::GaussianPsf;
 use crate::centroid::image::Image;
 use crate::centroid::matching::{match_stars, stats, truth_points};
@@ -154,12 +158,12 @@ pub struct NoiseFrameRow {
     pub pixels: usize,
     /// Detection threshold, σ.
     pub threshold_sigma: f64,
-    /// Detections with the default minimum area (2 px).
+    /// Detections of the default detection (matched filter and second stage).
     pub detections: usize,
-    /// Detections with a minimum area of 1 px.
-    pub detections_area1: usize,
-    /// Gaussian expectation of single pixels above threshold: pixels·Q(k).
-    pub expected_area1: f64,
+    /// Detections of raw thresholding at the same k (minimum area 2 px), for comparison.
+    pub detections_raw: usize,
+    /// The threshold's bound: pixels·Q(k) (every false component holds a pixel above k).
+    pub bound: f64,
 }
 
 /// Throughput (keys are the contract, plus the step split).
@@ -204,8 +208,13 @@ pub struct DetectionRow {
     pub completeness: f64,
     /// Its binomial standard error.
     pub completeness_stderr: f64,
-    /// Detections per megapixel on the star-free frame at the same threshold and minimum area.
+    /// The matched-filter theory of the threshold (`filter::detection_probability`), averaged
+    /// over the stars' phases.
+    pub theory_completeness: f64,
+    /// Detections per megapixel on the star-free frame at the same threshold.
     pub false_alarms_per_mpix: f64,
+    /// The threshold's bound on them, 10⁶·Q(k).
+    pub false_alarms_bound_per_mpix: f64,
 }
 
 /// One method's throughput on the throughput frame (the `throughput_methods` table).
@@ -281,9 +290,21 @@ fn detection(
         let frame = 3000 + 100 * (sigma * 10.0).round() as u32 + k as u32;
         let adu = render_adu(r, side, side, &stars, det, bp.seed, frame)?;
         let img = Image::new(side as usize, side as usize, &adu)?;
-        let rep = centroid_frame(&img, &params(Method::Iwc, None, &det), None)?;
+        let p = params(Method::Iwc, None, &det);
+        let rep = centroid_frame(&img, &p, None)?;
         let matched = match_stars(&truth_points(&stars), &rep.stars, 2.0).len();
         let c = matched as f64 / stars.len() as f64;
+        let filter = MatchedFilter::gaussian(DEFAULT_FILTER_SIGMA_PX);
+        let g = det.gain_e_per_adu;
+        let theory = stars
+            .iter()
+            .map(|s| {
+                let phase = [s.x_px - s.x_px.round(), s.y_px - s.y_px.round()];
+                let k = p.detect.threshold_sigma;
+                detection_probability(&filter, flux / g, sigma, phase, var.sqrt() / g, Some(g), k)
+            })
+            .sum::<f64>()
+            / stars.len() as f64;
         out.push(DetectionRow {
             psf_sigma_px: sigma,
             snr,
@@ -291,7 +312,9 @@ fn detection(
             matched,
             completeness: c,
             completeness_stderr: (c * (1.0 - c) / stars.len() as f64).sqrt(),
+            theory_completeness: theory,
             false_alarms_per_mpix,
+            false_alarms_bound_per_mpix: 1e6 * normal_tail(p.detect.threshold_sigma),
         });
     }
     Ok(())
@@ -451,11 +474,6 @@ fn scurve(r: &mut Renderer, bp: &BenchParams, sigma: f64, out: &mut Vec<ScurveRo
     Ok(())
 }
 
-/// Q(k) = P(Z > k) of a standard normal.
-fn normal_tail(k: f64) -> f64 {
-    0.5 * libm::erfc(k / std::f64::consts::SQRT_2)
-}
-
 /// Runs the whole benchmark.
 pub fn run(r: &mut Renderer, bp: &BenchParams) -> Result<BenchReport> {
     let mut acc = Vec::new();
@@ -570,9 +588,9 @@ pub fn run(r: &mut Renderer, bp: &BenchParams) -> Result<BenchReport> {
     // A star-free frame.
     let noise = render_adu(r, side, side, &[], det, bp.seed, 7000)?;
     let img = Image::new(side as usize, side as usize, &noise)?;
-    let count = |area: usize| -> Result<usize> {
-        let mut q = params(Method::Cog, Some(1.0), &det);
-        q.detect.min_area_px = area;
+    let count = |filter: DetectionFilter| -> Result<usize> {
+        let mut q = params(Method::Cog, None, &det);
+        q.detect.filter = filter;
         Ok(centroid_frame(&img, &q, None)?.stars.len())
     };
     let pixels = (side as usize).pow(2);
@@ -580,9 +598,9 @@ pub fn run(r: &mut Renderer, bp: &BenchParams) -> Result<BenchReport> {
     let noise_frame = NoiseFrameRow {
         pixels,
         threshold_sigma: k,
-        detections: count(CentroidParams::default().detect.min_area_px)?,
-        detections_area1: count(1)?,
-        expected_area1: pixels as f64 * normal_tail(k),
+        detections: count(DetectionFilter::Matched)?,
+        detections_raw: count(DetectionFilter::Raw)?,
+        bound: pixels as f64 * normal_tail(k),
     };
     let false_alarms_per_mpix = noise_frame.detections as f64 / pixels as f64 * 1e6;
     let mut detections = Vec::new();
@@ -639,8 +657,8 @@ pub fn markdown(rep: &BenchReport) -> String {
     }
     let n = &rep.noise_frame;
     s.push_str(&format!(
-        "\nStar-free frame ({} px, {}σ): {} detections (min area 2), {} with min area 1; Gaussian expectation for single pixels {:.2}.\n",
-        n.pixels, n.threshold_sigma, n.detections, n.detections_area1, n.expected_area1
+        "\nStar-free frame ({} px, {}σ): {} detections (matched filter), {} by raw thresholding (min area 2); the threshold's bound pixels·Q(k) = {:.2}.\n",
+        n.pixels, n.threshold_sigma, n.detections, n.detections_raw, n.bound
     ));
     let t = &rep.throughput;
     s.push_str(&format!(
@@ -660,17 +678,19 @@ pub fn markdown(rep: &BenchReport) -> String {
             m.threads
         ));
     }
-    s.push_str("\n## Detection: completeness against SNR (default detection, IWC)\n\n| σ px | SNR | stars | matched | completeness | ± | false alarms / Mpx |\n|---|---|---|---|---|---|---|\n");
+    s.push_str("\n## Detection: completeness against SNR (default detection, IWC)\n\n| σ px | SNR | stars | matched | completeness | ± | theory | false alarms / Mpx | bound |\n|---|---|---|---|---|---|---|---|---|\n");
     for d in &rep.detection {
         s.push_str(&format!(
-            "| {} | {} | {} | {} | {:.3} | {:.3} | {:.2} |\n",
+            "| {} | {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.2} | {:.2} |\n",
             d.psf_sigma_px,
             d.snr,
             d.stars,
             d.matched,
             d.completeness,
             d.completeness_stderr,
-            d.false_alarms_per_mpix
+            d.theory_completeness,
+            d.false_alarms_per_mpix,
+            d.false_alarms_bound_per_mpix
         ));
     }
     s

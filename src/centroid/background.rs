@@ -20,6 +20,12 @@ pub const HISTOGRAM_BINS: usize = 256;
 /// σ per MAD for Gaussian noise: 1/Φ⁻¹(3/4).
 pub const SIGMA_PER_MAD: f64 = 1.482_602_218_505_602;
 
+/// Variance of a pixel of height `s` above a background of noise σ `noise`, ADU².
+#[inline]
+pub fn pixel_variance(s: f64, noise: f64, gain: Option<f64>) -> f64 {
+    noise * noise + gain.map_or(0.0, |g| s.max(0.0) / g)
+}
+
 /// How the background is estimated.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BackgroundParams {
@@ -55,6 +61,8 @@ pub struct BackgroundMap {
     noise: Vec<f32>,
     /// Per column: the tile column at or left of it and the weight of the next one.
     column_tile: Vec<(u32, f32)>,
+    /// The weights of `column_tile` alone (contiguous, for the vectorised rows).
+    column_weight: Vec<f32>,
 }
 
 /// Clipped median and σ of one tile.
@@ -79,6 +87,7 @@ impl BackgroundMap {
             level: vec![level as f32],
             noise: vec![noise as f32],
             column_tile: Vec::new(),
+            column_weight: Vec::new(),
         })
     }
 
@@ -89,6 +98,7 @@ impl BackgroundMap {
                 (i as u32, f as f32)
             })
             .collect();
+        self.column_weight = self.column_tile.iter().map(|c| c.1).collect();
         self
     }
 
@@ -140,6 +150,7 @@ impl BackgroundMap {
                 .map(|s| s.map_or(fill_noise, |s| s.noise) as f32)
                 .collect(),
             column_tile: Vec::new(),
+            column_weight: Vec::new(),
         }))
     }
 
@@ -169,26 +180,36 @@ impl BackgroundMap {
         (bilerp(&self.level), bilerp(&self.noise))
     }
 
-    /// Fills `level` and `noise` (each `width` long) with row `y` of the maps.
+    /// Fills `level` and `noise` (each `width` long) with row `y` of the maps: per run of
+    /// columns between two tile centres, a linear ramp (no allocation, vectorisable).
     pub fn row_into(&self, y: usize, level: &mut [f32], noise: &mut [f32]) {
         let (j0, fy) = locate(&self.centre_y, y as f64);
         let j1 = (j0 + 1).min(self.tiles_y - 1);
         let fy = fy as f32;
         let tx = self.tiles_x;
-        // The row through the tile grid (one value per tile column, plus the last repeated).
-        let blend = |m: &[f32]| -> Vec<f32> {
-            (0..=tx)
-                .map(|i| {
-                    let i = i.min(tx - 1);
-                    (1.0 - fy) * m[j0 * tx + i] + fy * m[j1 * tx + i]
-                })
-                .collect()
+        let at = |m: &[f32], i: usize| {
+            let i = i.min(tx - 1);
+            (1.0 - fy) * m[j0 * tx + i] + fy * m[j1 * tx + i]
         };
-        let (lr, nr) = (blend(&self.level), blend(&self.noise));
-        for (x, &(i0, fx)) in self.column_tile.iter().enumerate() {
+        let mut x = 0;
+        while x < self.width {
+            let i0 = self.column_tile[x].0;
+            let mut end = x + 1;
+            while end < self.width && self.column_tile[end].0 == i0 {
+                end += 1;
+            }
             let i0 = i0 as usize;
-            level[x] = lr[i0] + fx * (lr[i0 + 1] - lr[i0]);
-            noise[x] = nr[i0] + fx * (nr[i0 + 1] - nr[i0]);
+            let (l0, l1) = (at(&self.level, i0), at(&self.level, i0 + 1));
+            let (n0, n1) = (at(&self.noise, i0), at(&self.noise, i0 + 1));
+            for ((l, n), &fx) in level[x..end]
+                .iter_mut()
+                .zip(&mut noise[x..end])
+                .zip(&self.column_weight[x..end])
+            {
+                *l = l0 + fx * (l1 - l0);
+                *n = n0 + fx * (n1 - n0);
+            }
+            x = end;
         }
     }
 

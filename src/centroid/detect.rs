@@ -1,6 +1,12 @@
-//! Detection: pixels above `level + k·σ` of the background map, grouped into 8-connected
-//! components of at least `min_area_px` pixels, each split into one source per significant
-//! peak.
+//! Detection. By default ([`DetectionFilter::Matched`]) the frame minus its background is
+//! convolved with the PSF's matched filter ([`crate::centroid::filter`]) and pixels whose
+//! significance S exceeds `k` (σ of the *filtered* noise) are grouped into 8-connected
+//! components; each component is split into one source per
+//! significant peak of S; a second stage on the raw image then rejects sources too sharp for a
+//! star (hot pixels, cosmic-ray hits: [`point_like`]). With [`DetectionFilter::Raw`] the raw
+//! pixels are thresholded at `level + k·σ`, components of fewer than `min_area_px` pixels
+//! dropped, and the rest split at significant saddles of the raw image
+//! (the detection of starplate ≤ 0.8, for comparison).
 //!
 //! Thresholding runs over row bands in parallel and yields runs (row, first, last column);
 //! runs are joined into components by union–find over overlapping runs of adjacent rows
@@ -8,12 +14,13 @@
 //! ascent: every pixel climbs to its highest neighbour, the peaks it reaches name basins, and
 //! a basin whose peak stands less than the deblending contrast above its highest saddle towards
 //! a brighter basin is merged into that basin. The contrast is the larger of
-//! `deblend_sigma` × the pixel's noise and `deblend_fraction` × the peak's height (so noise on
+//! `deblend_sigma` × the peak's noise and `deblend_fraction` × the peak's height (so noise on
 //! a bright star's flank never splits it).
 
 use rayon::prelude::*;
 
-use crate::centroid::background::BackgroundMap;
+use crate::centroid::background::{pixel_variance, BackgroundMap};
+use crate::centroid::filter::{MatchedFilter, DEFAULT_FILTER_SIGMA_PX};
 use crate::centroid::image::{Image, Pixel};
 
 /// A source touches the frame's first or last row or column.
@@ -30,14 +37,29 @@ pub const FLAG_FIT_FAILED: u32 = 16;
 /// NaN); the estimates that landed on one position were merged into this one.
 pub const FLAG_SPLIT: u32 = 32;
 
+/// What detection thresholds.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DetectionFilter {
+    /// The background-subtracted frame convolved with the PSF's matched filter, thresholded in
+    /// σ of the filtered noise.
+    Matched,
+    /// The raw frame, thresholded in σ of the pixel noise.
+    Raw,
+}
+
 /// How sources are detected.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct DetectParams {
-    /// Detection threshold above the background, in background σ.
+    /// What is thresholded.
+    pub filter: DetectionFilter,
+    /// The matched filter's σ, px (None: the PSF σ the centroider is given, else
+    /// [`crate::centroid::filter::DEFAULT_FILTER_SIGMA_PX`]).
+    pub filter_sigma_px: Option<f64>,
+    /// Detection threshold, in σ of the thresholded image's noise (filtered or raw).
     pub threshold_sigma: f64,
-    /// Smallest component, px.
+    /// Smallest component of raw thresholding, px (the matched filter keeps every component).
     pub min_area_px: usize,
-    /// Deblending contrast in the noise σ of the peak pixel.
+    /// Deblending contrast in the noise σ of the peak.
     pub deblend_sigma: f64,
     /// Deblending contrast as a fraction of the peak's height above the background.
     pub deblend_fraction: f64,
@@ -45,19 +67,44 @@ pub struct DetectParams {
     pub saturation_adu: Option<f64>,
     /// Conversion gain, e⁻/ADU, for the shot noise of source pixels (None: background σ only).
     pub gain_e_per_adu: Option<f64>,
+    /// The sharpest star kept, σ px: a source sharper than a Gaussian of this width beyond
+    /// the noise is a hot pixel or a cosmic-ray hit ([`point_like`]).
+    pub min_star_sigma_px: f64,
+    /// The second stage's allowance for noise, σ (None: no second stage).
+    pub point_like_sigma: Option<f64>,
 }
 
 impl Default for DetectParams {
     fn default() -> Self {
         Self {
+            filter: DetectionFilter::Matched,
+            filter_sigma_px: None,
             threshold_sigma: 5.0,
             min_area_px: 2,
             deblend_sigma: 5.0,
             deblend_fraction: 0.05,
             saturation_adu: None,
             gain_e_per_adu: None,
+            // Issue #22's sharp stars: FWHM 1.2 px.
+            min_star_sigma_px: 0.5,
+            // A real star at exactly the sharpest width fails one test with probability
+            // Q(4) = 3e-5 (three neighbour tests and eight diagonal pairs: ≲ 3e-4, when
+            // centred); z = 3 lost 2 of 1,024 such stars at a 10σ peak.
+            point_like_sigma: Some(4.0),
         }
     }
+}
+
+/// The sources of a frame and what the second stage rejected.
+#[derive(Clone, Debug, Default)]
+pub struct Detection {
+    /// The sources, by component (row-major first pixel), then peak.
+    pub sources: Vec<Source>,
+    /// Sources rejected as too sharp for a star (hot pixels, cosmic-ray hits).
+    pub rejected_point_like: usize,
+    /// Their pixels (flat indices, sorted): the measurement leaves them out, as missing, so
+    /// that a hot pixel beside a star does not pull its centroid.
+    pub masked: Vec<u32>,
 }
 
 /// One detected source: its pixels (flat indices into the frame) and summary.
@@ -86,20 +133,213 @@ struct Run {
 }
 
 /// Finds the sources of `img` over the background `bg`.
-pub fn detect<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, p: &DetectParams) -> Vec<Source> {
-    let runs = threshold_runs(img, bg, p.threshold_sigma);
+pub fn detect<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, p: &DetectParams) -> Detection {
+    let filter = match p.filter {
+        DetectionFilter::Matched => Some(MatchedFilter::gaussian(
+            p.filter_sigma_px.unwrap_or(DEFAULT_FILTER_SIGMA_PX),
+        )),
+        DetectionFilter::Raw => None,
+    };
+    let runs = match &filter {
+        Some(f) => filtered_runs(img, bg, f, p.threshold_sigma),
+        None => threshold_runs(img, bg, p.threshold_sigma),
+    };
     let components = connect(&runs);
+    // The area rule is raw thresholding's: the filter already sums the star's pixels, and an
+    // excursion of S one pixel wide is as significant as its value (near the threshold most
+    // are: 16 of 1,024 SNR-7 stars had one pixel above 5σ).
+    let min_area = match p.filter {
+        DetectionFilter::Matched => 1,
+        DetectionFilter::Raw => p.min_area_px,
+    };
     let mut out: Vec<Source> = components
         .par_iter()
         .enumerate()
         .filter(|(_, c)| {
-            c.iter().map(|&r| runs[r].x1 - runs[r].x0 + 1).sum::<u32>() as usize >= p.min_area_px
+            c.iter().map(|&r| runs[r].x1 - runs[r].x0 + 1).sum::<u32>() as usize >= min_area
         })
-        .flat_map_iter(|(ci, c)| split(img, bg, p, &runs, c, ci))
+        .flat_map_iter(|(ci, c)| split(img, bg, p, filter.as_ref(), &runs, c, ci))
         .collect();
+    let (mut masked, mut rejected_point_like) = (Vec::new(), 0);
+    if let Some(z) = p.point_like_sigma {
+        let (keep, reject): (Vec<Source>, Vec<Source>) = out
+            .into_par_iter()
+            .partition(|s| !point_like(img, bg, p, z, s));
+        out = keep;
+        rejected_point_like = reject.len();
+        masked = reject.into_iter().flat_map(|s| s.pixels).collect();
+        masked.sort_unstable();
+        masked.dedup();
+    }
     // Deterministic order: by component (row-major first pixel), then peak.
     out.sort_by_key(|s| (s.component, s.peak_y, s.peak_x));
-    out
+    Detection {
+        rejected_point_like,
+        sources: out,
+        masked,
+    }
+}
+
+/// The second stage's allowance for PSFs that are neither Gaussian nor separable (coma,
+/// astigmatism, the atlas's diffraction PSFs), as a fraction of the peak (an assumption). A hot
+/// pixel of height A fails the four-neighbour test when (2q − 0.05)·A > z·σ(statistic),
+/// σ(statistic)² = 4σₙ² + 4q²(σₙ² + A/g): A ≳ 11σₙ at σ_min = 0.5 px, z = 4 and the benchmark's
+/// sky (σₙ = 2.2 ADU, g = 4 e⁻/ADU). A hot pixel fainter
+/// than that is kept: no test on one frame tells it reliably from a star of σ_min (their
+/// best-fitting shapes differ by 0.43·A in the L2 norm, 4σ at the threshold).
+pub const POINT_LIKE_SHAPE_TOLERANCE: f64 = 0.05;
+
+/// The gain the second stage assumes for the shot noise of a frame given without one, e⁻/ADU
+/// (an assumption: most star cameras' are 0.5–10; a frame in electrons has 1). Without any
+/// shot noise a bright star's pixels, hundreds of ADU, would fail the tests on their own
+/// Poisson scatter.
+pub const POINT_LIKE_ASSUMED_GAIN_E_PER_ADU: f64 = 1.0;
+
+/// The second stage: whether the source at its peak pixel P (height above the background) is
+/// sharper than any star of σ ≥ `min_star_sigma_px` can be, beyond `z` σ of the noise. Two
+/// tests, each true in expectation for every star whose PSF is a pixel-integrated Gaussian
+/// (separable) or any radially decreasing one:
+///
+/// 1. *Spread along each axis.* The two neighbours of P along x sum to at least q·P, with
+///    q = 2s₁/s₀ for the sharpest star centred on its pixel (s₀, s₁ its 1-D shares of the
+///    central and the next pixel: q = 0.461 at σ = 0.5 px; any other phase or a wider star
+///    gives more); the same along y, and so the four together to 2q·P (the most powerful
+///    test against a hot pixel, which has neither). A cosmic-ray track along a row or a
+///    column lacks one axis.
+/// 2. *Diagonals.* A diagonal neighbour D is never brighter than the two side neighbours it
+///    touches: for a separable PSF S = sₓ(1)s_y(0) ≥ D = sₓ(1)s_y(1) because the peak's row
+///    is the brighter, and for a radially decreasing one the side pixel is the nearer to any
+///    point of P. A track along a diagonal breaks it.
+///
+/// Noise: each test's statistic has variance Σ of its pixels' variances (background σ and shot
+/// noise, at [`POINT_LIKE_ASSUMED_GAIN_E_PER_ADU`] without a gain), and the test fails only below −z of its σ and
+/// [`POINT_LIKE_SHAPE_TOLERANCE`] of the peak. On the frame's border or beside a missing pixel
+/// only the tests whose pixels exist are made; a source with a saturated pixel is kept.
+pub fn point_like<T: Pixel>(
+    img: &Image<T>,
+    bg: &BackgroundMap,
+    p: &DetectParams,
+    z: f64,
+    src: &Source,
+) -> bool {
+    let (w, h) = (img.width() as i64, img.height() as i64);
+    let (x, y) = (src.peak_x as i64, src.peak_y as i64);
+    // A saturated core is flat: its shape says nothing of the PSF's.
+    if src.flags & FLAG_SATURATED != 0 {
+        return false;
+    }
+    let (level, noise) = bg.at(x as f64, y as f64);
+    // The 3×3 around the peak; None off the frame or missing.
+    let mut v = [[None::<f64>; 3]; 3];
+    for (j, row) in v.iter_mut().enumerate() {
+        for (i, c) in row.iter_mut().enumerate() {
+            let (px, py) = (x + i as i64 - 1, y + j as i64 - 1);
+            if px >= 0 && py >= 0 && px < w && py < h {
+                let val = f64::from(img.get(px as usize, py as usize)) - level;
+                *c = val.is_finite().then_some(val);
+            }
+        }
+    }
+    let Some(peak) = v[1][1] else { return false };
+    let gain = p
+        .gain_e_per_adu
+        .unwrap_or(POINT_LIKE_ASSUMED_GAIN_E_PER_ADU);
+    let var = |s: f64| pixel_variance(s, noise, Some(gain));
+    let s = 1.0 / (p.min_star_sigma_px * std::f64::consts::SQRT_2);
+    let s0 = libm::erf(0.5 * s);
+    let s1 = 0.5 * (libm::erf(1.5 * s) - s0);
+    let q = 2.0 * s1 / s0;
+    let fails =
+        |stat: f64, variance: f64| stat < -z * variance.sqrt() - POINT_LIKE_SHAPE_TOLERANCE * peak;
+    let axis = |a: Option<f64>, b: Option<f64>| match (a, b) {
+        (Some(a), Some(b)) => fails(a + b - q * peak, var(a) + var(b) + q * q * var(peak)),
+        _ => false,
+    };
+    let (l, r, u, d) = (v[1][0], v[1][2], v[0][1], v[2][1]);
+    if let (Some(l), Some(r), Some(u), Some(d)) = (l, r, u, d) {
+        let both = fails(
+            l + r + u + d - 2.0 * q * peak,
+            var(l) + var(r) + var(u) + var(d) + 4.0 * q * q * var(peak),
+        );
+        if both {
+            return true;
+        }
+    }
+    if axis(l, r) || axis(u, d) {
+        return true;
+    }
+    for (dy, dx) in [(0, 0), (0, 2), (2, 0), (2, 2)] {
+        let Some(dg) = v[dy][dx] else { continue };
+        for side in [v[dy][1], v[1][dx]].into_iter().flatten() {
+            if fails(side - dg, var(side) + var(dg)) {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+/// Runs of pixels whose matched-filter significance exceeds `k`, row by row.
+fn filtered_runs<T: Pixel>(
+    img: &Image<T>,
+    bg: &BackgroundMap,
+    f: &MatchedFilter,
+    k: f64,
+) -> Vec<Run> {
+    let h = img.height();
+    // Bands of 64 rows: the 2R margin rows each band filters twice cost 2R/64 (9 % at R = 3).
+    const BAND: usize = 64;
+    let k = k as f32;
+    let norms = f.edge_norms(img.width(), h);
+    let bands: Vec<Vec<Run>> = (0..h.div_ceil(BAND))
+        .into_par_iter()
+        .map(|b| {
+            let mut runs = Vec::new();
+            f.for_each_row(
+                img,
+                bg,
+                &norms,
+                b * BAND,
+                ((b + 1) * BAND).min(h),
+                |y, s| {
+                    // Most rows of a star field hold nothing above k: one vectorised max first.
+                    if s.iter().fold(f32::NEG_INFINITY, |a, &v| a.max(v)) > k {
+                        row_runs(y, s.iter().map(|&v| v > k), &mut runs)
+                    }
+                },
+            );
+            runs
+        })
+        .collect();
+    bands.concat()
+}
+
+/// Appends the runs of `above` (one flag per column) of row `y`.
+fn row_runs(y: usize, above: impl Iterator<Item = bool>, runs: &mut Vec<Run>) {
+    let mut start: Option<usize> = None;
+    let mut w = 0;
+    for (x, a) in above.enumerate() {
+        match (a, start) {
+            (true, None) => start = Some(x),
+            (false, Some(s)) => {
+                runs.push(Run {
+                    y: y as u32,
+                    x0: s as u32,
+                    x1: x as u32 - 1,
+                });
+                start = None;
+            }
+            _ => {}
+        }
+        w = x + 1;
+    }
+    if let Some(s) = start {
+        runs.push(Run {
+            y: y as u32,
+            x0: s as u32,
+            x1: w as u32 - 1,
+        });
+    }
 }
 
 /// Runs of pixels above threshold, row by row.
@@ -212,6 +452,7 @@ fn split<T: Pixel>(
     img: &Image<T>,
     bg: &BackgroundMap,
     p: &DetectParams,
+    filter: Option<&MatchedFilter>,
     runs: &[Run],
     comp: &[usize],
     ci: usize,
@@ -226,7 +467,9 @@ fn split<T: Pixel>(
         by1 = by1.max(r.y as usize);
     }
     let (bw, bh) = (bx1 - bx0 + 1, by1 - by0 + 1);
-    // Local grid: value above background, NaN outside the component.
+    // Local grid: the height above the background, NaN outside the component. Peaks are split
+    // on the raw image, not the filtered one: the filter widens a star to √(σ² + σ_f²) and
+    // would merge pairs the raw image resolves.
     let mut v = vec![f64::NAN; bw * bh];
     let mut flags = 0;
     for &r in comp {
@@ -237,11 +480,11 @@ fn split<T: Pixel>(
             if p.saturation_adu.is_some_and(|s| raw >= s) {
                 flags |= FLAG_SATURATED;
             }
-            v[(y - by0) * bw + x - bx0] = raw - bg.at(x as f64, y as f64).0;
+            // A missing pixel (NaN, ±∞; only the filter's footprint can hold one) stays NaN.
+            if raw.is_finite() {
+                v[(y - by0) * bw + x - bx0] = raw - bg.at(x as f64, y as f64).0;
+            }
         }
-    }
-    if bx0 == 0 || by0 == 0 || bx1 == w - 1 || by1 == h - 1 {
-        flags |= FLAG_EDGE;
     }
     // Steepest ascent: each pixel's parent is its highest neighbour, ties broken by index.
     let key = |i: usize| (v[i], i);
@@ -289,7 +532,12 @@ fn split<T: Pixel>(
             k = up[k];
         }
     }
-    let owner = merge_basins(&v, bw, bh, &basin, &peaks, bx0, by0, bg, p);
+    // The noise of a peak of height `height` at local pixel `pk`.
+    let noise_of = |pk: usize, height: f64| -> f64 {
+        let (px, py) = ((bx0 + pk % bw) as f64, (by0 + pk / bw) as f64);
+        pixel_variance(height, bg.at(px, py).1, p.gain_e_per_adu).sqrt()
+    };
+    let owner = merge_basins(&v, bw, bh, &basin, &peaks, p, &noise_of);
     // One source per surviving basin.
     let mut sources: Vec<Source> = Vec::new();
     let mut slot = vec![usize::MAX; peaks.len()];
@@ -313,10 +561,84 @@ fn split<T: Pixel>(
             sources[s].pixels.push((y * w + x) as u32);
         }
     }
+    if let Some(f) = filter {
+        if sources.len() == 1 {
+            // A lone faint star's highest raw pixel may be noise beside it (its own peak is a few
+            // σ); the significance's peak is the filter's estimate of where it is.
+            let sig = f.window(img, bg, bx0, by0, bw, bh);
+            let best = (0..n)
+                .filter(|&i| !v[i].is_nan())
+                .max_by(|&a, &b| sig[a].total_cmp(&sig[b]).then(b.cmp(&a)))
+                .expect("a component has pixels");
+            sources[0].peak_x = bx0 + best % bw;
+            sources[0].peak_y = by0 + best / bw;
+        }
+        sources
+            .iter_mut()
+            .for_each(|s| raw_core(img, bg, p.threshold_sigma, s));
+    }
+    for s in &mut sources {
+        let border = s.pixels.iter().any(|&i| {
+            let (x, y) = (i as usize % w, i as usize / w);
+            x == 0 || y == 0 || x == w - 1 || y == h - 1
+        });
+        if border {
+            s.flags |= FLAG_EDGE;
+        }
+    }
     if sources.len() > 1 {
         sources.iter_mut().for_each(|s| s.flags |= FLAG_BLENDED);
     }
     sources
+}
+
+/// A matched-filter source's raw description: its peak becomes the highest raw pixel of the
+/// 3×3 around the significance's peak, and its pixels those of its footprint whose height is
+/// above `k`·σ (the thresholded set the CoG weighs, as in raw detection); a star found only by
+/// the filter (no such pixel) keeps the pixels of that 3×3 above the background.
+fn raw_core<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64, s: &mut Source) {
+    let (w, h) = (img.width(), img.height());
+    let height = |x: usize, y: usize| f64::from(img.get(x, y)) - bg.at(x as f64, y as f64).0;
+    let (cx, cy) = (s.peak_x, s.peak_y);
+    // Ties (a saturated plateau) keep the significance's peak.
+    let mut best = (height(cx, cy), cx, cy);
+    if !best.0.is_finite() {
+        best.0 = f64::NEG_INFINITY;
+    }
+    for y in cy.saturating_sub(1)..=(cy + 1).min(h - 1) {
+        for x in cx.saturating_sub(1)..=(cx + 1).min(w - 1) {
+            let v = height(x, y);
+            if v.is_finite() && v > best.0 {
+                best = (v, x, y);
+            }
+        }
+    }
+    if best.0.is_finite() {
+        (s.peak_adu, s.peak_x, s.peak_y) = best;
+    } else {
+        s.peak_adu = 0.0;
+    }
+    let above = |i: u32| {
+        let (x, y) = (i as usize % w, i as usize / w);
+        let v = height(x, y);
+        v.is_finite() && v > k * bg.at(x as f64, y as f64).1
+    };
+    let core: Vec<u32> = s.pixels.iter().copied().filter(|&i| above(i)).collect();
+    s.pixels = if core.is_empty() {
+        let (px, py) = (s.peak_x, s.peak_y);
+        let mut v = Vec::new();
+        for y in py.saturating_sub(1)..=(py + 1).min(h - 1) {
+            for x in px.saturating_sub(1)..=(px + 1).min(w - 1) {
+                let hv = height(x, y);
+                if (x, y) == (px, py) || (hv.is_finite() && hv > 0.0) {
+                    v.push((y * w + x) as u32);
+                }
+            }
+        }
+        v
+    } else {
+        core
+    };
 }
 
 const NEIGHBOURS: [(i64, i64); 8] = [
@@ -331,39 +653,45 @@ const NEIGHBOURS: [(i64, i64); 8] = [
 ];
 
 /// For each basin, the basin it ends up in after insignificant peaks are merged into brighter
-/// neighbours (lowest peak first).
-#[expect(clippy::too_many_arguments, reason = "one private step of `split`")]
+/// neighbours (lowest peak first); `noise_of(peak pixel, height)` is a peak's noise σ.
 fn merge_basins(
     v: &[f64],
     bw: usize,
     bh: usize,
     basin: &[usize],
     peaks: &[usize],
-    bx0: usize,
-    by0: usize,
-    bg: &BackgroundMap,
     p: &DetectParams,
+    noise_of: &dyn Fn(usize, f64) -> f64,
 ) -> Vec<usize> {
     let k = peaks.len();
     let mut owner: Vec<usize> = (0..k).collect();
     if k == 1 {
         return owner;
     }
-    // saddle[a][b]: highest min(v_i, v_j) over neighbouring pixels i ∈ a, j ∈ b.
+    // saddle[a][b]: highest min(v_i, v_j) over neighbouring pixels i ∈ a, j ∈ b, and over
+    // pixels one missing pixel apart in a line (a star cut by a NaN row or column, or by a
+    // pixel outside the footprint, keeps its saddle across the gap).
     let mut saddle = vec![f64::NEG_INFINITY; k * k];
+    let at = |x: i64, y: i64| -> Option<usize> {
+        (x >= 0 && y >= 0 && x < bw as i64 && y < bh as i64).then(|| y as usize * bw + x as usize)
+    };
     for i in 0..bw * bh {
         if v[i].is_nan() {
             continue;
         }
-        let (x, y) = (i % bw, i / bw);
+        let (x, y) = ((i % bw) as i64, (i / bw) as i64);
         for (dx, dy) in [(1i64, 0i64), (-1, 1), (0, 1), (1, 1)] {
-            let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-            if nx < 0 || nx >= bw as i64 || ny >= bh as i64 {
+            let Some(mut j) = at(x + dx, y + dy) else {
                 continue;
+            };
+            if v[j].is_nan() {
+                match at(x + 2 * dx, y + 2 * dy) {
+                    Some(j2) if !v[j2].is_nan() => j = j2,
+                    _ => continue,
+                }
             }
-            let j = ny as usize * bw + nx as usize;
             let (a, b) = (basin[i], basin[j]);
-            if v[j].is_nan() || a == b {
+            if a == b {
                 continue;
             }
             let s = v[i].min(v[j]);
@@ -390,14 +718,20 @@ fn merge_basins(
             .filter(|&c| owner[c] == c && c != b && rank[c] > rank[b])
             .filter(|&c| saddle[b * k + c] > f64::NEG_INFINITY)
             .max_by(|&c, &d| saddle[b * k + c].total_cmp(&saddle[b * k + d]));
-        let Some(c) = target else { continue };
         let pk = peaks[b];
         let height = v[pk];
-        let (px, py) = ((bx0 + pk % bw) as f64, (by0 + pk / bw) as f64);
-        let sigma_bg = bg.at(px, py).1;
-        let shot = p.gain_e_per_adu.map_or(0.0, |g| height.max(0.0) / g);
-        let noise = (sigma_bg * sigma_bg + shot).sqrt();
+        let noise = noise_of(pk, height);
         let contrast = (p.deblend_sigma * noise).max(p.deblend_fraction * height);
+        let Some(c) = target else {
+            // No saddle to a brighter basin (cut off by missing pixels): an insignificant peak
+            // (its height above the background, not a saddle, below the contrast) joins the
+            // brightest basin.
+            let top = *order.last().expect("k > 1");
+            if top != b && height < contrast {
+                owner[b] = top;
+            }
+            continue;
+        };
         if height - saddle[b * k + c] < contrast {
             owner[b] = c;
             for x in 0..k {
@@ -421,6 +755,19 @@ fn merge_basins(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Raw thresholding without the second stage: these frames are single pixels and steps.
+    fn raw() -> DetectParams {
+        DetectParams {
+            filter: DetectionFilter::Raw,
+            point_like_sigma: None,
+            ..Default::default()
+        }
+    }
+
+    fn found(img: &Image<f32>, bg: &BackgroundMap, p: &DetectParams) -> Vec<Source> {
+        detect(img, bg, p).sources
+    }
 
     fn frame(w: usize, h: usize, spots: &[(usize, usize, f32)]) -> Vec<f32> {
         let mut d = vec![0.0f32; w * h];
@@ -447,8 +794,8 @@ mod tests {
         );
         let img = Image::new(10, 10, &d).unwrap();
         let bg = BackgroundMap::uniform(10, 10, 0.0, 1.0);
-        let p = DetectParams::default();
-        let s = detect(&img, &bg, &p);
+        let p = raw();
+        let s = found(&img, &bg, &p);
         assert_eq!(s.len(), 2, "{s:?}");
         assert_eq!(s[0].pixels.len(), 2);
         assert_eq!(s[1].pixels.len(), 3);
@@ -456,7 +803,7 @@ mod tests {
             min_area_px: 1,
             ..p
         };
-        assert_eq!(detect(&img, &bg, &one).len(), 3);
+        assert_eq!(found(&img, &bg, &one).len(), 3);
     }
 
     #[test]
@@ -470,9 +817,9 @@ mod tests {
         let bg = BackgroundMap::uniform(8, 8, 0.0, 1.0);
         let p = DetectParams {
             saturation_adu: Some(100.0),
-            ..Default::default()
+            ..raw()
         };
-        let s = detect(&img, &bg, &p);
+        let s = found(&img, &bg, &p);
         assert_eq!(s.len(), 2);
         assert_eq!(s[0].flags, FLAG_EDGE);
         assert_eq!(s[1].flags, FLAG_SATURATED);
@@ -490,7 +837,7 @@ mod tests {
         let d = frame(10, 7, &spots);
         let img = Image::new(10, 7, &d).unwrap();
         let bg = BackgroundMap::uniform(10, 7, 0.0, 1.0);
-        let s = detect(&img, &bg, &DetectParams::default());
+        let s = found(&img, &bg, &raw());
         assert_eq!(s.len(), 2);
         assert!(s.iter().all(|s| s.flags & FLAG_BLENDED != 0));
         // 50 48 49 47 45: the 49 peak stands 1 (< 5σ) above its saddle → one source.
@@ -502,7 +849,7 @@ mod tests {
             .collect();
         let d = frame(10, 7, &spots);
         let img = Image::new(10, 7, &d).unwrap();
-        let s = detect(&img, &bg, &DetectParams::default());
+        let s = found(&img, &bg, &raw());
         assert_eq!(s.len(), 1);
         assert_eq!(s[0].flags, 0);
         assert_eq!(s[0].pixels.len(), 5);
@@ -514,6 +861,6 @@ mod tests {
         let d = frame(6, 6, &[(2, 0, 9.0), (3, 0, 9.0), (2, 2, 9.0), (3, 2, 9.0)]);
         let img = Image::new(6, 6, &d).unwrap();
         let bg = BackgroundMap::uniform(6, 6, 0.0, 1.0);
-        assert_eq!(detect(&img, &bg, &DetectParams::default()).len(), 2);
+        assert_eq!(found(&img, &bg, &raw()).len(), 2);
     }
 }

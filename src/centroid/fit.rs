@@ -267,6 +267,304 @@ pub fn fit(
     })
 }
 
+/// One star's pixels on a rectangle: columns `x0..x0 + w`, rows `y0..y0 + h`; a value of NaN
+/// marks a pixel left out (missing, saturated, masked, or outside the union of boxes).
+#[derive(Clone, Debug, Default)]
+pub struct Stamp {
+    /// First column.
+    pub x0: i64,
+    /// First row.
+    pub y0: i64,
+    /// Columns.
+    pub w: usize,
+    /// Rows.
+    pub h: usize,
+    /// Values, ADU, row-major (NaN: left out).
+    pub value: Vec<f64>,
+    /// Background noise σ at each pixel, ADU.
+    pub noise: Vec<f64>,
+}
+
+impl Stamp {
+    /// Its pixels that are not left out, as the general fit's data.
+    pub fn data(&self) -> FitData {
+        let mut d = FitData::default();
+        for j in 0..self.h {
+            for i in 0..self.w {
+                let k = j * self.w + i;
+                if !self.value[k].is_nan() {
+                    d.x.push((self.x0 + i as i64) as f64);
+                    d.y.push((self.y0 + j as i64) as f64);
+                    d.value.push(self.value[k]);
+                    d.noise.push(self.noise[k]);
+                }
+            }
+        }
+        d
+    }
+}
+
+/// One axis of the separable Gaussian on a stamp: per pixel the share e, its derivative with
+/// respect to the star's position (−∂e/∂d) and with respect to σ; from the Φ and φ of the
+/// pixels' w + 1 edges (each edge shared by two pixels: half the erfc and exp calls of
+/// [`gaussian_1d`]).
+#[derive(Clone, Debug, Default)]
+struct AxisTable {
+    e: Vec<f64>,
+    de: Vec<f64>,
+    ds: Vec<f64>,
+}
+
+impl AxisTable {
+    fn fill(&mut self, first: i64, n: usize, centre: f64, sigma: f64) {
+        let s = 1.0 / (sigma * std::f64::consts::SQRT_2);
+        // Φ(u/σ) as ½·erfc(−u·s), computed on the side that keeps it accurate.
+        let cdf = |u: f64| {
+            if u >= 0.0 {
+                1.0 - 0.5 * libm::erfc(u * s)
+            } else {
+                0.5 * libm::erfc(-u * s)
+            }
+        };
+        let pdf = |u: f64| INV_SQRT_2PI / sigma * (-0.5 * (u / sigma).powi(2)).exp();
+        self.e.clear();
+        self.de.clear();
+        self.ds.clear();
+        let mut ua = first as f64 - 0.5 - centre;
+        let (mut ca, mut pa) = (cdf(ua), pdf(ua));
+        for _ in 0..n {
+            let ub = ua + 1.0;
+            let (cb, pb) = (cdf(ub), pdf(ub));
+            // The share by half_erf_diff where both edges sit on one side (its cancellation-free
+            // form), else the difference of the two Φ.
+            let e = if ua >= 0.0 || ub <= 0.0 {
+                half_erf_diff(ua * s, ub * s)
+            } else {
+                cb - ca
+            };
+            self.e.push(e);
+            self.de.push(pb - pa);
+            self.ds.push((ua * pa - ub * pb) / sigma);
+            (ua, ca, pa) = (ub, cb, pb);
+        }
+    }
+}
+
+/// The fit of [`fit`] for one pixel-integrated Gaussian of free width over a flat background,
+/// p = [b, σ, x, y, F], on a stamp: the same objective (χ² with model variances, refreshed once
+/// after the first convergence), the same Levenberg–Marquardt steps and stopping rules, so the
+/// same solution, at a fraction of the cost: the model is separable, so each evaluation
+/// computes 2(w + 1) edge terms instead of 2·w·h pixel terms, and the 5×5 normal equations live
+/// on the stack.
+#[expect(
+    clippy::needless_range_loop,
+    reason = "the normal equations' row and column indices"
+)]
+pub fn fit_gaussian_stamp(
+    st: &Stamp,
+    p0: &[f64; 5],
+    gain: Option<f64>,
+    bounds: (f64, f64, f64, f64),
+) -> Option<FitResult> {
+    const N: usize = 5;
+    let npix = st.value.iter().filter(|v| !v.is_nan()).count();
+    if npix <= N {
+        return None;
+    }
+    let (mut tx, mut ty) = (AxisTable::default(), AxisTable::default());
+    let tables = |p: &[f64; N], tx: &mut AxisTable, ty: &mut AxisTable| {
+        tx.fill(st.x0, st.w, p[2], p[1]);
+        ty.fill(st.y0, st.h, p[3], p[1]);
+    };
+    let valid = |p: &[f64; N]| {
+        p.iter().all(|v| v.is_finite())
+            && p[1] > 0.1
+            && p[1] < 64.0
+            && p[4] > 0.0
+            && p[2] >= bounds.0
+            && p[2] <= bounds.1
+            && p[3] >= bounds.2
+            && p[3] <= bounds.3
+    };
+    let mut weights = vec![0.0; st.value.len()];
+    let reweight = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &mut [f64]| {
+        for j in 0..st.h {
+            for i in 0..st.w {
+                let k = j * st.w + i;
+                let star = p[4] * tx.e[i] * ty.e[j];
+                let var = st.noise[k].powi(2) + gain.map_or(0.0, |g| star.max(0.0) / g);
+                w[k] = 1.0 / var.max(1e-12);
+            }
+        }
+    };
+    let chi2 = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &[f64]| -> f64 {
+        let mut c = 0.0;
+        for j in 0..st.h {
+            let row = &st.value[j * st.w..(j + 1) * st.w];
+            for (i, &v) in row.iter().enumerate() {
+                if !v.is_nan() {
+                    let k = j * st.w + i;
+                    c += w[k] * (v - p[0] - p[4] * tx.e[i] * ty.e[j]).powi(2);
+                }
+            }
+        }
+        c
+    };
+    let normal = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &[f64]| {
+        let (mut a, mut b) = ([[0.0f64; N]; N], [0.0f64; N]);
+        let f = p[4];
+        for j in 0..st.h {
+            let (ey, dey, sy) = (ty.e[j], ty.de[j], ty.ds[j]);
+            for i in 0..st.w {
+                let k = j * st.w + i;
+                let v = st.value[k];
+                if v.is_nan() {
+                    continue;
+                }
+                let (ex, dex, sx) = (tx.e[i], tx.de[i], tx.ds[i]);
+                let g = [
+                    1.0,
+                    f * (sx * ey + ex * sy),
+                    -f * dex * ey,
+                    -f * ex * dey,
+                    ex * ey,
+                ];
+                let r = v - p[0] - f * ex * ey;
+                let wi = w[k];
+                for r_ in 0..N {
+                    let wg = wi * g[r_];
+                    b[r_] += wg * r;
+                    for c_ in 0..=r_ {
+                        a[r_][c_] += wg * g[c_];
+                    }
+                }
+            }
+        }
+        for r_ in 0..N {
+            for c_ in 0..r_ {
+                a[c_][r_] = a[r_][c_];
+            }
+        }
+        (a, b)
+    };
+    let flat = |a: &[[f64; N]; N]| -> [f64; N * N] {
+        let mut m = [0.0; N * N];
+        for r_ in 0..N {
+            m[r_ * N..(r_ + 1) * N].copy_from_slice(&a[r_]);
+        }
+        m
+    };
+    let mut p = *p0;
+    let mut converged = false;
+    for _pass in 0..2 {
+        tables(&p, &mut tx, &mut ty);
+        reweight(&p, &tx, &ty, &mut weights);
+        let mut c = chi2(&p, &tx, &ty, &weights);
+        let mut lambda = 1e-3;
+        converged = false;
+        for _ in 0..100 {
+            tables(&p, &mut tx, &mut ty);
+            let (a, b) = normal(&p, &tx, &ty, &weights);
+            let mut accepted = None;
+            for _ in 0..12 {
+                let mut damped = flat(&a);
+                for j in 0..N {
+                    damped[j * N + j] *= 1.0 + lambda;
+                }
+                let Some(l) = cholesky5(&damped) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let step = cholesky5_solve(&l, b);
+                let mut trial = p;
+                trial.iter_mut().zip(&step).for_each(|(t, d)| *t += d);
+                if valid(&trial) {
+                    tables(&trial, &mut tx, &mut ty);
+                    let ct = chi2(&trial, &tx, &ty, &weights);
+                    if ct <= c {
+                        accepted = Some((trial, step, ct));
+                        lambda = (lambda * 0.1).max(1e-12);
+                        break;
+                    }
+                }
+                lambda *= 10.0;
+            }
+            let Some((trial, step, ct)) = accepted else {
+                converged = true;
+                break;
+            };
+            let small = step[2].abs() < 1e-7
+                && step[3].abs() < 1e-7
+                && step[4].abs() < 1e-9 * trial[4].abs().max(1.0);
+            p = trial;
+            let dc = c - ct;
+            c = ct;
+            if small || dc < 1e-12 * c.max(1.0) {
+                converged = true;
+                break;
+            }
+        }
+    }
+    tables(&p, &mut tx, &mut ty);
+    reweight(&p, &tx, &ty, &mut weights);
+    let c = chi2(&p, &tx, &ty, &weights);
+    let (a, _) = normal(&p, &tx, &ty, &weights);
+    let mut covariance = spd_inverse(&flat(&a), N)?;
+    let dof = npix - N;
+    if gain.is_none() {
+        let scale = c / dof as f64;
+        covariance.iter_mut().for_each(|v| *v *= scale);
+    }
+    Some(FitResult {
+        params: p.to_vec(),
+        covariance,
+        chi2: c,
+        dof,
+        converged,
+    })
+}
+
+/// Cholesky factor of a 5×5 SPD matrix (row-major), on the stack.
+fn cholesky5(a: &[f64; 25]) -> Option<[f64; 25]> {
+    let mut l = [0.0; 25];
+    for i in 0..5 {
+        for j in 0..=i {
+            let mut s = a[i * 5 + j];
+            for k in 0..j {
+                s -= l[i * 5 + k] * l[j * 5 + k];
+            }
+            if i == j {
+                if s.is_nan() || s <= 0.0 || !s.is_finite() {
+                    return None;
+                }
+                l[i * 5 + i] = s.sqrt();
+            } else {
+                l[i * 5 + j] = s / l[j * 5 + j];
+            }
+        }
+    }
+    Some(l)
+}
+
+/// Solves L·Lᵀ·x = b for the factor of [`cholesky5`].
+fn cholesky5_solve(l: &[f64; 25], mut b: [f64; 5]) -> [f64; 5] {
+    for i in 0..5 {
+        let mut s = b[i];
+        for k in 0..i {
+            s -= l[i * 5 + k] * b[k];
+        }
+        b[i] = s / l[i * 5 + i];
+    }
+    for i in (0..5).rev() {
+        let mut s = b[i];
+        for k in i + 1..5 {
+            s -= l[k * 5 + i] * b[k];
+        }
+        b[i] = s / l[i * 5 + i];
+    }
+    b
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -282,6 +580,100 @@ mod tests {
         assert!((ds - fs).abs() < 1e-9, "{ds} vs {fs}");
         // A self-test that must fail: the wrong sign is far off.
         assert!((-dd - fd).abs() > 1e-3);
+    }
+
+    /// A noisy stamp of a Gaussian star: (stamp, truth [b, σ, x, y, F], start).
+    fn noisy_stamp(k: u32) -> (Stamp, [f64; 5], [f64; 5]) {
+        use crate::model::rng::{draw, normals, uniform_open01, Counter, Purpose};
+        let r = draw(3, Counter::new(Purpose::Scene, k).with_draw(1));
+        let sigma = 0.6 + 1.6 * uniform_open01(r[0]);
+        let flux = 10f64.powf(2.5 + 2.5 * uniform_open01(r[1]));
+        let (cx, cy) = (
+            20.0 + uniform_open01(r[2]) - 0.5,
+            30.0 + uniform_open01(r[3]) - 0.5,
+        );
+        let (b, noise, g) = (50.0, 3.0, 2.0);
+        let half = (3.0 * sigma + 1.5).ceil() as i64;
+        let (x0, y0) = (cx.round() as i64 - half, cy.round() as i64 - half);
+        let n = (2 * half + 1) as usize;
+        let mut st = Stamp {
+            x0,
+            y0,
+            w: n,
+            h: n,
+            ..Default::default()
+        };
+        for j in 0..n {
+            for i in 0..n {
+                let (x, y) = ((x0 + i as i64) as f64, (y0 + j as i64) as f64);
+                let m = flux * gaussian_1d(x - cx, sigma)[0] * gaussian_1d(y - cy, sigma)[0];
+                let w = draw(
+                    3,
+                    Counter::new(Purpose::Scene, k).with_draw(10 + (j * n + i) as u32),
+                );
+                let z = normals(w[0], w[1]).0;
+                st.value.push(b + m + z * (noise * noise + m / g).sqrt());
+                st.noise.push(noise);
+            }
+        }
+        // One pixel left out, as a masked hot pixel would be.
+        st.value[n + 1] = f64::NAN;
+        let start = [b + 1.0, sigma * 1.2, cx + 0.2, cy - 0.15, flux * 1.1];
+        (st, [b, sigma, cx, cy, flux], start)
+    }
+
+    #[test]
+    fn the_separable_fit_finds_the_general_fits_solution() {
+        let mut worst = 0.0f64;
+        for k in 0..40 {
+            let (st, _, p0) = noisy_stamp(k);
+            let bounds = (
+                st.x0 as f64 - 2.0,
+                (st.x0 + st.w as i64) as f64 + 1.0,
+                st.y0 as f64 - 2.0,
+                (st.y0 + st.h as i64) as f64 + 1.0,
+            );
+            for gain in [Some(2.0), None] {
+                let fast = fit_gaussian_stamp(&st, &p0, gain, bounds).unwrap();
+                let slow = fit(&FitModel::Gaussian, &st.data(), &p0, gain, bounds).unwrap();
+                for i in 0..5 {
+                    let d = (fast.params[i] - slow.params[i]).abs();
+                    let scale = if i == 4 { slow.params[4] } else { 1.0 };
+                    worst = worst.max(d / scale);
+                    assert!(
+                        d < 1e-6 * scale,
+                        "stamp {k} gain {gain:?} p[{i}]: {fast:?} vs {slow:?}"
+                    );
+                }
+                // Covariances relative to √(Cᵢᵢ·Cⱼⱼ) (off-diagonal terms can be ~0).
+                let c = &slow.covariance;
+                for i in 0..25 {
+                    let (r, q) = (i / 5, i % 5);
+                    let scale = (c[r * 5 + r] * c[q * 5 + q]).sqrt();
+                    let d = (fast.covariance[i] - c[i]).abs();
+                    assert!(
+                        d <= 1e-6 * scale,
+                        "cov {i}: {} vs {}",
+                        fast.covariance[i],
+                        c[i]
+                    );
+                }
+            }
+        }
+        eprintln!("largest difference {worst:e} (px, or relative for the flux)");
+        // Self-test: a stamp one column off (a wrong origin) moves the solution by 1 px.
+        let (mut st, _, p0) = noisy_stamp(0);
+        let slow = fit(
+            &FitModel::Gaussian,
+            &st.data(),
+            &p0,
+            Some(2.0),
+            (0.0, 99.0, 0.0, 99.0),
+        )
+        .unwrap();
+        st.x0 += 1;
+        let fast = fit_gaussian_stamp(&st, &p0, Some(2.0), (0.0, 99.0, 0.0, 99.0)).unwrap();
+        assert!((fast.params[2] - slow.params[2] - 1.0).abs() < 1e-3);
     }
 
     #[test]

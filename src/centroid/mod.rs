@@ -4,8 +4,10 @@
 //!
 //! 1. [`background`]: tiled κ-σ-clipped median and MAD maps of the sky, interpolated between
 //!    tile centres;
-//! 2. [`detect`]: pixels above `level + k·σ`, 8-connected components of a minimum area, split
+//! 2. [`detect`]: the frame convolved with the PSF's matched filter ([`filter`]) and
+//!    thresholded at k σ of the filtered noise, 8-connected components of a minimum area, split
 //!    at significant saddles into sources, flagged for the frame edge, saturation and blending;
+//!    a second stage on the raw pixels rejects hot pixels and cosmic-ray hits;
 //! 3. a position per source by one of four [`Method`]s: thresholded centre of gravity and the
 //!    iterative Gaussian-windowed centroid ([`moments`]), or a Levenberg–Marquardt fit of the
 //!    pixel-integrated 2-D Gaussian or of a given PSF ([`fit`]), jointly over the sources of a
@@ -19,6 +21,7 @@
 pub mod background;
 pub mod crlb;
 pub mod detect;
+pub mod filter;
 pub mod fit;
 pub mod image;
 pub mod linalg;
@@ -35,7 +38,7 @@ use serde::Serialize;
 use crate::error::{Error, Result};
 use background::{BackgroundMap, BackgroundParams};
 use detect::{DetectParams, Source, FLAG_FIT_FAILED, FLAG_NOT_CONVERGED};
-use fit::{FitData, FitModel, GaussianPsf, PsfModel};
+use fit::{FitModel, GaussianPsf, PsfModel};
 use image::{Image, Pixel};
 use moments::{cog, iwc, IwcParams, MomentEstimate};
 
@@ -166,6 +169,8 @@ pub struct CentroidReport {
     pub background_adu: f64,
     /// Median background noise σ, ADU.
     pub noise_adu: f64,
+    /// Detections rejected as too sharp for a star (hot pixels, cosmic-ray hits).
+    pub rejected_point_like: usize,
     /// Step timings.
     pub timings: CentroidTimings,
 }
@@ -194,15 +199,19 @@ pub fn centroid_frame<T: Pixel>(
         None => BackgroundMap::estimate(img, &p.background)?,
     };
     let t1 = Instant::now();
-    let sources = detect::detect(img, &bg, &p.detect);
+    let mut dp = p.detect;
+    dp.filter_sigma_px = dp.filter_sigma_px.or(psf.map(|m| m.sigma_px()));
+    let detection = detect::detect(img, &bg, &dp);
+    let sources = &detection.sources;
     let t2 = Instant::now();
-    let stars = merge_split(measure(img, &bg, &sources, p, psf));
+    let stars = merge_split(measure(img, &bg, sources, &detection.masked, p, psf));
     let t3 = Instant::now();
     let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
     Ok(CentroidReport {
         stars,
         background_adu: bg.median_level(),
         noise_adu: bg.median_noise(),
+        rejected_point_like: detection.rejected_point_like,
         timings: CentroidTimings {
             background_ms: ms(t0, t1),
             detect_ms: ms(t1, t2),
@@ -326,10 +335,13 @@ fn moment_centroid(
     }
 }
 
+/// Measures `sources`; `masked` (sorted flat indices: rejected hot pixels and cosmic-ray hits)
+/// are left out of every window and fit as missing pixels.
 fn measure<T: Pixel>(
     img: &Image<T>,
     bg: &BackgroundMap,
     sources: &[Source],
+    masked: &[u32],
     p: &CentroidParams,
     psf: Option<&dyn PsfModel>,
 ) -> Vec<Centroid> {
@@ -352,12 +364,13 @@ fn measure<T: Pixel>(
     let exclusion = |i: usize| -> Vec<u32> {
         let g = &groups[group_of[i]];
         if g.len() == 1 {
-            return Vec::new();
+            return masked.to_vec();
         }
         let mut v: Vec<u32> = g
             .iter()
             .filter(|&&j| j != i)
             .flat_map(|&j| sources[j].pixels.iter().copied())
+            .chain(masked.iter().copied())
             .collect();
         v.sort_unstable();
         v
@@ -386,7 +399,7 @@ fn measure<T: Pixel>(
             };
             let fitted: Vec<Vec<Centroid>> = groups
                 .par_iter()
-                .map(|g| fit_group(img, bg, g, &starts, p, &model))
+                .map(|g| fit_group(img, bg, g, &starts, masked, p, &model))
                 .collect();
             fitted.into_iter().flatten().collect()
         }
@@ -405,6 +418,7 @@ fn fit_group<T: Pixel>(
     bg: &BackgroundMap,
     group: &[usize],
     starts: &[Centroid],
+    masked: &[u32],
     p: &CentroidParams,
     model: &FitModel,
 ) -> Vec<Centroid> {
@@ -448,8 +462,15 @@ fn fit_group<T: Pixel>(
     if x0 > x1 || y0 > y1 {
         return fail(FLAG_FIT_FAILED);
     }
-    // Pixels of the union of the boxes around each source (box membership by distance).
-    let mut data = FitData::default();
+    // Pixels of the union of the boxes around each source (box membership by distance), as a
+    // stamp over the bounding box (NaN: left out).
+    let mut stamp = fit::Stamp {
+        x0,
+        y0,
+        w: (x1 - x0 + 1) as usize,
+        h: (y1 - y0 + 1) as usize,
+        ..Default::default()
+    };
     for y in y0..=y1 {
         for x in x0..=x1 {
             let near = group.iter().any(|&i| {
@@ -458,12 +479,10 @@ fn fit_group<T: Pixel>(
             });
             let v = f64::from(img.get(x as usize, y as usize));
             let saturated = p.detect.saturation_adu.is_some_and(|s| v >= s);
-            if near && v.is_finite() && !saturated {
-                data.x.push(x as f64);
-                data.y.push(y as f64);
-                data.value.push(v);
-                data.noise.push(bg.at(x as f64, y as f64).1);
-            }
+            let hit = masked.binary_search(&((y * w + x) as u32)).is_ok();
+            let keep = near && v.is_finite() && !saturated && !hit;
+            stamp.value.push(if keep { v } else { f64::NAN });
+            stamp.noise.push(bg.at(x as f64, y as f64).1);
         }
     }
     let b0 = starts[group[0]].background;
@@ -480,7 +499,12 @@ fn fit_group<T: Pixel>(
         y0 as f64 - 2.0,
         y1 as f64 + 2.0,
     );
-    let Some(res) = fit::fit(model, &data, &p0, gain, bounds) else {
+    let res = match (model, <[f64; 5]>::try_from(p0.as_slice())) {
+        // One star of the free-width Gaussian: the separable fit (the same solution).
+        (FitModel::Gaussian, Ok(p5)) => fit::fit_gaussian_stamp(&stamp, &p5, gain, bounds),
+        _ => fit::fit(model, &stamp.data(), &p0, gain, bounds),
+    };
+    let Some(res) = res else {
         return fail(FLAG_FIT_FAILED);
     };
     let n = res.params.len();

@@ -15,6 +15,7 @@
 //! This is SExtractor's windowed position (Bertin, SExtractor manual v2.13, §"Windowed
 //! positional parameters", factor 2 for a matched window) with the factor generalised.
 
+pub use crate::centroid::background::pixel_variance;
 use crate::centroid::background::BackgroundMap;
 use crate::centroid::detect::{Source, FLAG_EDGE, FLAG_NOT_CONVERGED};
 use crate::centroid::image::{Image, Pixel};
@@ -38,12 +39,6 @@ pub struct MomentEstimate {
     pub width_px: f64,
     /// `FLAG_*` bits this step adds.
     pub flags: u32,
-}
-
-/// Variance of a pixel of height `s` above a background of noise σ `noise`, ADU².
-#[inline]
-pub fn pixel_variance(s: f64, noise: f64, gain: Option<f64>) -> f64 {
-    noise * noise + gain.map_or(0.0, |g| s.max(0.0) / g)
 }
 
 /// Thresholded centre of gravity of `src`.

@@ -143,7 +143,13 @@ fn edge_and_saturated_stars_are_flagged() {
     let mut p = noiseless(Method::Gauss, None);
     p.detect.saturation_adu = Some(30000.0);
     let r = centroid_frame(&img, &p, None).unwrap();
-    assert_eq!(r.stars.len(), 2);
+    assert_eq!(
+        r.stars.len(),
+        2,
+        "{:?} rejected {}",
+        r.stars,
+        r.rejected_point_like
+    );
     let (e, s) = (nearest(&r.stars, 0.2, 15.0), nearest(&r.stars, 20.0, 15.0));
     assert!(e.flags & detect::FLAG_EDGE != 0, "{e:?}");
     assert!(s.flags & detect::FLAG_SATURATED != 0, "{s:?}");

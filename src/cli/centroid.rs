@@ -6,6 +6,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;
+use starplate::centroid::detect::DetectionFilter;
 use starplate::centroid::fit::PsfModel;
 use starplate::centroid::image::{Image, Pixel};
 use starplate::centroid::matching::{match_stars, stats, MatchStats, TruthPoint};
@@ -47,18 +48,34 @@ pub struct CentroidArgs {
     /// Saturation level, ADU (default: the FITS `SATURATE` card, or the PNG's maximum).
     #[arg(long)]
     pub saturation: Option<f64>,
-    /// Detection threshold, background σ.
+    /// Detection: `matched` (the frame convolved with the PSF's matched filter, thresholded
+    /// in σ of the filtered noise, hot pixels and cosmic rays rejected) or `raw` (raw pixels
+    /// above the background σ, components of `--min-area`).
+    #[arg(long, default_value = "matched", value_parser = parse_detect)]
+    pub detect: DetectionFilter,
+    /// Detection threshold, σ of the thresholded image's noise.
     #[arg(long, default_value_t = 5.0)]
     pub threshold_sigma: f64,
-    /// Smallest detection, px.
+    /// Smallest detection of `--detect raw`, px.
     #[arg(long, default_value_t = 2)]
     pub min_area: usize,
+    /// The sharpest star kept, σ px: sharper sources are hot pixels or cosmic rays.
+    #[arg(long, default_value_t = 0.5)]
+    pub min_star_sigma: f64,
     /// Background tile side, px.
     #[arg(long, default_value_t = 64)]
     pub tile: usize,
     /// Matching gate, px.
     #[arg(long, default_value_t = 2.0)]
     pub gate: f64,
+}
+
+fn parse_detect(s: &str) -> Result<DetectionFilter, String> {
+    match s {
+        "matched" => Ok(DetectionFilter::Matched),
+        "raw" => Ok(DetectionFilter::Raw),
+        _ => Err(format!("unknown detection `{s}` (matched, raw)")),
+    }
 }
 
 fn parse_method(s: &str) -> Result<Method, String> {
@@ -73,6 +90,7 @@ struct Output<'a> {
     height: usize,
     background_adu: f64,
     noise_adu: f64,
+    rejected_point_like: usize,
     timings: CentroidTimings,
     stars: &'a [Centroid],
     #[serde(rename = "match", skip_serializing_if = "Option::is_none")]
@@ -112,6 +130,13 @@ pub fn run(a: &CentroidArgs) -> Result<()> {
     p.background.tile_px = a.tile;
     p.detect.threshold_sigma = a.threshold_sigma;
     p.detect.min_area_px = a.min_area.max(1);
+    p.detect.filter = a.detect;
+    p.detect.min_star_sigma_px = a.min_star_sigma;
+    anyhow::ensure!(
+        a.min_star_sigma.is_finite() && (0.1..=64.0).contains(&a.min_star_sigma),
+        "`--min-star-sigma` = {} must be within 0.1–64 px",
+        a.min_star_sigma
+    );
     p.detect.gain_e_per_adu = a.gain.or(frame.gain_e_per_adu);
     p.detect.saturation_adu = a.saturation.or(frame.saturate_adu);
     for (key, v) in [("--threshold-sigma", a.threshold_sigma), ("--gate", a.gate)] {
@@ -166,6 +191,7 @@ pub fn run(a: &CentroidArgs) -> Result<()> {
             height: h,
             background_adu: report.background_adu,
             noise_adu: report.noise_adu,
+            rejected_point_like: report.rejected_point_like,
             timings: report.timings,
             stars: &report.stars,
             matched,
