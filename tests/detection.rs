@@ -1,6 +1,7 @@
 //! Detection by the matched filter on the renderer's frames (GPU, lavapipe in CI): completeness
 //! against the theory of the threshold, false alarms of a star-free frame with the sensor's
-//! hot pixels and cosmic rays, and sharp stars that are never lost.
+//! hot pixels and cosmic rays, sharp stars that are never lost, and per-star numbers (SNR, σ)
+//! that mean what they say.
 
 mod common;
 
@@ -248,4 +249,73 @@ fn sharp_stars_with_a_ten_sigma_peak_are_never_lost() {
     raw.detect.threshold_sigma = 10.0;
     let rep = centroid_frame(&img, &raw, None).unwrap();
     assert!(match_stars(&truth_points(&stars), &rep.stars, 1.0).len() < stars.len());
+}
+
+#[test]
+fn every_method_reports_the_rendered_snr_and_an_uncertainty_that_matches_its_scatter() {
+    let Some(mut gpu) = common::gpu() else { return };
+    let det = bench_detector();
+    let side = SIDE * SPACING_PX as usize;
+    let sky_adu = sky_variance_e2(&det).sqrt() / det.gain_e_per_adu;
+    for snr in [10.0, 30.0] {
+        let flux = flux_of_snr(snr, sky_variance_e2(&det), 1.0);
+        let frames: Vec<(Vec<StarOnDetector>, Vec<u16>)> = (0..2)
+            .map(|f| {
+                let stars = grid(flux, 1.0, 80 + f + snr as u32);
+                let adu = render(&mut gpu, &stars, det, 200 + f + snr as u32);
+                (stars, adu)
+            })
+            .collect();
+        for (method, sigma) in [
+            (Method::Iwc, None),
+            (Method::Gauss, None),
+            (Method::Psf, Some(1.0)),
+        ] {
+            let mut p = params(&det);
+            p.method = method;
+            p.psf_sigma_px = sigma;
+            let (mut ratios, mut aperture, mut ex, mut sx) = (vec![], vec![], vec![], vec![]);
+            for (stars, adu) in &frames {
+                let img = Image::new(side, side, adu).unwrap();
+                let rep = centroid_frame(&img, &p, None).unwrap();
+                for q in match_stars(&truth_points(stars), &rep.stars, 2.0) {
+                    let (c, t) = (&rep.stars[q.detection], &stars[q.truth]);
+                    ratios.push(c.snr / snr);
+                    // The old IWC figure: the flux over its 11×11 aperture's noise.
+                    let g = det.gain_e_per_adu;
+                    aperture.push(c.flux / (c.flux / g + 121.0 * sky_adu * sky_adu).sqrt() / snr);
+                    ex.push(c.x - t.x_px);
+                    sx.push(c.sigma_x_px);
+                }
+            }
+            let median = |mut v: Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            let r = median(ratios);
+            // 2,048 stars: the median's standard error is ≈ 1.25·(1/SNR)/√2048 < 0.3 %; the
+            // fluxes are unbiased to < 1 % (a 4.5σ box, or the fit): 5 %.
+            assert!(
+                (r - 1.0).abs() < 0.05,
+                "{method:?} SNR {snr}: reported/rendered {r}"
+            );
+            let a = median(aperture);
+            assert!(
+                a < 0.7,
+                "self-test: the aperture SNR ({a}) must fail the comparison"
+            );
+            // Scatter against the reported σ (at SNR 30 the S-curve, ≤ 0.01 px, adds < 1 % to
+            // the RMS of ~0.05 px); the RMS of 2,048 errors has a standard error of 1.6 %: 10 %.
+            if snr == 30.0 {
+                let n = ex.len() as f64;
+                let rms = (ex.iter().map(|e| e * e).sum::<f64>() / n).sqrt();
+                let s = median(sx);
+                eprintln!("{method:?}: rms {rms:.4} px, reported σ {s:.4} px, SNR ratio {r:.3}");
+                assert!(
+                    (rms / s - 1.0).abs() < 0.10,
+                    "{method:?}: scatter {rms} against the reported σ {s}"
+                );
+            }
+        }
+    }
 }

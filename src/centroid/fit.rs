@@ -313,53 +313,67 @@ struct AxisTable {
     e: Vec<f64>,
     de: Vec<f64>,
     ds: Vec<f64>,
+    /// ∂²e/∂c², ∂²e/∂c∂σ, ∂²e/∂σ² (c the star's coordinate), for Newton's Hessian.
+    ecc: Vec<f64>,
+    ecs: Vec<f64>,
+    ess: Vec<f64>,
 }
 
 impl AxisTable {
     fn fill(&mut self, first: i64, n: usize, centre: f64, sigma: f64) {
         let s = 1.0 / (sigma * std::f64::consts::SQRT_2);
-        // Φ(u/σ) as ½·erfc(−u·s), computed on the side that keeps it accurate.
-        let cdf = |u: f64| {
-            if u >= 0.0 {
-                1.0 - 0.5 * libm::erfc(u * s)
-            } else {
-                0.5 * libm::erfc(-u * s)
-            }
+        // Per edge u: erfc(|u|·s) and φ(u); a pixel's share from its two edges by the
+        // cancellation-free forms of `half_erf_diff` (one erfc and one exp an edge).
+        let edge = |u: f64| {
+            (
+                libm::erfc(u.abs() * s),
+                INV_SQRT_2PI / sigma * (-0.5 * (u / sigma).powi(2)).exp(),
+            )
         };
-        let pdf = |u: f64| INV_SQRT_2PI / sigma * (-0.5 * (u / sigma).powi(2)).exp();
         self.e.clear();
         self.de.clear();
         self.ds.clear();
+        self.ecc.clear();
+        self.ecs.clear();
+        self.ess.clear();
+        let s2 = sigma * sigma;
         let mut ua = first as f64 - 0.5 - centre;
-        let (mut ca, mut pa) = (cdf(ua), pdf(ua));
+        let (mut ea, mut pa) = edge(ua);
         for _ in 0..n {
             let ub = ua + 1.0;
-            let (cb, pb) = (cdf(ub), pdf(ub));
-            // The share by half_erf_diff where both edges sit on one side (its cancellation-free
-            // form), else the difference of the two Φ.
-            let e = if ua >= 0.0 || ub <= 0.0 {
-                half_erf_diff(ua * s, ub * s)
+            let (eb, pb) = edge(ub);
+            let e = if ua >= 0.0 {
+                0.5 * (ea - eb)
+            } else if ub <= 0.0 {
+                0.5 * (eb - ea)
             } else {
-                cb - ca
+                0.5 * (2.0 - ea - eb)
             };
+            let ds = (ua * pa - ub * pb) / sigma;
             self.e.push(e);
             self.de.push(pb - pa);
-            self.ds.push((ua * pa - ub * pb) / sigma);
-            (ua, ca, pa) = (ub, cb, pb);
+            self.ds.push(ds);
+            // With a, b the edges' offsets from the star and p the Gaussian's density there:
+            // e = Φ(b/σ) − Φ(a/σ), ∂e/∂c = pa − pb, ∂²e/∂c² = (a·pa − b·pb)/σ²,
+            // ∂²e/∂c∂σ = (pa(a² − σ²) − pb(b² − σ²))/σ³, ∂²e/∂σ² = (a³pa − b³pb)/σ⁴ − 2(∂e/∂σ)/σ.
+            self.ecc.push(ds / sigma);
+            self.ecs
+                .push((pa * (ua * ua - s2) - pb * (ub * ub - s2)) / (s2 * sigma));
+            self.ess
+                .push((ua.powi(3) * pa - ub.powi(3) * pb) / (s2 * s2) - 2.0 * ds / sigma);
+            (ua, ea, pa) = (ub, eb, pb);
         }
     }
 }
 
 /// The fit of [`fit`] for one pixel-integrated Gaussian of free width over a flat background,
 /// p = [b, σ, x, y, F], on a stamp: the same objective (χ² with model variances, refreshed once
-/// after the first convergence), the same Levenberg–Marquardt steps and stopping rules, so the
-/// same solution, at a fraction of the cost: the model is separable, so each evaluation
-/// computes 2(w + 1) edge terms instead of 2·w·h pixel terms, and the 5×5 normal equations live
-/// on the stack.
-#[expect(
-    clippy::needless_range_loop,
-    reason = "the normal equations' row and column indices"
-)]
+/// after the first convergence), so the same solution (within 2e-7 px on the tests' stamps), at
+/// a fraction of the cost: the model is separable, so each evaluation computes 2(w + 1) edge
+/// terms (one erfc and one exp each) instead of 2·w·h pixel terms, an accepted trial's tables
+/// serve the next step, the 5×5 equations live on the stack, and the steps are Newton's with
+/// the exact Hessian where it is positive definite (Levenberg–Marquardt-damped, Gauss–Newton's
+/// otherwise), stopping below 1e-5 px.
 pub fn fit_gaussian_stamp(
     st: &Stamp,
     p0: &[f64; 5],
@@ -372,9 +386,16 @@ pub fn fit_gaussian_stamp(
         return None;
     }
     let (mut tx, mut ty) = (AxisTable::default(), AxisTable::default());
-    let tables = |p: &[f64; N], tx: &mut AxisTable, ty: &mut AxisTable| {
+    // The tables of the parameters they were last filled for (an accepted trial's are the
+    // next step's: half the fills).
+    let mut filled: Option<[f64; N]> = None;
+    let mut tables = |p: &[f64; N], tx: &mut AxisTable, ty: &mut AxisTable| {
+        if filled == Some(*p) {
+            return;
+        }
         tx.fill(st.x0, st.w, p[2], p[1]);
         ty.fill(st.y0, st.h, p[3], p[1]);
+        filled = Some(*p);
     };
     let valid = |p: &[f64; N]| {
         p.iter().all(|v| v.is_finite())
@@ -410,8 +431,12 @@ pub fn fit_gaussian_stamp(
         }
         c
     };
-    let normal = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &[f64]| {
+    // The Gauss–Newton matrix JᵀWJ, the gradient JᵀWr and, with `newton`, the residual term
+    // Σ w·r·∇²m that makes the Hessian exact (noise-level residuals make Gauss–Newton converge
+    // only linearly, ×0.3–0.4 a step for a faint star; Newton's steps converge quadratically).
+    let normal_with = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &[f64], newton: bool| {
         let (mut a, mut b) = ([[0.0f64; N]; N], [0.0f64; N]);
+        let mut hr = [[0.0f64; N]; N];
         let f = p[4];
         for j in 0..st.h {
             let (ey, dey, sy) = (ty.e[j], ty.de[j], ty.ds[j]);
@@ -438,13 +463,40 @@ pub fn fit_gaussian_stamp(
                         a[r_][c_] += wg * g[c_];
                     }
                 }
+                if newton {
+                    // ∇²m over [b, σ, x, y, F] (b enters linearly, F bilinearly).
+                    let (exc, eyc) = (-dex, -dey);
+                    let (ecc_x, ecs_x, ess_x) = (tx.ecc[i], tx.ecs[i], tx.ess[i]);
+                    let (ecc_y, ecs_y, ess_y) = (ty.ecc[j], ty.ecs[j], ty.ess[j]);
+                    let wr = wi * r;
+                    hr[1][1] += wr * f * (ess_x * ey + 2.0 * sx * sy + ex * ess_y);
+                    hr[2][1] += wr * f * (ecs_x * ey + exc * sy);
+                    hr[3][1] += wr * f * (sx * eyc + ex * ecs_y);
+                    hr[4][1] += wr * (sx * ey + ex * sy);
+                    hr[2][2] += wr * f * ecc_x * ey;
+                    hr[3][2] += wr * f * exc * eyc;
+                    hr[4][2] += wr * exc * ey;
+                    hr[3][3] += wr * f * ex * ecc_y;
+                    hr[4][3] += wr * ex * eyc;
+                }
+            }
+        }
+        let mut h = a;
+        for r_ in 0..N {
+            for c_ in 0..=r_ {
+                h[r_][c_] -= hr[r_][c_];
             }
         }
         for r_ in 0..N {
             for c_ in 0..r_ {
                 a[c_][r_] = a[r_][c_];
+                h[c_][r_] = h[r_][c_];
             }
         }
+        (a, b, h)
+    };
+    let normal = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &[f64]| {
+        let (a, b, _) = normal_with(p, tx, ty, w, false);
         (a, b)
     };
     let flat = |a: &[[f64; N]; N]| -> [f64; N * N] {
@@ -456,22 +508,28 @@ pub fn fit_gaussian_stamp(
     };
     let mut p = *p0;
     let mut converged = false;
-    for _pass in 0..2 {
+    for pass in 0..2 {
         tables(&p, &mut tx, &mut ty);
         reweight(&p, &tx, &ty, &mut weights);
         let mut c = chi2(&p, &tx, &ty, &weights);
-        let mut lambda = 1e-3;
+        // The second pass starts at the first's minimum: Gauss–Newton steps at once.
+        let mut lambda = if pass == 0 { 1e-3 } else { 1e-6 };
         converged = false;
         for _ in 0..100 {
             tables(&p, &mut tx, &mut ty);
-            let (a, b) = normal(&p, &tx, &ty, &weights);
+            let (a, b, hess) = normal_with(&p, &tx, &ty, &weights, true);
             let mut accepted = None;
             for _ in 0..12 {
-                let mut damped = flat(&a);
-                for j in 0..N {
-                    damped[j * N + j] *= 1.0 + lambda;
-                }
-                let Some(l) = cholesky5(&damped) else {
+                // Newton's Hessian where it is positive definite (near the minimum), else
+                // Gauss–Newton's, damped alike.
+                let damp = |m: &[[f64; N]; N]| {
+                    let mut d = flat(m);
+                    for j in 0..N {
+                        d[j * N + j] *= 1.0 + lambda;
+                    }
+                    cholesky5(&d)
+                };
+                let Some(l) = damp(&hess).or_else(|| damp(&a)) else {
                     lambda *= 10.0;
                     continue;
                 };
@@ -493,9 +551,11 @@ pub fn fit_gaussian_stamp(
                 converged = true;
                 break;
             };
-            let small = step[2].abs() < 1e-7
-                && step[3].abs() < 1e-7
-                && step[4].abs() < 1e-9 * trial[4].abs().max(1.0);
+            // Steps below 1e-5 px: the next would be ~1e-10 px (Gauss–Newton converges
+            // quadratically near the minimum), far inside the general fit's 1e-7.
+            let small = step[2].abs() < 1e-5
+                && step[3].abs() < 1e-5
+                && step[4].abs() < 1e-7 * trial[4].abs().max(1.0);
             p = trial;
             let dc = c - ct;
             c = ct;

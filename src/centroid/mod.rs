@@ -126,7 +126,7 @@ pub struct Centroid {
     pub flux: f64,
     /// Local background, ADU.
     pub background: f64,
-    /// Signal-to-noise ratio of the flux.
+    /// Signal-to-noise ratio of the flux, one definition for every method ([`snr_of`]).
     pub snr: f64,
     /// Full width at half maximum, px (pixel width removed).
     pub fwhm_px: f64,
@@ -312,6 +312,25 @@ fn iwc_of<T: Pixel>(
     )
 }
 
+/// Every method's SNR, of its flux F (ADU) for a star of width σ (px) over a sky of noise σₙ
+/// (ADU) and gain g (e⁻/ADU, shot noise off without one): the flux over its noise in the
+/// PSF-weighted measurement, F/√(F/g + A·σₙ²) with the noise-equivalent area
+/// A = 4π(σ² + 1/12) (King, PASP 95, 163, 1983; `crlb::snr_of_flux`, the SNR of the benchmark's
+/// frames). One definition, so that one star has one SNR whichever method measured it (up to
+/// their flux estimates: the CoG's counts only its above-threshold pixels); an aperture's own
+/// noise (the IWC's box of 121 px at σ = 1 px) would report a third of it for a faint star.
+/// A width that is not finite counts as 1 px.
+pub fn snr_of(flux_adu: f64, sigma_px: f64, noise_adu: f64, gain: Option<f64>) -> f64 {
+    let s = if sigma_px.is_finite() && sigma_px > 0.0 {
+        sigma_px
+    } else {
+        1.0
+    };
+    let area = 4.0 * std::f64::consts::PI * (s * s + 1.0 / 12.0);
+    let var = flux_adu.max(0.0) / gain.unwrap_or(f64::INFINITY) + area * noise_adu * noise_adu;
+    flux_adu / var.sqrt()
+}
+
 fn moment_centroid(
     src: &Source,
     e: &MomentEstimate,
@@ -319,13 +338,12 @@ fn moment_centroid(
     gain: Option<f64>,
 ) -> Centroid {
     let (level, noise) = bg.at(e.x_px, e.y_px);
-    let var = e.sum_adu.max(0.0) / gain.unwrap_or(f64::INFINITY) + e.pixels as f64 * noise * noise;
     Centroid {
         x: e.x_px,
         y: e.y_px,
         flux: e.sum_adu,
         background: level,
-        snr: e.sum_adu / var.sqrt(),
+        snr: snr_of(e.sum_adu, e.width_px, noise, gain),
         fwhm_px: FWHM_PER_SIGMA * e.width_px,
         sigma_x_px: e.sigma_x_px,
         sigma_y_px: e.sigma_y_px,
@@ -527,7 +545,7 @@ fn fit_group<T: Pixel>(
                 y: res.params[j + 1],
                 flux,
                 background: res.params[0],
-                snr: flux / var(j + 2).sqrt(),
+                snr: snr_of(flux, sigma, bg.at(res.params[j], res.params[j + 1]).1, gain),
                 fwhm_px: FWHM_PER_SIGMA * sigma,
                 sigma_x_px: var(j).sqrt(),
                 sigma_y_px: var(j + 1).sqrt(),
