@@ -20,7 +20,7 @@
 use rayon::prelude::*;
 
 use crate::centroid::background::{pixel_variance, BackgroundMap};
-use crate::centroid::filter::{MatchedFilter, DEFAULT_FILTER_SIGMA_PX};
+use crate::centroid::filter::{EdgeNorms, MatchedFilter, DEFAULT_FILTER_SIGMA_PX};
 use crate::centroid::image::{Image, Pixel};
 
 /// A source touches the frame's first or last row or column.
@@ -135,13 +135,15 @@ struct Run {
 /// Finds the sources of `img` over the background `bg`.
 pub fn detect<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, p: &DetectParams) -> Detection {
     let filter = match p.filter {
-        DetectionFilter::Matched => Some(MatchedFilter::gaussian(
-            p.filter_sigma_px.unwrap_or(DEFAULT_FILTER_SIGMA_PX),
-        )),
+        DetectionFilter::Matched => {
+            let f = MatchedFilter::gaussian(p.filter_sigma_px.unwrap_or(DEFAULT_FILTER_SIGMA_PX));
+            let norms = f.edge_norms(img.width(), img.height());
+            Some((f, norms))
+        }
         DetectionFilter::Raw => None,
     };
     let runs = match &filter {
-        Some(f) => filtered_runs(img, bg, f, p.threshold_sigma),
+        Some((f, norms)) => filtered_runs(img, bg, f, norms, p.threshold_sigma),
         None => threshold_runs(img, bg, p.threshold_sigma),
     };
     let components = connect(&runs);
@@ -284,30 +286,23 @@ fn filtered_runs<T: Pixel>(
     img: &Image<T>,
     bg: &BackgroundMap,
     f: &MatchedFilter,
+    norms: &EdgeNorms,
     k: f64,
 ) -> Vec<Run> {
     let h = img.height();
     // Bands of 64 rows: the 2R margin rows each band filters twice cost 2R/64 (9 % at R = 3).
     const BAND: usize = 64;
     let k = k as f32;
-    let norms = f.edge_norms(img.width(), h);
     let bands: Vec<Vec<Run>> = (0..h.div_ceil(BAND))
         .into_par_iter()
         .map(|b| {
             let mut runs = Vec::new();
-            f.for_each_row(
-                img,
-                bg,
-                &norms,
-                b * BAND,
-                ((b + 1) * BAND).min(h),
-                |y, s| {
-                    // Most rows of a star field hold nothing above k: one vectorised max first.
-                    if s.iter().fold(f32::NEG_INFINITY, |a, &v| a.max(v)) > k {
-                        row_runs(y, s.iter().map(|&v| v > k), &mut runs)
-                    }
-                },
-            );
+            f.for_each_row(img, bg, norms, b * BAND, ((b + 1) * BAND).min(h), |y, s| {
+                // Most rows of a star field hold nothing above k: one vectorised max first.
+                if s.iter().fold(f32::NEG_INFINITY, |a, &v| a.max(v)) > k {
+                    row_runs(y, s.iter().map(|&v| v > k), &mut runs)
+                }
+            });
             runs
         })
         .collect();
@@ -452,7 +447,7 @@ fn split<T: Pixel>(
     img: &Image<T>,
     bg: &BackgroundMap,
     p: &DetectParams,
-    filter: Option<&MatchedFilter>,
+    filter: Option<&(MatchedFilter, EdgeNorms)>,
     runs: &[Run],
     comp: &[usize],
     ci: usize,
@@ -472,6 +467,8 @@ fn split<T: Pixel>(
     // would merge pairs the raw image resolves.
     let mut v = vec![f64::NAN; bw * bh];
     let mut flags = 0;
+    // One background level for the component (the maps vary over tens of px).
+    let level = bg.at(0.5 * (bx0 + bx1) as f64, 0.5 * (by0 + by1) as f64).0;
     for &r in comp {
         let r = runs[r];
         let y = r.y as usize;
@@ -482,7 +479,7 @@ fn split<T: Pixel>(
             }
             // A missing pixel (NaN, ±∞; only the filter's footprint can hold one) stays NaN.
             if raw.is_finite() {
-                v[(y - by0) * bw + x - bx0] = raw - bg.at(x as f64, y as f64).0;
+                v[(y - by0) * bw + x - bx0] = raw - level;
             }
         }
     }
@@ -565,7 +562,7 @@ fn split<T: Pixel>(
         if sources.len() == 1 {
             // A lone faint star's highest raw pixel may be noise beside it (its own peak is a few
             // σ); the significance's peak is the filter's estimate of where it is.
-            let sig = f.window(img, bg, bx0, by0, bw, bh);
+            let sig = f.0.window(img, bg, &f.1, bx0, by0, bw, bh);
             let best = (0..n)
                 .filter(|&i| !v[i].is_nan())
                 .max_by(|&a, &b| sig[a].total_cmp(&sig[b]).then(b.cmp(&a)))
@@ -598,8 +595,10 @@ fn split<T: Pixel>(
 /// the filter (no such pixel) keeps the pixels of that 3×3 above the background.
 fn raw_core<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64, s: &mut Source) {
     let (w, h) = (img.width(), img.height());
-    let height = |x: usize, y: usize| f64::from(img.get(x, y)) - bg.at(x as f64, y as f64).0;
     let (cx, cy) = (s.peak_x, s.peak_y);
+    // The maps vary over tens of px: their value at the peak serves the source (as in `cog`).
+    let (level, noise) = bg.at(cx as f64, cy as f64);
+    let height = |x: usize, y: usize| f64::from(img.get(x, y)) - level;
     // Ties (a saturated plateau) keep the significance's peak.
     let mut best = (height(cx, cy), cx, cy);
     if !best.0.is_finite() {
@@ -621,7 +620,7 @@ fn raw_core<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64, s: &mut Source
     let above = |i: u32| {
         let (x, y) = (i as usize % w, i as usize / w);
         let v = height(x, y);
-        v.is_finite() && v > k * bg.at(x as f64, y as f64).1
+        v.is_finite() && v > k * noise
     };
     let core: Vec<u32> = s.pixels.iter().copied().filter(|&i| above(i)).collect();
     s.pixels = if core.is_empty() {

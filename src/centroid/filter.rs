@@ -39,11 +39,13 @@ pub struct MatchedFilter {
 }
 
 impl MatchedFilter {
-    /// The pixel-integrated Gaussian of width `sigma_px` (0.1–64 px), truncated at R = ⌈3σ⌉ px
-    /// (at least 1): the taps beyond hold < 0.3 % of the kernel's weight and < 1e-5 of its
-    /// squared norm.
+    /// The pixel-integrated Gaussian of width `sigma_px` (0.1–64 px), truncated at R = ⌈2σ⌉ px
+    /// (at least 1): at σ = 1 px the taps beyond hold 1.2 % of the 1-D weight and 3e-4 of its
+    /// squared norm, so the truncated filter keeps all but ~1.4e-4 of the matched SNR, while the
+    /// noise normalisation, from the taps kept, stays exact. 5 taps instead of ⌈3σ⌉'s 7 cut the
+    /// detection step 35 → 29–31 ms (2048², two threads, interleaved on 2026-12-17).
     pub fn gaussian(sigma_px: f64) -> Self {
-        let r = (3.0 * sigma_px).ceil().max(1.0) as i64;
+        let r = (2.0 * sigma_px).ceil().max(1.0) as i64;
         let raw: Vec<f64> = (-r..=r)
             .map(|i| gaussian_1d(i as f64, sigma_px)[0])
             .collect();
@@ -172,12 +174,15 @@ pub struct EdgeNorms {
 }
 
 impl MatchedFilter {
-    /// The significance over the `bw` × `bh` box at (`bx0`, `by0`), row-major, in f64 (the
-    /// same sums as [`Self::for_each_row`], for the deblending of one component).
+    /// The significance over the `bw` × `bh` box at (`bx0`, `by0`), row-major, in f64: the
+    /// sums of [`Self::for_each_row`] with the background's level and noise at the box's centre
+    /// (the maps vary over tens of px; this only chooses a component's peak).
+    #[expect(clippy::too_many_arguments, reason = "a box and the frame's norms")]
     pub fn window<T: Pixel>(
         &self,
         img: &Image<T>,
         bg: &BackgroundMap,
+        norms: &EdgeNorms,
         bx0: usize,
         by0: usize,
         bw: usize,
@@ -186,11 +191,15 @@ impl MatchedFilter {
         let (w, h) = (img.width() as i64, img.height() as i64);
         let r = self.radius() as i64;
         let taps: Vec<f64> = self.taps.iter().map(|&t| f64::from(t)).collect();
-        let (nx, ny) = (self.norms(w as usize), self.norms(h as usize));
+        let (nx, ny) = (&norms.x, &norms.y);
         // Residuals over the box and its margins (zero outside the frame).
         let (ew, eh) = (bw + 2 * r as usize, bh + 2 * r as usize);
         let (ex0, ey0) = (bx0 as i64 - r, by0 as i64 - r);
         let mut res = vec![0.0f64; ew * eh];
+        let (l, n) = bg.at(
+            bx0 as f64 + 0.5 * (bw as f64 - 1.0),
+            by0 as f64 + 0.5 * (bh as f64 - 1.0),
+        );
         for j in 0..eh {
             let y = ey0 + j as i64;
             if y < 0 || y >= h {
@@ -201,7 +210,6 @@ impl MatchedFilter {
                 if x < 0 || x >= w {
                     continue;
                 }
-                let (l, n) = bg.at(x as f64, y as f64);
                 let d = f64::from(img.get(x as usize, y as usize)) - l;
                 res[j * ew + i] = if d.is_finite() {
                     d.max(-f64::from(NEGATIVE_CLIP_SIGMA) * n)
@@ -230,7 +238,6 @@ impl MatchedFilter {
                     .map(|(t, k)| k * hor[(j + t) * bw + i])
                     .sum();
                 let (x, y) = (bx0 + i, by0 + j);
-                let n = bg.at(x as f64, y as f64).1;
                 out[j * bw + i] = f / (n * f64::from(nx[x]) * f64::from(ny[y]));
             }
         }
@@ -407,11 +414,12 @@ mod tests {
             );
         }
         // Self-test: normalising by the kernel's L1 norm (1) instead of ‖K‖₂ = Σk² would be
-        // far off: Σk² ≈ 1/(2√π·σ_eff) with σ_eff² = σ² + 1/12 (the pixel's width), 0.271.
+        // far off: Σk² ≈ 1/(2√π·σ_eff) with σ_eff² = σ² + 1/12 (the pixel's width), 0.271,
+        // raised 2.5 % by the truncation at ⌈2σ⌉ and renormalisation (0.278).
         let f = MatchedFilter::gaussian(1.0);
         let n2: f64 = f.taps().iter().map(|&t| f64::from(t).powi(2)).sum();
         let want = 1.0 / (2.0 * (std::f64::consts::PI * (1.0 + 1.0 / 12.0)).sqrt());
-        assert!((n2 - want).abs() < 0.002, "{n2} vs {want}");
+        assert!((n2 / want - 1.0).abs() < 0.03, "{n2} vs {want}");
     }
 
     #[test]

@@ -489,6 +489,8 @@ fn fit_group<T: Pixel>(
         h: (y1 - y0 + 1) as usize,
         ..Default::default()
     };
+    // One noise σ for the stamp (the maps vary over tens of px, a stamp spans a few).
+    let noise = bg.at(0.5 * (x0 + x1) as f64, 0.5 * (y0 + y1) as f64).1;
     for y in y0..=y1 {
         for x in x0..=x1 {
             let near = group.iter().any(|&i| {
@@ -500,7 +502,7 @@ fn fit_group<T: Pixel>(
             let hit = masked.binary_search(&((y * w + x) as u32)).is_ok();
             let keep = near && v.is_finite() && !saturated && !hit;
             stamp.value.push(if keep { v } else { f64::NAN });
-            stamp.noise.push(bg.at(x as f64, y as f64).1);
+            stamp.noise.push(noise);
         }
     }
     let b0 = starts[group[0]].background;
