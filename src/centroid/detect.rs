@@ -573,6 +573,9 @@ fn split<T: Pixel>(
         sources
             .iter_mut()
             .for_each(|s| raw_core(img, bg, p.threshold_sigma, s));
+        // A basin with no pixel above the background in the raw image (a split-off flank of
+        // noise; the fuzzer found one) has nothing to measure.
+        sources.retain(|s| s.peak_adu > 0.0);
     }
     for s in &mut sources {
         let border = s.pixels.iter().any(|&i| {

@@ -204,7 +204,10 @@ pub fn centroid_frame<T: Pixel>(
     let detection = detect::detect(img, &bg, &dp);
     let sources = &detection.sources;
     let t2 = Instant::now();
-    let stars = merge_split(measure(img, &bg, sources, &detection.masked, p, psf));
+    // Every estimate of a source that has any is finite; one whose every estimate failed (no
+    // positive pixel left after masking, say) is dropped rather than reported at NaN.
+    let mut stars = merge_split(measure(img, &bg, sources, &detection.masked, p, psf));
+    stars.retain(|s| s.x.is_finite() && s.y.is_finite());
     let t3 = Instant::now();
     let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
     Ok(CentroidReport {
