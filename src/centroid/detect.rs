@@ -311,29 +311,61 @@ fn filtered_runs<T: Pixel>(
 
 /// Appends the runs of `above` (one flag per column) of row `y`.
 fn row_runs(y: usize, above: impl Iterator<Item = bool>, runs: &mut Vec<Run>) {
-    let mut start: Option<usize> = None;
+    let mut row = RowRuns::new(y, runs);
     let mut w = 0;
     for (x, a) in above.enumerate() {
-        match (a, start) {
-            (true, None) => start = Some(x),
+        row.step(x, a);
+        w = x + 1;
+    }
+    row.finish(w);
+}
+
+/// The runs of one row, built column by column.
+struct RowRuns<'a> {
+    y: u32,
+    start: Option<usize>,
+    runs: &'a mut Vec<Run>,
+}
+
+impl<'a> RowRuns<'a> {
+    fn new(y: usize, runs: &'a mut Vec<Run>) -> Self {
+        Self {
+            y: y as u32,
+            start: None,
+            runs,
+        }
+    }
+
+    /// Whether a run is open (its last column was above).
+    fn open(&self) -> bool {
+        self.start.is_some()
+    }
+
+    /// Column `x` is `above` or not.
+    fn step(&mut self, x: usize, above: bool) {
+        match (above, self.start) {
+            (true, None) => self.start = Some(x),
             (false, Some(s)) => {
-                runs.push(Run {
-                    y: y as u32,
+                self.runs.push(Run {
+                    y: self.y,
                     x0: s as u32,
                     x1: x as u32 - 1,
                 });
-                start = None;
+                self.start = None;
             }
             _ => {}
         }
-        w = x + 1;
     }
-    if let Some(s) = start {
-        runs.push(Run {
-            y: y as u32,
-            x0: s as u32,
-            x1: w as u32 - 1,
-        });
+
+    /// Closes an open run at the row's end (`w` columns).
+    fn finish(self, w: usize) {
+        if let Some(s) = self.start {
+            self.runs.push(Run {
+                y: self.y,
+                x0: s as u32,
+                x1: w as u32 - 1,
+            });
+        }
     }
 }
 
@@ -349,12 +381,12 @@ fn threshold_runs<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64) -> Vec<R
             for y in b * BAND..((b + 1) * BAND).min(h) {
                 bg.threshold_columns(y, k, &mut cols);
                 let row = img.row(y);
-                let mut start: Option<usize> = None;
+                let mut out = RowRuns::new(y, &mut runs);
                 let mut x = 0;
                 while x < w {
                     // Skip 32-px blocks whose brightest pixel is below the block's lowest
                     // threshold (most of a star field): one vectorised max per block.
-                    if start.is_none() && x + 32 <= w {
+                    if !out.open() && x + 32 <= w {
                         let max = row[x..x + 32]
                             .iter()
                             .fold(f32::NEG_INFINITY, |a, v| a.max(v.value()));
@@ -368,28 +400,10 @@ fn threshold_runs<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64) -> Vec<R
                     // Missing pixels (NaN, ±∞) are never above threshold: a +∞ one would
                     // make its component's moments ∞/∞.
                     let v = row[x].value();
-                    let above = v.is_finite() && v > bg.threshold_at(&cols, x);
-                    match (above, start) {
-                        (true, None) => start = Some(x),
-                        (false, Some(s)) => {
-                            runs.push(Run {
-                                y: y as u32,
-                                x0: s as u32,
-                                x1: x as u32 - 1,
-                            });
-                            start = None;
-                        }
-                        _ => {}
-                    }
+                    out.step(x, v.is_finite() && v > bg.threshold_at(&cols, x));
                     x += 1;
                 }
-                if let Some(s) = start {
-                    runs.push(Run {
-                        y: y as u32,
-                        x0: s as u32,
-                        x1: w as u32 - 1,
-                    });
-                }
+                out.finish(w);
             }
             runs
         })

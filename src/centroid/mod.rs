@@ -382,10 +382,10 @@ fn measure<T: Pixel>(
         members.iter().for_each(|&i| group_of[i] = g);
     }
     // A blended source's IWC leaves out the pixels of its neighbours.
-    let exclusion = |i: usize| -> Vec<u32> {
+    let exclusion = |i: usize| -> std::borrow::Cow<[u32]> {
         let g = &groups[group_of[i]];
         if g.len() == 1 {
-            return masked.to_vec();
+            return std::borrow::Cow::Borrowed(masked);
         }
         let mut v: Vec<u32> = g
             .iter()
@@ -394,7 +394,7 @@ fn measure<T: Pixel>(
             .chain(masked.iter().copied())
             .collect();
         v.sort_unstable();
-        v
+        std::borrow::Cow::Owned(v)
     };
     let iwcs = || -> Vec<Centroid> {
         (0..sources.len())
