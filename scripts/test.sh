@@ -22,7 +22,7 @@ export STARPLATE_CLI_BACKEND=vulkan
 echo "== cargo fmt --check"
 cargo fmt --all -- --check
 echo "== cargo clippy (warnings are errors)"
-cargo clippy --release --all-targets -- -D warnings
+cargo clippy --release --workspace --all-targets -- -D warnings
 echo "== cargo test --release"
 log=$(mktemp)
 set +e
@@ -31,6 +31,29 @@ status=${PIPESTATUS[0]}
 set -e
 echo "== benches compile"
 cargo build --release --benches
+# The Python module: `pip install ./python` (maturin, from PyPI, builds it into this
+# workspace's target/) in a venv this script makes, then pytest against the CLI just built.
+echo "== python module: pip install ./python, pytest"
+py_log=$(mktemp)
+set +e
+(
+  set -e
+  VENV=target/pyvenv
+  if [ ! -x "$VENV/bin/python" ]; then
+    python3 -m venv "$VENV" 2>/dev/null || {
+      SUDO=""; if [ "$(id -u)" -ne 0 ]; then SUDO=sudo; fi
+      $SUDO apt-get update -qq && DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq python3-venv >/dev/null
+      python3 -m venv "$VENV"
+    }
+  fi
+  "$VENV/bin/pip" install -q --disable-pip-version-check numpy pytest astropy pandas
+  start=$(date +%s)
+  "$VENV/bin/pip" install -q --disable-pip-version-check --force-reinstall --no-deps ./python
+  echo "pip install ./python: $(( $(date +%s) - start )) s"
+  STARPLATE_BIN="$PWD/target/release/starplate" "$VENV/bin/python" -m pytest python/tests -q -p no:cacheprovider
+) 2>&1 | tee "$py_log"
+py_status=${PIPESTATUS[0]}
+set -e
 fuzz_status=0
 if [ "${CI:-}" = "true" ] || [ -n "${STARPLATE_FUZZ_SECONDS:-}" ]; then
   # A short libFuzzer smoke run of every target (scripts/fuzz.sh; longer runs by hand).
@@ -39,7 +62,17 @@ if [ "${CI:-}" = "true" ] || [ -n "${STARPLATE_FUZZ_SECONDS:-}" ]; then
 fi
 passed=$(grep -Eo '^test result: [a-zA-Z]+\. [0-9]+ passed' "$log" | awk '{s+=$4} END {print s+0}')
 failed=$(grep -Eo '[0-9]+ failed' "$log" | awk '{s+=$1} END {print s+0}')
-rm -f "$log"
+# pytest's summary line: "N passed[, M failed][, K skipped] in T s" (or "N failed, M passed").
+py_summary=$(grep -E '^[=]* ?[0-9]+ (passed|failed)' "$py_log" | tail -1 || true)
+py_passed=$(echo "$py_summary" | grep -Eo '[0-9]+ passed' | awk '{print $1+0}')
+py_failed=$(echo "$py_summary" | grep -Eo '[0-9]+ (failed|error|errors)' | awk '{s+=$1} END {print s+0}')
+passed=$((passed + ${py_passed:-0}))
+failed=$((failed + ${py_failed:-0}))
+if [ "$py_status" -ne 0 ]; then
+  if [ "${py_failed:-0}" -eq 0 ]; then failed=$((failed + 1)); fi
+  status=$py_status
+fi
+rm -f "$log" "$py_log"
 if [ "$fuzz_status" -ne 0 ]; then failed=$((failed + 1)); status=$fuzz_status; fi
 echo "tests: ${passed} passed, ${failed} failed"
 exit "$status"

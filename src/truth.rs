@@ -125,6 +125,16 @@ pub struct SkyTruth {
     pub rms_wavelength_nm: f64,
     /// HIP numbers merged into this pinhole, `;`-separated.
     pub merged_hip: String,
+    /// Right ascension (ICRS) of the direction the pinhole stands for at `epoch_jyear`, deg:
+    /// the planned attitude's inverse gnomonic projection of its plate position (before any
+    /// precompensation), so proper motion to the epoch is included and a merged pinhole gets
+    /// its flux-weighted direction. The frame's WCS maps it onto (`x_px`, `y_px`) in an ideal
+    /// rig (no rotations m, s, b, no injected errors).
+    pub ra_deg: f64,
+    /// Declination (ICRS) at `epoch_jyear`, deg.
+    pub dec_deg: f64,
+    /// The epoch of the positions, Julian years (`pointing.epoch_jyear`).
+    pub epoch_jyear: f64,
 }
 
 /// What an injected error did to a truth star.

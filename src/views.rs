@@ -172,6 +172,9 @@ pub fn fits_meta(rig: &Rig, view: View, frame: u32, backend: String, adapter: St
         backend,
         adapter,
         compression: rig.fits_compression,
+        epoch_jyear: (view == View::StarSensor)
+            .then(|| rig.scene.sky().map(|s| s.epoch_jyear))
+            .flatten(),
         wcs: (view == View::StarSensor)
             .then(|| star_sensor_wcs(rig))
             .flatten(),

@@ -621,3 +621,40 @@ fn validate_reports_every_error_at_once_with_its_place() {
         "{err}"
     );
 }
+
+/// `validate` warns about tables the scene's kind ignores (a valid file, exit 0), and says
+/// nothing of them when the kind reads them.
+#[test]
+fn validate_warns_about_tables_the_scene_kind_ignores() {
+    let dir = tempfile::tempdir().unwrap();
+    let random = dir.path().join("random.toml");
+    std::fs::write(
+        &random,
+        "[scene]\nkind = \"random\"\nstar_count = 20\n[pointing]\nra_deg = 10.0\n",
+    )
+    .unwrap();
+    let r = starplate().arg("validate").arg(&random).output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(
+        err.contains(
+            "random.toml: warning: [pointing] is set but ignored: `scene.kind` = \"random\""
+        ),
+        "{err}"
+    );
+    // A sky scene (the default kind) reads [pointing]; it ignores the random scene's count.
+    let sky = dir.path().join("sky.toml");
+    std::fs::write(
+        &sky,
+        "[scene]\nstar_count = 20\n[pointing]\nra_deg = 10.0\n",
+    )
+    .unwrap();
+    let r = starplate().arg("validate").arg(&sky).output().unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(r.status.success(), "{err}");
+    assert!(!err.contains("[pointing]"), "{err}");
+    assert!(
+        err.contains("warning: `scene.star_count` is set but ignored: `scene.kind` = \"sky\""),
+        "{err}"
+    );
+}

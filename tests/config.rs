@@ -156,3 +156,62 @@ fn the_committed_config_reference_is_the_one_the_code_generates() {
     walk(&all, "", &generated, &mut n);
     assert!(n > 120, "only {n} keys checked");
 }
+
+/// Every value `assets/default_scene.toml` writes is the code's default: the file says its
+/// values are the defaults, and a user who writes only `[pointing]` gets what it shows.
+#[test]
+fn the_default_scene_file_holds_the_codes_defaults() {
+    let file: toml::Table = toml::from_str(starplate::config::DEFAULT_SCENE_TOML).unwrap();
+    let code = Config::from_toml("", std::path::Path::new("empty.toml")).unwrap();
+    let code = toml::Table::try_from(code).unwrap();
+    let mut differ = Vec::new();
+    compare_leaves("", &file, &code, &mut differ);
+    assert!(
+        differ.is_empty(),
+        "the file and the code differ: {differ:#?}"
+    );
+
+    // Self-test: the comparison sees a changed integer, a changed float and a key the code
+    // lacks.
+    let mut bad = file.clone();
+    bad["frame"]["width_px"] = toml::Value::Integer(1024);
+    bad["pointing"]["ra_deg"] = toml::Value::Float(84.5);
+    bad["scene"]
+        .as_table_mut()
+        .unwrap()
+        .insert("no_such_key".into(), toml::Value::Boolean(true));
+    let mut found = Vec::new();
+    compare_leaves("", &bad, &code, &mut found);
+    assert_eq!(found.len(), 3, "{found:#?}");
+}
+
+fn compare_leaves(at: &str, file: &toml::Table, code: &toml::Table, out: &mut Vec<String>) {
+    for (k, v) in file {
+        let key = if at.is_empty() {
+            k.clone()
+        } else {
+            format!("{at}.{k}")
+        };
+        match (v, code.get(k)) {
+            (toml::Value::Table(f), Some(toml::Value::Table(c))) => compare_leaves(&key, f, c, out),
+            (f, Some(c)) if same_value(f, c) => {}
+            (f, c) => out.push(format!("{key}: file {f}, code {c:?}")),
+        }
+    }
+}
+
+fn same_value(a: &toml::Value, b: &toml::Value) -> bool {
+    use toml::Value as V;
+    match (a, b) {
+        (V::Integer(x), V::Float(y)) | (V::Float(y), V::Integer(x)) => (*x as f64) == *y,
+        (V::Table(x), V::Table(y)) => {
+            x.len() == y.len()
+                && x.iter()
+                    .all(|(k, v)| y.get(k).is_some_and(|w| same_value(v, w)))
+        }
+        (V::Array(x), V::Array(y)) => {
+            x.len() == y.len() && x.iter().zip(y).all(|(v, w)| same_value(v, w))
+        }
+        _ => a == b,
+    }
+}

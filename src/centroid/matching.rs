@@ -18,6 +18,27 @@ pub struct TruthPoint {
     pub y_px: f64,
 }
 
+/// The truth points a `width` × `height` frame can show: those not outside it
+/// (`outside`: the truth's placement says so) whose centre lies on its pixels, [−½, w − ½) ×
+/// [−½, h − ½). `starplate centroid --truth` and the Python module score against these.
+pub fn visible_truth(
+    points: impl IntoIterator<Item = (TruthPoint, bool)>,
+    width: usize,
+    height: usize,
+) -> Vec<TruthPoint> {
+    points
+        .into_iter()
+        .filter(|(p, outside)| {
+            !outside
+                && p.x_px >= -0.5
+                && p.x_px < width as f64 - 0.5
+                && p.y_px >= -0.5
+                && p.y_px < height as f64 - 0.5
+        })
+        .map(|(p, _)| p)
+        .collect()
+}
+
 /// The truth points of stars on the detector, indexed by their position in `stars`.
 pub fn truth_points(stars: &[crate::model::star::StarOnDetector]) -> Vec<TruthPoint> {
     stars

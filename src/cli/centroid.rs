@@ -9,7 +9,7 @@ use serde::Serialize;
 use starplate::centroid::detect::DetectionFilter;
 use starplate::centroid::fit::PsfModel;
 use starplate::centroid::image::{Image, Pixel};
-use starplate::centroid::matching::{match_stars, stats, MatchStats, TruthPoint};
+use starplate::centroid::matching::{match_stars, stats, visible_truth, MatchStats, TruthPoint};
 use starplate::centroid::sampled_psf::SampledPsf;
 use starplate::centroid::{
     centroid_frame, Centroid, CentroidParams, CentroidReport, CentroidTimings, Method,
@@ -168,17 +168,20 @@ pub fn run(a: &CentroidArgs) -> Result<()> {
         None => None,
         Some(t) => {
             let rows = read_truth_csv(t).with_context(|| format!("reading {}", t.display()))?;
-            let truth: Vec<TruthPoint> = rows
-                .iter()
-                .filter(|r| r.placement != Placement::Outside)
-                .filter(|r| r.x_px >= -0.5 && r.x_px < w as f64 - 0.5)
-                .filter(|r| r.y_px >= -0.5 && r.y_px < h as f64 - 0.5)
-                .map(|r| TruthPoint {
-                    id: r.id,
-                    x_px: r.x_px,
-                    y_px: r.y_px,
-                })
-                .collect();
+            let truth = visible_truth(
+                rows.iter().map(|r| {
+                    (
+                        TruthPoint {
+                            id: r.id,
+                            x_px: r.x_px,
+                            y_px: r.y_px,
+                        },
+                        r.placement == Placement::Outside,
+                    )
+                }),
+                w,
+                h,
+            );
             let pairs = match_stars(&truth, &report.stars, a.gate);
             Some(stats(&pairs, truth.len(), report.stars.len()))
         }

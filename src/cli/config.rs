@@ -46,6 +46,9 @@ pub fn validate(a: &ValidateArgs) -> Result<()> {
     }
     let cfg = Config::load(&a.file)?;
     let frames = starplate::batch::plan(&cfg)?.len();
+    for w in cfg.warnings() {
+        eprintln!("{}: {w}", a.file.display());
+    }
     println!(
         "{}: valid ({frames} batch frame(s) checked)",
         a.file.display()

@@ -5,9 +5,7 @@ use std::path::PathBuf;
 use anyhow::{Context, Result};
 use clap::Args;
 use starplate::sky::catalog::Catalog;
-use starplate::sky::field_query::{query, FieldParams};
-use starplate::sky::plate::{make_plate, write_plate_csv, PlateParams};
-use starplate::sky::pointing::Attitude;
+use starplate::sky::plate::{write_plate_csv, PlateRequest};
 
 /// Arguments of `plate`.
 #[derive(Args, Debug)]
@@ -63,82 +61,42 @@ pub struct PlateArgs {
 
 /// Runs `plate`.
 pub fn run(a: &PlateArgs) -> Result<()> {
-    let (ra, dec) = (a.ra.unwrap_or(0.0), a.dec.unwrap_or(0.0));
-    let checks = [
-        ("--ra", ra, (0.0..360.0).contains(&ra)),
-        ("--dec", dec, (-90.0..=90.0).contains(&dec)),
-        ("--roll", a.roll, a.roll.is_finite()),
-        ("--mag-limit", a.mag_limit, a.mag_limit.is_finite()),
-        (
-            "--field-deg",
-            a.field_deg,
-            a.field_deg > 0.0 && a.field_deg < 90.0,
-        ),
-        ("--epoch", a.epoch, (1000.0..3000.0).contains(&a.epoch)),
-        (
-            "--focal-length-mm",
-            a.focal_length_mm,
-            a.focal_length_mm > 0.0 && a.focal_length_mm.is_finite(),
-        ),
-        (
-            "--pinhole-um",
-            a.pinhole_um,
-            a.pinhole_um > 0.0 && a.pinhole_um.is_finite(),
-        ),
-        (
-            "--min-separation-mm",
-            a.min_separation_mm,
-            a.min_separation_mm >= 0.0 && a.min_separation_mm.is_finite(),
-        ),
-    ];
-    for (key, v, ok) in checks {
-        anyhow::ensure!(ok, "`{key}` = {v} is out of range");
-    }
-    let cat = match &a.catalog {
-        Some(p) => Catalog::load(p)?,
-        None => Catalog::embedded(),
-    };
-    let att = match &a.quaternion {
+    let quaternion = match &a.quaternion {
         Some(q) => {
             anyhow::ensure!(
                 q.len() == 4,
                 "`--quaternion` takes four numbers, q0,q1,q2,q3"
             );
-            let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
-            anyhow::ensure!(n > 1e-6 && n.is_finite(), "`--quaternion` has norm {n}");
-            Attitude::from_quaternion([q[0], q[1], q[2], q[3]])
+            Some([q[0], q[1], q[2], q[3]])
         }
-        None => Attitude::from_ra_dec_roll(ra.to_radians(), dec.to_radians(), a.roll.to_radians()),
+        None => None,
     };
-    let (ra_deg, dec_deg, roll_deg) = {
-        let (r, d, o) = att.ra_dec_roll();
-        (r.to_degrees(), d.to_degrees(), o.to_degrees())
+    let req = PlateRequest {
+        ra_deg: a.ra.unwrap_or(0.0),
+        dec_deg: a.dec.unwrap_or(0.0),
+        roll_deg: a.roll,
+        mag_limit: a.mag_limit,
+        field_deg: a.field_deg,
+        epoch_jyear: a.epoch,
+        focal_length_mm: a.focal_length_mm,
+        pinhole_um: a.pinhole_um,
+        min_separation_mm: a.min_separation_mm,
+        merge: !a.drop_close,
+        quaternion,
     };
-    let half = (a.field_deg / 2.0).to_radians();
-    let stars = query(
-        &cat,
-        &att,
-        &FieldParams {
-            half_width_x_rad: half,
-            half_width_y_rad: half,
-            v_limit: a.mag_limit,
-            epoch_jyear: a.epoch,
-        },
-    );
-    let plate = make_plate(
-        &stars,
-        &PlateParams {
-            focal_length_mm: a.focal_length_mm,
-            pinhole_diameter_um: a.pinhole_um,
-            min_separation_mm: a.min_separation_mm,
-            merge: !a.drop_close,
-        },
-    );
-    write_plate_csv(&a.out, &plate).with_context(|| format!("writing {}", a.out.display()))?;
-    let q = att.quaternion();
+    req.check()?;
+    let cat = match &a.catalog {
+        Some(p) => Catalog::load(p)?,
+        None => Catalog::embedded(),
+    };
+    let made = req.make(&cat)?;
+    let plate = &made.plate;
+    let [ra_deg, dec_deg, roll_deg] = made.ra_dec_roll_deg;
+    let q = made.quaternion;
+    write_plate_csv(&a.out, plate).with_context(|| format!("writing {}", a.out.display()))?;
     println!(
         "plate for RA {:.4}° Dec {:+.4}° roll {:.2}° (q_sensor_from_icrs = [{:.9}, {:.9}, {:.9}, {:.9}]), V ≤ {}: {} stars, {} pinholes -> {}",
-        ra_deg, dec_deg, roll_deg, q[0], q[1], q[2], q[3], a.mag_limit, stars.len(), plate.pinholes.len(), a.out.display()
+        ra_deg, dec_deg, roll_deg, q[0], q[1], q[2], q[3], a.mag_limit, made.star_count, plate.pinholes.len(), a.out.display()
     );
     for (kept, other) in &plate.merged {
         println!(

@@ -425,13 +425,24 @@ pub struct PhotometryConfig {
 #[serde(rename_all = "lowercase")]
 pub enum SceneKind {
     /// Uniform positions, magnitudes from a power law.
-    #[default]
     Random,
     /// The `[[scene.stars]]` list.
     List,
     /// A real sky field from the Hipparcos catalogue through the rig (`[pointing]`,
-    /// `[sensor]`, `[rig]`).
+    /// `[sensor]`, `[rig]`): the default, as `assets/default_scene.toml` says.
+    #[default]
     Sky,
+}
+
+impl SceneKind {
+    /// The name the configuration gives it: `random`, `list` or `sky`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Random => "random",
+            Self::List => "list",
+            Self::Sky => "sky",
+        }
+    }
 }
 
 /// The scene.
@@ -458,7 +469,7 @@ pub struct SceneConfig {
 impl Default for SceneConfig {
     fn default() -> Self {
         Self {
-            kind: SceneKind::Random,
+            kind: SceneKind::Sky,
             seed: 1,
             star_count: 300,
             mag_min: 2.0,
@@ -639,6 +650,49 @@ impl Config {
             "{DEFAULT_SCENE_TOML}\n# Every other table, at its defaults (see README and the source\n\
              # docs of src/config for units and meanings).\n\n{rest}"
         )
+    }
+
+    /// What a valid configuration may still get wrong: tables and keys that its scene's kind
+    /// ignores, set to other than their defaults (`starplate validate` prints these as
+    /// warnings). A `random` or `list` scene ignores `[pointing]`, `[plate]`, `[sensor]` and
+    /// `[rig]`; a `sky` scene ignores the random scene's keys and `[[scene.stars]]`; only a
+    /// `list` scene reads `[[scene.stars]]`.
+    pub fn warnings(&self) -> Vec<String> {
+        let kind = self.scene.kind;
+        let mut out = Vec::new();
+        let mut ignored = |what: &str, set: bool| {
+            if set {
+                out.push(format!(
+                    "warning: {what} is set but ignored: `scene.kind` = \"{}\" does not read it",
+                    kind.name()
+                ));
+            }
+        };
+        if kind != SceneKind::Sky {
+            ignored("[pointing]", self.pointing != PointingConfig::default());
+            ignored("[plate]", self.plate != PlateConfig::default());
+            ignored("[sensor]", self.sensor != SensorConfig::default());
+            ignored("[rig]", self.rig != RigConfig::default());
+        }
+        let d = SceneConfig::default();
+        let s = &self.scene;
+        if kind != SceneKind::Random {
+            for (key, set) in [
+                ("`scene.star_count`", s.star_count != d.star_count),
+                ("`scene.mag_min`", s.mag_min != d.mag_min),
+                ("`scene.mag_max`", s.mag_max != d.mag_max),
+                (
+                    "`scene.log_count_slope_per_mag`",
+                    s.log_count_slope_per_mag != d.log_count_slope_per_mag,
+                ),
+            ] {
+                ignored(key, set);
+            }
+        }
+        if kind != SceneKind::List {
+            ignored("`[[scene.stars]]`", !s.stars.is_empty());
+        }
+        out
     }
 
     /// Checks every value against its valid range: the first error, if any.

@@ -44,6 +44,32 @@ pub struct GpuContext {
     fault: Arc<Mutex<Option<String>>>,
 }
 
+/// Mesa's implicit Vulkan layer `VK_LAYER_MESA_device_select` asks the display server (Wayland,
+/// then X11) which GPU drives the screen, to list that one first. Headless, with no
+/// `XDG_RUNTIME_DIR`, libwayland prints "error: XDG_RUNTIME_DIR is invalid or not set in the
+/// environment." on every adapter probe, an error where there is none. With no display session
+/// there is nothing for the layer to ask, so we switch it off through its own documented
+/// switch (`NODEVICE_SELECT=1`, its manifest's `disable_environment`), unless the user chose a
+/// device through it (`MESA_VK_DEVICE_SELECT`) or set the switch either way. Adapter order is
+/// then the driver's, and our choice (high-performance first) is unchanged.
+fn quiet_device_select() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        let var = |k: &str| std::env::var_os(k).filter(|v| !v.is_empty());
+        let runtime_dir_ok =
+            var("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir());
+        let display = var("WAYLAND_DISPLAY").is_some() || var("DISPLAY").is_some();
+        if !runtime_dir_ok
+            && !display
+            && var("NODEVICE_SELECT").is_none()
+            && var("MESA_VK_DEVICE_SELECT").is_none()
+        {
+            // Set once, before any Vulkan instance exists in this process.
+            std::env::set_var("NODEVICE_SELECT", "1");
+        }
+    });
+}
+
 impl GpuContext {
     /// Opens the best adapter of `backend` and a device on it.
     pub fn new(backend: GpuBackend) -> Result<Self> {
@@ -59,6 +85,7 @@ impl GpuContext {
     }
 
     async fn new_async(backend: GpuBackend, allow_int64: bool) -> Result<Self> {
+        quiet_device_select();
         let backends = match backend {
             GpuBackend::Auto => wgpu::Backends::VULKAN | wgpu::Backends::GL,
             GpuBackend::Vulkan => wgpu::Backends::VULKAN,

@@ -56,6 +56,38 @@ pub struct FitsMeta {
     pub wcs: Option<Wcs>,
     /// Tile compression of the file.
     pub compression: FitsCompression,
+    /// The epoch of a sky frame's star positions, Julian years: written as `MJD-OBS` and
+    /// `DATE-OBS` (FITS 4.0 §8.4: the time of the observation, which fixes where proper motion
+    /// has taken each star).
+    pub epoch_jyear: Option<f64>,
+}
+
+/// Modified Julian Date of Julian epoch `jyear` (TT): J2000.0 = MJD 51544.5, 365.25 days a
+/// Julian year (IAU 1976; Lieske 1979, A&A 73, 282).
+pub fn mjd_of_jyear(jyear: f64) -> f64 {
+    51544.5 + (jyear - 2000.0) * 365.25
+}
+
+/// ISO-8601 `YYYY-MM-DDThh:mm:ss.sss` of MJD `mjd` (proleptic Gregorian calendar; the
+/// civil-from-days algorithm of Hinnant, "chrono-compatible low-level date algorithms").
+pub fn iso_of_mjd(mjd: f64) -> String {
+    let ms_total = (mjd * 86_400_000.0).round() as i64;
+    let days = ms_total.div_euclid(86_400_000);
+    let ms = ms_total.rem_euclid(86_400_000);
+    // MJD 0 = 1858-11-17; days from 1970-01-01 = days − 40587.
+    let z = days - 40_587 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    let (h, rest) = (ms / 3_600_000, ms % 3_600_000);
+    let (mi, rest) = (rest / 60_000, rest % 60_000);
+    let (s, milli) = (rest / 1000, rest % 1000);
+    format!("{y:04}-{m:02}-{d:02}T{h:02}:{mi:02}:{s:02}.{milli:03}")
 }
 
 /// A FITS celestial WCS, gnomonic (`RA---TAN`, `DEC--TAN`; Calabretta & Greisen 2002, A&A 395,
@@ -268,6 +300,156 @@ fn card(s: &str) -> String {
     s.chars().take(68).collect()
 }
 
+/// The value of a header card.
+#[derive(Clone, Debug, PartialEq)]
+pub enum CardValue {
+    /// A real number.
+    Float(f64),
+    /// An integer.
+    Int(i64),
+    /// A string (at most 68 characters).
+    Str(String),
+}
+
+/// One header card: key, value and comment.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Card {
+    /// The keyword (at most 8 characters).
+    pub key: String,
+    /// Its value.
+    pub value: CardValue,
+    /// Its comment.
+    pub comment: String,
+}
+
+/// The header cards of a frame, in the order [`write_fits`] writes them (after the image's own
+/// SIMPLE/BITPIX/NAXIS cards): the detector, the provenance, the pixel convention and, for a
+/// star-sensor frame of the sky, the celestial WCS. The Python module's `Frame.header` is this.
+pub fn header_cards(meta: &FitsMeta) -> Vec<Card> {
+    let mut cards = Vec::new();
+    let mut push = |key: &str, value: CardValue, comment: &str| {
+        cards.push(Card {
+            key: key.to_owned(),
+            value,
+            comment: comment.to_owned(),
+        })
+    };
+    use CardValue::{Float, Int, Str};
+    push("EXPTIME", Float(meta.exposure_s), "exposure time [s]");
+    push(
+        "GAIN",
+        Float(meta.gain_e_per_adu),
+        "conversion gain [e-/ADU]",
+    );
+    push("RDNOISE", Float(meta.read_noise_e), "read noise [e-]");
+    push("BIAS", Float(meta.bias_adu), "bias [ADU]");
+    push(
+        "SATURATE",
+        Float(meta.saturate_adu),
+        "saturation level [ADU]",
+    );
+    push(
+        "SEED",
+        Str(meta.seed.to_string()),
+        "noise seed (Philox4x32-10 key)",
+    );
+    push(
+        "FRAMEIDX",
+        Int(i64::from(meta.frame)),
+        "frame index (RNG counter word)",
+    );
+    push(
+        "BACKEND",
+        Str(card(&meta.backend)),
+        "starplate render backend",
+    );
+    push("ADAPTER", Str(card(&meta.adapter)), "GPU adapter");
+    push(
+        "CREATOR",
+        Str(format!("starplate {}", env!("CARGO_PKG_VERSION"))),
+        "software",
+    );
+    push(
+        "PIXOFFS",
+        Float(1.0),
+        "FITS pixel = starplate 0-based pixel + PIXOFFS",
+    );
+    push(
+        "PIXCONV",
+        Str("0-based, pixel i covers [i-0.5,i+0.5)".into()),
+        "truth convention",
+    );
+    if let Some(w) = &meta.wcs {
+        push("WCSAXES", Int(2), "celestial WCS");
+        let (ct1, ct2) = if w.sip.is_some() {
+            ("RA---TAN-SIP", "DEC--TAN-SIP")
+        } else {
+            ("RA---TAN", "DEC--TAN")
+        };
+        for (k, v, c) in [
+            ("CTYPE1", ct1, "gnomonic"),
+            ("CTYPE2", ct2, "gnomonic"),
+            ("CUNIT1", "deg", ""),
+            ("CUNIT2", "deg", ""),
+            ("RADESYS", "ICRS", "reference frame"),
+        ] {
+            push(k, Str(v.into()), c);
+        }
+        for (k, v, c) in [
+            (
+                "CRPIX1",
+                w.crpix[0],
+                "reference pixel (1-based): principal point",
+            ),
+            ("CRPIX2", w.crpix[1], "reference pixel (1-based)"),
+            ("CRVAL1", w.crval_deg[0], "boresight RA [deg]"),
+            ("CRVAL2", w.crval_deg[1], "boresight Dec [deg]"),
+            ("CD1_1", w.cd[0][0], "d(xi)/d(column) [deg/px]"),
+            ("CD1_2", w.cd[0][1], "d(xi)/d(row) [deg/px]"),
+            ("CD2_1", w.cd[1][0], "d(eta)/d(column) [deg/px]"),
+            ("CD2_2", w.cd[1][1], "d(eta)/d(row) [deg/px]"),
+        ] {
+            push(k, Float(v), c);
+        }
+        if let Some(jyear) = meta.epoch_jyear {
+            let mjd = mjd_of_jyear(jyear);
+            push(
+                "MJD-OBS",
+                Float(mjd),
+                "epoch of the star positions [MJD, TT]",
+            );
+            push(
+                "DATE-OBS",
+                Str(iso_of_mjd(mjd)),
+                "epoch of the star positions (TT)",
+            );
+            push(
+                "TIMESYS",
+                Str("TT".into()),
+                "time scale of MJD-OBS, DATE-OBS",
+            );
+        }
+        if let Some(sip) = &w.sip {
+            push(
+                "SIPRESID",
+                Float(sip.residual_px),
+                "worst SIP fit residual on a 33x33 grid [px]",
+            );
+            for (name, terms) in [("A", &sip.a), ("B", &sip.b)] {
+                push(
+                    &format!("{name}_ORDER"),
+                    Int(sip.order as i64),
+                    "SIP polynomial order",
+                );
+                for &((p, q), k) in terms.iter() {
+                    push(&format!("{name}_{p}_{q}"), Float(k), "");
+                }
+            }
+        }
+    }
+    cards
+}
+
 /// Writes a `width` × `height` u16 image (row-major, row 0 first) to `path`, atomically.
 pub fn write_fits(
     path: &Path,
@@ -312,122 +494,13 @@ pub fn write_fits(
             }
         };
         hdu.write_image(&mut f, adu).map_err(err)?;
-        hdu.write_key(&mut f, "EXPTIME", (meta.exposure_s, "exposure time [s]"))
-            .map_err(err)?;
-        hdu.write_key(
-            &mut f,
-            "GAIN",
-            (meta.gain_e_per_adu, "conversion gain [e-/ADU]"),
-        )
-        .map_err(err)?;
-        hdu.write_key(&mut f, "RDNOISE", (meta.read_noise_e, "read noise [e-]"))
-            .map_err(err)?;
-        hdu.write_key(&mut f, "BIAS", (meta.bias_adu, "bias [ADU]"))
-            .map_err(err)?;
-        hdu.write_key(
-            &mut f,
-            "SATURATE",
-            (meta.saturate_adu, "saturation level [ADU]"),
-        )
-        .map_err(err)?;
-        hdu.write_key(
-            &mut f,
-            "SEED",
-            (meta.seed.to_string(), "noise seed (Philox4x32-10 key)"),
-        )
-        .map_err(err)?;
-        hdu.write_key(
-            &mut f,
-            "FRAMEIDX",
-            (i64::from(meta.frame), "frame index (RNG counter word)"),
-        )
-        .map_err(err)?;
-        hdu.write_key(
-            &mut f,
-            "BACKEND",
-            (card(&meta.backend), "starplate render backend"),
-        )
-        .map_err(err)?;
-        hdu.write_key(&mut f, "ADAPTER", (card(&meta.adapter), "GPU adapter"))
-            .map_err(err)?;
-        hdu.write_key(
-            &mut f,
-            "CREATOR",
-            (
-                format!("starplate {}", env!("CARGO_PKG_VERSION")),
-                "software",
-            ),
-        )
-        .map_err(err)?;
-        hdu.write_key(
-            &mut f,
-            "PIXOFFS",
-            (1.0, "FITS pixel = starplate 0-based pixel + PIXOFFS"),
-        )
-        .map_err(err)?;
-        hdu.write_key(
-            &mut f,
-            "PIXCONV",
-            ("0-based, pixel i covers [i-0.5,i+0.5)", "truth convention"),
-        )
-        .map_err(err)?;
-        if let Some(w) = &meta.wcs {
-            let keys_f: [(&str, f64, &str); 8] = [
-                (
-                    "CRPIX1",
-                    w.crpix[0],
-                    "reference pixel (1-based): principal point",
-                ),
-                ("CRPIX2", w.crpix[1], "reference pixel (1-based)"),
-                ("CRVAL1", w.crval_deg[0], "boresight RA [deg]"),
-                ("CRVAL2", w.crval_deg[1], "boresight Dec [deg]"),
-                ("CD1_1", w.cd[0][0], "d(xi)/d(column) [deg/px]"),
-                ("CD1_2", w.cd[0][1], "d(xi)/d(row) [deg/px]"),
-                ("CD2_1", w.cd[1][0], "d(eta)/d(column) [deg/px]"),
-                ("CD2_2", w.cd[1][1], "d(eta)/d(row) [deg/px]"),
-            ];
-            hdu.write_key(&mut f, "WCSAXES", (2i64, "celestial WCS"))
-                .map_err(err)?;
-            let (ct1, ct2) = if w.sip.is_some() {
-                ("RA---TAN-SIP", "DEC--TAN-SIP")
-            } else {
-                ("RA---TAN", "DEC--TAN")
-            };
-            for (k, v, c) in [
-                ("CTYPE1", ct1, "gnomonic"),
-                ("CTYPE2", ct2, "gnomonic"),
-                ("CUNIT1", "deg", ""),
-                ("CUNIT2", "deg", ""),
-                ("RADESYS", "ICRS", "reference frame"),
-            ] {
-                hdu.write_key(&mut f, k, (v, c)).map_err(err)?;
+        for c in header_cards(meta) {
+            match c.value {
+                CardValue::Float(v) => hdu.write_key(&mut f, &c.key, (v, c.comment.as_str())),
+                CardValue::Int(v) => hdu.write_key(&mut f, &c.key, (v, c.comment.as_str())),
+                CardValue::Str(v) => hdu.write_key(&mut f, &c.key, (v, c.comment.as_str())),
             }
-            for (k, v, c) in keys_f {
-                hdu.write_key(&mut f, k, (v, c)).map_err(err)?;
-            }
-            if let Some(sip) = &w.sip {
-                hdu.write_key(
-                    &mut f,
-                    "SIPRESID",
-                    (
-                        sip.residual_px,
-                        "worst SIP fit residual on a 33x33 grid [px]",
-                    ),
-                )
-                .map_err(err)?;
-                for (name, terms) in [("A", &sip.a), ("B", &sip.b)] {
-                    hdu.write_key(
-                        &mut f,
-                        &format!("{name}_ORDER"),
-                        (sip.order as i64, "SIP polynomial order"),
-                    )
-                    .map_err(err)?;
-                    for &((p, q), k) in terms.iter() {
-                        hdu.write_key(&mut f, &format!("{name}_{p}_{q}"), (k, ""))
-                            .map_err(err)?;
-                    }
-                }
-            }
+            .map_err(err)?;
         }
         Ok(())
     })
@@ -481,4 +554,25 @@ pub fn read_fits(path: &Path) -> Result<ReadFrame> {
         });
     }
     Err(format_err(path, "no image HDU in the file"))
+}
+
+#[cfg(test)]
+mod time_tests {
+    use super::{iso_of_mjd, mjd_of_jyear};
+
+    #[test]
+    fn epochs_become_the_calendar_dates_of_their_definitions() {
+        // J2000.0 is 2000 January 1.5 TT (MJD 51544.5); MJD 0 is 1858 November 17.0.
+        assert_eq!(mjd_of_jyear(2000.0), 51544.5);
+        assert_eq!(iso_of_mjd(51544.5), "2000-01-01T12:00:00.000");
+        assert_eq!(iso_of_mjd(0.0), "1858-11-17T00:00:00.000");
+        // Hipparcos' epoch J1991.25 = JD 2448349.0625 (ESA 1997, vol. 1 §1.2.3).
+        assert!((mjd_of_jyear(1991.25) - (2_448_349.062_5 - 2_400_000.5)).abs() < 1e-9);
+        assert_eq!(iso_of_mjd(mjd_of_jyear(1991.25)), "1991-04-02T13:30:00.000");
+        // A leap day and the turn of a century that is not a leap year.
+        assert_eq!(iso_of_mjd(51603.0), "2000-02-29T00:00:00.000");
+        // MJD 15078 is 1900-02-28 and the next day is March 1st (Python datetime agrees).
+        assert_eq!(iso_of_mjd(15078.0), "1900-02-28T00:00:00.000");
+        assert_eq!(iso_of_mjd(15079.0), "1900-03-01T00:00:00.000");
+    }
 }

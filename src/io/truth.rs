@@ -96,6 +96,15 @@ pub struct TruthRow {
     /// (sky scenes; empty for others, which the atlas draws in its reference spectrum).
     #[serde(default)]
     pub rms_wavelength_nm: Option<f64>,
+    /// Right ascension (ICRS) at `epoch_jyear`, deg (sky scenes; `SkyTruth::ra_deg`).
+    #[serde(default)]
+    pub ra_deg: Option<f64>,
+    /// Declination (ICRS) at `epoch_jyear`, deg.
+    #[serde(default)]
+    pub dec_deg: Option<f64>,
+    /// The epoch of `ra_deg`, `dec_deg`, Julian years.
+    #[serde(default)]
+    pub epoch_jyear: Option<f64>,
 }
 
 /// The truth rows of `stars` on a `width` × `height` frame.
@@ -142,6 +151,9 @@ pub fn truth_rows(stars: &[TruthStar], width: u32, height: u32) -> Vec<TruthRow>
                 rendered_y_px: s.injected.map(|i| i.rendered_y_px),
                 rendered_electrons_e: s.injected.map(|i| i.rendered_electrons_e),
                 rms_wavelength_nm: k.map(|k| k.rms_wavelength_nm),
+                ra_deg: k.map(|k| k.ra_deg),
+                dec_deg: k.map(|k| k.dec_deg),
+                epoch_jyear: k.map(|k| k.epoch_jyear),
             }
         })
         .collect()
@@ -175,6 +187,23 @@ pub struct TruthExtras<'a> {
 /// The pixel convention, as written into every truth file.
 pub const PIXEL_CONVENTION: &str =
     "0-based; pixel (i, j) covers [i-1/2, i+1/2) x [j-1/2, j+1/2); x is the column, y the row";
+
+/// The truth CSV's columns, in its order (the header [`write_truth_csv`] writes).
+pub fn truth_columns(row: &TruthRow) -> Vec<String> {
+    let mut w = csv::Writer::from_writer(Vec::new());
+    let bytes = w
+        .serialize(row)
+        .ok()
+        .and_then(|()| w.into_inner().ok())
+        .unwrap_or_default();
+    let text = String::from_utf8_lossy(&bytes);
+    text.lines()
+        .next()
+        .unwrap_or_default()
+        .split(',')
+        .map(str::to_owned)
+        .collect()
+}
 
 /// Writes `rows` as CSV to `path`, atomically.
 pub fn write_truth_csv(path: &Path, rows: &[TruthRow]) -> Result<()> {

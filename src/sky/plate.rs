@@ -312,3 +312,184 @@ pub fn synthetic_stars(
     out.sort_by(|a, b| a.v_mag.total_cmp(&b.v_mag));
     Ok(out)
 }
+
+/// A plate for an attitude, as `starplate plate` and the Python module's `plate` ask for it:
+/// the catalogue's stars of V ≤ `mag_limit` in a square field of `field_deg` at
+/// `epoch_jyear`, drilled through a collimator of `focal_length_mm`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PlateRequest {
+    /// Boresight right ascension, deg (ignored with `quaternion`).
+    pub ra_deg: f64,
+    /// Boresight declination, deg (ignored with `quaternion`).
+    pub dec_deg: f64,
+    /// Roll: the image's up from north through east, deg (ignored with `quaternion`).
+    pub roll_deg: f64,
+    /// Faintest Johnson V.
+    pub mag_limit: f64,
+    /// Field of view (square), deg.
+    pub field_deg: f64,
+    /// Epoch of the positions, Julian years (proper motion from J1991.25).
+    pub epoch_jyear: f64,
+    /// Collimator focal length, mm.
+    pub focal_length_mm: f64,
+    /// Pinhole diameter, µm.
+    pub pinhole_um: f64,
+    /// Closest pinhole separation, mm.
+    pub min_separation_mm: f64,
+    /// Merge close pinholes (true) or drop the fainter (false).
+    pub merge: bool,
+    /// The attitude as q_sensor_from_icrs, scalar first, instead of RA/Dec/roll.
+    pub quaternion: Option<[f64; 4]>,
+}
+
+impl Default for PlateRequest {
+    /// The CLI's defaults: the rig's collimator and a 12° field at the catalogue's epoch.
+    fn default() -> Self {
+        let p = PlateParams::default();
+        Self {
+            ra_deg: 0.0,
+            dec_deg: 0.0,
+            roll_deg: 0.0,
+            mag_limit: 6.5,
+            field_deg: 12.0,
+            epoch_jyear: crate::sky::catalog::CATALOG_EPOCH_JYEAR,
+            focal_length_mm: p.focal_length_mm,
+            pinhole_um: p.pinhole_diameter_um,
+            min_separation_mm: p.min_separation_mm,
+            merge: p.merge,
+            quaternion: None,
+        }
+    }
+}
+
+/// A plate with the attitude and stars it was made for.
+#[derive(Clone, Debug)]
+pub struct MadePlate {
+    /// The attitude's (RA, Dec, roll), deg.
+    pub ra_dec_roll_deg: [f64; 3],
+    /// q_sensor_from_icrs, scalar first.
+    pub quaternion: [f64; 4],
+    /// Catalogue stars in the field.
+    pub star_count: usize,
+    /// The plate.
+    pub plate: Plate,
+}
+
+impl MadePlate {
+    /// As JSON: the attitude, `stars`, `pinholes` (the CSV's rows), `merged` and `dropped`
+    /// (kept, other) HIP pairs.
+    pub fn to_json(&self) -> serde_json::Value {
+        let [ra, dec, roll] = self.ra_dec_roll_deg;
+        serde_json::json!({
+            "ra_deg": ra,
+            "dec_deg": dec,
+            "roll_deg": roll,
+            "q_sensor_from_icrs": self.quaternion,
+            "stars": self.star_count,
+            "pinholes": self.plate.pinholes,
+            "merged": self.plate.merged,
+            "dropped": self.plate.dropped,
+        })
+    }
+}
+
+impl PlateRequest {
+    /// Checks every value: an error names the CLI's flag (`--ra`, …) of the first bad one.
+    pub fn check(&self) -> Result<()> {
+        let checks = [
+            ("--ra", self.ra_deg, (0.0..360.0).contains(&self.ra_deg)),
+            (
+                "--dec",
+                self.dec_deg,
+                (-90.0..=90.0).contains(&self.dec_deg),
+            ),
+            ("--roll", self.roll_deg, self.roll_deg.is_finite()),
+            ("--mag-limit", self.mag_limit, self.mag_limit.is_finite()),
+            (
+                "--field-deg",
+                self.field_deg,
+                self.field_deg > 0.0 && self.field_deg < 90.0,
+            ),
+            (
+                "--epoch",
+                self.epoch_jyear,
+                (1000.0..3000.0).contains(&self.epoch_jyear),
+            ),
+            (
+                "--focal-length-mm",
+                self.focal_length_mm,
+                self.focal_length_mm > 0.0 && self.focal_length_mm.is_finite(),
+            ),
+            (
+                "--pinhole-um",
+                self.pinhole_um,
+                self.pinhole_um > 0.0 && self.pinhole_um.is_finite(),
+            ),
+            (
+                "--min-separation-mm",
+                self.min_separation_mm,
+                self.min_separation_mm >= 0.0 && self.min_separation_mm.is_finite(),
+            ),
+        ];
+        for (key, v, ok) in checks {
+            if !ok {
+                return Err(Error::Invalid {
+                    key: key.into(),
+                    message: format!("{v} is out of range"),
+                });
+            }
+        }
+        if let Some(q) = self.quaternion {
+            let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if !(n > 1e-6 && n.is_finite()) {
+                return Err(Error::Invalid {
+                    key: "--quaternion".into(),
+                    message: format!("has norm {n}"),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// The plate of `catalog`'s stars for this request.
+    pub fn make(&self, catalog: &crate::sky::catalog::Catalog) -> Result<MadePlate> {
+        use crate::sky::field_query::{query, FieldParams};
+        use crate::sky::pointing::Attitude;
+        self.check()?;
+        let att = match self.quaternion {
+            Some(q) => Attitude::from_quaternion(q),
+            None => Attitude::from_ra_dec_roll(
+                self.ra_deg.to_radians(),
+                self.dec_deg.to_radians(),
+                self.roll_deg.to_radians(),
+            ),
+        };
+        let (r, d, o) = att.ra_dec_roll();
+        let half = (self.field_deg / 2.0).to_radians();
+        let stars = query(
+            catalog,
+            &att,
+            &FieldParams {
+                half_width_x_rad: half,
+                half_width_y_rad: half,
+                v_limit: self.mag_limit,
+                epoch_jyear: self.epoch_jyear,
+            },
+        );
+        let plate = make_plate(
+            &stars,
+            &PlateParams {
+                focal_length_mm: self.focal_length_mm,
+                pinhole_diameter_um: self.pinhole_um,
+                min_separation_mm: self.min_separation_mm,
+                merge: self.merge,
+            },
+        );
+        Ok(MadePlate {
+            ra_dec_roll_deg: [r.to_degrees(), d.to_degrees(), o.to_degrees()],
+            quaternion: att.quaternion(),
+            star_count: stars.len(),
+            plate,
+        })
+    }
+}

@@ -136,6 +136,19 @@ pub fn build(sky: &SkySpec, scene: &SkyFrame) -> Result<Vec<TruthStar>> {
         Some(kind) => synthetic_stars(kind, &att, sky.plate.focal_length_mm, hx, hy)?,
     };
     let mut plate = make_plate(&stars, &sky.plate);
+    // Each pinhole's direction at the epoch, from its plate position as drilled for the
+    // planned attitude (x_mm = f·tan_x, y_mm = −f·tan_y), before any precompensation.
+    let f_mm = sky.plate.focal_length_mm;
+    let radec_deg: Vec<(f64, f64)> = plate
+        .pinholes
+        .iter()
+        .map(|ph| {
+            let u = att.unproject(ph.x_mm / f_mm, -ph.y_mm / f_mm);
+            let ra = u[1].atan2(u[0]).to_degrees().rem_euclid(360.0);
+            let dec = u[2].clamp(-1.0, 1.0).asin().to_degrees();
+            (ra, dec)
+        })
+        .collect();
     if sky.plate_precompensated {
         for ph in plate.pinholes.iter_mut() {
             (ph.x_mm, ph.y_mm) = geo.collimator.precompensate(ph.x_mm, ph.y_mm);
@@ -152,7 +165,7 @@ pub fn build(sky: &SkySpec, scene: &SkyFrame) -> Result<Vec<TruthStar>> {
     // Pinholes outside the collimator's field (a CSV may hold any finite position) cannot
     // reach the sensor; the distortion is only checked, and invertible, inside it.
     let reach = 1.1 * half_c.tan() * std::f64::consts::SQRT_2 * sky.plate.focal_length_mm;
-    for ph in &plate.pinholes {
+    for (ph, &(ra_deg, dec_deg)) in plate.pinholes.iter().zip(&radec_deg) {
         if ph.x_mm.hypot(ph.y_mm) > reach {
             continue;
         }
@@ -211,6 +224,9 @@ pub fn build(sky: &SkySpec, scene: &SkyFrame) -> Result<Vec<TruthStar>> {
                     band_electrons_e: band_e,
                     rms_wavelength_nm: rms_nm,
                     merged_hip: ph.merged_hip.clone(),
+                    ra_deg,
+                    dec_deg,
+                    epoch_jyear: sky.epoch_jyear,
                 })),
                 injected: None,
             }
