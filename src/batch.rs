@@ -332,6 +332,106 @@ impl Faults {
     }
 }
 
+/// A batch run's claim on its shard of an output folder: an exclusive advisory lock
+/// (`flock(2)`) on `manifest/.lock-shard-I-of-N`, which the kernel drops when the process ends,
+/// however it ends (so `--resume` after a kill is never refused). Two runs of one shard into one
+/// folder would both render every frame and race on its manifest; shards of different counts
+/// (0/1 beside 1/2) overlap in their frames. Both are refused; different shards of one count
+/// run side by side, as a job array runs them. A lock cannot be taken on a file system without
+/// `flock` (some network mounts): then the run goes on unlocked, as before.
+pub struct ShardLock {
+    _file: std::fs::File,
+}
+
+impl ShardLock {
+    fn lock_path(out: &Path, shard: Shard) -> PathBuf {
+        out.join("manifest")
+            .join(format!(".lock-shard-{}-of-{}", shard.index, shard.count))
+    }
+
+    /// Tries an exclusive lock on `f` without waiting: Ok(true) taken, Ok(false) held by
+    /// another, Err for a file system that cannot lock.
+    fn try_exclusive(f: &std::fs::File) -> std::io::Result<bool> {
+        use std::os::unix::io::AsRawFd;
+        // SAFETY: flock on a file descriptor this function borrows for the call's duration.
+        let r = unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) };
+        if r == 0 {
+            return Ok(true);
+        }
+        let e = std::io::Error::last_os_error();
+        match e.raw_os_error() {
+            Some(libc::EWOULDBLOCK) => Ok(false),
+            _ => Err(e),
+        }
+    }
+
+    /// Claims `shard` of `out` (whose `manifest/` exists).
+    pub fn take(out: &Path, shard: Shard) -> Result<Option<Self>> {
+        let path = Self::lock_path(out, shard);
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .write(true)
+            .open(&path)
+            .map_err(|source| Error::Io {
+                path: path.clone(),
+                source,
+            })?;
+        match Self::try_exclusive(&file) {
+            Ok(true) => {}
+            Ok(false) => {
+                return Err(Error::Invalid {
+                    key: "--out".into(),
+                    message: format!(
+                        "another batch run is rendering shard {}/{} into {} (it holds {}); \
+                         wait for it, or give this run another folder or another shard",
+                        shard.index,
+                        shard.count,
+                        out.display(),
+                        path.display()
+                    ),
+                })
+            }
+            Err(_) => return Ok(None),
+        }
+        // A live run of another shard count overlaps this one's frames.
+        if let Ok(rd) = std::fs::read_dir(out.join("manifest")) {
+            for e in rd.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                let Some(spec) = name.strip_prefix(".lock-shard-") else {
+                    continue;
+                };
+                let Some((i, n)) = spec.split_once("-of-") else {
+                    continue;
+                };
+                let (Ok(i), Ok(n)) = (i.parse::<u32>(), n.parse::<u32>()) else {
+                    continue;
+                };
+                if n == shard.count {
+                    continue;
+                }
+                let Ok(other) = std::fs::File::open(e.path()) else {
+                    continue;
+                };
+                if let Ok(false) = Self::try_exclusive(&other) {
+                    return Err(Error::Invalid {
+                        key: "--shard".into(),
+                        message: format!(
+                            "a batch run of shard {i}/{n} is rendering into {}: shards of \
+                             {n} and of {} overlap in their frames; give this run another \
+                             folder, or the same shard count",
+                            out.display(),
+                            shard.count
+                        ),
+                    });
+                }
+                // Taken just to test it: dropping `other` releases it at once.
+            }
+        }
+        Ok(Some(Self { _file: file }))
+    }
+}
+
 /// How [`run`] runs a job: which shard, whether it resumes, the faults it provokes and where
 /// the PSF atlas is cached.
 #[derive(Clone, Debug, Default)]
@@ -379,6 +479,8 @@ pub fn run(
         }
     };
     std::fs::create_dir_all(out.join("manifest")).map_err(dir_err(out.join("manifest")))?;
+    // Held until this run returns: a second run of this shard into `out` is refused.
+    let _lock = ShardLock::take(out, shard)?;
     for v in &cfg.batch.views {
         let d = view_dir(out, *v);
         std::fs::create_dir_all(&d).map_err(dir_err(d.clone()))?;

@@ -350,3 +350,71 @@ fn gpu_faults_are_retried_on_a_fresh_device_and_a_persistent_one_stops_with_a_co
     assert!(!r.status.success());
     assert!(String::from_utf8_lossy(&r.stderr).contains("--inject-device-loss"));
 }
+
+/// Holds `out`'s lock of shard `i/n` as another batch run would (flock on its own open file).
+fn hold_lock(out: &Path, i: u32, n: u32) -> std::fs::File {
+    use std::os::unix::io::AsRawFd;
+    std::fs::create_dir_all(out.join("manifest")).unwrap();
+    let f = std::fs::File::create(out.join(format!("manifest/.lock-shard-{i}-of-{n}"))).unwrap();
+    // SAFETY: flock on the descriptor of a file this test owns.
+    assert_eq!(
+        unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) },
+        0
+    );
+    f
+}
+
+/// Two runs of one shard into one folder would both render everything and race on the
+/// manifest: the second is refused with a message naming the shard and the folder, and renders
+/// nothing. Shards of another count overlap and are refused too; another shard of the same
+/// count runs. A lock dies with its run, so the refused run then succeeds.
+#[test]
+fn a_second_run_of_one_shard_into_one_folder_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let j = job(dir.path(), 4, 64, "");
+    let out = dir.path().join("out");
+    let held = hold_lock(&out, 0, 1);
+    let r = starplate()
+        .arg("batch")
+        .arg(&j)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success());
+    assert!(
+        err.contains("another batch run is rendering shard 0/1 into"),
+        "{err}"
+    );
+    assert!(!out.join("star-sensor").join("frame_0000.fits").exists());
+    let r = starplate()
+        .arg("batch")
+        .arg(&j)
+        .args(["--shard", "1/2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success());
+    assert!(err.contains("shards of 1 and of 2 overlap"), "{err}");
+    drop(held);
+    // Another shard of the same count beside a live one is fine.
+    let held = hold_lock(&out, 0, 2);
+    ok(starplate()
+        .arg("batch")
+        .arg(&j)
+        .args(["--shard", "1/2", "--out"])
+        .arg(&out));
+    drop(held);
+    ok(starplate()
+        .arg("batch")
+        .arg(&j)
+        .args(["--shard", "0/2", "--out"])
+        .arg(&out));
+    ok(starplate()
+        .args(["batch", "merge", "--frames", "4"])
+        .arg(&out));
+    assert_eq!(files(&out).len(), 4);
+    assert!(out.join("star-sensor").join("frame_0000.fits").exists());
+}

@@ -658,3 +658,41 @@ fn validate_warns_about_tables_the_scene_kind_ignores() {
         "{err}"
     );
 }
+
+/// A missing file is named once, with its cause once ("No such file" appeared twice in one
+/// message when an I/O error's cause was printed after the error that already showed it).
+#[test]
+fn a_missing_file_is_named_once_with_its_cause_once() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("out");
+    let out = out.to_str().unwrap();
+    for args in [
+        vec!["batch", "no-such-job.toml", "--out", out],
+        vec!["render", "--config", "no-such-job.toml", "--out", out],
+        vec![
+            "campaign",
+            "--config",
+            "no-such-job.toml",
+            "--temps",
+            "0:10:10",
+            "--out",
+            out,
+        ],
+        vec!["validate", "no-such-job.toml"],
+        vec!["centroid", "no-such-job.fits"],
+        vec![
+            "optics",
+            "report",
+            "--config",
+            "no-such-job.toml",
+            "--out",
+            out,
+        ],
+    ] {
+        let r = starplate().args(&args).output().unwrap();
+        assert!(!r.status.success(), "{args:?}");
+        let err = String::from_utf8_lossy(&r.stderr).to_lowercase();
+        assert_eq!(err.matches("no-such-job").count(), 1, "{args:?}: {err}");
+        assert_eq!(err.matches("no such file").count(), 1, "{args:?}: {err}");
+    }
+}

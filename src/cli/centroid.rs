@@ -110,7 +110,7 @@ fn run_on<T: Pixel>(
 
 /// The `--psf` image as a pixel-integrated model.
 fn load_psf(path: &std::path::Path, oversample: f64) -> Result<SampledPsf> {
-    let f = read_frame(path).with_context(|| format!("reading the PSF {}", path.display()))?;
+    let f = read_frame(path).context("reading the PSF")?;
     let v: Vec<f32> = match f.data {
         FrameData::U16(d) => d.into_iter().map(f32::from).collect(),
         FrameData::F32(d) => d,
@@ -121,7 +121,7 @@ fn load_psf(path: &std::path::Path, oversample: f64) -> Result<SampledPsf> {
 
 /// Runs `centroid`.
 pub fn run(a: &CentroidArgs) -> Result<()> {
-    let frame = read_frame(&a.frame).with_context(|| format!("reading {}", a.frame.display()))?;
+    let frame = read_frame(&a.frame)?;
     let mut p = CentroidParams {
         method: a.method,
         psf_sigma_px: a.psf_sigma,
@@ -167,7 +167,7 @@ pub fn run(a: &CentroidArgs) -> Result<()> {
     let matched = match &a.truth {
         None => None,
         Some(t) => {
-            let rows = read_truth_csv(t).with_context(|| format!("reading {}", t.display()))?;
+            let rows = read_truth_csv(t).context("reading the truth")?;
             let truth = visible_truth(
                 rows.iter().map(|r| {
                     (

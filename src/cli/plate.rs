@@ -2,7 +2,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::{Context, Result};
+use anyhow::Result;
 use clap::Args;
 use starplate::sky::catalog::Catalog;
 use starplate::sky::plate::{write_plate_csv, PlateRequest};
@@ -93,7 +93,7 @@ pub fn run(a: &PlateArgs) -> Result<()> {
     let plate = &made.plate;
     let [ra_deg, dec_deg, roll_deg] = made.ra_dec_roll_deg;
     let q = made.quaternion;
-    write_plate_csv(&a.out, plate).with_context(|| format!("writing {}", a.out.display()))?;
+    write_plate_csv(&a.out, plate)?;
     println!(
         "plate for RA {:.4}° Dec {:+.4}° roll {:.2}° (q_sensor_from_icrs = [{:.9}, {:.9}, {:.9}, {:.9}]), V ≤ {}: {} stars, {} pinholes -> {}",
         ra_deg, dec_deg, roll_deg, q[0], q[1], q[2], q[3], a.mag_limit, made.star_count, plate.pinholes.len(), a.out.display()
