@@ -34,6 +34,7 @@ cargo build --release --benches
 # The Python module: `pip install ./python` (maturin, from PyPI, builds it into this
 # workspace's target/) in a venv this script makes, then pytest against the CLI just built.
 echo "== python module: pip install ./python, pytest"
+cargo build --release --bin starplate
 py_log=$(mktemp)
 set +e
 (
@@ -46,7 +47,7 @@ set +e
       python3 -m venv "$VENV"
     }
   fi
-  "$VENV/bin/pip" install -q --disable-pip-version-check numpy pytest astropy pandas
+  "$VENV/bin/pip" install -q --disable-pip-version-check numpy pytest astropy pandas kubernetes-validate
   start=$(date +%s)
   "$VENV/bin/pip" install -q --disable-pip-version-check --force-reinstall --no-deps ./python
   echo "pip install ./python: $(( $(date +%s) - start )) s"
@@ -54,6 +55,19 @@ set +e
 ) 2>&1 | tee "$py_log"
 py_status=${PIPESTATUS[0]}
 set -e
+# A real one-node Slurm (Debian's slurm-wlm and munge on localhost): the committed sbatch
+# script as a job array of 4 shards, merged, against one process (scripts/slurm-test.sh).
+slurm_passed=0
+slurm_failed=0
+if [ "${CI:-}" = "true" ] || [ "${STARPLATE_SLURM:-}" = "1" ]; then
+  echo "== slurm job array"
+  set +e
+  slurm_out=$(bash scripts/slurm-test.sh "$PWD/target/release/starplate" 2>&1)
+  slurm_status=$?
+  set -e
+  echo "$slurm_out"
+  if [ "$slurm_status" -eq 0 ]; then slurm_passed=1; else slurm_failed=1; status=$slurm_status; fi
+fi
 fuzz_status=0
 if [ "${CI:-}" = "true" ] || [ -n "${STARPLATE_FUZZ_SECONDS:-}" ]; then
   # A short libFuzzer smoke run of every target (scripts/fuzz.sh; longer runs by hand).
@@ -66,8 +80,8 @@ failed=$(grep -Eo '[0-9]+ failed' "$log" | awk '{s+=$1} END {print s+0}')
 py_summary=$(grep -E '^[=]* ?[0-9]+ (passed|failed)' "$py_log" | tail -1 || true)
 py_passed=$(echo "$py_summary" | grep -Eo '[0-9]+ passed' | awk '{print $1+0}')
 py_failed=$(echo "$py_summary" | grep -Eo '[0-9]+ (failed|error|errors)' | awk '{s+=$1} END {print s+0}')
-passed=$((passed + ${py_passed:-0}))
-failed=$((failed + ${py_failed:-0}))
+passed=$((passed + ${py_passed:-0} + slurm_passed))
+failed=$((failed + ${py_failed:-0} + slurm_failed))
 if [ "$py_status" -ne 0 ]; then
   if [ "${py_failed:-0}" -eq 0 ]; then failed=$((failed + 1)); fi
   status=$py_status
