@@ -371,11 +371,17 @@ impl PyRenderer {
         Ok(())
     }
 
-    fn draw(&mut self, cfg: &PyConfig, views: &[View], frame: u32) -> starplate::Result<Drawn> {
+    fn draw(
+        &mut self,
+        cfg: &PyConfig,
+        views: &[View],
+        frame: u32,
+        want_expected: bool,
+    ) -> starplate::Result<Drawn> {
         self.prepare(cfg)?;
         let p = self.prepared.as_ref().expect("prepared");
         let opts = RenderOptions {
-            want_expected: true,
+            want_expected,
             poison: false,
         };
         let frames = render_views(
@@ -491,31 +497,36 @@ impl PyRenderer {
     }
 
     /// Renders view `view` of frame `frame` of `cfg` (frame i draws its noise from counter
-    /// word i: frames are independent). The GIL is released while it renders.
-    #[pyo3(signature = (cfg, frame = 0, view = "star-sensor"))]
+    /// word i: frames are independent); `expected` false skips reading back the noiseless
+    /// image (`Frame.expected` is then None). The GIL is released while it renders.
+    #[pyo3(signature = (cfg, frame = 0, view = "star-sensor", expected = true))]
     fn render(
         &mut self,
         py: Python<'_>,
         cfg: &PyConfig,
         frame: u32,
         view: &str,
+        expected: bool,
     ) -> PyResult<PyFrame> {
         let v = view_of(view)?;
-        let mut drawn = py.detach(|| self.draw(cfg, &[v], frame)).map_err(py_err)?;
+        let mut drawn = py
+            .detach(|| self.draw(cfg, &[v], frame, expected))
+            .map_err(py_err)?;
         make_frame(py, drawn.remove(0))
     }
 
     /// Renders the rig's three views of frame `frame` from one truth: a dict from view name
     /// ("star-sensor", "autocollimator", "x-ccd") to its `Frame`.
-    #[pyo3(signature = (cfg, frame = 0))]
+    #[pyo3(signature = (cfg, frame = 0, expected = true))]
     fn render_views<'py>(
         &mut self,
         py: Python<'py>,
         cfg: &PyConfig,
         frame: u32,
+        expected: bool,
     ) -> PyResult<Bound<'py, PyDict>> {
         let drawn = py
-            .detach(|| self.draw(cfg, &View::ALL, frame))
+            .detach(|| self.draw(cfg, &View::ALL, frame, expected))
             .map_err(py_err)?;
         let d = PyDict::new(py);
         for x in drawn {

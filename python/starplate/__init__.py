@@ -177,15 +177,19 @@ class Renderer:
     def backend(self) -> str:
         return self._native.backend
 
-    def render(self, cfg: Config, frame: int = 0, view: str = "star-sensor") -> Frame:
+    def render(self, cfg: Config, frame: int = 0, view: str = "star-sensor",
+               expected: bool = True) -> Frame:
         """Renders view `view` of frame `frame` of `cfg`, byte for byte the CLI's frame of the
-        same configuration and seed. The GIL is released while it renders."""
-        return Frame(self._native.render(cfg, frame, view))
+        same configuration and seed; `expected=False` skips the noiseless image's readback
+        (`Frame.expected` is then None, and `write` cannot write an EXR). The GIL is released
+        while it renders."""
+        return Frame(self._native.render(cfg, frame, view, expected))
 
-    def render_views(self, cfg: Config, frame: int = 0) -> Dict[str, Frame]:
+    def render_views(self, cfg: Config, frame: int = 0,
+                     expected: bool = True) -> Dict[str, Frame]:
         """The rig's three views of frame `frame` from one truth, by name: "star-sensor",
         "autocollimator", "x-ccd"."""
-        return {k: Frame(v) for k, v in self._native.render_views(cfg, frame).items()}
+        return {k: Frame(v) for k, v in self._native.render_views(cfg, frame, expected).items()}
 
     def __repr__(self) -> str:
         return repr(self._native)

@@ -138,7 +138,9 @@ pub fn run(args: &BenchRenderArgs) -> Result<()> {
         Some(p) => Config::load(p)?,
         None => Config::default(),
     };
+    // A random scene of `--stars` stars (the configuration's own scene kind is the sky).
     cfg.scene = Config::default().scene;
+    cfg.scene.kind = starplate::config::SceneKind::Random;
     cfg.frame.width_px = args.width;
     cfg.frame.height_px = args.height;
     cfg.scene.star_count = args.stars;
