@@ -2,8 +2,9 @@
 
 100 frames of the real sky at random attitudes, rendered in memory through the rig's source
 chain and collimator, centroided by the Gaussian fit, and scored against the truth: the
-position errors' rms per axis, their spread against the centroider's own 1-sigma estimates,
-and a histogram with matplotlib when it is installed.
+position errors' rms per axis, their spread against the centroider's own 1-sigma estimates
+(for isolated stars, and for those with a neighbour within 8 px, which blend), and a histogram
+with matplotlib when it is installed.
 
     pip install ./python            # once, from the repository root
     python examples/monte_carlo.py [--frames 100] [--side 1024] [--backend auto] [--out DIR]
@@ -49,7 +50,7 @@ def main() -> None:
     r = starplate.Renderer(a.backend)
     print(f"renderer: {r.adapter} [{r.backend}]")
 
-    dx, dy, sx, sy, snr = [], [], [], [], []
+    dx, dy, sx, sy, snr, near = [], [], [], [], [], []
     found = truth_total = 0
     t0 = time.perf_counter()
     for k in range(a.frames):
@@ -76,15 +77,24 @@ def main() -> None:
                 sx.append(s["sigma_x_px"])
                 sy.append(s["sigma_y_px"])
                 snr.append(s["snr"])
+                # The distance to the next truth star: close pairs blend.
+                others = np.hypot(tx - tx[i], ty - ty[i])
+                others[i] = np.inf
+                near.append(others.min() if len(others) > 1 else np.inf)
     elapsed = time.perf_counter() - t0
-    dx, dy, sx, sy, snr = map(np.asarray, (dx, dy, sx, sy, snr))
+    dx, dy, sx, sy, snr, near = map(np.asarray, (dx, dy, sx, sy, snr, near))
     print(f"{a.frames} frames in {elapsed:.1f} s ({a.frames / elapsed:.1f} frames/s), "
           f"{found} of {truth_total} truth stars found")
     if len(dx):
         print(f"rms error x {np.sqrt(np.mean(dx**2)):.4f} px, y {np.sqrt(np.mean(dy**2)):.4f} px; "
               f"median SNR {np.median(snr):.0f}")
-        # Normalised errors: ~1 when the reported sigmas are honest.
-        print(f"std(dx/sigma_x) {np.std(dx / sx):.2f}, std(dy/sigma_y) {np.std(dy / sy):.2f}")
+        # Normalised errors: ~1 when the reported sigmas are honest. They are for isolated
+        # stars; a star within 8 px of another blends with it, which its sigma does not count.
+        iso = near > 8.0
+        for name, m in (("isolated (next star > 8 px)", iso), ("with a neighbour <= 8 px", ~iso)):
+            if m.sum() > 2:
+                print(f"{name}: {m.sum()} stars, std(dx/sigma_x) {np.std(dx[m] / sx[m]):.2f}, "
+                      f"std(dy/sigma_y) {np.std(dy[m] / sy[m]):.2f}")
     try:
         import matplotlib
         matplotlib.use("Agg")

@@ -202,9 +202,13 @@ impl PyConfig {
     }
 }
 
-/// Whether a `str` argument names a file rather than holding TOML: one line, no `=` and no `[`.
+/// Whether a `str` argument names a file rather than holding TOML: one non-empty line, no `=`
+/// and no `[` (an empty text is the all-defaults configuration).
 fn looks_like_path(s: &str) -> bool {
-    !s.contains('\n') && !s.contains('=') && !s.trim_start().starts_with('[')
+    !s.trim().is_empty()
+        && !s.contains('\n')
+        && !s.contains('=')
+        && !s.trim_start().starts_with('[')
 }
 
 #[pymethods]
@@ -282,9 +286,8 @@ impl PyConfig {
 
     /// The value at a dotted key, e.g. `cfg["detector.gain_e_per_adu"]`.
     fn __getitem__<'py>(&self, py: Python<'py>, key: &str) -> PyResult<Bound<'py, PyAny>> {
-        let mut v = &to_json(&self.cfg)?;
-        let all = v.clone();
-        v = &all;
+        let all = to_json(&self.cfg)?;
+        let mut v = &all;
         for p in key.split('.') {
             v = v.get(p).ok_or_else(|| {
                 pyo3::exceptions::PyKeyError::new_err(format!("`{key}`: no such key"))

@@ -210,6 +210,7 @@ def test_validate_warns_about_tables_the_scene_ignores():
     assert starplate.Config.default().validate() == []
     # The code's default scene is the sky, as the default file says.
     assert starplate.Config.from_toml("[pointing]\nra_deg = 84.0\n")["scene.kind"] == "sky"
+    assert starplate.Config.from_toml("")["frame.width_px"] == 2048  # all defaults
 
 
 def test_two_hundred_renders_keep_memory_flat(renderer):
@@ -332,3 +333,16 @@ def test_truth_frame_is_a_pandas_frame_when_pandas_is_there(renderer):
     f = renderer.render(small_sky(256), frame=0)
     df = f.truth_frame()
     assert isinstance(df, pd.DataFrame) and list(df.columns) == list(f.truth)
+
+
+def test_the_monte_carlo_example_runs_and_its_sigmas_are_honest(tmp_path):
+    script = REPO / "examples" / "monte_carlo.py"
+    r = subprocess.run([sys.executable, str(script), "--frames", "12", "--side", "512",
+                        "--backend", BACKEND, "--out", str(tmp_path)],
+                       capture_output=True, text=True, cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "12 frames in" in r.stdout
+    line = next(l for l in r.stdout.splitlines() if l.startswith("isolated"))
+    sx = float(line.split("std(dx/sigma_x) ")[1].split(",")[0])
+    # Isolated stars' errors match their reported sigmas (a few hundred stars: +-15 %).
+    assert 0.8 < sx < 1.2, r.stdout
