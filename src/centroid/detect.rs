@@ -72,6 +72,9 @@ pub struct DetectParams {
     pub min_star_sigma_px: f64,
     /// The second stage's allowance for noise, σ (None: no second stage).
     pub point_like_sigma: Option<f64>,
+    /// Fit a pair of stars to a single source whose single fit leaves too much χ² (the fitting
+    /// methods; `centroid::pair`), and keep it when the likelihood-ratio test says so.
+    pub split_pairs: bool,
 }
 
 impl Default for DetectParams {
@@ -91,6 +94,7 @@ impl Default for DetectParams {
             // Q(4) = 3e-5 (three neighbour tests and eight diagonal pairs: ≲ 3e-4, when
             // centred); z = 3 lost 2 of 1,024 such stars at a 10σ peak.
             point_like_sigma: Some(4.0),
+            split_pairs: true,
         }
     }
 }

@@ -27,6 +27,7 @@ pub mod image;
 pub mod linalg;
 pub mod matching;
 pub mod moments;
+pub mod pair;
 pub mod sampled_psf;
 
 use std::str::FromStr;
@@ -530,15 +531,26 @@ fn fit_group<T: Pixel>(
     let Some(res) = res else {
         return fail(FLAG_FIT_FAILED);
     };
+    let sigma_of = |res: &fit::FitResult| match model {
+        FitModel::Gaussian => res.params[1],
+        FitModel::Psf(m) => m.sigma_px(),
+    };
+    // One source that is two stars no saddle separated: the pair, flagged blended.
+    let (res, members, pair_flag) = match (group, p.detect.split_pairs) {
+        ([i], true) if pair::worth_a_pair(&res) => {
+            match pair::fit_pair(model, &stamp, &res, sigma_of(&res), gain, bounds) {
+                Some(two) => (two, vec![*i, *i], detect::FLAG_BLENDED),
+                None => (res, group.to_vec(), 0),
+            }
+        }
+        _ => (res, group.to_vec(), 0),
+    };
     let n = res.params.len();
     let s0 = model.star0();
     let edge = if clipped { detect::FLAG_EDGE } else { 0 };
     let conv = if res.converged { 0 } else { FLAG_NOT_CONVERGED };
-    let sigma = match model {
-        FitModel::Gaussian => res.params[1],
-        FitModel::Psf(m) => m.sigma_px(),
-    };
-    group
+    let sigma = sigma_of(&res);
+    members
         .iter()
         .enumerate()
         .map(|(k, &i)| {
@@ -554,7 +566,7 @@ fn fit_group<T: Pixel>(
                 fwhm_px: FWHM_PER_SIGMA * sigma,
                 sigma_x_px: var(j).sqrt(),
                 sigma_y_px: var(j + 1).sqrt(),
-                flags: (starts[i].flags & !FLAG_NOT_CONVERGED) | edge | conv,
+                flags: (starts[i].flags & !FLAG_NOT_CONVERGED) | edge | conv | pair_flag,
                 ..starts[i]
             }
         })

@@ -1,0 +1,150 @@
+//! Blends that no saddle separates: two stars closer than the detection's deblending can see
+//! (two equal Gaussians of width σ have a dip between them only beyond 2σ, and a dip shallower
+//! than the deblending contrast is no split) come out of detection as one source. Its single
+//! fit then leaves a χ² well above its degrees of freedom; for such a source a pair of stars of
+//! the same PSF is fitted, and kept when it is better by a likelihood-ratio test and each of its
+//! stars is significant on its own.
+//!
+//! The test: for nested least-squares models with Gaussian errors, Δχ² between the single star
+//! and the pair is asymptotically χ² with as many degrees of freedom as the pair adds (3: the
+//! second star's x, y and flux; Wilks 1938, Ann. Math. Statist. 9, 60). A threshold of 25 keeps
+//! a single star with probability 1 − 1.6·10⁻⁵ where its model is right. Where the model is not
+//! (a bright star of a non-Gaussian PSF fitted by a Gaussian), Δχ² grows with the SNR for a
+//! single star too, so the pair must also be separated by at least one PSF σ (a concentric
+//! core-and-halo pair is a PSF's shape, not two stars) and its fainter star must hold at least
+//! [`PAIR_MIN_FLUX_SNR`] of its own σ.
+
+use crate::centroid::fit::{self, FitModel, FitResult, Stamp};
+
+/// The single fit's χ² excess over its degrees of freedom, in units of its standard deviation
+/// √(2·dof), above which a pair is tried. Below it the single star explains the stamp to
+/// within the noise; the pair fits cost ~10× a single one, and only sources that trigger pay.
+pub const PAIR_TRIGGER_SIGMA: f64 = 4.0;
+
+/// Δχ² by which the pair must beat the single star (3 more parameters; see the module doc).
+pub const PAIR_DELTA_CHI2: f64 = 25.0;
+
+/// Each star of a kept pair has a flux of at least this many of its own σ.
+pub const PAIR_MIN_FLUX_SNR: f64 = 5.0;
+
+/// A kept pair's stars are at least this many PSF σ apart.
+pub const PAIR_MIN_SEPARATION_SIGMA: f64 = 1.0;
+
+/// Whether the single fit `single` (of `dof` degrees of freedom) leaves enough χ² to try a pair.
+pub fn worth_a_pair(single: &FitResult) -> bool {
+    let dof = single.dof.max(1) as f64;
+    single.chi2 - dof > PAIR_TRIGGER_SIGMA * (2.0 * dof).sqrt()
+}
+
+/// The stamp's second moments of the positive signal above `b` about (cx, cy), within `r` px:
+/// (the major axis' unit vector, its variance − the minor axis' variance).
+fn elongation(st: &Stamp, b: f64, cx: f64, cy: f64, r: f64) -> ([f64; 2], f64) {
+    let (mut s, mut xx, mut yy, mut xy) = (0.0, 0.0, 0.0, 0.0);
+    for j in 0..st.h {
+        for i in 0..st.w {
+            let v = st.value[j * st.w + i];
+            let (dx, dy) = (
+                (st.x0 + i as i64) as f64 - cx,
+                (st.y0 + j as i64) as f64 - cy,
+            );
+            if v.is_nan() || dx.hypot(dy) > r {
+                continue;
+            }
+            let w = (v - b).max(0.0);
+            s += w;
+            xx += w * dx * dx;
+            yy += w * dy * dy;
+            xy += w * dx * dy;
+        }
+    }
+    if s <= 0.0 {
+        return ([1.0, 0.0], 0.0);
+    }
+    let (xx, yy, xy) = (xx / s, yy / s, xy / s);
+    // Eigen-decomposition of the 2×2 moment matrix.
+    let half_diff = 0.5 * (xx - yy);
+    let root = half_diff.hypot(xy);
+    let angle = 0.5 * xy.atan2(half_diff);
+    ([angle.cos(), angle.sin()], 2.0 * root)
+}
+
+/// A pair fitted to `st` where the single fit `single` (parameters in `model`'s layout) left
+/// too much χ² ([`worth_a_pair`]), if it passes the tests of the module doc: its parameters
+/// (`model`'s layout with two stars). `sigma_px` is the PSF's (fitted or given) σ.
+pub fn fit_pair(
+    model: &FitModel,
+    st: &Stamp,
+    single: &FitResult,
+    sigma_px: f64,
+    gain: Option<f64>,
+    bounds: (f64, f64, f64, f64),
+) -> Option<FitResult> {
+    let s0 = model.star0();
+    let (b, cx, cy, flux) = (
+        single.params[0],
+        single.params[s0],
+        single.params[s0 + 1],
+        single.params[s0 + 2],
+    );
+    if !(flux > 0.0) {
+        return None;
+    }
+    let (u, excess) = elongation(st, b, cx, cy, 3.0 * sigma_px + 1.0);
+    let data = st.data();
+    // Starts along the major axis: an equal pair (variance excess d²/4), and a 4:1 pair with
+    // its faint star on either side (excess 0.16 d²).
+    let equal_half = excess.max((0.5 * sigma_px).powi(2)).sqrt();
+    let d_unequal = (excess / 0.16).max(sigma_px.powi(2)).sqrt();
+    let starts: [(f64, f64, f64); 3] = [
+        (0.5, equal_half, -equal_half),
+        (0.8, 0.2 * d_unequal, -0.8 * d_unequal),
+        (0.8, -0.2 * d_unequal, 0.8 * d_unequal),
+    ];
+    let mut best: Option<FitResult> = None;
+    for (share, a1, a2) in starts {
+        let mut p0 = vec![b];
+        if let FitModel::Gaussian = model {
+            // The pair's stars are narrower than the single star that fitted both.
+            p0.push(
+                (single.params[1].powi(2) - 0.5 * excess)
+                    .max((0.6 * sigma_px).powi(2))
+                    .sqrt(),
+            );
+        }
+        p0.extend([cx + a1 * u[0], cy + a1 * u[1], share * flux]);
+        p0.extend([cx + a2 * u[0], cy + a2 * u[1], (1.0 - share) * flux]);
+        if let Some(r) = fit::fit(model, &data, &p0, gain, bounds) {
+            if r.chi2.is_finite() && best.as_ref().is_none_or(|b| r.chi2 < b.chi2) {
+                best = Some(r);
+            }
+        }
+    }
+    let pair = best?;
+    let n = pair.params.len();
+    let p = &pair.params;
+    let sigma = match model {
+        FitModel::Gaussian => p[1],
+        FitModel::Psf(m) => m.sigma_px(),
+    };
+    let (j1, j2) = (s0, s0 + 3);
+    let separation = (p[j1] - p[j2]).hypot(p[j1 + 1] - p[j2 + 1]);
+    let significant = |j: usize| {
+        let var = pair.covariance[(j + 2) * n + j + 2];
+        var > 0.0 && p[j + 2] >= PAIR_MIN_FLUX_SNR * var.sqrt()
+    };
+    let inside = |j: usize| {
+        let (x, y) = (p[j], p[j + 1]);
+        x >= st.x0 as f64 - 0.5
+            && x <= (st.x0 + st.w as i64) as f64 - 0.5
+            && y >= st.y0 as f64 - 0.5
+            && y <= (st.y0 + st.h as i64) as f64 - 0.5
+    };
+    let keep = single.chi2 - pair.chi2 > PAIR_DELTA_CHI2
+        && sigma > 0.0
+        && separation >= PAIR_MIN_SEPARATION_SIGMA * sigma
+        && significant(j1)
+        && significant(j2)
+        && inside(j1)
+        && inside(j2);
+    keep.then_some(pair)
+}
