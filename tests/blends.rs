@@ -115,10 +115,17 @@ fn pairs_beyond_two_sigma_are_split_and_single_stars_are_not() {
         }
         eprintln!("{line}");
     }
-    // From 2 σ on, every ratio up to 10 is split (nearly always).
+    // From 3 σ on every ratio up to 10 is split (nearly always), from 2 σ every unequal pair
+    // (2:1 and more); an equal pair 2–2.5 σ apart is much like one star smeared along 3.5–4.3 σ
+    // (a trail, which wins unless the pair is better by Δχ² > 9), and from 2.5 σ most are split.
+    assert!(
+        table[0][3] >= 0.75,
+        "equal pairs at 2.5 σ: {:.3}",
+        table[0][3]
+    );
     for (ri, row) in table.iter().enumerate() {
         for (si, &frac) in row.iter().enumerate() {
-            if seps[si] >= 2.0 {
+            if seps[si] >= 3.0 || (seps[si] >= 2.0 && ratios[ri] >= 2.0) {
                 assert!(
                     frac >= 0.9,
                     "ratio {}, {} σ: only {frac:.3} split",
@@ -155,4 +162,60 @@ fn pairs_beyond_two_sigma_are_split_and_single_stars_are_not() {
         false_splits * 100 <= total,
         "{false_splits} of {total} single stars split"
     );
+}
+
+/// A star smeared along a line (the renderer's motion smear: sub-stars along the path) of
+/// `length_sigma` PSF σ, as CELLS² cells: how many come out as two stars.
+fn smeared_split_fraction(length_sigma: f64, snr: f64) -> f64 {
+    let det = bench_detector();
+    let flux = flux_of_snr(snr, sky_variance_e2(&det), SIGMA_PX);
+    let steps = 9;
+    let mut stars = Vec::new();
+    let mut centres = Vec::new();
+    for i in 0..CELLS * CELLS {
+        let r = draw(11, Counter::new(Purpose::Scene, i as u32));
+        let cx = CELL_PX * ((i % CELLS) as f64 + 0.5) + uniform_open01(r[0]) - 0.5;
+        let cy = CELL_PX * ((i / CELLS) as f64 + 0.5) + uniform_open01(r[1]) - 0.5;
+        let angle = std::f64::consts::TAU * uniform_open01(r[2]);
+        for k in 0..steps {
+            let t = (k as f64 / (steps - 1) as f64 - 0.5) * length_sigma * SIGMA_PX;
+            stars.push(StarOnDetector {
+                x_px: cx + t * angle.cos(),
+                y_px: cy + t * angle.sin(),
+                electrons_e: flux / steps as f64,
+                sigma_px: SIGMA_PX,
+                colour_nm: None,
+            });
+        }
+        centres.push((cx, cy));
+    }
+    let found = measure(&stars, 400, true);
+    let split = centres
+        .iter()
+        .filter(|(x, y)| {
+            found
+                .iter()
+                .filter(|c| (c.x - x).hypot(c.y - y) < 0.5 * length_sigma * SIGMA_PX + 3.0)
+                .count()
+                > 1
+        })
+        .count();
+    split as f64 / centres.len() as f64
+}
+
+/// A smeared star (motion) is one star: a pair mimics a short trail, so the pair must beat the
+/// trail model as well. Without that rival, trails 2–6 σ long at SNR 100 were split 80–100 %
+/// of the time (BENCHMARKS.md); the saddles alone split 0–0.7 %.
+#[test]
+fn smeared_stars_are_not_split_into_pairs() {
+    for snr in [30.0, 100.0, 300.0] {
+        let fractions: Vec<f64> = [1.0, 2.0, 3.0, 4.0, 6.0, 8.0]
+            .iter()
+            .map(|&l| smeared_split_fraction(l, snr))
+            .collect();
+        eprintln!("smeared, SNR {snr}, 1/2/3/4/6/8 σ long: {fractions:?}");
+        for f in fractions {
+            assert!(f <= 0.02, "SNR {snr}: {f:.3} of the smeared stars split");
+        }
+    }
 }

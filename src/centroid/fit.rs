@@ -60,21 +60,70 @@ pub enum FitModel<'a> {
     Gaussian,
     /// p = [b, x₁, y₁, F₁, …]: the given PSF.
     Psf(&'a dyn PsfModel),
+    /// p = [b, σ, x₁, y₁, F, x₂, y₂]: one star smeared evenly along the segment from (x₁, y₁)
+    /// to (x₂, y₂) (a trail), as [`TRAIL_STEPS`] Gaussians of width σ and flux F/steps (the
+    /// renderer's own smear, `model::motion`). The rival of a pair in `centroid::pair`.
+    Trail,
 }
+
+/// Gaussians a [`FitModel::Trail`] is drawn with.
+pub const TRAIL_STEPS: usize = 9;
 
 impl FitModel<'_> {
     /// Index of the first star parameter.
     pub fn star0(&self) -> usize {
         match self {
-            Self::Gaussian => 2,
+            Self::Gaussian | Self::Trail => 2,
             Self::Psf(_) => 1,
         }
+    }
+
+    /// Whether `step` (to `trial`) moved every position by under 1e-7 px and every flux by
+    /// under 1e-9 of itself.
+    fn step_is_small(&self, step: &[f64], trial: &[f64]) -> bool {
+        let flux_ok = |d: f64, t: f64| d.abs() < 1e-9 * t.abs().max(1.0);
+        if let Self::Trail = self {
+            return flux_ok(step[4], trial[4])
+                && [2, 3, 5, 6].iter().all(|&i| step[i].abs() < 1e-7);
+        }
+        let s0 = self.star0();
+        step[s0..]
+            .chunks(3)
+            .zip(trial[s0..].chunks(3))
+            .all(|(d, t)| d[0].abs() < 1e-7 && d[1].abs() < 1e-7 && flux_ok(d[2], t[2]))
+    }
+
+    /// [`FitModel::Trail`]'s value and gradient.
+    fn eval_trail(p: &[f64], x: f64, y: f64, g: &mut [f64]) -> f64 {
+        let (sigma, x1, y1, f, x2, y2) = (p[1], p[2], p[3], p[4], p[5], p[6]);
+        let share = 1.0 / TRAIL_STEPS as f64;
+        let mut m = p[0];
+        for k in 0..TRAIL_STEPS {
+            let t = k as f64 / (TRAIL_STEPS - 1) as f64;
+            let (cx, cy) = (x1 + t * (x2 - x1), y1 + t * (y2 - y1));
+            let [ex, dex, sx] = gaussian_1d(x - cx, sigma);
+            let [ey, dey, sy] = gaussian_1d(y - cy, sigma);
+            let e = share * ex * ey;
+            m += f * e;
+            g[1] += f * share * (sx * ey + ex * sy);
+            // ∂m/∂cx = −f·share·dex·ey; cx depends on x₁ by (1 − t), on x₂ by t.
+            let (gx, gy) = (-f * share * dex * ey, -f * share * ex * dey);
+            g[2] += (1.0 - t) * gx;
+            g[3] += (1.0 - t) * gy;
+            g[5] += t * gx;
+            g[6] += t * gy;
+            g[4] += e;
+        }
+        m
     }
 
     /// Model value at pixel (x, y) and its gradient into `g`.
     fn eval(&self, p: &[f64], x: f64, y: f64, g: &mut [f64]) -> f64 {
         g.iter_mut().for_each(|v| *v = 0.0);
         g[0] = 1.0;
+        if let Self::Trail = self {
+            return Self::eval_trail(p, x, y, g);
+        }
         let s0 = self.star0();
         let mut m = p[0];
         for k in 0..(p.len() - s0) / 3 {
@@ -97,6 +146,7 @@ impl FitModel<'_> {
                     g[j + 1] = -f * dvy;
                     g[j + 2] = v;
                 }
+                Self::Trail => unreachable!("a trail is evaluated by eval_trail"),
             }
         }
         m
@@ -104,10 +154,18 @@ impl FitModel<'_> {
 
     fn valid(&self, p: &[f64], bounds: (f64, f64, f64, f64)) -> bool {
         let s0 = self.star0();
-        if let Self::Gaussian = self {
+        if let Self::Gaussian | Self::Trail = self {
             if !(p[1] > 0.1 && p[1] < 64.0) {
                 return false;
             }
+        }
+        let inside =
+            |x: f64, y: f64| x >= bounds.0 && x <= bounds.1 && y >= bounds.2 && y <= bounds.3;
+        if let Self::Trail = self {
+            return p.iter().all(|v| v.is_finite())
+                && p[4] > 0.0
+                && inside(p[2], p[3])
+                && inside(p[5], p[6]);
         }
         p.iter().all(|v| v.is_finite())
             && p[s0..].chunks(3).all(|s| {
@@ -231,15 +289,7 @@ pub fn fit(
                 converged = true;
                 break;
             };
-            let s0 = model.star0();
-            let small = step[s0..]
-                .chunks(3)
-                .zip(trial[s0..].chunks(3))
-                .all(|(d, t)| {
-                    d[0].abs() < 1e-7
-                        && d[1].abs() < 1e-7
-                        && d[2].abs() < 1e-9 * t[2].abs().max(1.0)
-                });
+            let small = model.step_is_small(&step, &trial);
             p = trial;
             let dc = c - ct;
             c = ct;
@@ -628,6 +678,38 @@ fn cholesky5_solve(l: &[f64; 25], mut b: [f64; 5]) -> [f64; 5] {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The trail's gradient is its value's derivative (central differences), for every
+    /// parameter, at pixels on and off the segment.
+    #[test]
+    fn the_trail_models_gradient_is_its_derivative() {
+        let p = [10.0, 1.3, 4.2, 5.1, 900.0, 7.9, 3.4];
+        let mut g = [0.0; 7];
+        let mut scratch = [0.0; 7];
+        for (x, y) in [(4.0, 5.0), (6.0, 4.0), (8.0, 3.0), (3.0, 8.0)] {
+            FitModel::Trail.eval(&p, x, y, &mut g);
+            for i in 0..7 {
+                let h = 1e-6 * p[i].abs().max(1.0);
+                let (mut a, mut b) = (p, p);
+                a[i] += h;
+                b[i] -= h;
+                let d = (FitModel::Trail.eval(&a, x, y, &mut scratch)
+                    - FitModel::Trail.eval(&b, x, y, &mut scratch))
+                    / (2.0 * h);
+                assert!(
+                    (d - g[i]).abs() <= 1e-6 * d.abs().max(1e-3),
+                    "p[{i}] at ({x}, {y}): {d} vs {}",
+                    g[i]
+                );
+            }
+        }
+        // The trail is the sum of its steps: its flux integrates to F over a wide stamp.
+        let total: f64 = (-10..25)
+            .flat_map(|y| (-10..25).map(move |x| (x, y)))
+            .map(|(x, y)| FitModel::Trail.eval(&p, f64::from(x), f64::from(y), &mut g) - p[0])
+            .sum();
+        assert!((total - p[4]).abs() < 1e-6 * p[4]);
+    }
 
     #[test]
     fn gaussian_derivatives_match_finite_differences() {

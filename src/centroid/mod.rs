@@ -461,7 +461,7 @@ fn fit_group<T: Pixel>(
     }
     let sigma0 = match model {
         FitModel::Psf(m) => m.sigma_px(),
-        FitModel::Gaussian => p.psf_sigma_px.unwrap_or_else(|| {
+        FitModel::Gaussian | FitModel::Trail => p.psf_sigma_px.unwrap_or_else(|| {
             let s = starts[group[0]].fwhm_px / FWHM_PER_SIGMA;
             if s.is_finite() {
                 s.clamp(0.4, 16.0)
@@ -532,7 +532,7 @@ fn fit_group<T: Pixel>(
         return fail(FLAG_FIT_FAILED);
     };
     let sigma_of = |res: &fit::FitResult| match model {
-        FitModel::Gaussian => res.params[1],
+        FitModel::Gaussian | FitModel::Trail => res.params[1],
         FitModel::Psf(m) => m.sigma_px(),
     };
     // One source that is two stars no saddle separated: the pair, flagged blended.

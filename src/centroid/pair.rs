@@ -10,9 +10,10 @@
 //! second star's x, y and flux; Wilks 1938, Ann. Math. Statist. 9, 60). A threshold of 25 keeps
 //! a single star with probability 1 − 1.6·10⁻⁵ where its model is right. Where the model is not
 //! (a bright star of a non-Gaussian PSF fitted by a Gaussian), Δχ² grows with the SNR for a
-//! single star too, so the pair must also be separated by at least one PSF σ (a concentric
-//! core-and-halo pair is a PSF's shape, not two stars) and its fainter star must hold at least
-//! [`PAIR_MIN_FLUX_SNR`] of its own σ.
+//! single star too, so the pair must also explain the stamp (its own χ² excess small, or a
+//! small share of the single star's: [`PAIR_MAX_EXCESS_SHARE`]), be separated by at least one
+//! PSF σ (a concentric core-and-halo pair is a PSF's shape, not two stars), and its fainter
+//! star must hold at least [`PAIR_MIN_FLUX_SNR`] of its own σ.
 
 use crate::centroid::fit::{self, FitModel, FitResult, Stamp};
 
@@ -30,10 +31,26 @@ pub const PAIR_MIN_FLUX_SNR: f64 = 5.0;
 /// A kept pair's stars are at least this many PSF σ apart.
 pub const PAIR_MIN_SEPARATION_SIGMA: f64 = 1.0;
 
+/// A kept pair explains the stamp: its own χ² excess is below the trigger, or below this share
+/// of the single star's. Two stars of the PSF leave the noise's χ²; an extended or misshapen
+/// source (a reticle's cross, a bright star of a PSF the model lacks) leaves most of its excess
+/// to any pair, however much the pair lowers it.
+pub const PAIR_MAX_EXCESS_SHARE: f64 = 0.2;
+
+/// Δχ² by which the pair must beat a trail (one star smeared along a segment, the motion a
+/// pair mimics: [`FitModel::Trail`]), which has one parameter fewer. 9 is 3σ for one degree
+/// of freedom.
+pub const PAIR_OVER_TRAIL_CHI2: f64 = 9.0;
+
+/// χ² − dof in units of √(2·dof).
+fn excess_sigma(r: &FitResult) -> f64 {
+    let dof = r.dof.max(1) as f64;
+    (r.chi2 - dof) / (2.0 * dof).sqrt()
+}
+
 /// Whether the single fit `single` (of `dof` degrees of freedom) leaves enough χ² to try a pair.
 pub fn worth_a_pair(single: &FitResult) -> bool {
-    let dof = single.dof.max(1) as f64;
-    single.chi2 - dof > PAIR_TRIGGER_SIGMA * (2.0 * dof).sqrt()
+    excess_sigma(single) > PAIR_TRIGGER_SIGMA
 }
 
 /// The stamp's second moments of the positive signal above `b` about (cx, cy), within `r` px:
@@ -123,7 +140,7 @@ pub fn fit_pair(
     let n = pair.params.len();
     let p = &pair.params;
     let sigma = match model {
-        FitModel::Gaussian => p[1],
+        FitModel::Gaussian | FitModel::Trail => p[1],
         FitModel::Psf(m) => m.sigma_px(),
     };
     let (j1, j2) = (s0, s0 + 3);
@@ -139,12 +156,38 @@ pub fn fit_pair(
             && y >= st.y0 as f64 - 0.5
             && y <= (st.y0 + st.h as i64) as f64 - 0.5
     };
+    let explained =
+        excess_sigma(&pair) <= PAIR_TRIGGER_SIGMA.max(PAIR_MAX_EXCESS_SHARE * excess_sigma(single));
     let keep = single.chi2 - pair.chi2 > PAIR_DELTA_CHI2
+        && explained
         && sigma > 0.0
         && separation >= PAIR_MIN_SEPARATION_SIGMA * sigma
         && significant(j1)
         && significant(j2)
         && inside(j1)
         && inside(j2);
-    keep.then_some(pair)
+    if !keep {
+        return None;
+    }
+    // The rival: one star smeared along a line (motion), which a pair mimics. Started on the
+    // segment whose second moment the pair's has (a pair d apart ↔ a trail √3·d long).
+    let (mx, my) = (0.5 * (p[j1] + p[j2]), 0.5 * (p[j1 + 1] + p[j2 + 1]));
+    let (hx, hy) = (
+        0.5 * 3f64.sqrt() * (p[j1] - p[j2]),
+        0.5 * 3f64.sqrt() * (p[j1 + 1] - p[j2 + 1]),
+    );
+    let t0 = [
+        p[0],
+        sigma,
+        mx + hx,
+        my + hy,
+        p[j1 + 2] + p[j2 + 2],
+        mx - hx,
+        my - hy,
+    ];
+    let trail = fit::fit(&FitModel::Trail, &data, &t0, gain, bounds);
+    let beats_trail = trail
+        .as_ref()
+        .is_none_or(|t| !t.chi2.is_finite() || pair.chi2 + PAIR_OVER_TRAIL_CHI2 < t.chi2);
+    beats_trail.then_some(pair)
 }
