@@ -34,7 +34,7 @@ cargo build --release --benches
 # The Python module: `pip install ./python` (maturin, from PyPI, builds it into this
 # workspace's target/) in a venv this script makes, then pytest against the CLI just built.
 echo "== python module: pip install ./python, pytest"
-cargo build --release --bin starplate
+# The CLI the tests compare with: target/release/starplate, which the integration tests built.
 py_log=$(mktemp)
 set +e
 (
@@ -78,8 +78,8 @@ passed=$(grep -Eo '^test result: [a-zA-Z]+\. [0-9]+ passed' "$log" | awk '{s+=$4
 failed=$(grep -Eo '[0-9]+ failed' "$log" | awk '{s+=$1} END {print s+0}')
 # pytest's summary line: "N passed[, M failed][, K skipped] in T s" (or "N failed, M passed").
 py_summary=$(grep -E '^[=]* ?[0-9]+ (passed|failed)' "$py_log" | tail -1 || true)
-py_passed=$(echo "$py_summary" | grep -Eo '[0-9]+ passed' | awk '{print $1+0}')
-py_failed=$(echo "$py_summary" | grep -Eo '[0-9]+ (failed|error|errors)' | awk '{s+=$1} END {print s+0}')
+py_passed=$( (echo "$py_summary" | grep -Eo '[0-9]+ passed' || true) | awk '{s+=$1} END {print s+0}')
+py_failed=$( (echo "$py_summary" | grep -Eo '[0-9]+ (failed|error|errors)' || true) | awk '{s+=$1} END {print s+0}')
 passed=$((passed + ${py_passed:-0} + slurm_passed))
 failed=$((failed + ${py_failed:-0} + slurm_failed))
 if [ "$py_status" -ne 0 ]; then
