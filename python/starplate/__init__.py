@@ -246,8 +246,10 @@ def _as_pixels(image) -> np.ndarray:
 def _truth_columns(truth) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     if isinstance(truth, Frame):
         truth = truth.truth
-    get = (lambda k: truth[k]) if isinstance(truth, Mapping) or hasattr(truth, "columns") \
-        else (lambda k: truth[k])
+    # A dict of columns, a pandas DataFrame and a structured array all index by column name.
+    def get(k):
+        return truth[k]
+
     x = np.ascontiguousarray(get("x_px"), dtype=np.float64)
     y = np.ascontiguousarray(get("y_px"), dtype=np.float64)
     try:

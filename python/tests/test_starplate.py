@@ -168,6 +168,11 @@ def test_centroid_of_an_array_equals_the_cli_on_the_same_fits(renderer, tmp_path
     assert np.array_equal(as_f64["x"], as_f32["x"])
     assert np.all(np.abs(as_f64["x"] - got["x"]) < got["sigma_x_px"])
     assert type(got["x"]) is np.ndarray  # a column is a plain array
+    # A structured array of the truth's columns (no placement: the frame's bounds decide)
+    # scores the same.
+    rec = np.rec.fromarrays([f.truth["id"], f.truth["x_px"], f.truth["y_px"]],
+                            names="id,x_px,y_px")
+    assert starplate.centroid(f.image, **kw, truth=rec).match == got.match
     # The match is real: a truth shifted by 3 px (beyond the 2-px gate) matches almost nothing
     # (a star may land near another one).
     shifted = dict(f.truth)
