@@ -40,25 +40,25 @@ __all__ = [
     "read_frame",
 ]
 
-# Truth columns that hold integers (id; hip where present) and strings; every other is float64,
-# NaN where a row leaves it empty.
-_INT_COLUMNS = ("id",)
-_STR_COLUMNS = ("placement", "filter", "band_electrons_e", "merged_hip")
-
-
 def _columns(rows: Sequence[Mapping[str, Any]], order: Sequence[str]) -> Dict[str, np.ndarray]:
+    """The truth rows as numpy columns: `id` int64, `hip` int64 (-1 where a row is no catalogue
+    star), numeric columns float64 (NaN where a row leaves them empty), the others str ("" where
+    empty: placement, filter, injected, the ;-separated lists)."""
     out: Dict[str, np.ndarray] = {}
     for name in order:
         values = [r.get(name) for r in rows]
-        if name in _INT_COLUMNS:
+        numeric = all(v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+                      for v in values)
+        if name == "id":
             out[name] = np.array(values, dtype=np.int64)
-        elif name == "hip":
-            # HIP numbers: int64, -1 where a row is no catalogue star.
+        elif name == "hip" and numeric:
             out[name] = np.array([-1 if v is None else v for v in values], dtype=np.int64)
-        elif name in _STR_COLUMNS:
-            out[name] = np.array(["" if v is None else str(v) for v in values], dtype=str)
-        else:
+        elif numeric and any(v is not None for v in values):
             out[name] = np.array([np.nan if v is None else v for v in values], dtype=np.float64)
+        elif numeric:
+            out[name] = np.full(len(values), np.nan)
+        else:
+            out[name] = np.array(["" if v is None else str(v) for v in values], dtype=str)
     return out
 
 

@@ -113,6 +113,15 @@ def test_the_truth_columns_are_the_truth_csvs(renderer, tmp_path):
     assert f.truth["x_px"].dtype == np.float64 and f.truth["id"].dtype == np.int64
 
 
+def test_injected_errors_are_in_the_truth_columns(renderer):
+    cfg = small_sky(256, **{"inject.missing_probability": 0.5, "inject.false_stars": 3})
+    t = renderer.render(cfg, frame=0).truth
+    kinds = set(t["injected"])
+    assert {"missing", "false"} <= kinds, kinds
+    assert t["rendered_x_px"].dtype == np.float64
+    assert np.isnan(t["rendered_x_px"]).sum() < len(t["id"])
+
+
 def test_astropys_wcs_puts_the_truth_stars_on_their_pixels(renderer):
     from astropy.wcs import WCS
     cfg = small_sky()
