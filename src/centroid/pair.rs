@@ -103,7 +103,7 @@ pub fn fit_pair(
         single.params[s0 + 1],
         single.params[s0 + 2],
     );
-    if !(flux > 0.0) {
+    if flux.is_nan() || flux <= 0.0 {
         return None;
     }
     let (u, excess) = elongation(st, b, cx, cy, 3.0 * sigma_px + 1.0);
