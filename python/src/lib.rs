@@ -625,6 +625,13 @@ impl PyFrame {
             ("NAXIS", CardValue::Int(2), ""),
             ("NAXIS1", CardValue::Int(i64::from(self.width)), "columns"),
             ("NAXIS2", CardValue::Int(i64::from(self.height)), "rows"),
+            // Unsigned 16-bit data as FITS stores it: signed, offset by 32768.
+            (
+                "BZERO",
+                CardValue::Float(32768.0),
+                "offset data range to unsigned",
+            ),
+            ("BSCALE", CardValue::Float(1.0), "default scaling factor"),
         ] {
             if key == "SIMPLE" {
                 // SIMPLE is a logical card: True in Python.

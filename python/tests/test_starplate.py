@@ -92,6 +92,15 @@ def test_a_frame_from_python_equals_the_clis_byte_for_byte(renderer, tmp_path):
             assert hdul[0].header[k] == pytest.approx(f.header[k], rel=1e-14), k
         for k in ("DATE-OBS", "CTYPE1", "SEED", "ADAPTER"):
             assert hdul[0].header[k] == f.header[k], k
+        # Every card of the file is in `header`, but for what the FITS layer adds: EXTEND and
+        # its COMMENTs (cfitsio), EXTNAME '_PRIMARY' (the fitsio crate).
+        file_keys = [k for k in hdul[0].header.keys()
+                     if k not in ("EXTEND", "COMMENT", "EXTNAME")]
+        assert sorted(file_keys) == sorted(f.header), set(file_keys) ^ set(f.header)
+        for k in file_keys:
+            v = hdul[0].header[k]
+            assert v == (pytest.approx(f.header[k], rel=1e-14)
+                         if isinstance(v, float) else f.header[k]), k
     # Self-test: another seed gives another frame, so the equality above can fail.
     other = renderer.render(cfg.replace({"render.seed": 43}), frame=0)
     assert not np.array_equal(other.image, f.image)
