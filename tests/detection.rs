@@ -251,6 +251,82 @@ fn sharp_stars_with_a_ten_sigma_peak_are_never_lost() {
     assert!(match_stars(&truth_points(&stars), &rep.stars, 1.0).len() < stars.len());
 }
 
+/// The largest |mean x error| over 8 bins of the true sub-pixel phase, and the largest
+/// standard error of those means: the S-curve amplitude measured on noisy frames.
+fn s_curve(
+    stars: &[StarOnDetector],
+    found: &[starplate::centroid::Centroid],
+    shift: f64,
+) -> (f64, f64) {
+    let pairs = match_stars(&truth_points(stars), found, 1.0);
+    let mut bins = vec![Vec::new(); 8];
+    for p in &pairs {
+        let x = stars[p.truth].x_px;
+        let phase = x - x.round() + 0.5; // 0..1
+        bins[((phase * 8.0) as usize).min(7)].push(p.dx_px - shift);
+    }
+    let (mut amp, mut se) = (0.0f64, 0.0f64);
+    for b in &bins {
+        let n = b.len() as f64;
+        let mean = b.iter().sum::<f64>() / n;
+        let var = b.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0);
+        amp = amp.max(mean.abs());
+        se = se.max((var / n).sqrt());
+    }
+    (amp, se)
+}
+
+/// Issue #22 item 2: sharp stars (σ = 0.5 px, FWHM 1.2 px) found by the matched filter (whose
+/// second stage masks hot pixels, and must not mask a sharp star's core) are centroided without
+/// a bias beyond the S-curve `bench centroid` reports for their method: IWC 0.0091 px (its
+/// noiseless amplitude at σ = 0.5, BENCHMARKS.md), the Gaussian fit of the pixel-integrated
+/// model none. Measured per sub-pixel-phase bin on 2 × 1,024 stars at SNR 50, against those
+/// amplitudes plus 4 standard errors of a bin's mean.
+#[test]
+fn sharp_stars_are_centroided_without_a_bias_beyond_the_s_curve() {
+    let Some(mut gpu) = common::gpu() else { return };
+    let det = bench_detector();
+    let flux = flux_of_snr(50.0, sky_variance_e2(&det), 0.5);
+    for (method, s_curve_px) in [(Method::Iwc, 0.0091), (Method::Gauss, 0.0)] {
+        let (mut all_stars, mut all_found) = (Vec::new(), Vec::new());
+        for f in 0..2 {
+            let stars = grid(flux, 0.5, 80 + f);
+            let adu = render(&mut gpu, &stars, det, 40 + f);
+            let side = SIDE * SPACING_PX as usize;
+            let img = Image::new(side, side, &adu).unwrap();
+            let mut p = params(&det);
+            p.method = method;
+            let rep = centroid_frame(&img, &p, None).unwrap();
+            // One list: offset the second frame's stars and estimates out of the first's way.
+            let off = (f as f64) * 10_000.0;
+            all_stars.extend(stars.iter().map(|s| StarOnDetector {
+                y_px: s.y_px + off,
+                ..*s
+            }));
+            all_found.extend(
+                rep.stars
+                    .iter()
+                    .map(|c| starplate::centroid::Centroid { y: c.y + off, ..*c }),
+            );
+        }
+        let (amp, se) = s_curve(&all_stars, &all_found, 0.0);
+        let limit = s_curve_px + 4.0 * se;
+        assert!(
+            amp <= limit,
+            "{method:?}: S-curve {amp:.5} px against {s_curve_px} + 4 SE = {limit:.5} px"
+        );
+        // Self-test: a bias of 2.5× the limit everywhere (0.03 px for the IWC, 0.004 px for the
+        // fit, on these stars) fails the comparison.
+        let (biased, _) = s_curve(&all_stars, &all_found, -2.5 * limit);
+        assert!(
+            biased > limit,
+            "{method:?}: a bias of {:.4} px is not seen",
+            2.5 * limit
+        );
+        eprintln!("{method:?}: S-curve {amp:.5} px (limit {limit:.5} px, bin SE {se:.5} px)");
+    }
+}
+
 #[test]
 fn every_method_reports_the_rendered_snr_and_an_uncertainty_that_matches_its_scatter() {
     let Some(mut gpu) = common::gpu() else { return };
