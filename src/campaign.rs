@@ -66,6 +66,86 @@ pub struct CampaignParams {
     pub star_frames_per_temperature: u32,
     /// Where the star sensor's PSF atlas is cached (`Off`: built each run).
     pub atlas_cache: crate::io::atlas_cache::AtlasCache,
+    /// What the rig does that its measurement does not know of (the error budget's effects,
+    /// `crate::budget`); the default is the ideal rig.
+    pub errors: RigErrors,
+}
+
+/// The rig's errors in one campaign, as values (drawn by `crate::budget` from its effects),
+/// each applied where its physics acts, so that the frames and the centroider carry it:
+///
+/// - the **star path** (plate drift, the window's wedge, air turbulence) turns every pinhole's
+///   collimated beam in the laboratory frame before the sensor's own rotation m⊗s⊗b;
+/// - the **return path** (the autocollimator's and X-CCD's line of sight drifting, their
+///   repeatability, turbulence) turns both prisms' returns: a line of sight turned by a reads
+///   every face as turned by a⁻¹ (prism A drawn as a⁻¹⊗m, prism B as a⁻¹⊗m⊗s);
+/// - **thermal lag**: the fixture and the sensor are drawn at their own temperatures, while
+///   the sweep's rates are fitted against the set temperatures, and the truth stays the
+///   steady state at the set temperature (what a calibration is meant to find);
+/// - the **plate as drilled**: each pinhole drawn off its design place, while its reference
+///   direction is the design's;
+/// - the **reading's** constants known only to a tolerance: the X-CCD's scales k_x, k_y, the
+///   autocollimator's focal length, and the measurement matrix M of eq. 8.
+///
+/// Empty per-temperature lists mean none; a list's entry `i` belongs to `temps_c[i]`.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct RigErrors {
+    /// Per temperature, per star frame: the star path's rotation vector, rad.
+    pub star_path_rad: Vec<Vec<[f64; 3]>>,
+    /// Per temperature: the return path's rotation vector (the line of sight's turn), rad.
+    pub return_path_rad: Vec<[f64; 3]>,
+    /// The same at the zero (the reference-temperature reading).
+    pub zero_return_path_rad: [f64; 3],
+    /// Per temperature: (fixture, sensor) temperatures, °C.
+    pub body_temps_c: Vec<(f64, f64)>,
+    /// Per pinhole (star id): its as-drilled offset on the star sensor, px.
+    pub pinhole_offsets_px: std::collections::HashMap<u32, (f64, f64)>,
+    /// Relative errors of the X-CCD's k_x and k_y as the reading assumes them (0: exact).
+    pub reader_k_error: (f64, f64),
+    /// Relative error of the collimator focal length the reading assumes (0: exact).
+    pub reader_focal_error: f64,
+    /// The measurement matrix the reading assumes (None: the true one).
+    pub reader_measurement_matrix: Option<[[f64; 3]; 3]>,
+}
+
+impl RigErrors {
+    fn star_path(&self, it: usize, j: usize) -> DQuat {
+        self.star_path_rad
+            .get(it)
+            .and_then(|v| v.get(j))
+            .map_or(DQuat::IDENTITY, |r| rotation(*r))
+    }
+
+    fn return_path(&self, it: usize) -> DQuat {
+        self.return_path_rad
+            .get(it)
+            .map_or(DQuat::IDENTITY, |r| rotation(*r))
+    }
+}
+
+/// `stars` (their directions in the laboratory frame as the camera images them) turned by
+/// `q`, each star first moved by its `offsets_px`.
+fn moved_pinholes(
+    cam: &crate::optics::geometry::Camera,
+    stars: &[crate::truth::TruthStar],
+    q: DQuat,
+    offsets_px: &std::collections::HashMap<u32, (f64, f64)>,
+) -> Vec<crate::truth::TruthStar> {
+    let mut out = stars.to_vec();
+    for s in out.iter_mut() {
+        if let Some((dx, dy)) = offsets_px.get(&s.id) {
+            s.x_px += dx;
+            s.y_px += dy;
+        }
+        if q != DQuat::IDENTITY {
+            let d = q * glam::DVec3::from_array(cam.unit_vector(s.x_px, s.y_px));
+            if let Some((x, y)) = cam.project(d.to_array()) {
+                s.x_px = x;
+                s.y_px = y;
+            }
+        }
+    }
+    out
 }
 
 impl Default for CampaignParams {
@@ -78,6 +158,7 @@ impl Default for CampaignParams {
             // and bring the roll's rate error to ~0.001–0.004 ″/°C (BENCHMARKS.md).
             star_frames_per_temperature: 16,
             atlas_cache: crate::io::atlas_cache::AtlasCache::Off,
+            errors: RigErrors::default(),
         }
     }
 }
@@ -248,6 +329,9 @@ fn centroid_view(
         ..Default::default()
     };
     cp.detect.gain_e_per_adu = Some(rig.detector.gain_e_per_adu);
+    // A return is one source, and a cross-hair is no Gaussian: the blend test would try (and
+    // reject) a pair and a trail fit on every return, 85 % of a campaign's time.
+    cp.detect.split_pairs = method != RETURN_METHOD || frame.view == View::StarSensor;
     cp.detect.saturation_adu = Some(f64::from((1u32 << rig.detector.bit_depth) - 1));
     centroid_frame(&img, &cp, None)
 }
@@ -297,6 +381,7 @@ fn read_prisms(
     rig: &Rig,
     frame: u32,
     near: [((f64, f64), (f64, f64)); 2],
+    errors: &RigErrors,
 ) -> Result<[PrismReading; 2]> {
     let views = render_views(
         renderer,
@@ -308,9 +393,14 @@ fn read_prisms(
         None,
     )?;
     let ac = &rig.autocollimator;
-    let f_mm = rig.geometry.collimator.focal_length_mm;
+    // The reading's constants, as the rig knows them (`errors`: to a tolerance).
+    let f_mm = rig.geometry.collimator.focal_length_mm * (1.0 + errors.reader_focal_error);
     let pitch_mm = ac.pixel_pitch_um * 1e-3;
     let k = pitch_mm / f_mm;
+    let (kx, ky) = (
+        k * (1.0 + errors.reader_k_error.0),
+        k * (1.0 + errors.reader_k_error.1),
+    );
     let (cx, cy) = (
         0.5 * (f64::from(ac.width_px) - 1.0),
         0.5 * (f64::from(ac.height_px) - 1.0),
@@ -327,7 +417,7 @@ fn read_prisms(
                 f_mm,
                 Variant::Rigorous,
             ),
-            roll_rad: prism_roll(x.0 - cx, x.1 - cy, k, k, f_mm, Variant::Rigorous),
+            roll_rad: prism_roll(x.0 - cx, x.1 - cy, kx, ky, f_mm, Variant::Rigorous),
             autocollimator_px: a,
             x_ccd_px: x,
         })
@@ -340,9 +430,19 @@ fn read_prisms(
 /// sensor's detector at `t` when `sensor_at_t` (the autocollimator and the X-CCD sit outside
 /// the thermal chamber, at the collimator's focus: their CCDs stay at the configured
 /// temperature).
-fn rig_at(cfg: &Config, th: &ThermalModel, t: f64, sensor_at_t: bool) -> Result<(Rig, [DQuat; 3])> {
+///
+/// `t` is (fixture, sensor) temperatures: m follows the fixture's, s, b and the detector the
+/// sensor's. `line_of_sight` is the return path's turn a: the prisms are drawn as a⁻¹⊗m and
+/// a⁻¹⊗m⊗s (identity for the star sensor's rig, whose view reads prism B's rotation).
+fn rig_at(
+    cfg: &Config,
+    th: &ThermalModel,
+    (t_fixture, t): (f64, f64),
+    sensor_at_t: bool,
+    line_of_sight: DQuat,
+) -> Result<(Rig, [DQuat; 3])> {
     let (m, s, b) = (
-        rotation(th.fixture.angles_rad(t, th.t_ref_c)),
+        rotation(th.fixture.angles_rad(t_fixture, th.t_ref_c)),
         rotation(th.flange.angles_rad(t, th.t_ref_c)),
         rotation(th.boresight.angles_rad(t, th.t_ref_c)),
     );
@@ -350,8 +450,9 @@ fn rig_at(cfg: &Config, th: &ThermalModel, t: f64, sensor_at_t: bool) -> Result<
     if sensor_at_t {
         c.detector.temperature_c = t;
     }
-    c.autocollimator.prism_a_arcsec = arcsec(angles(m));
-    c.autocollimator.prism_b_arcsec = arcsec(angles(m * s));
+    let a_inv = line_of_sight.inverse();
+    c.autocollimator.prism_a_arcsec = arcsec(angles(a_inv * m));
+    c.autocollimator.prism_b_arcsec = arcsec(angles(a_inv * m * s));
     c.autocollimator.boresight_arcsec = arcsec(angles(b));
     Ok((c.rig()?, [m, s, b]))
 }
@@ -370,7 +471,9 @@ pub fn run(
     let t0 = Instant::now();
     cfg.validate()?;
     let th = &p.thermal;
-    let (base, _) = rig_at(cfg, th, th.t_ref_c, false)?;
+    let e = &p.errors;
+    let tr = th.t_ref_c;
+    let (base, _) = rig_at(cfg, th, (tr, tr), false, rotation(e.zero_return_path_rad))?;
     let stars = crate::scene::build(&base.scene)?;
     let (atlas, _) = build_atlas_cached(&base, renderer, &p.atlas_cache)?;
     let cam = base.geometry.camera;
@@ -404,13 +507,21 @@ pub fn run(
         (r.x_px, r.y_px)
     };
     let near0 = [1, 2].map(|id| (nominal(0, id), nominal(1, id)));
-    let zero = read_prisms(renderer, &base, n_temps, near0)?;
+    let zero = read_prisms(renderer, &base, n_temps, near0, e)?;
     let near = zero.map(|z| (z.autocollimator_px, z.x_ccd_px));
     let adapter = renderer.adapter();
     let mut rows = Vec::new();
     for (it, &t) in p.temps_c.iter().enumerate() {
         let frame = it as u32;
-        let (rig, [m, s, b]) = rig_at(cfg, th, t, true)?;
+        // The bodies' own temperatures (thermal lag), else the set point.
+        let bodies = e.body_temps_c.get(it).copied().unwrap_or((t, t));
+        let (rig, [m_drawn, s_drawn, _]) = rig_at(cfg, th, bodies, true, DQuat::IDENTITY)?;
+        // The truth: the steady state at the set temperature.
+        let (m, s, b) = (
+            rotation(th.fixture.angles_rad(t, tr)),
+            rotation(th.flange.angles_rad(t, tr)),
+            rotation(th.boresight.angles_rad(t, tr)),
+        );
         let total = m * s * b;
         // Star-sensor frames: the raw attitude is the mean of `star_frames_per_temperature`
         // frames (independent noise, frame indices it·N + j), as a rig averages exposures on
@@ -420,10 +531,16 @@ pub fn run(
         let mut first = None;
         for j in 0..n_frames {
             let star_frame = frame * n_frames + j;
+            let q = e.star_path(it, j as usize);
+            let drawn = if q == DQuat::IDENTITY && e.pinhole_offsets_px.is_empty() {
+                None
+            } else {
+                Some(moved_pinholes(&cam, &stars, q, &e.pinhole_offsets_px))
+            };
             let vf = render_views(
                 renderer,
                 &rig,
-                &stars,
+                drawn.as_deref().unwrap_or(&stars),
                 &[View::StarSensor],
                 star_frame,
                 &RenderOptions::default(),
@@ -472,8 +589,8 @@ pub fn run(
         let (n_obs, sky_noise_adu) = first.expect("at least one star frame");
         let raw = [0, 1, 2].map(|a| raws.iter().map(|r| r[a]).sum::<f64>() / raws.len() as f64);
         // Prisms: the return views at this temperature, read against the zero.
-        let (ret_rig, _) = rig_at(cfg, th, t, false)?;
-        let now = read_prisms(renderer, &ret_rig, frame, near)?;
+        let (ret_rig, _) = rig_at(cfg, th, bodies, false, e.return_path(it))?;
+        let now = read_prisms(renderer, &ret_rig, frame, near, e)?;
         let prism = |i: usize| {
             prism_rotation(
                 now[i].tilt_rad,
@@ -482,9 +599,13 @@ pub fn run(
             )
         };
         let (pa, pb) = (prism(0), prism(1));
-        let mm = p.measurement_matrix;
+        // The reading's M (eq. 8) for what it measures, the true M for the truth.
+        let mm = e.reader_measurement_matrix.unwrap_or(p.measurement_matrix);
+        let mt = p.measurement_matrix;
         let dec = to_measurement_frame(mm, decoupled(pa, pb, Variant::Rigorous));
-        let (ta, tb) = (angles(m), angles(m * s));
+        // The reading's error against the prisms as drawn (lag included, the return path's
+        // turn not: that is an error of the rig, not of the reading).
+        let (ta, tb) = (angles(m_drawn), angles(m_drawn * s_drawn));
         let prism_error = (0..3)
             .map(|i| (pa[i] - ta[i]).abs().max((pb[i] - tb[i]).abs()))
             .fold(0.0, f64::max)
@@ -498,24 +619,23 @@ pub fn run(
             prism_a_arcsec: arcsec(pa),
             prism_b_arcsec: arcsec(pb),
             decoupled_arcsec: arcsec(dec),
-            truth_arcsec: arcsec(to_measurement_frame(mm, angles(s))),
+            truth_arcsec: arcsec(to_measurement_frame(mt, angles(s))),
             truth_total_arcsec: arcsec(angles(total)),
             sensor_own_arcsec: arcsec(to_measurement_frame(
                 mm,
                 angles(rotation(pa).inverse() * rotation(raw)),
             )),
-            truth_sensor_own_arcsec: arcsec(to_measurement_frame(mm, angles(s * b))),
+            truth_sensor_own_arcsec: arcsec(to_measurement_frame(mt, angles(s * b))),
             boresight_arcsec: arcsec(to_measurement_frame(
                 mm,
                 angles(rotation(pb).inverse() * rotation(raw)),
             )),
-            truth_boresight_arcsec: arcsec(to_measurement_frame(mm, angles(b))),
+            truth_boresight_arcsec: arcsec(to_measurement_frame(mt, angles(b))),
             prism_error_arcsec: prism_error,
         });
         progress(it + 1, p.temps_c.len());
     }
     let mut rates = Vec::new();
-    let tr = th.t_ref_c;
     let lo_t = p.temps_c.iter().copied().fold(f64::INFINITY, f64::min);
     let hi_t = p.temps_c.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     for (range, low) in [

@@ -73,6 +73,7 @@
 pub mod attitude;
 pub mod batch;
 pub mod benchmark;
+pub mod budget;
 pub mod campaign;
 pub mod centroid;
 pub mod config;

@@ -18,6 +18,7 @@ fn main() -> std::process::ExitCode {
         cli::Command::Centroid(a) => cli::centroid::run(a),
         cli::Command::Plate(a) => cli::plate::run(a),
         cli::Command::Campaign(a) => cli::campaign::run(a),
+        cli::Command::Budget(a) => cli::budget::run(a),
         cli::Command::Paper(cli::paper::PaperCommand::Table2(a)) => cli::paper::run(a),
         cli::Command::Bench(cli::bench::BenchCommand::Render(a)) => cli::bench::run(a),
         cli::Command::Bench(cli::bench::BenchCommand::Centroid(a)) => cli::bench_centroid::run(a),

@@ -1,7 +1,7 @@
 //! The library's layering, read from `src/` (issue #20, STYLE.md principle 6):
 //!
 //! ```text
-//! applications   batch  campaign  benchmark        (and the binary: main.rs, cli/)
+//! applications   batch  budget  campaign  benchmark (and the binary: main.rs, cli/)
 //!      ↓
 //! config         parses and validates a run; builds the domain's values (config::build)
 //!      ↓
@@ -24,7 +24,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
 /// Modules above the configuration.
-const APPLICATIONS: &[&str] = &["batch", "campaign", "benchmark"];
+const APPLICATIONS: &[&str] = &["batch", "budget", "campaign", "benchmark"];
 
 /// Every library source file (not the binary's `main.rs` and `cli/`), by module path.
 fn modules(src: &Path) -> BTreeMap<String, String> {

@@ -980,6 +980,7 @@ fn campaign<'py>(
         measurement_matrix: cfg.cfg.thermal.measurement_matrix,
         star_frames_per_temperature: frames_per_temp,
         atlas_cache: AtlasCache::user(),
+        errors: Default::default(),
     };
     let rep = match renderer {
         Some(r) => {

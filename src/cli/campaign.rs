@@ -143,6 +143,7 @@ pub fn run(a: &CampaignArgs) -> Result<()> {
         measurement_matrix: cfg.thermal.measurement_matrix,
         star_frames_per_temperature: a.frames_per_temp,
         atlas_cache: super::atlas_cache(&a.atlas_cache),
+        errors: Default::default(),
     };
     let show = !a.json && std::io::stderr().is_terminal();
     let bar = indicatif::ProgressBar::new(p.temps_c.len() as u64);

@@ -4,6 +4,7 @@ pub mod batch;
 pub mod bench;
 pub mod bench_centroid;
 pub mod bench_sky;
+pub mod budget;
 pub mod campaign;
 pub mod centroid;
 pub mod config;
@@ -34,6 +35,8 @@ pub enum Command {
     Plate(plate::PlateArgs),
     /// The thermal-drift calibration campaign over a temperature sweep.
     Campaign(campaign::CampaignArgs),
+    /// The Monte Carlo error budget of the campaign (or `budget merge DIR…`).
+    Budget(budget::BudgetArgs),
     /// The seed paper's results recomputed.
     #[command(subcommand)]
     Paper(paper::PaperCommand),

@@ -9,6 +9,7 @@ use crate::error::{check_range, Error, Range, Result};
 use crate::text::edit_distance;
 
 pub mod batch_plan;
+pub mod budget;
 pub mod build;
 pub mod check;
 pub mod optics;
@@ -77,6 +78,8 @@ pub struct Config {
     pub render: RenderConfig,
     /// Errors drawn into the star sensor's frames for algorithm tests (`crate::inject`).
     pub inject: crate::inject::InjectConfig,
+    /// The error budget's effects (`starplate budget`).
+    pub budget: budget::BudgetConfig,
 }
 
 /// Frame geometry.
@@ -736,6 +739,7 @@ impl Config {
         keep(sky::validate_plate(&self.plate));
         keep(self.thermal.validate());
         keep(self.inject.validate());
+        keep(self.budget.validate());
         if frame_ok && basics_ok {
             keep(self.validate_scene());
         }

@@ -38,6 +38,9 @@ pub enum Purpose {
     Inject = 20,
     /// Injected false stars, indexed by false star.
     Ghost = 21,
+    /// The error budget's draws, indexed by trial (`draw`: the effect's draw number; the
+    /// frame word: the temperature, or the pinhole).
+    Budget = 22,
     /// The sensor's fixed pattern, indexed by pixel (key: the sensor seed, frame 0).
     FixedPattern = 32,
     /// The sensor's column defects, indexed by column (key: the sensor seed, frame 0).

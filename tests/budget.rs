@@ -1,0 +1,255 @@
+//! The error budget (issue #24) through the real path: GPU frames, the centroider, the
+//! decoupling core. Small campaigns (a 1024² star sensor, five temperatures, one star frame
+//! each) keep it to about a minute on lavapipe.
+
+mod common;
+
+use starplate::batch::Shard;
+use starplate::budget::{
+    draw_errors, run, summarise, BudgetParams, RigFacts, Scenario, TrialResult,
+};
+use starplate::campaign::fit_line;
+use starplate::config::budget::BudgetConfig;
+use starplate::config::Config;
+use starplate::decouple::thermal::ARCSEC_PER_RAD;
+use starplate::io::atlas_cache::AtlasCache;
+use starplate::render::Renderer;
+
+const TEMPS: [f64; 5] = [-25.0, -5.0, 20.0, 40.0, 60.0];
+
+fn renderer() -> Option<Renderer> {
+    common::gpu().map(|g| Renderer::Gpu(Box::new(g)))
+}
+
+/// The default scene on a 1024² sensor, every effect off, then `f`.
+fn config(f: impl FnOnce(&mut BudgetConfig)) -> Config {
+    let mut c = Config::default_scene();
+    c.frame.width_px = 1024;
+    c.frame.height_px = 1024;
+    let b = &mut c.budget;
+    b.rig_thermal.enabled = false;
+    b.air_path.enabled = false;
+    b.instrument.enabled = false;
+    b.process.enabled = false;
+    b.plate.enabled = false;
+    f(b);
+    c.validate().unwrap();
+    c
+}
+
+fn params(trials: u32, sensitivity_trials: u32) -> BudgetParams {
+    BudgetParams {
+        temps_c: TEMPS.to_vec(),
+        trials,
+        sensitivity_trials,
+        star_frames_per_temperature: 1,
+        shard: Shard::ALL,
+        atlas_cache: AtlasCache::Off,
+    }
+}
+
+fn scenario<'a>(t: &'a TrialResult, name: &str) -> &'a starplate::budget::ScenarioResult {
+    t.scenarios.iter().find(|s| s.scenario == name).unwrap()
+}
+
+/// With every effect off, a trial is a campaign with its own noise: the spread of the rates
+/// over trials must be the spread each campaign claims for itself (its line fit's standard
+/// error), pooled over the 12 rates: Σ var over trials against Σ mean stderr². 12 trials give
+/// 11 degrees of freedom per rate (the rates are correlated, so fewer in all than 132): the
+/// ratio's 1σ is ~0.15–0.4, and 0.4…2.5 fails a factor of 2 in either σ (4 in variance).
+#[test]
+fn with_every_effect_off_the_spread_is_the_campaigns_own_noise() {
+    let Some(mut r) = renderer() else { return };
+    let dir = tempfile::tempdir().unwrap();
+    let trials = run(
+        &mut r,
+        &config(|_| {}),
+        &params(12, 0),
+        dir.path(),
+        |_, _| {},
+    )
+    .unwrap();
+    assert_eq!(trials.len(), 12);
+    let rep = summarise(&trials);
+    let (mut var, mut claimed) = (0.0, 0.0);
+    for row in &rep.rates {
+        var += row.sigma_arcsec_per_c.powi(2);
+        let se2: Vec<f64> = trials
+            .iter()
+            .flat_map(|t| scenario(t, "all").errors.iter())
+            .filter(|e| (&e.range, &e.axis, &e.quantity) == (&row.range, &row.axis, &row.quantity))
+            .map(|e| e.stderr_arcsec_per_c.powi(2))
+            .collect();
+        claimed += se2.iter().sum::<f64>() / se2.len() as f64;
+    }
+    let ratio = var / claimed;
+    eprintln!("budget variance / campaign stderr²: {ratio:.3} ({var:.3e} / {claimed:.3e})");
+    assert!((0.4..2.5).contains(&ratio), "ratio {ratio}");
+    // Self-test: halving every campaign's claim (a factor of 2 in σ) falls outside.
+    assert!(!(0.4..2.5).contains(&(var / (claimed / 4.0))));
+    // No effect: no sensitivity table and no dominant effect.
+    assert!(rep.sensitivity.is_empty() && rep.dominant_effect.is_none());
+}
+
+/// A plate drifting with the rig turns every pinhole's beam by p(T) = (v, −u)·δ(T)/f about
+/// (Y, Z): the star frames (through the GPU, the centroider and Wahba) must move s⊗b and b by
+/// −p, so each rate's error is −dp/dT, predicted from the drawn shift and f = 1122.5 mm, not
+/// from the campaign's code. With the noise common to `all` and `none` removed, the rest is
+/// the noise's decorrelation as the stars move (≤ 1 stderr of the campaign's rate: 1e-3
+/// ″/°C across the boresight, 1e-2 about it); the drift's rates are 0.02–0.7 ″/°C, so 3 % +
+/// 2 stderr holds them and fails a swapped axis, a sign or a factor of 2 (measured within
+/// 0.6 % on Y). Twice the input σ gives twice the error (the effect is linear).
+#[test]
+fn a_drifting_plate_moves_the_rates_by_its_own_turn_and_scales_with_its_input() {
+    let Some(mut r) = renderer() else { return };
+    let mut contributions = Vec::new();
+    for scale in [1.0, 2.0] {
+        let cfg = config(|b| {
+            let t = &mut b.rig_thermal;
+            t.enabled = true;
+            t.coupling = 0.05;
+            t.wander_c = 0.0;
+            t.plate_lateral_um_per_c = 50.0 * scale;
+            t.plate_rotation_arcsec_per_c = 0.0;
+            t.autocollimator_arcsec_per_c = 0.0;
+            t.x_ccd_arcsec_per_c = 0.0;
+        });
+        let dir = tempfile::tempdir().unwrap();
+        let trials = run(&mut r, &cfg, &params(1, 1), dir.path(), |_, _| {}).unwrap();
+        let t = &trials[0];
+        // The prediction, from the drawn errors.
+        let rig = cfg.rig().unwrap();
+        let facts = RigFacts {
+            collimator_focal_mm: rig.geometry.collimator.focal_length_mm,
+            sensor_focal_px: rig.geometry.camera.focal_px,
+            pinhole_ids: vec![],
+            t_ref_c: 20.0,
+            measurement_matrix: cfg.thermal.measurement_matrix,
+        };
+        let e = draw_errors(&cfg.budget, &facts, &TEMPS, 1, 0, Scenario::all());
+        assert!(e.return_path_rad.iter().all(|r| *r == [0.0; 3]) && e.body_temps_c.is_empty());
+        let mut worst = 0.0f64;
+        for (all, none) in scenario(t, "all")
+            .errors
+            .iter()
+            .zip(&scenario(t, "none").errors)
+        {
+            let axis = ["x", "y", "z"].iter().position(|a| *a == all.axis).unwrap();
+            let low = all.range.ends_with("..20");
+            let sel: Vec<usize> = (0..TEMPS.len())
+                .filter(|&i| {
+                    if low {
+                        TEMPS[i] <= 20.0
+                    } else {
+                        TEMPS[i] >= 20.0
+                    }
+                })
+                .collect();
+            let x: Vec<f64> = sel.iter().map(|&i| TEMPS[i]).collect();
+            let p: Vec<f64> = sel
+                .iter()
+                .map(|&i| e.star_path_rad[i][0][axis] * ARCSEC_PER_RAD)
+                .collect();
+            let predicted = -fit_line(&x, &p).0;
+            let measured = all.error_arcsec_per_c - none.error_arcsec_per_c;
+            let tol = 0.03 * predicted.abs() + 2.0 * all.stderr_arcsec_per_c;
+            eprintln!(
+                "{} {} {}: measured {measured:.5}, predicted {predicted:.5}, stderr {:.5}",
+                all.range, all.axis, all.quantity, all.stderr_arcsec_per_c
+            );
+            assert!(
+                (measured - predicted).abs() <= tol,
+                "{} {} {}: measured {measured:.5} ″/°C, predicted {predicted:.5}",
+                all.range,
+                all.axis,
+                all.quantity
+            );
+            worst = worst.max(predicted.abs());
+            if axis == 2 {
+                contributions.push(measured);
+            }
+        }
+        assert!(worst > 0.05, "the drift is too small to test: {worst}");
+    }
+    // 1× and 2× (each range, each quantity): twice the input, twice the error.
+    let n = contributions.len() / 2;
+    for i in 0..n {
+        let (one, two) = (contributions[i], contributions[n + i]);
+        assert!(
+            (two - 2.0 * one).abs() <= 0.03 * two.abs() + 2e-3,
+            "{one} → {two}"
+        );
+    }
+}
+
+/// An error put in by hand far above the rest (the X-CCD drifting 2 ″/°C about the boresight,
+/// ~40× the default) is named first, and the next effect's contribution is far below it.
+#[test]
+fn an_error_put_in_by_hand_is_named_first() {
+    let Some(mut r) = renderer() else { return };
+    let cfg = config(|b| {
+        *b = BudgetConfig::default();
+        b.rig_thermal.x_ccd_arcsec_per_c = 2.0;
+        b.rig_thermal.coupling = 0.2;
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let trials = run(&mut r, &cfg, &params(1, 1), dir.path(), |_, _| {}).unwrap();
+    let rep = summarise(&trials);
+    eprintln!("{:#?}", rep.sensitivity);
+    assert_eq!(rep.sensitivity.len(), 5);
+    assert_eq!(rep.dominant_effect.as_deref(), Some("rig_thermal"));
+    let s = &rep.sensitivity;
+    assert!(
+        s[0].contribution_arcsec_per_c > 5.0 * s[1].contribution_arcsec_per_c,
+        "{s:?}"
+    );
+    // With it, this rig fails the claim; the verdict says so.
+    assert!(!rep.meets_0_02);
+}
+
+/// Shards run disjoint trials into one folder; their merge equals the unsharded budget.
+#[test]
+fn shards_merge_to_the_unsharded_result_exactly() {
+    let Some(mut r) = renderer() else { return };
+    let cfg = config(|b| {
+        b.process.enabled = true;
+        b.plate.enabled = true;
+    });
+    let whole = tempfile::tempdir().unwrap();
+    let one = run(&mut r, &cfg, &params(3, 1), whole.path(), |_, _| {}).unwrap();
+    let parts = tempfile::tempdir().unwrap();
+    for i in 0..2 {
+        let p = BudgetParams {
+            shard: Shard { index: i, count: 2 },
+            ..params(3, 1)
+        };
+        let got = run(&mut r, &cfg, &p, parts.path(), |_, _| {}).unwrap();
+        assert_eq!(got.len(), if i == 0 { 2 } else { 1 });
+    }
+    let merged = starplate::budget::read_trials(&[parts.path().to_path_buf()]).unwrap();
+    let strip = |v: &[TrialResult]| -> Vec<TrialResult> {
+        v.iter()
+            .map(|t| TrialResult {
+                elapsed_s: 0.0,
+                ..t.clone()
+            })
+            .collect()
+    };
+    assert_eq!(strip(&merged), strip(&one));
+    let (a, b) = (summarise(&strip(&merged)), summarise(&strip(&one)));
+    assert_eq!(a, b);
+    assert_eq!(a.trials, 3);
+    assert_eq!(a.sensitivity.len(), 2);
+    // A rerun finds its trials' files and keeps them (resumable), bit for bit.
+    let again = run(&mut r, &cfg, &params(3, 1), whole.path(), |_, _| {}).unwrap();
+    assert_eq!(again, one);
+    // A trial of another budget in the folder is refused by the merge.
+    let other = config(|b| b.plate.enabled = true);
+    let stray = tempfile::tempdir().unwrap();
+    run(&mut r, &other, &params(1, 0), stray.path(), |_, _| {}).unwrap();
+    let err =
+        starplate::budget::read_trials(&[parts.path().to_path_buf(), stray.path().to_path_buf()])
+            .unwrap_err()
+            .to_string();
+    assert!(err.contains("another budget"), "{err}");
+}
