@@ -50,16 +50,19 @@ pub enum Effect {
     Process,
     /// `[budget.plate]`.
     Plate,
+    /// `[budget.source]`.
+    Source,
 }
 
 impl Effect {
     /// Every effect, in the table's order.
-    pub const ALL: [Effect; 5] = [
+    pub const ALL: [Effect; 6] = [
         Effect::RigThermal,
         Effect::AirPath,
         Effect::Instrument,
         Effect::Process,
         Effect::Plate,
+        Effect::Source,
     ];
 
     /// The `[budget]` sub-table's name.
@@ -70,6 +73,7 @@ impl Effect {
             Effect::Instrument => "instrument",
             Effect::Process => "process",
             Effect::Plate => "plate",
+            Effect::Source => "source",
         }
     }
 
@@ -80,6 +84,7 @@ impl Effect {
             Effect::Instrument => b.instrument.enabled,
             Effect::Process => b.process.enabled,
             Effect::Plate => b.plate.enabled,
+            Effect::Source => b.source.enabled,
         }
     }
 
@@ -91,7 +96,7 @@ impl Effect {
 /// Which effects a campaign applies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Scenario {
-    on: [bool; 5],
+    on: [bool; 6],
 }
 
 impl Scenario {
@@ -140,9 +145,17 @@ pub struct RateError {
     /// `sensor_own` (s⊗b) or `boresight` (b).
     pub quantity: String,
     /// Fitted rate − the truth's.
+    #[serde(deserialize_with = "null_as_nan")]
     pub error_arcsec_per_c: f64,
-    /// The campaign's own standard error of the fitted rate (from its line's residuals).
+    /// The campaign's own standard error of the fitted rate (from its line's residuals; NaN,
+    /// written null, for a range of two temperatures).
+    #[serde(deserialize_with = "null_as_nan")]
     pub stderr_arcsec_per_c: f64,
+}
+
+/// JSON writes a NaN as null; read it back as NaN.
+fn null_as_nan<'de, D: serde::Deserializer<'de>>(d: D) -> std::result::Result<f64, D::Error> {
+    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// One campaign of a trial.
@@ -241,6 +254,7 @@ mod draws {
     pub const REPEATABILITY: u32 = 5;
     pub const PINHOLE: u32 = 6;
     pub const NOISE_SEED: u32 = 7;
+    pub const PWM_PHASE: u32 = 8;
 }
 
 /// The frames' noise seed of trial `trial`.
@@ -315,6 +329,17 @@ pub struct RigFacts {
     pub t_ref_c: f64,
     /// M (eq. 8), rows.
     pub measurement_matrix: [[f64; 3]; 3],
+    /// The star sensor's exposure, s.
+    pub exposure_s: f64,
+    /// The source's PWM duty (`[rig] pwm_duty`).
+    pub pwm_duty: f64,
+}
+
+/// The on-time within [t0, t0 + t] of a square wave of period `p` on for `duty·p` at the
+/// start of each period.
+pub fn pwm_on_time(t0: f64, t: f64, p: f64, duty: f64) -> f64 {
+    let on = |x: f64| (x / p).floor() * duty * p + (x.rem_euclid(p)).min(duty * p);
+    on(t0 + t) - on(t0)
 }
 
 /// Trial `trial`'s errors for the effects `on` of `b` (those `b` enables), over `temps` with
@@ -364,6 +389,8 @@ pub fn draw_errors(
             rad(c0[3] * r.autocollimator_arcsec_per_c),
             rad(c1[0] * r.autocollimator_arcsec_per_c),
         ];
+        let focal_ppm = c1[2] * r.collimator_focal_ppm_per_c;
+        e.plate_scale = vec![1.0; n];
         let f_um = facts.collimator_focal_mm * 1e3;
         for (i, &t) in temps.iter().enumerate() {
             let dt = lab(i as u32, t) - lab_zero;
@@ -375,6 +402,7 @@ pub fn draw_errors(
                 add(v, plate);
             }
             add(&mut e.return_path_rad[i], ac.map(|a| a * dt));
+            e.plate_scale[i] = 1.0 / (1.0 + focal_ppm * 1e-6 * dt);
         }
     }
     if on.is_on(Effect::AirPath) {
@@ -425,6 +453,40 @@ pub fn draw_errors(
     }
     if on.is_on(Effect::Process) {
         e.body_temps_c = lagged_temperatures(temps, t_ref, b);
+    }
+    if on.is_on(Effect::Source) {
+        let src = &b.source;
+        let period = 1.0 / src.pwm_frequency_hz;
+        let sign = if gauss4(seed, trial, 0, draws::PWM_PHASE)[0] < 0.0 {
+            -1.0
+        } else {
+            1.0
+        };
+        e.star_flux_scale = (0..n)
+            .map(|i| {
+                let along = if n > 1 {
+                    i as f64 / (n - 1) as f64
+                } else {
+                    0.5
+                };
+                let drift = 1.0 + sign * src.drift * (along - 0.5);
+                (0..frames)
+                    .map(|j| {
+                        let word = (i as u32) * frames + j + 1;
+                        let w = draw(
+                            seed,
+                            Counter::new(Purpose::Budget, trial)
+                                .with_frame(word)
+                                .with_draw(draws::PWM_PHASE),
+                        );
+                        let t0 = crate::model::rng::uniform_open01(w[0]) * period;
+                        let flicker = pwm_on_time(t0, facts.exposure_s, period, facts.pwm_duty)
+                            / (facts.pwm_duty * facts.exposure_s);
+                        drift * flicker
+                    })
+                    .collect()
+            })
+            .collect();
     }
     if on.is_on(Effect::Plate) {
         // δ µm on the plate is δ/f_collimator rad, f_sensor/pitch px per rad on the sensor.
@@ -520,6 +582,8 @@ pub fn run(
         pinhole_ids: stars.iter().map(|s| s.id).collect(),
         t_ref_c: thermal.t_ref_c,
         measurement_matrix: cfg.thermal.measurement_matrix,
+        exposure_s: cfg.detector.exposure_s,
+        pwm_duty: cfg.rig.pwm_duty,
     };
     let enabled: Vec<Effect> = Effect::ALL.into_iter().filter(|e| e.enabled(b)).collect();
     let mine: Vec<u32> = (0..p.trials)
@@ -773,7 +837,35 @@ mod tests {
             pinhole_ids: vec![1, 2, 3],
             t_ref_c: 20.0,
             measurement_matrix: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+            exposure_s: 0.1005,
+            pwm_duty: 0.5,
         }
+    }
+
+    #[test]
+    fn pwm_on_time_counts_the_cycles_an_exposure_spans() {
+        // 1 ms period, half on: 100.5 cycles hold 50.25 ms on if they start at an edge,
+        // 50.0 or 50.5 ms depending on where the half cycle falls.
+        let p = 1e-3;
+        assert!((pwm_on_time(0.0, 0.1005, p, 0.5) - 0.0505).abs() < 1e-12);
+        assert!((pwm_on_time(0.5e-3, 0.1005, p, 0.5) - 0.0500).abs() < 1e-12);
+        assert!((pwm_on_time(0.25e-3, 0.1, p, 0.5) - 0.05).abs() < 1e-12);
+        let e = draw_errors(
+            &BudgetConfig::default(),
+            &facts(),
+            &[0.0, 20.0, 40.0],
+            4,
+            0,
+            Scenario::of(|e| e == Effect::Source),
+        );
+        // Flicker within ±0.5 % (half a period of 100.5), the drift ±1 % at the ends.
+        for (i, row) in e.star_flux_scale.iter().enumerate() {
+            for f in row {
+                let drift = [0.01, 0.0, 0.01][i];
+                assert!((f - 1.0).abs() <= drift + 0.0050001, "{i}: {f}");
+            }
+        }
+        assert!(e.star_flux_scale[0] != e.star_flux_scale[1]);
     }
 
     #[test]
@@ -847,6 +939,57 @@ mod tests {
         b.rig_thermal.plate_lateral_um_per_c *= 2.0;
         let e2 = draw_errors(&b, &facts(), &[30.0], 1, 0, only);
         assert!((e2.star_path_rad[0][0][2] - 2.0 * expect).abs() < 1e-15);
+    }
+
+    /// Each remaining effect's formula, on its own draws: the collimator's scale
+    /// 1/(1 + c·ΔT), the reading's tolerances, the wedge's constant turn and turbulence
+    /// vanishing where the chamber is at the laboratory's temperature, and the pinholes'
+    /// scatter in px = σ_µm · f_sensor_px / f_collimator_µm.
+    #[test]
+    fn each_effect_does_what_its_formula_says() {
+        let mut b = BudgetConfig::default();
+        b.rig_thermal.coupling = 1.0;
+        b.rig_thermal.wander_c = 0.0;
+        let only = |x: Effect| Scenario::of(move |e| e == x);
+        let e = draw_errors(&b, &facts(), &[30.0], 1, 0, only(Effect::RigThermal));
+        let c1 = gauss4(b.seed, 0, 1, draws::RIG_COEFFICIENTS);
+        let want = 1.0 / (1.0 + c1[2] * 10.0 * 1e-6 * 10.0);
+        assert!((e.plate_scale[0] - want).abs() < 1e-15 && want != 1.0);
+        // The reading: k errors and f at their σ, M' a rotation of M by ~30″.
+        let e = draw_errors(&b, &facts(), &[30.0], 1, 0, only(Effect::Instrument));
+        let g0 = gauss4(b.seed, 0, 0, draws::INSTRUMENT);
+        assert_eq!(e.reader_k_error, (0.002 * g0[0], 0.002 * g0[1]));
+        assert_eq!(e.reader_focal_error, 0.001 * g0[2]);
+        let m = e.reader_measurement_matrix.unwrap();
+        let mq = glam::DMat3::from_cols_array_2d(&m).transpose();
+        assert!((mq * mq.transpose() - glam::DMat3::IDENTITY).abs_diff_eq(glam::DMat3::ZERO, 1e-12));
+        let turn = crate::decouple::angles(glam::DQuat::from_mat3(&mq));
+        let turn_arcsec = glam::DVec3::from_array(turn).length() * ARCSEC_PER_RAD;
+        assert!(turn_arcsec > 1.0 && turn_arcsec < 200.0, "{turn_arcsec}");
+        // The wedge alone where the chamber is at the lab's 20 °C: no turbulence.
+        b.rig_thermal.coupling = 0.0;
+        let e = draw_errors(&b, &facts(), &[20.0, 45.0], 3, 0, only(Effect::AirPath));
+        let wedge = 4.5 / ARCSEC_PER_RAD;
+        for v in &e.star_path_rad[0] {
+            assert!((v[1] - wedge).abs() < 1e-15 && v[2] == 0.0);
+        }
+        // At 45 °C: σ = 0.002 × 25 = 0.05″ per axis.
+        let spread: Vec<f64> = e.star_path_rad[1].iter().map(|v| v[2]).collect();
+        assert!(spread.iter().all(|z| z.abs() < 6.0 * 0.05 / ARCSEC_PER_RAD));
+        assert!(spread.iter().any(|z| *z != 0.0));
+        // The pinholes' scatter over 4,000 of them.
+        let mut f = facts();
+        f.pinhole_ids = (0..4000).collect();
+        let e = draw_errors(&b, &f, &[20.0], 1, 0, only(Effect::Plate));
+        let want = 1.0 * f.sensor_focal_px / 1_122_500.0;
+        let sd = (e
+            .pinhole_offsets_px
+            .values()
+            .map(|o| o.0 * o.0)
+            .sum::<f64>()
+            / 4000.0)
+            .sqrt();
+        assert!((sd / want - 1.0).abs() < 0.05, "{sd} px against {want}");
     }
 
     #[test]

@@ -83,7 +83,9 @@ pub struct CampaignParams {
 ///   the sweep's rates are fitted against the set temperatures, and the truth stays the
 ///   steady state at the set temperature (what a calibration is meant to find);
 /// - the **plate as drilled**: each pinhole drawn off its design place, while its reference
-///   direction is the design's;
+///   direction is the design's; the collimator's focal length drifting scales every
+///   pinhole's off-axis angle;
+/// - the **source**: each star frame's flux scaled (PWM flicker against the exposure, drift);
 /// - the **reading's** constants known only to a tolerance: the X-CCD's scales k_x, k_y, the
 ///   autocollimator's focal length, and the measurement matrix M of eq. 8.
 ///
@@ -98,6 +100,12 @@ pub struct RigErrors {
     pub zero_return_path_rad: [f64; 3],
     /// Per temperature: (fixture, sensor) temperatures, °C.
     pub body_temps_c: Vec<(f64, f64)>,
+    /// Per temperature: the collimator's angular scale against the nominal (its focal
+    /// length drifting: a pinhole's off-axis angle times f/(f + δf)); empty: 1.
+    pub plate_scale: Vec<f64>,
+    /// Per temperature, per star frame: the source's flux factor (PWM flicker against the
+    /// exposure, drift); empty: 1.
+    pub star_flux_scale: Vec<Vec<f64>>,
     /// Per pinhole (star id): its as-drilled offset on the star sensor, px.
     pub pinhole_offsets_px: std::collections::HashMap<u32, (f64, f64)>,
     /// Relative errors of the X-CCD's k_x and k_y as the reading assumes them (0: exact).
@@ -116,6 +124,18 @@ impl RigErrors {
             .map_or(DQuat::IDENTITY, |r| rotation(*r))
     }
 
+    /// (angular scale, flux factor) of star frame `j` at temperature `it`.
+    fn star_scales(&self, it: usize, j: usize) -> (f64, f64) {
+        (
+            self.plate_scale.get(it).copied().unwrap_or(1.0),
+            self.star_flux_scale
+                .get(it)
+                .and_then(|v| v.get(j))
+                .copied()
+                .unwrap_or(1.0),
+        )
+    }
+
     fn return_path(&self, it: usize) -> DQuat {
         self.return_path_rad
             .get(it)
@@ -123,12 +143,14 @@ impl RigErrors {
     }
 }
 
-/// `stars` (their directions in the laboratory frame as the camera images them) turned by
-/// `q`, each star first moved by its `offsets_px`.
+/// `stars` (their directions in the laboratory frame as the camera images them) each first
+/// moved by its `offsets_px`, its off-axis angle scaled by `scale` (about the collimator's
+/// axis, the boresight X) and its flux by `flux`, then turned by `q`.
 fn moved_pinholes(
     cam: &crate::optics::geometry::Camera,
     stars: &[crate::truth::TruthStar],
     q: DQuat,
+    (scale, flux): (f64, f64),
     offsets_px: &std::collections::HashMap<u32, (f64, f64)>,
 ) -> Vec<crate::truth::TruthStar> {
     let mut out = stars.to_vec();
@@ -137,8 +159,12 @@ fn moved_pinholes(
             s.x_px += dx;
             s.y_px += dy;
         }
-        if q != DQuat::IDENTITY {
-            let d = q * glam::DVec3::from_array(cam.unit_vector(s.x_px, s.y_px));
+        s.electrons_e *= flux;
+        if q != DQuat::IDENTITY || scale != 1.0 {
+            let u = glam::DVec3::from_array(cam.unit_vector(s.x_px, s.y_px));
+            // tan θ scales as the angle does to first order: f/(f + δf) ≈ 1 − δf/f.
+            let u = glam::DVec3::new(u.x, u.y * scale, u.z * scale).normalize();
+            let d = q * u;
             if let Some((x, y)) = cam.project(d.to_array()) {
                 s.x_px = x;
                 s.y_px = y;
@@ -532,10 +558,20 @@ pub fn run(
         for j in 0..n_frames {
             let star_frame = frame * n_frames + j;
             let q = e.star_path(it, j as usize);
-            let drawn = if q == DQuat::IDENTITY && e.pinhole_offsets_px.is_empty() {
+            let scales = e.star_scales(it, j as usize);
+            let drawn = if q == DQuat::IDENTITY
+                && scales == (1.0, 1.0)
+                && e.pinhole_offsets_px.is_empty()
+            {
                 None
             } else {
-                Some(moved_pinholes(&cam, &stars, q, &e.pinhole_offsets_px))
+                Some(moved_pinholes(
+                    &cam,
+                    &stars,
+                    q,
+                    scales,
+                    &e.pinhole_offsets_px,
+                ))
             };
             let vf = render_views(
                 renderer,

@@ -32,6 +32,7 @@ fn config(f: impl FnOnce(&mut BudgetConfig)) -> Config {
     b.instrument.enabled = false;
     b.process.enabled = false;
     b.plate.enabled = false;
+    b.source.enabled = false;
     f(b);
     c.validate().unwrap();
     c
@@ -113,6 +114,7 @@ fn a_drifting_plate_moves_the_rates_by_its_own_turn_and_scales_with_its_input() 
             t.plate_rotation_arcsec_per_c = 0.0;
             t.autocollimator_arcsec_per_c = 0.0;
             t.x_ccd_arcsec_per_c = 0.0;
+            t.collimator_focal_ppm_per_c = 0.0;
         });
         let dir = tempfile::tempdir().unwrap();
         let trials = run(&mut r, &cfg, &params(1, 1), dir.path(), |_, _| {}).unwrap();
@@ -125,6 +127,8 @@ fn a_drifting_plate_moves_the_rates_by_its_own_turn_and_scales_with_its_input() 
             pinhole_ids: vec![],
             t_ref_c: 20.0,
             measurement_matrix: cfg.thermal.measurement_matrix,
+            exposure_s: cfg.detector.exposure_s,
+            pwm_duty: cfg.rig.pwm_duty,
         };
         let e = draw_errors(&cfg.budget, &facts, &TEMPS, 1, 0, Scenario::all());
         assert!(e.return_path_rad.iter().all(|r| *r == [0.0; 3]) && e.body_temps_c.is_empty());
@@ -182,6 +186,82 @@ fn a_drifting_plate_moves_the_rates_by_its_own_turn_and_scales_with_its_input() 
     }
 }
 
+/// The autocollimator and the X-CCD drifting with the rig turn their line of sight by a(T):
+/// they read every prism face as turned by a⁻¹, so A and B both move by −a (s = A⁻¹⊗B keeps
+/// none of it: common mode) and s⊗b = A⁻¹⊗raw and b = B⁻¹⊗raw move by +a. Predicted from the
+/// drawn turn, not from the campaign's code: +da/dT, within 3 % + 2 standard errors; the sign
+/// is the opposite of the star path's, so a reading through the wrong path fails. (1.5 ″/°C
+/// with 5 % coupling keeps the returns within the campaign's 24 px search: a tilt moves a
+/// return by 2θ·f.)
+#[test]
+fn a_drifting_autocollimator_moves_the_rates_by_its_own_turn() {
+    let Some(mut r) = renderer() else { return };
+    let cfg = config(|b| {
+        let t = &mut b.rig_thermal;
+        t.enabled = true;
+        t.coupling = 0.05;
+        t.wander_c = 0.0;
+        t.plate_lateral_um_per_c = 0.0;
+        t.plate_rotation_arcsec_per_c = 0.0;
+        t.collimator_focal_ppm_per_c = 0.0;
+        t.autocollimator_arcsec_per_c = 1.5;
+        t.x_ccd_arcsec_per_c = 1.5;
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let trials = run(&mut r, &cfg, &params(1, 1), dir.path(), |_, _| {}).unwrap();
+    let t = &trials[0];
+    let rig = cfg.rig().unwrap();
+    let facts = RigFacts {
+        collimator_focal_mm: rig.geometry.collimator.focal_length_mm,
+        sensor_focal_px: rig.geometry.camera.focal_px,
+        pinhole_ids: vec![],
+        t_ref_c: 20.0,
+        measurement_matrix: cfg.thermal.measurement_matrix,
+        exposure_s: cfg.detector.exposure_s,
+        pwm_duty: cfg.rig.pwm_duty,
+    };
+    let e = draw_errors(&cfg.budget, &facts, &TEMPS, 1, 0, Scenario::all());
+    assert!(e.star_path_rad.iter().flatten().all(|p| *p == [0.0; 3]));
+    let mut worst = 0.0f64;
+    for (all, none) in scenario(t, "all")
+        .errors
+        .iter()
+        .zip(&scenario(t, "none").errors)
+    {
+        let axis = ["x", "y", "z"].iter().position(|a| *a == all.axis).unwrap();
+        let low = all.range.ends_with("..20");
+        let sel: Vec<usize> = (0..TEMPS.len())
+            .filter(|&i| {
+                if low {
+                    TEMPS[i] <= 20.0
+                } else {
+                    TEMPS[i] >= 20.0
+                }
+            })
+            .collect();
+        let x: Vec<f64> = sel.iter().map(|&i| TEMPS[i]).collect();
+        let a: Vec<f64> = sel
+            .iter()
+            .map(|&i| e.return_path_rad[i][axis] * ARCSEC_PER_RAD)
+            .collect();
+        let predicted = fit_line(&x, &a).0;
+        let measured = all.error_arcsec_per_c - none.error_arcsec_per_c;
+        eprintln!(
+            "{} {} {}: measured {measured:.5}, predicted {predicted:.5}, stderr {:.5}",
+            all.range, all.axis, all.quantity, all.stderr_arcsec_per_c
+        );
+        assert!(
+            (measured - predicted).abs() <= 0.03 * predicted.abs() + 2.0 * all.stderr_arcsec_per_c,
+            "{} {} {}: measured {measured:.5} ″/°C, predicted {predicted:.5}",
+            all.range,
+            all.axis,
+            all.quantity
+        );
+        worst = worst.max(predicted.abs());
+    }
+    assert!(worst > 0.02, "the drift is too small to test: {worst}");
+}
+
 /// An error put in by hand far above the rest (the X-CCD drifting 2 ″/°C about the boresight,
 /// ~40× the default) is named first, and the next effect's contribution is far below it.
 #[test]
@@ -196,7 +276,7 @@ fn an_error_put_in_by_hand_is_named_first() {
     let trials = run(&mut r, &cfg, &params(1, 1), dir.path(), |_, _| {}).unwrap();
     let rep = summarise(&trials);
     eprintln!("{:#?}", rep.sensitivity);
-    assert_eq!(rep.sensitivity.len(), 5);
+    assert_eq!(rep.sensitivity.len(), 6);
     assert_eq!(rep.dominant_effect.as_deref(), Some("rig_thermal"));
     let s = &rep.sensitivity;
     assert!(

@@ -216,6 +216,84 @@ fn paper_table2_json_keeps_its_contract() {
 }
 
 #[test]
+fn budget_json_keeps_its_contract_and_merge_reproduces_it() {
+    let dir = tempfile::tempdir().unwrap();
+    let cfg = dir.path().join("small.toml");
+    std::fs::write(&cfg, "[frame]\nwidth_px = 1024\nheight_px = 1024\n").unwrap();
+    let out = dir.path().join("budget");
+    let budget = |extra: &[&str]| {
+        let r = starplate()
+            .args(["budget", "--temps", "0:40:20", "--trials", "2"])
+            .args(["--sensitivity-trials", "1", "--json", "--config"])
+            .arg(&cfg)
+            .args(extra)
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+        r.stdout
+    };
+    let v: serde_json::Value = serde_json::from_slice(&budget(&[])).unwrap();
+    assert_eq!(v["trials"], 2);
+    let rates = v["rates"].as_array().unwrap();
+    assert_eq!(rates.len(), 12, "2 ranges × 3 axes × 2 quantities");
+    for k in ["range", "axis", "quantity"] {
+        assert!(rates[0][k].is_string(), "rate lacks {k}");
+    }
+    for k in [
+        "mean_error_arcsec_per_c",
+        "sigma_arcsec_per_c",
+        "p95_abs_arcsec_per_c",
+    ] {
+        assert!(rates[0][k].is_number(), "rate lacks {k}");
+    }
+    let quantities: Vec<&str> = rates
+        .iter()
+        .map(|r| r["quantity"].as_str().unwrap())
+        .collect();
+    assert!(quantities.contains(&"sensor_own") && quantities.contains(&"boresight"));
+    let sens = v["sensitivity"].as_array().unwrap();
+    assert_eq!(sens.len(), 6, "every default effect");
+    for k in [
+        "sigma_alone_arcsec_per_c",
+        "sigma_without_arcsec_per_c",
+        "contribution_arcsec_per_c",
+    ] {
+        assert!(sens[0][k].is_number(), "sensitivity lacks {k}");
+    }
+    assert!(sens[0]["effect"].is_string());
+    assert!(v["meets_0_02"].is_boolean());
+    assert_eq!(v["dominant_effect"], sens[0]["effect"]);
+    assert!(v["elapsed_s"].as_f64().unwrap() > 0.0);
+    for f in [
+        "report.json",
+        "report.md",
+        "tornado.png",
+        "trials/trial-000001.json",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    // The merge of the folder reproduces the report (the trials are read back, not rerun).
+    let r = starplate()
+        .args(["budget", "merge", "--json"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let m: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+    assert_eq!(m, v);
+    // Bad input names the flag and writes nothing.
+    fails_and_writes_nothing(&["budget", "--trials", "0"], None, &["--trials"]);
+    fails_and_writes_nothing(&["budget", "--shard", "2/2"], None, &["--shard", "2/2"]);
+    fails_and_writes_nothing(
+        &["budget"],
+        Some("[budget.instrument]\nk_tolerance = -1\n"),
+        &["budget.instrument.k_tolerance"],
+    );
+}
+
+#[test]
 fn campaign_json_keeps_its_contract() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("camp");

@@ -28,14 +28,16 @@ pub struct BudgetArgs {
     /// Monte Carlo trials (1–100000).
     #[arg(long, default_value_t = 100)]
     pub trials: u32,
-    /// Trials (the first ones) that also run the sensitivity table's 2 + 2E campaigns.
-    #[arg(long, default_value_t = 8)]
+    /// Trials (the first ones) that also run the sensitivity table's 2 + 2E campaigns (E
+    /// enabled effects; common random numbers make a few enough).
+    #[arg(long, default_value_t = 5)]
     pub sensitivity_trials: u32,
     /// Temperatures lo:hi:step, °C.
     #[arg(long, default_value = "-25:60:5", allow_hyphen_values = true)]
     pub temps: String,
-    /// Star-sensor frames averaged at each temperature (1–1000).
-    #[arg(long, default_value_t = 4)]
+    /// Star-sensor frames averaged at each temperature (1–1000; each divides the roll's
+    /// noise by √N and costs ~0.15 s a 2048² frame on lavapipe).
+    #[arg(long, default_value_t = 1)]
     pub frames_per_temp: u32,
     /// Output folder: trials/, report.json, report.md, tornado.png.
     #[arg(long)]

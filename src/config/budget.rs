@@ -28,6 +28,8 @@ pub struct BudgetConfig {
     pub process: ProcessEffect,
     /// The star plate as drilled.
     pub plate: PlateEffect,
+    /// The source: PWM flicker against the exposure, and its drift.
+    pub source: SourceEffect,
 }
 
 /// Rig thermal stability. The rig (collimator, plate, autocollimator, X-CCD) sits in the
@@ -55,6 +57,9 @@ pub struct RigThermalEffect {
     pub autocollimator_arcsec_per_c: f64,
     /// σ of the X-CCD's drift about X (the roll it reads), ″/°C (assumption).
     pub x_ccd_arcsec_per_c: f64,
+    /// σ of the collimator's focal-length coefficient, ppm/°C (assumption: a steel-tubed
+    /// refractor, ~10 ppm/°C); a longer focal length shrinks every pinhole's off-axis angle.
+    pub collimator_focal_ppm_per_c: f64,
 }
 
 impl Default for RigThermalEffect {
@@ -68,6 +73,7 @@ impl Default for RigThermalEffect {
             plate_rotation_arcsec_per_c: 0.5,
             autocollimator_arcsec_per_c: 0.05,
             x_ccd_arcsec_per_c: 0.05,
+            collimator_focal_ppm_per_c: 10.0,
         }
     }
 }
@@ -183,6 +189,33 @@ impl Default for PlateEffect {
     }
 }
 
+/// The source. The LED is driven by a PWM of `[rig] pwm_duty` at `pwm_frequency_hz`: an
+/// exposure of T captures the on-time of the cycles it spans, which depends on the exposure's
+/// start phase (drawn per frame, uniform): flux factor = on-time / (duty·T). And the paper's
+/// 2 % instability read as a drift over the sweep instead of white noise per frame: a linear
+/// ramp from −drift/2 to +drift/2 over the sweep, its sign drawn per trial. (`[rig]
+/// instability`, the white noise per frame, stays as configured.)
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct SourceEffect {
+    /// Switch.
+    pub enabled: bool,
+    /// The PWM's frequency, Hz (assumption: a 1 kHz LED driver).
+    pub pwm_frequency_hz: f64,
+    /// The drift's total swing over the sweep, relative (the seed paper's 2 %).
+    pub drift: f64,
+}
+
+impl Default for SourceEffect {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            pwm_frequency_hz: 1000.0,
+            drift: 0.02,
+        }
+    }
+}
+
 impl BudgetConfig {
     /// Checks the table; errors name the key.
     pub fn validate(&self) -> Result<()> {
@@ -217,6 +250,17 @@ impl BudgetConfig {
             1e4,
         )?;
         nonneg("rig_thermal.x_ccd_arcsec_per_c", r.x_ccd_arcsec_per_c, 1e4)?;
+        nonneg(
+            "rig_thermal.collimator_focal_ppm_per_c",
+            r.collimator_focal_ppm_per_c,
+            1e4,
+        )?;
+        check_range(
+            "budget.source.pwm_frequency_hz",
+            self.source.pwm_frequency_hz,
+            Range::closed(1e-3, 1e9),
+        )?;
+        nonneg("source.drift", self.source.drift, 0.5)?;
         let a = &self.air_path;
         for (i, w) in a.wedge_arcsec.iter().enumerate() {
             check_range(
