@@ -23,7 +23,7 @@ use serde::{Deserialize, Serialize};
 use sha2::{Digest, Sha256};
 
 use crate::batch::Shard;
-use crate::campaign::{run as run_campaign, CampaignParams, RateRow, RigErrors};
+use crate::campaign::{run as run_campaign, CampaignParams, PinholeError, RateRow, RigErrors};
 use crate::config::budget::BudgetConfig;
 use crate::config::Config;
 use crate::decouple::rotation;
@@ -52,17 +52,20 @@ pub enum Effect {
     Plate,
     /// `[budget.source]`.
     Source,
+    /// `[budget.chromatic]`.
+    Chromatic,
 }
 
 impl Effect {
     /// Every effect, in the table's order.
-    pub const ALL: [Effect; 6] = [
+    pub const ALL: [Effect; 7] = [
         Effect::RigThermal,
         Effect::AirPath,
         Effect::Instrument,
         Effect::Process,
         Effect::Plate,
         Effect::Source,
+        Effect::Chromatic,
     ];
 
     /// The `[budget]` sub-table's name.
@@ -74,6 +77,7 @@ impl Effect {
             Effect::Process => "process",
             Effect::Plate => "plate",
             Effect::Source => "source",
+            Effect::Chromatic => "chromatic",
         }
     }
 
@@ -85,6 +89,7 @@ impl Effect {
             Effect::Process => b.process.enabled,
             Effect::Plate => b.plate.enabled,
             Effect::Source => b.source.enabled,
+            Effect::Chromatic => b.chromatic.enabled,
         }
     }
 
@@ -96,7 +101,7 @@ impl Effect {
 /// Which effects a campaign applies.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Scenario {
-    on: [bool; 6],
+    on: [bool; 7],
 }
 
 impl Scenario {
@@ -286,20 +291,24 @@ pub fn sweep(temps: &[f64], b: &BudgetConfig) -> Vec<f64> {
     out
 }
 
-/// First-order lags from a soak at `t_ref`: each body's temperature at the end of each
-/// plateau (`[budget.process]`), (fixture, sensor), °C.
-pub fn lagged_temperatures(temps: &[f64], t_ref: f64, b: &BudgetConfig) -> Vec<(f64, f64)> {
+/// First-order lags from a soak at `t_ref`: each body's temperature per axis at the end of
+/// each plateau (`[budget.process]`), (fixture, sensor), °C.
+pub fn lagged_temperatures(
+    temps: &[f64],
+    t_ref: f64,
+    b: &BudgetConfig,
+) -> Vec<([f64; 3], [f64; 3])> {
     let p = &b.process;
-    let (kf, ks) = (
-        (-p.dwell_min / p.fixture_tau_min).exp(),
-        (-p.dwell_min / p.sensor_tau_min).exp(),
-    );
-    let (mut tf, mut ts) = (t_ref, t_ref);
+    let kf = p.fixture_tau_min.map(|tau| (-p.dwell_min / tau).exp());
+    let ks = p.sensor_tau_min.map(|tau| (-p.dwell_min / tau).exp());
+    let (mut tf, mut ts) = ([t_ref; 3], [t_ref; 3]);
     temps
         .iter()
         .map(|&t| {
-            tf = t + (tf - t) * kf;
-            ts = t + (ts - t) * ks;
+            for a in 0..3 {
+                tf[a] = t + (tf[a] - t) * kf[a];
+                ts[a] = t + (ts[a] - t) * ks[a];
+            }
             (tf, ts)
         })
         .collect()
@@ -323,8 +332,16 @@ pub struct RigFacts {
     pub collimator_focal_mm: f64,
     /// The star sensor's focal length over its pixel pitch, px.
     pub sensor_focal_px: f64,
-    /// The pinholes' ids.
-    pub pinhole_ids: Vec<u32>,
+    /// The pinholes: (star id, the rms wavelength of its detected light, nm; NaN unknown).
+    pub pinholes: Vec<(u32, f64)>,
+    /// The star sensor's focal length, mm.
+    pub sensor_focal_mm: f64,
+    /// The star sensor's f-number.
+    pub sensor_f_number: f64,
+    /// The star sensor's pixel pitch, µm.
+    pub sensor_pitch_um: f64,
+    /// The pinholes' design diameter, µm.
+    pub pinhole_diameter_um: f64,
     /// The reference temperature, °C.
     pub t_ref_c: f64,
     /// M (eq. 8), rows.
@@ -450,6 +467,20 @@ pub fn draw_errors(
             add(&mut e.return_path_rad[i], repeat(i as u32));
         }
         add(&mut e.zero_return_path_rad, repeat(zero_word));
+        e.reader_x_ccd_rotation_rad = rad(ins.x_ccd_orientation_arcsec * g1[2]);
+        // Each prism's faces: pyramidal error (tilts into the roll) and orthogonality (one
+        // tilt into the other), rad.
+        for (k, c) in e.prism_coupling.iter_mut().enumerate() {
+            let g = gauss4(seed, trial, 2 + k as u32, draws::INSTRUMENT);
+            let (pyr, orth) = (
+                rad(ins.prism_pyramidal_arcsec),
+                rad(ins.prism_orthogonality_arcsec),
+            );
+            c[0][1] = pyr * g[0];
+            c[0][2] = pyr * g[1];
+            c[1][2] = orth * g[2];
+            c[2][1] = orth * g[3];
+        }
     }
     if on.is_on(Effect::Process) {
         e.body_temps_c = lagged_temperatures(temps, t_ref, b);
@@ -488,21 +519,74 @@ pub fn draw_errors(
             })
             .collect();
     }
-    if on.is_on(Effect::Plate) {
+    // Per pinhole: the plate as drilled, the colour's lateral colour and focal shift, the
+    // window's pressure defocus (blurs add in quadrature).
+    let defocus_sigma_px =
+        |dz_um: f64| dz_um.abs() / (4.0 * facts.sensor_f_number) / facts.sensor_pitch_um;
+    let any = [Effect::Plate, Effect::Chromatic, Effect::AirPath]
+        .into_iter()
+        .any(|x| on.is_on(x));
+    if any {
         // δ µm on the plate is δ/f_collimator rad, f_sensor/pitch px per rad on the sensor.
         let px_per_um = facts.sensor_focal_px / (facts.collimator_focal_mm * 1e3);
-        for &id in &facts.pinhole_ids {
-            let g = gauss4(seed, trial, id, draws::PINHOLE);
-            e.pinhole_offsets_px.insert(
-                id,
-                (
-                    b.plate.pinhole_position_um * px_per_um * g[0],
-                    b.plate.pinhole_position_um * px_per_um * g[1],
-                ),
-            );
+        let c = &b.chromatic;
+        let magnification2 = (facts.sensor_focal_mm / facts.collimator_focal_mm).powi(2);
+        for &(id, lambda_nm) in &facts.pinholes {
+            let mut p = PinholeError::default();
+            let mut blur2 = 0.0;
+            if on.is_on(Effect::Plate) {
+                let g = gauss4(seed, trial, id, draws::PINHOLE);
+                let pl = &b.plate;
+                p.offset_px = (
+                    pl.pinhole_position_um * px_per_um * g[0],
+                    pl.pinhole_position_um * px_per_um * g[1],
+                );
+                let d = facts.pinhole_diameter_um;
+                p.flux_factor = ((d + pl.pinhole_diameter_um * g[2]).max(0.0) / d).powi(2);
+            }
+            if on.is_on(Effect::Chromatic) && lambda_nm.is_finite() {
+                let dl = lambda_nm - c.reference_nm;
+                p.angular_scale = 1.0
+                    + (c.collimator_lateral_ppm_per_nm + c.sensor_lateral_ppm_per_nm) * 1e-6 * dl;
+                let dz = c.collimator_focal_shift_um_per_nm * dl * magnification2
+                    + c.sensor_focal_shift_um_per_nm * dl;
+                blur2 += defocus_sigma_px(dz).powi(2);
+            }
+            if on.is_on(Effect::AirPath) {
+                blur2 += defocus_sigma_px(b.air_path.pressure_defocus_um).powi(2);
+            }
+            p.extra_sigma_px = blur2.sqrt();
+            e.pinholes.insert(id, p);
         }
     }
     e
+}
+
+/// What the budget's draws need to know of `cfg`'s rig and its scene's `stars`.
+pub fn rig_facts(
+    cfg: &Config,
+    rig: &crate::rig::Rig,
+    stars: &[crate::truth::TruthStar],
+) -> RigFacts {
+    RigFacts {
+        collimator_focal_mm: rig.geometry.collimator.focal_length_mm,
+        sensor_focal_px: rig.geometry.camera.focal_px,
+        pinholes: stars
+            .iter()
+            .map(|s| {
+                let lambda = s.sky.as_ref().map_or(f64::NAN, |k| k.rms_wavelength_nm);
+                (s.id, lambda)
+            })
+            .collect(),
+        sensor_focal_mm: cfg.sensor.focal_length_mm,
+        sensor_f_number: cfg.sensor.focal_length_mm / cfg.sensor.aperture_diameter_mm,
+        sensor_pitch_um: cfg.sensor.pixel_pitch_um,
+        pinhole_diameter_um: cfg.rig.pinhole_diameter_um,
+        t_ref_c: cfg.thermal.t_ref_c,
+        measurement_matrix: cfg.thermal.measurement_matrix,
+        exposure_s: cfg.detector.exposure_s,
+        pwm_duty: cfg.rig.pwm_duty,
+    }
 }
 
 /// The errors of one campaign's rates against their truths.
@@ -576,15 +660,7 @@ pub fn run(
     let rig = cfg.rig()?;
     let stars = crate::scene::build(&rig.scene)?;
     let thermal = cfg.thermal.model();
-    let facts = RigFacts {
-        collimator_focal_mm: rig.geometry.collimator.focal_length_mm,
-        sensor_focal_px: rig.geometry.camera.focal_px,
-        pinhole_ids: stars.iter().map(|s| s.id).collect(),
-        t_ref_c: thermal.t_ref_c,
-        measurement_matrix: cfg.thermal.measurement_matrix,
-        exposure_s: cfg.detector.exposure_s,
-        pwm_duty: cfg.rig.pwm_duty,
-    };
+    let facts = rig_facts(cfg, &rig, &stars);
     let enabled: Vec<Effect> = Effect::ALL.into_iter().filter(|e| e.enabled(b)).collect();
     let mine: Vec<u32> = (0..p.trials)
         .filter(|t| t % p.shard.count == p.shard.index)
@@ -834,7 +910,11 @@ mod tests {
         RigFacts {
             collimator_focal_mm: 1122.5,
             sensor_focal_px: 50_000.0 / 5.5,
-            pinhole_ids: vec![1, 2, 3],
+            pinholes: vec![(1, 550.0), (2, 700.0), (3, f64::NAN)],
+            sensor_focal_mm: 50.0,
+            sensor_f_number: 50.0 / 30.0,
+            sensor_pitch_um: 5.5,
+            pinhole_diameter_um: 25.0,
             t_ref_c: 20.0,
             measurement_matrix: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
             exposure_s: 0.1005,
@@ -872,14 +952,16 @@ mod tests {
     fn lag_follows_its_first_order_formula() {
         let mut b = BudgetConfig::default();
         b.process.dwell_min = 60.0;
-        b.process.fixture_tau_min = 60.0;
-        b.process.sensor_tau_min = 30.0;
+        b.process.fixture_tau_min = [60.0, 60.0, 120.0];
+        b.process.sensor_tau_min = [30.0; 3];
         let l = lagged_temperatures(&[30.0, 40.0], 20.0, &b);
         let e1 = (-1.0f64).exp();
         let f1 = 30.0 - 10.0 * e1;
-        assert!((l[0].0 - f1).abs() < 1e-12);
-        assert!((l[1].0 - (40.0 + (f1 - 40.0) * e1)).abs() < 1e-12);
-        assert!((l[0].1 - (30.0 - 10.0 * e1 * e1)).abs() < 1e-12);
+        assert!((l[0].0[0] - f1).abs() < 1e-12);
+        assert!((l[1].0[1] - (40.0 + (f1 - 40.0) * e1)).abs() < 1e-12);
+        assert!((l[0].1[2] - (30.0 - 10.0 * e1 * e1)).abs() < 1e-12);
+        // Per axis: τ = 120 min lags further.
+        assert!((l[0].0[2] - (30.0 - 10.0 * (-0.5f64).exp())).abs() < 1e-12);
     }
 
     #[test]
@@ -912,11 +994,16 @@ mod tests {
                 }
             }
         }
-        assert_eq!(all.pinhole_offsets_px, no_air.pinhole_offsets_px);
-        assert!(air_only.pinhole_offsets_px.is_empty());
+        for (id, p) in &all.pinholes {
+            let (q, a) = (no_air.pinholes[id], air_only.pinholes[id]);
+            assert_eq!((p.offset_px, p.flux_factor), (q.offset_px, q.flux_factor));
+            assert_eq!(a.offset_px, (0.0, 0.0));
+            let blur2 = q.extra_sigma_px.powi(2) + a.extra_sigma_px.powi(2);
+            assert!((p.extra_sigma_px.powi(2) - blur2).abs() < 1e-15);
+        }
         // Another trial draws other errors.
         let other = draw_errors(&b, &facts(), &temps, 2, 4, Scenario::of(|_| true));
-        assert_ne!(other.pinhole_offsets_px, all.pinhole_offsets_px);
+        assert_ne!(other.pinholes[&1].offset_px, all.pinholes[&1].offset_px);
     }
 
     #[test]
@@ -960,6 +1047,8 @@ mod tests {
         let g0 = gauss4(b.seed, 0, 0, draws::INSTRUMENT);
         assert_eq!(e.reader_k_error, (0.002 * g0[0], 0.002 * g0[1]));
         assert_eq!(e.reader_focal_error, 0.001 * g0[2]);
+        let g1 = gauss4(b.seed, 0, 1, draws::INSTRUMENT);
+        assert_eq!(e.reader_x_ccd_rotation_rad, 60.0 * g1[2] / ARCSEC_PER_RAD);
         let m = e.reader_measurement_matrix.unwrap();
         let mq = glam::DMat3::from_cols_array_2d(&m).transpose();
         assert!((mq * mq.transpose() - glam::DMat3::IDENTITY).abs_diff_eq(glam::DMat3::ZERO, 1e-12));
@@ -979,17 +1068,40 @@ mod tests {
         assert!(spread.iter().any(|z| *z != 0.0));
         // The pinholes' scatter over 4,000 of them.
         let mut f = facts();
-        f.pinhole_ids = (0..4000).collect();
+        f.pinholes = (0..4000).map(|i| (i, 632.8)).collect();
         let e = draw_errors(&b, &f, &[20.0], 1, 0, only(Effect::Plate));
         let want = 1.0 * f.sensor_focal_px / 1_122_500.0;
-        let sd = (e
-            .pinhole_offsets_px
-            .values()
-            .map(|o| o.0 * o.0)
-            .sum::<f64>()
-            / 4000.0)
-            .sqrt();
-        assert!((sd / want - 1.0).abs() < 0.05, "{sd} px against {want}");
+        let sd = |g: &dyn Fn(&PinholeError) -> f64| {
+            (e.pinholes.values().map(|p| g(p).powi(2)).sum::<f64>() / 4000.0).sqrt()
+        };
+        let s = sd(&|p| p.offset_px.0);
+        assert!((s / want - 1.0).abs() < 0.05, "{s} px against {want}");
+        // Diameter 25 ± 0.5 µm: flux (d/d₀)², σ ≈ 2 × 0.5/25 = 4 %.
+        let s = sd(&|p| p.flux_factor - 1.0);
+        assert!((s / 0.04 - 1.0).abs() < 0.05, "flux σ {s}");
+        // Colour: a 700 nm pinhole's angle scaled by 1 + 0.45e-6 × 67.2, its blur from the
+        // collimator's 0.8 µm/nm × (50/1122.5)² and the lens's 0.015 µm/nm over f/1.67.
+        let e = draw_errors(&b, &facts(), &[20.0], 1, 0, only(Effect::Chromatic));
+        let p = e.pinholes[&2];
+        assert!((p.angular_scale - (1.0 + 0.45e-6 * 67.2)).abs() < 1e-12);
+        let dz = 67.2 * (0.8 * (50.0f64 / 1122.5).powi(2) + 0.015);
+        let want = dz / (4.0 * 50.0 / 30.0) / 5.5;
+        assert!(
+            (p.extra_sigma_px - want).abs() < 1e-12,
+            "{} against {want}",
+            p.extra_sigma_px
+        );
+        assert_eq!(
+            e.pinholes[&3],
+            PinholeError::default(),
+            "no colour, no chromatic error"
+        );
+        // The reading's prism coupling: pyramidal into the roll row, orthogonality across.
+        let e = draw_errors(&b, &facts(), &[20.0], 1, 0, only(Effect::Instrument));
+        for c in e.prism_coupling {
+            assert!(c[0][1] != 0.0 && c[1][2] != 0.0 && c[0][0] == 0.0 && c[1][0] == 0.0);
+            assert!(c[0][1].abs() < 6.0 * 10.0 / ARCSEC_PER_RAD);
+        }
     }
 
     #[test]

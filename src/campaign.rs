@@ -98,22 +98,55 @@ pub struct RigErrors {
     pub return_path_rad: Vec<[f64; 3]>,
     /// The same at the zero (the reference-temperature reading).
     pub zero_return_path_rad: [f64; 3],
-    /// Per temperature: (fixture, sensor) temperatures, °C.
-    pub body_temps_c: Vec<(f64, f64)>,
+    /// Per temperature: the fixture's and the sensor's temperatures per axis of their
+    /// deformation (X, Y, Z), °C.
+    pub body_temps_c: Vec<([f64; 3], [f64; 3])>,
     /// Per temperature: the collimator's angular scale against the nominal (its focal
     /// length drifting: a pinhole's off-axis angle times f/(f + δf)); empty: 1.
     pub plate_scale: Vec<f64>,
     /// Per temperature, per star frame: the source's flux factor (PWM flicker against the
     /// exposure, drift); empty: 1.
     pub star_flux_scale: Vec<Vec<f64>>,
-    /// Per pinhole (star id): its as-drilled offset on the star sensor, px.
-    pub pinhole_offsets_px: std::collections::HashMap<u32, (f64, f64)>,
+    /// Per pinhole (star id): how it is drawn against its design.
+    pub pinholes: std::collections::HashMap<u32, PinholeError>,
+    /// Per prism (A, B): the reading's cross-coupling C (the faces' pyramidal and
+    /// orthogonality errors): a prism turned by r reads as turned by (I + C)·r, rotation
+    /// vectors.
+    pub prism_coupling: [[[f64; 3]; 3]; 2],
     /// Relative errors of the X-CCD's k_x and k_y as the reading assumes them (0: exact).
     pub reader_k_error: (f64, f64),
+    /// The X-CCD's orientation error the reading does not know of: its spot coordinates are
+    /// read turned by this, rad (0: exact).
+    pub reader_x_ccd_rotation_rad: f64,
     /// Relative error of the collimator focal length the reading assumes (0: exact).
     pub reader_focal_error: f64,
     /// The measurement matrix the reading assumes (None: the true one).
     pub reader_measurement_matrix: Option<[[f64; 3]; 3]>,
+}
+
+/// One pinhole drawn against its design: moved, brighter or fainter, its angle off the axis
+/// scaled (its colour's lateral colour), its spot widened (defocus).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PinholeError {
+    /// Offset on the star sensor, px (as drilled).
+    pub offset_px: (f64, f64),
+    /// Flux factor (its diameter as drilled, squared).
+    pub flux_factor: f64,
+    /// Off-axis angle factor (lateral colour at its wavelength).
+    pub angular_scale: f64,
+    /// Blur added in quadrature to its PSF σ (Gaussian PSF stars), px.
+    pub extra_sigma_px: f64,
+}
+
+impl Default for PinholeError {
+    fn default() -> Self {
+        Self {
+            offset_px: (0.0, 0.0),
+            flux_factor: 1.0,
+            angular_scale: 1.0,
+            extra_sigma_px: 0.0,
+        }
+    }
 }
 
 impl RigErrors {
@@ -144,22 +177,23 @@ impl RigErrors {
 }
 
 /// `stars` (their directions in the laboratory frame as the camera images them) each first
-/// moved by its `offsets_px`, its off-axis angle scaled by `scale` (about the collimator's
-/// axis, the boresight X) and its flux by `flux`, then turned by `q`.
+/// drawn as its `pinholes` entry says, its off-axis angle scaled by `scale` (about the
+/// collimator's axis, the boresight X) and its flux by `flux`, then turned by `q`.
 fn moved_pinholes(
     cam: &crate::optics::geometry::Camera,
     stars: &[crate::truth::TruthStar],
     q: DQuat,
     (scale, flux): (f64, f64),
-    offsets_px: &std::collections::HashMap<u32, (f64, f64)>,
+    pinholes: &std::collections::HashMap<u32, PinholeError>,
 ) -> Vec<crate::truth::TruthStar> {
     let mut out = stars.to_vec();
     for s in out.iter_mut() {
-        if let Some((dx, dy)) = offsets_px.get(&s.id) {
-            s.x_px += dx;
-            s.y_px += dy;
-        }
-        s.electrons_e *= flux;
+        let p = pinholes.get(&s.id).copied().unwrap_or_default();
+        s.x_px += p.offset_px.0;
+        s.y_px += p.offset_px.1;
+        s.electrons_e *= flux * p.flux_factor;
+        s.sigma_px = s.sigma_px.hypot(p.extra_sigma_px);
+        let scale = scale * p.angular_scale;
         if q != DQuat::IDENTITY || scale != 1.0 {
             let u = glam::DVec3::from_array(cam.unit_vector(s.x_px, s.y_px));
             // tan θ scales as the angle does to first order: f/(f + δf) ≈ 1 − δf/f.
@@ -443,7 +477,17 @@ fn read_prisms(
                 f_mm,
                 Variant::Rigorous,
             ),
-            roll_rad: prism_roll(x.0 - cx, x.1 - cy, kx, ky, f_mm, Variant::Rigorous),
+            roll_rad: {
+                // The X-CCD's orientation as the reading assumes it (`errors`: off by ψ).
+                let (sn, cs) = errors.reader_x_ccd_rotation_rad.sin_cos();
+                let (u, v) = (x.0 - cx, x.1 - cy);
+                let (u, v) = if sn == 0.0 {
+                    (u, v)
+                } else {
+                    (cs * u - sn * v, sn * u + cs * v)
+                };
+                prism_roll(u, v, kx, ky, f_mm, Variant::Rigorous)
+            },
             autocollimator_px: a,
             x_ccd_px: x,
         })
@@ -451,34 +495,48 @@ fn read_prisms(
     Ok([read(near[0])?, read(near[1])?])
 }
 
-/// The rig of `cfg` with the thermal model's rotations at temperature `t` (prism A = m,
-/// prism B = m⊗s, boresight b: they replace `[autocollimator]`'s rotations) and the star
-/// sensor's detector at `t` when `sensor_at_t` (the autocollimator and the X-CCD sit outside
-/// the thermal chamber, at the collimator's focus: their CCDs stay at the configured
-/// temperature).
+/// The rig of `cfg` with the thermal model's rotations (prism A = m, prism B = m⊗s,
+/// boresight b: they replace `[autocollimator]`'s rotations) at the bodies' temperatures
+/// `(fixture, sensor)`, per axis: m follows the fixture's, s, b and the detector the sensor's.
 ///
-/// `t` is (fixture, sensor) temperatures: m follows the fixture's, s, b and the detector the
-/// sensor's. `line_of_sight` is the return path's turn a: the prisms are drawn as a⁻¹⊗m and
-/// a⁻¹⊗m⊗s (identity for the star sensor's rig, whose view reads prism B's rotation).
+/// `returns`: `None` for the star sensor's rig (its detector at the sensor's temperature; its
+/// view reads prism B's rotation as the flange's); for the return views' rig, the return
+/// path's turn a and the reading's errors: the prisms are drawn as a⁻¹⊗(I + C_A)m and
+/// a⁻¹⊗(I + C_B)(m⊗s), and the autocollimator's and the X-CCD's CCDs stay at the configured
+/// temperature (they sit outside the thermal chamber, at the collimator's focus).
 fn rig_at(
     cfg: &Config,
     th: &ThermalModel,
-    (t_fixture, t): (f64, f64),
-    sensor_at_t: bool,
-    line_of_sight: DQuat,
+    (t_fixture, t_sensor): ([f64; 3], [f64; 3]),
+    returns: Option<(DQuat, &RigErrors)>,
 ) -> Result<(Rig, [DQuat; 3])> {
+    let tr = th.t_ref_c;
+    let per_axis = |r: &crate::decouple::thermal::Rates, t: [f64; 3]| {
+        [0, 1, 2].map(|k| r.angles_rad(t[k], tr)[k])
+    };
     let (m, s, b) = (
-        rotation(th.fixture.angles_rad(t_fixture, th.t_ref_c)),
-        rotation(th.flange.angles_rad(t, th.t_ref_c)),
-        rotation(th.boresight.angles_rad(t, th.t_ref_c)),
+        rotation(per_axis(&th.fixture, t_fixture)),
+        rotation(per_axis(&th.flange, t_sensor)),
+        rotation(per_axis(&th.boresight, t_sensor)),
     );
     let mut c = cfg.clone();
-    if sensor_at_t {
-        c.detector.temperature_c = t;
-    }
-    let a_inv = line_of_sight.inverse();
-    c.autocollimator.prism_a_arcsec = arcsec(angles(a_inv * m));
-    c.autocollimator.prism_b_arcsec = arcsec(angles(a_inv * m * s));
+    let (a_inv, coupling) = match returns {
+        None => {
+            c.detector.temperature_c = t_sensor[0];
+            (DQuat::IDENTITY, [[[0.0; 3]; 3]; 2])
+        }
+        Some((a, e)) => (a.inverse(), e.prism_coupling),
+    };
+    let read = |q: DQuat, k: usize| {
+        if coupling[k] == [[0.0; 3]; 3] {
+            return q;
+        }
+        let r = angles(q);
+        let cr = [0, 1, 2].map(|i| r[i] + (0..3).map(|j| coupling[k][i][j] * r[j]).sum::<f64>());
+        rotation(cr)
+    };
+    c.autocollimator.prism_a_arcsec = arcsec(angles(a_inv * read(m, 0)));
+    c.autocollimator.prism_b_arcsec = arcsec(angles(a_inv * read(m * s, 1)));
     c.autocollimator.boresight_arcsec = arcsec(angles(b));
     Ok((c.rig()?, [m, s, b]))
 }
@@ -499,7 +557,12 @@ pub fn run(
     let th = &p.thermal;
     let e = &p.errors;
     let tr = th.t_ref_c;
-    let (base, _) = rig_at(cfg, th, (tr, tr), false, rotation(e.zero_return_path_rad))?;
+    let (base, _) = rig_at(
+        cfg,
+        th,
+        ([tr; 3], [tr; 3]),
+        Some((rotation(e.zero_return_path_rad), e)),
+    )?;
     let stars = crate::scene::build(&base.scene)?;
     let (atlas, _) = build_atlas_cached(&base, renderer, &p.atlas_cache)?;
     let cam = base.geometry.camera;
@@ -540,8 +603,8 @@ pub fn run(
     for (it, &t) in p.temps_c.iter().enumerate() {
         let frame = it as u32;
         // The bodies' own temperatures (thermal lag), else the set point.
-        let bodies = e.body_temps_c.get(it).copied().unwrap_or((t, t));
-        let (rig, [m_drawn, s_drawn, _]) = rig_at(cfg, th, bodies, true, DQuat::IDENTITY)?;
+        let bodies = e.body_temps_c.get(it).copied().unwrap_or(([t; 3], [t; 3]));
+        let (rig, [m_drawn, s_drawn, _]) = rig_at(cfg, th, bodies, None)?;
         // The truth: the steady state at the set temperature.
         let (m, s, b) = (
             rotation(th.fixture.angles_rad(t, tr)),
@@ -559,19 +622,10 @@ pub fn run(
             let star_frame = frame * n_frames + j;
             let q = e.star_path(it, j as usize);
             let scales = e.star_scales(it, j as usize);
-            let drawn = if q == DQuat::IDENTITY
-                && scales == (1.0, 1.0)
-                && e.pinhole_offsets_px.is_empty()
-            {
+            let drawn = if q == DQuat::IDENTITY && scales == (1.0, 1.0) && e.pinholes.is_empty() {
                 None
             } else {
-                Some(moved_pinholes(
-                    &cam,
-                    &stars,
-                    q,
-                    scales,
-                    &e.pinhole_offsets_px,
-                ))
+                Some(moved_pinholes(&cam, &stars, q, scales, &e.pinholes))
             };
             let vf = render_views(
                 renderer,
@@ -625,7 +679,7 @@ pub fn run(
         let (n_obs, sky_noise_adu) = first.expect("at least one star frame");
         let raw = [0, 1, 2].map(|a| raws.iter().map(|r| r[a]).sum::<f64>() / raws.len() as f64);
         // Prisms: the return views at this temperature, read against the zero.
-        let (ret_rig, _) = rig_at(cfg, th, bodies, false, e.return_path(it))?;
+        let (ret_rig, _) = rig_at(cfg, th, bodies, Some((e.return_path(it), e)))?;
         let now = read_prisms(renderer, &ret_rig, frame, near, e)?;
         let prism = |i: usize| {
             prism_rotation(

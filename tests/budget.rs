@@ -6,7 +6,7 @@ mod common;
 
 use starplate::batch::Shard;
 use starplate::budget::{
-    draw_errors, run, summarise, BudgetParams, RigFacts, Scenario, TrialResult,
+    draw_errors, rig_facts, run, summarise, BudgetParams, Scenario, TrialResult,
 };
 use starplate::campaign::fit_line;
 use starplate::config::budget::BudgetConfig;
@@ -33,6 +33,7 @@ fn config(f: impl FnOnce(&mut BudgetConfig)) -> Config {
     b.process.enabled = false;
     b.plate.enabled = false;
     b.source.enabled = false;
+    b.chromatic.enabled = false;
     f(b);
     c.validate().unwrap();
     c
@@ -121,15 +122,7 @@ fn a_drifting_plate_moves_the_rates_by_its_own_turn_and_scales_with_its_input() 
         let t = &trials[0];
         // The prediction, from the drawn errors.
         let rig = cfg.rig().unwrap();
-        let facts = RigFacts {
-            collimator_focal_mm: rig.geometry.collimator.focal_length_mm,
-            sensor_focal_px: rig.geometry.camera.focal_px,
-            pinhole_ids: vec![],
-            t_ref_c: 20.0,
-            measurement_matrix: cfg.thermal.measurement_matrix,
-            exposure_s: cfg.detector.exposure_s,
-            pwm_duty: cfg.rig.pwm_duty,
-        };
+        let facts = rig_facts(&cfg, &rig, &[]);
         let e = draw_errors(&cfg.budget, &facts, &TEMPS, 1, 0, Scenario::all());
         assert!(e.return_path_rad.iter().all(|r| *r == [0.0; 3]) && e.body_temps_c.is_empty());
         let mut worst = 0.0f64;
@@ -211,15 +204,7 @@ fn a_drifting_autocollimator_moves_the_rates_by_its_own_turn() {
     let trials = run(&mut r, &cfg, &params(1, 1), dir.path(), |_, _| {}).unwrap();
     let t = &trials[0];
     let rig = cfg.rig().unwrap();
-    let facts = RigFacts {
-        collimator_focal_mm: rig.geometry.collimator.focal_length_mm,
-        sensor_focal_px: rig.geometry.camera.focal_px,
-        pinhole_ids: vec![],
-        t_ref_c: 20.0,
-        measurement_matrix: cfg.thermal.measurement_matrix,
-        exposure_s: cfg.detector.exposure_s,
-        pwm_duty: cfg.rig.pwm_duty,
-    };
+    let facts = rig_facts(&cfg, &rig, &[]);
     let e = draw_errors(&cfg.budget, &facts, &TEMPS, 1, 0, Scenario::all());
     assert!(e.star_path_rad.iter().flatten().all(|p| *p == [0.0; 3]));
     let mut worst = 0.0f64;
@@ -262,6 +247,79 @@ fn a_drifting_autocollimator_moves_the_rates_by_its_own_turn() {
     assert!(worst > 0.02, "the drift is too small to test: {worst}");
 }
 
+/// Thermal lag over a heating-and-cooling cycle: the sensor is drawn at its lagged
+/// temperatures (per axis), the rates are fitted against the set ones, so each rate's error
+/// is the slope of the thermal model's angle at the lagged temperature minus its slope at the
+/// set temperature: predicted from `[thermal]` and the first-order lag alone, against what the
+/// frames, the centroider and the decoupling core measure (within 3 % + 2 standard errors).
+/// Short plateaus (30 min against τ = 20–60 min) make the lag large (35–60 % of each step).
+#[test]
+fn thermal_lag_biases_the_rates_as_the_lagged_thermal_model_predicts() {
+    let Some(mut r) = renderer() else { return };
+    let cfg = config(|b| {
+        let p = &mut b.process;
+        p.enabled = true;
+        p.dwell_min = 30.0;
+        p.fixture_tau_min = [20.0, 30.0, 40.0];
+        p.sensor_tau_min = [30.0, 45.0, 60.0];
+        p.cycles = 1;
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let trials = run(&mut r, &cfg, &params(1, 1), dir.path(), |_, _| {}).unwrap();
+    let t = &trials[0];
+    let temps = starplate::budget::sweep(&TEMPS, &cfg.budget);
+    assert_eq!(temps.len(), 10, "up and down");
+    let lag = starplate::budget::lagged_temperatures(&temps, 20.0, &cfg.budget);
+    let th = cfg.thermal.model();
+    let mut worst = 0.0f64;
+    for (all, none) in scenario(t, "all")
+        .errors
+        .iter()
+        .zip(&scenario(t, "none").errors)
+    {
+        let k = ["x", "y", "z"].iter().position(|a| *a == all.axis).unwrap();
+        let low = all.range.ends_with("..20");
+        let sel: Vec<usize> = (0..temps.len())
+            .filter(|&i| {
+                if low {
+                    temps[i] <= 20.0
+                } else {
+                    temps[i] >= 20.0
+                }
+            })
+            .collect();
+        let x: Vec<f64> = sel.iter().map(|&i| temps[i]).collect();
+        // s⊗b ≈ s + b to first order (the angles are < 10″: second order < 1e-9 ″).
+        let angle = |t: f64| {
+            let b = th.boresight.angles_rad(t, 20.0)[k];
+            let s = th.flange.angles_rad(t, 20.0)[k];
+            ARCSEC_PER_RAD
+                * if all.quantity == "boresight" {
+                    b
+                } else {
+                    s + b
+                }
+        };
+        let lagged: Vec<f64> = sel.iter().map(|&i| angle(lag[i].1[k])).collect();
+        let set: Vec<f64> = sel.iter().map(|&i| angle(temps[i])).collect();
+        let predicted = fit_line(&x, &lagged).0 - fit_line(&x, &set).0;
+        let measured = all.error_arcsec_per_c - none.error_arcsec_per_c;
+        eprintln!(
+            "{} {} {}: measured {measured:.5}, predicted {predicted:.5}, stderr {:.5}",
+            all.range, all.axis, all.quantity, all.stderr_arcsec_per_c
+        );
+        assert!(
+            (measured - predicted).abs() <= 0.03 * predicted.abs() + 2.0 * all.stderr_arcsec_per_c,
+            "{} {} {}: measured {measured:.5} ″/°C, predicted {predicted:.5}",
+            all.range,
+            all.axis,
+            all.quantity
+        );
+        worst = worst.max(predicted.abs());
+    }
+    assert!(worst > 0.005, "the lag is too small to test: {worst}");
+}
+
 /// An error put in by hand far above the rest (the X-CCD drifting 2 ″/°C about the boresight,
 /// ~40× the default) is named first, and the next effect's contribution is far below it.
 #[test]
@@ -276,7 +334,7 @@ fn an_error_put_in_by_hand_is_named_first() {
     let trials = run(&mut r, &cfg, &params(1, 1), dir.path(), |_, _| {}).unwrap();
     let rep = summarise(&trials);
     eprintln!("{:#?}", rep.sensitivity);
-    assert_eq!(rep.sensitivity.len(), 6);
+    assert_eq!(rep.sensitivity.len(), 7);
     assert_eq!(rep.dominant_effect.as_deref(), Some("rig_thermal"));
     let s = &rep.sensitivity;
     assert!(

@@ -254,7 +254,7 @@ fn budget_json_keeps_its_contract_and_merge_reproduces_it() {
         .collect();
     assert!(quantities.contains(&"sensor_own") && quantities.contains(&"boresight"));
     let sens = v["sensitivity"].as_array().unwrap();
-    assert_eq!(sens.len(), 6, "every default effect");
+    assert_eq!(sens.len(), 7, "every default effect");
     for k in [
         "sigma_alone_arcsec_per_c",
         "sigma_without_arcsec_per_c",

@@ -124,14 +124,23 @@ fn markdown(r: &BudgetReport) -> String {
             s.push_str(&format!("\nNoise only (no effect): {n:.5} ″/°C.\n"));
         }
     }
+    let worst = r
+        .rates
+        .iter()
+        .max_by(|a, b| a.p95_abs_arcsec_per_c.total_cmp(&b.p95_abs_arcsec_per_c));
+    let verdict = match worst {
+        Some(w) if r.meets_0_02 => format!(
+            "this rig calibrates to 0.02 ″/°C: every rate's p95 |error| is within it (the largest, {} {} {}: {:.5} ″/°C)",
+            w.quantity, w.range, w.axis, w.p95_abs_arcsec_per_c
+        ),
+        Some(w) => format!(
+            "this rig does NOT calibrate to 0.02 ″/°C: the p95 |error| of {} {} {} is {:.5} ″/°C",
+            w.quantity, w.range, w.axis, w.p95_abs_arcsec_per_c
+        ),
+        None => "no rates".into(),
+    };
     s.push_str(&format!(
-        "\nVerdict: {} ({} 0.02 ″/°C at the 95th percentile of every rate){}.\n",
-        if r.meets_0_02 {
-            "this rig calibrates to 0.02 ″/°C"
-        } else {
-            "this rig does NOT calibrate to 0.02 ″/°C"
-        },
-        if r.meets_0_02 { "within" } else { "beyond" },
+        "\nVerdict: {verdict}{}.\n",
         r.dominant_effect
             .as_ref()
             .map_or(String::new(), |d| format!("; the dominant effect: {d}"))

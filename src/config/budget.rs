@@ -30,6 +30,8 @@ pub struct BudgetConfig {
     pub plate: PlateEffect,
     /// The source: PWM flicker against the exposure, and its drift.
     pub source: SourceEffect,
+    /// Colour: lateral colour and focal shift of the collimator and the sensor's lens.
+    pub chromatic: ChromaticEffect,
 }
 
 /// Rig thermal stability. The rig (collimator, plate, autocollimator, X-CCD) sits in the
@@ -93,6 +95,11 @@ pub struct AirPathEffect {
     pub wedge_arcsec: [f64; 2],
     /// Per-frame tip/tilt σ per axis and per °C of |T − T_lab|, ″/°C (assumption).
     pub turbulence_arcsec_per_c: f64,
+    /// The window bowing under the atmosphere's pressure acts as a weak lens: the star
+    /// sensor's image defocused by this much, µm (assumption); its blur, of rms Δz/(4N) per
+    /// axis for a uniform disc of diameter Δz/N at f-number N, adds in quadrature to every
+    /// star's σ (Gaussian PSF stars).
+    pub pressure_defocus_um: f64,
 }
 
 impl Default for AirPathEffect {
@@ -101,6 +108,7 @@ impl Default for AirPathEffect {
             enabled: true,
             wedge_arcsec: [4.5, 0.0],
             turbulence_arcsec_per_c: 0.002,
+            pressure_defocus_um: 5.0,
         }
     }
 }
@@ -124,6 +132,15 @@ pub struct InstrumentEffect {
     pub autocollimator_repeatability_arcsec: f64,
     /// σ of one X-CCD roll reading, ″ (assumption).
     pub x_ccd_repeatability_arcsec: f64,
+    /// σ of the X-CCD's orientation about its beam as the reading knows it, ″ (assumption:
+    /// 1′): the spot's coordinates are read turned by it.
+    pub x_ccd_orientation_arcsec: f64,
+    /// σ of each prism's pyramidal error, ″ (assumption: a 10″ prism): it couples the tilts
+    /// into the roll reading, C[X][Y] and C[X][Z] = the error in rad.
+    pub prism_pyramidal_arcsec: f64,
+    /// σ of each prism's faces' orthogonality error, ″ (assumption: 5″): it couples the two
+    /// tilts, C[Y][Z] and C[Z][Y].
+    pub prism_orthogonality_arcsec: f64,
 }
 
 impl Default for InstrumentEffect {
@@ -135,6 +152,9 @@ impl Default for InstrumentEffect {
             measurement_matrix_arcsec: 30.0,
             autocollimator_repeatability_arcsec: 0.05,
             x_ccd_repeatability_arcsec: 0.1,
+            x_ccd_orientation_arcsec: 60.0,
+            prism_pyramidal_arcsec: 10.0,
+            prism_orthogonality_arcsec: 5.0,
         }
     }
 }
@@ -148,10 +168,12 @@ impl Default for InstrumentEffect {
 pub struct ProcessEffect {
     /// Switch.
     pub enabled: bool,
-    /// The fixture's time constant, min (assumption).
-    pub fixture_tau_min: f64,
-    /// The sensor's time constant, min (assumption: a ~2 kg sensor on a conductive flange).
-    pub sensor_tau_min: f64,
+    /// The fixture's time constants for its deformation about X, Y, Z, min (assumption: the
+    /// bracket's parts that bend it about each axis heat at their own pace).
+    pub fixture_tau_min: [f64; 3],
+    /// The sensor's (flange and boresight) time constants about X, Y, Z, min (assumption: a
+    /// ~2 kg sensor on a conductive flange).
+    pub sensor_tau_min: [f64; 3],
     /// Minutes on each plateau before the frames (assumption).
     pub dwell_min: f64,
     /// 0: the sweep once, as given (heating); n: n cycles of the sweep up then down.
@@ -162,8 +184,8 @@ impl Default for ProcessEffect {
     fn default() -> Self {
         Self {
             enabled: true,
-            fixture_tau_min: 30.0,
-            sensor_tau_min: 40.0,
+            fixture_tau_min: [30.0, 25.0, 35.0],
+            sensor_tau_min: [40.0, 40.0, 45.0],
             dwell_min: 180.0,
             cycles: 0,
         }
@@ -178,6 +200,9 @@ pub struct PlateEffect {
     pub enabled: bool,
     /// σ of each pinhole's position per axis, µm (assumption: a photolithographic mask's 1 µm).
     pub pinhole_position_um: f64,
+    /// σ of each pinhole's diameter, µm (assumption: 0.5 µm on `[rig] pinhole_diameter_um`);
+    /// its flux goes as the diameter squared.
+    pub pinhole_diameter_um: f64,
 }
 
 impl Default for PlateEffect {
@@ -185,6 +210,7 @@ impl Default for PlateEffect {
         Self {
             enabled: true,
             pinhole_position_um: 1.0,
+            pinhole_diameter_um: 0.5,
         }
     }
 }
@@ -204,6 +230,48 @@ pub struct SourceEffect {
     pub pwm_frequency_hz: f64,
     /// The drift's total swing over the sweep, relative (the seed paper's 2 %).
     pub drift: f64,
+}
+
+/// Colour. Each pinhole's light (LED × its band-pass filter × the sensor's QE) has its own
+/// rms wavelength λ (the truth's `rms_wavelength_nm`); against the reference λ₀:
+///
+/// - lateral colour (chromatic difference of magnification) scales its off-axis angle by
+///   1 + (κ_collimator + κ_sensor)·(λ − λ₀);
+/// - focal shift: the collimator's Δf_c = β_c·(λ − λ₀) puts the pinhole off its focus, a
+///   defocus of Δf_c·(f_sensor/f_collimator)² at the sensor (longitudinal magnification), and
+///   the sensor lens's own β_s·(λ − λ₀) adds; the blur's rms, |Δz|/(4N), adds in quadrature
+///   to the star's σ (Gaussian PSF stars).
+///
+/// These are the optics' design, not draws: the same in every trial.
+#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
+pub struct ChromaticEffect {
+    /// Switch.
+    pub enabled: bool,
+    /// λ₀, nm (assumption: the HeNe line at which a collimator is usually aligned).
+    pub reference_nm: f64,
+    /// κ of the collimator, ppm/nm (assumption: 1e-4 of magnification across 400–1100 nm).
+    pub collimator_lateral_ppm_per_nm: f64,
+    /// κ of the sensor's lens, ppm/nm (assumption: 2e-4 across the band).
+    pub sensor_lateral_ppm_per_nm: f64,
+    /// β_c, the collimator's focal shift, µm/nm (assumption: an achromat's secondary
+    /// spectrum, f/2000 across the band: 0.8 µm/nm).
+    pub collimator_focal_shift_um_per_nm: f64,
+    /// β_s, the sensor lens's focal shift, µm/nm (assumption: 10 µm across the band).
+    pub sensor_focal_shift_um_per_nm: f64,
+}
+
+impl Default for ChromaticEffect {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            reference_nm: 632.8,
+            collimator_lateral_ppm_per_nm: 0.15,
+            sensor_lateral_ppm_per_nm: 0.3,
+            collimator_focal_shift_um_per_nm: 0.8,
+            sensor_focal_shift_um_per_nm: 0.015,
+        }
+    }
 }
 
 impl Default for SourceEffect {
@@ -294,12 +362,66 @@ impl BudgetConfig {
         )?;
         let p = &self.process;
         let positive = Range::closed(1e-3, 1e6);
-        check_range(
-            "budget.process.fixture_tau_min",
-            p.fixture_tau_min,
-            positive,
+        for k in 0..3 {
+            check_range(
+                &format!("budget.process.fixture_tau_min[{k}]"),
+                p.fixture_tau_min[k],
+                positive,
+            )?;
+            check_range(
+                &format!("budget.process.sensor_tau_min[{k}]"),
+                p.sensor_tau_min[k],
+                positive,
+            )?;
+        }
+        nonneg("air_path.pressure_defocus_um", a.pressure_defocus_um, 1e4)?;
+        nonneg(
+            "instrument.x_ccd_orientation_arcsec",
+            i.x_ccd_orientation_arcsec,
+            3600.0 * 45.0,
         )?;
-        check_range("budget.process.sensor_tau_min", p.sensor_tau_min, positive)?;
+        nonneg(
+            "instrument.prism_pyramidal_arcsec",
+            i.prism_pyramidal_arcsec,
+            3600.0,
+        )?;
+        nonneg(
+            "instrument.prism_orthogonality_arcsec",
+            i.prism_orthogonality_arcsec,
+            3600.0,
+        )?;
+        nonneg(
+            "plate.pinhole_diameter_um",
+            self.plate.pinhole_diameter_um,
+            1e3,
+        )?;
+        let c = &self.chromatic;
+        check_range(
+            "budget.chromatic.reference_nm",
+            c.reference_nm,
+            Range::closed(200.0, 2000.0),
+        )?;
+        for (k, v) in [
+            (
+                "collimator_lateral_ppm_per_nm",
+                c.collimator_lateral_ppm_per_nm,
+            ),
+            ("sensor_lateral_ppm_per_nm", c.sensor_lateral_ppm_per_nm),
+            (
+                "collimator_focal_shift_um_per_nm",
+                c.collimator_focal_shift_um_per_nm,
+            ),
+            (
+                "sensor_focal_shift_um_per_nm",
+                c.sensor_focal_shift_um_per_nm,
+            ),
+        ] {
+            check_range(
+                &format!("budget.chromatic.{k}"),
+                v,
+                Range::closed(-1e3, 1e3),
+            )?;
+        }
         check_range("budget.process.dwell_min", p.dwell_min, positive)?;
         check_range(
             "budget.process.cycles",
