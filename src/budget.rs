@@ -1064,7 +1064,10 @@ mod tests {
         }
         // The window's pressure defocus blurs every pinhole by 5 µm/(4N)/pitch.
         let want = 5.0 / (4.0 * 50.0 / 30.0) / 5.5;
-        assert!(e.pinholes.values().all(|p| (p.extra_sigma_px - want).abs() < 1e-12));
+        assert!(e
+            .pinholes
+            .values()
+            .all(|p| (p.extra_sigma_px - want).abs() < 1e-12));
         // At 45 °C: σ = 0.002 × 25 = 0.05″ per axis.
         let spread: Vec<f64> = e.star_path_rad[1].iter().map(|v| v[2]).collect();
         assert!(spread.iter().all(|z| z.abs() < 6.0 * 0.05 / ARCSEC_PER_RAD));

@@ -320,6 +320,79 @@ fn thermal_lag_biases_the_rates_as_the_lagged_thermal_model_predicts() {
     assert!(worst > 0.005, "the lag is too small to test: {worst}");
 }
 
+/// The reading's constants off (k_x, k_y and the collimator's f the reading assumes): eq. 5–7
+/// read a roll change as (1 + ε_y)/(1 + ε_f) of itself (α = ½·atan(k_y·y), k = pitch/f), eq.
+/// 1–4 a tilt change as 1/(1 + ε_f). So A and B read as scaled, and s⊗b = A⁻¹⊗raw, b =
+/// B⁻¹⊗raw err by −(scale − 1) times the fixture's (m) and the flange's (m⊗s) own rates, from
+/// `[thermal]` alone. Across the frames the reading's noise cancels in all − none but for its
+/// ε-scaled part (< 0.1 of a standard error).
+#[test]
+fn the_readings_constants_scale_the_prisms_as_eq_1_to_7_predict() {
+    let Some(mut r) = renderer() else { return };
+    let cfg = config(|b| {
+        let i = &mut b.instrument;
+        i.enabled = true;
+        i.k_tolerance = 0.1;
+        i.focal_tolerance = 0.05;
+        i.measurement_matrix_arcsec = 0.0;
+        i.autocollimator_repeatability_arcsec = 0.0;
+        i.x_ccd_repeatability_arcsec = 0.0;
+        i.x_ccd_orientation_arcsec = 0.0;
+        i.prism_pyramidal_arcsec = 0.0;
+        i.prism_orthogonality_arcsec = 0.0;
+    });
+    let dir = tempfile::tempdir().unwrap();
+    let trials = run(&mut r, &cfg, &params(1, 1), dir.path(), |_, _| {}).unwrap();
+    let t = &trials[0];
+    let rig = cfg.rig().unwrap();
+    let e = draw_errors(
+        &cfg.budget,
+        &rig_facts(&cfg, &rig, &[]),
+        &TEMPS,
+        1,
+        0,
+        Scenario::all(),
+    );
+    let (ey, ef) = (e.reader_k_error.1, e.reader_focal_error);
+    assert!(
+        ey.abs() > 0.01 && ef.abs() > 0.005,
+        "draws too small to test: {ey} {ef}"
+    );
+    let scale = [(1.0 + ey) / (1.0 + ef), 1.0 / (1.0 + ef), 1.0 / (1.0 + ef)];
+    let th = cfg.thermal.model();
+    let mut worst = 0.0f64;
+    for (all, none) in scenario(t, "all")
+        .errors
+        .iter()
+        .zip(&scenario(t, "none").errors)
+    {
+        let k = ["x", "y", "z"].iter().position(|a| *a == all.axis).unwrap();
+        let low = all.range.ends_with("..20");
+        let pick = |r: &starplate::decouple::thermal::Rates| if low { r.low[k] } else { r.high[k] };
+        let prism_rate = if all.quantity == "boresight" {
+            pick(&th.fixture) + pick(&th.flange)
+        } else {
+            pick(&th.fixture)
+        };
+        let predicted = -(scale[k] - 1.0) * prism_rate;
+        let measured = all.error_arcsec_per_c - none.error_arcsec_per_c;
+        eprintln!(
+            "{} {} {}: measured {measured:.6}, predicted {predicted:.6}, stderr {:.5}",
+            all.range, all.axis, all.quantity, all.stderr_arcsec_per_c
+        );
+        let tol = 0.03 * predicted.abs() + 0.1 * all.stderr_arcsec_per_c;
+        assert!(
+            (measured - predicted).abs() <= tol,
+            "{} {} {}: measured {measured:.6} ″/°C, predicted {predicted:.6}",
+            all.range,
+            all.axis,
+            all.quantity
+        );
+        worst = worst.max(predicted.abs());
+    }
+    assert!(worst > 0.002, "too small to test: {worst}");
+}
+
 /// An error put in by hand far above the rest (the X-CCD drifting 2 ″/°C about the boresight,
 /// ~40× the default) is named first, and the next effect's contribution is far below it.
 #[test]
