@@ -183,6 +183,8 @@ pub struct TrialResult {
     pub scenarios: Vec<ScenarioResult>,
     /// Its wall time, s.
     pub elapsed_s: f64,
+    /// The renderer that drew its frames (GPU adapter or the CPU reference).
+    pub adapter: String,
 }
 
 /// One row of the budget's distribution (contract keys).
@@ -611,15 +613,26 @@ fn rate_errors(rates: &[RateRow]) -> Vec<RateError> {
     out
 }
 
-/// The budget's identity: the configuration, the parameters that shape a trial, the code.
+/// The budget's identity: the configuration (a plate file by its contents), the parameters
+/// that shape a trial, and the build ([`crate::BUILD_ID`]: the code). Not the renderer: shards
+/// on different machines merge (each trial records its adapter; a GPU's f32 frames and the
+/// CPU's f64 ones differ in their last bits, so "bit for bit" holds on one backend).
 pub fn budget_key(cfg: &Config, p: &BudgetParams) -> Result<String> {
     let toml = toml::to_string(cfg).map_err(|e| Error::Invalid {
         key: "budget".into(),
         message: format!("the configuration does not serialise: {e}"),
     })?;
     let mut h = Sha256::new();
-    h.update(env!("CARGO_PKG_VERSION").as_bytes());
+    h.update(crate::BUILD_ID.as_bytes());
     h.update(toml.as_bytes());
+    // A plate read from a file: its contents, not only its path.
+    if let Some(path) = &cfg.plate.csv_path {
+        let bytes = std::fs::read(path).map_err(|source| Error::Io {
+            path: path.clone(),
+            source,
+        })?;
+        h.update(&bytes);
+    }
     h.update(format!(
         "{:?}|{}|{}",
         p.temps_c, p.sensitivity_trials, p.star_frames_per_temperature
@@ -652,6 +665,12 @@ pub fn run(
         return Err(Error::Invalid {
             key: "--trials".into(),
             message: "0: expected at least one trial".into(),
+        });
+    }
+    if p.star_frames_per_temperature == 0 {
+        return Err(Error::Invalid {
+            key: "--frames-per-temp".into(),
+            message: "0: expected at least one star frame a temperature".into(),
         });
     }
     let b = &cfg.budget;
@@ -724,6 +743,7 @@ pub fn run(
             trial,
             scenarios: rows,
             elapsed_s: t0.elapsed().as_secs_f64(),
+            adapter: renderer.adapter(),
         };
         let json = serde_json::to_string_pretty(&t).map_err(|e| Error::Invalid {
             key: "budget".into(),
@@ -737,9 +757,13 @@ pub fn run(
 }
 
 /// Reads every trial file under `dirs`' `trials/` folders (the shards' output folders, or
-/// one folder they share): one budget's, each trial once.
-pub fn read_trials(dirs: &[PathBuf]) -> Result<Vec<TrialResult>> {
-    let mut all: Vec<TrialResult> = Vec::new();
+/// one folder they share): one budget's, each trial once. `expected`: the trial count the
+/// run was asked for (trials 0…N−1 must all be there; files of higher trials, left by a
+/// larger run, are left out); without it, the trials present must be 0…K−1 with no gap. The
+/// same trial in two folders must hold the same result.
+pub fn read_trials(dirs: &[PathBuf], expected: Option<u32>) -> Result<Vec<TrialResult>> {
+    let mut all: std::collections::BTreeMap<u32, (TrialResult, PathBuf)> = Default::default();
+    let mut key: Option<String> = None;
     for d in dirs {
         let folder = d.join("trials");
         let entries = std::fs::read_dir(&folder).map_err(|source| Error::Io {
@@ -760,32 +784,62 @@ pub fn read_trials(dirs: &[PathBuf]) -> Result<Vec<TrialResult>> {
                 key: path.display().to_string(),
                 message: format!("not a budget trial: {e}"),
             })?;
-            if let Some(first) = all.first() {
-                if first.key != t.key {
+            match &key {
+                Some(k) if *k != t.key => {
                     return Err(Error::Invalid {
                         key: path.display().to_string(),
-                        message: "a trial of another budget (configuration or parameters differ)"
+                        message: "a trial of another budget (configuration, parameters or \
+                                  code differ)"
                             .into(),
+                    })
+                }
+                None => key = Some(t.key.clone()),
+                _ => {}
+            }
+            if expected.is_some_and(|n| t.trial >= n) {
+                continue;
+            }
+            if let Some((other, at)) = all.get(&t.trial) {
+                let same = other.scenarios == t.scenarios;
+                if !same {
+                    return Err(Error::Invalid {
+                        key: path.display().to_string(),
+                        message: format!(
+                            "trial {} differs from the same trial in {} (another renderer?)",
+                            t.trial,
+                            at.display()
+                        ),
                     });
                 }
+                continue;
             }
-            if !all.iter().any(|a| a.trial == t.trial) {
-                all.push(t);
-            }
+            all.insert(t.trial, (t, path));
         }
     }
-    all.sort_by_key(|t| t.trial);
     if all.is_empty() {
         return Err(Error::Invalid {
             key: "budget merge".into(),
             message: "no trial files found".into(),
         });
     }
-    Ok(all)
+    let want = expected.unwrap_or_else(|| all.keys().next_back().map_or(0, |k| k + 1));
+    if let Some(missing) = (0..want).find(|k| !all.contains_key(k)) {
+        return Err(Error::Invalid {
+            key: "budget merge".into(),
+            message: format!(
+                "trial {missing} of 0…{} is missing (a shard not run, or not finished?)",
+                want - 1
+            ),
+        });
+    }
+    Ok(all.into_values().map(|(t, _)| t).collect())
 }
 
 /// The `q`-quantile (linear between order statistics) of `v`.
 pub fn quantile(v: &[f64], q: f64) -> f64 {
+    if v.iter().any(|x| x.is_nan()) {
+        return f64::NAN;
+    }
     let mut s = v.to_vec();
     s.sort_by(f64::total_cmp);
     if s.is_empty() {
@@ -844,7 +898,13 @@ fn worst_rms(trials: &[TrialResult], scenario: &str, minus: Option<&str>) -> Opt
             }
             None => v.clone(),
         };
-        worst = worst.max(rms(&d));
+        let r = rms(&d);
+        // A NaN (a rate that could not be fitted) poisons the figure instead of vanishing.
+        worst = if r.is_nan() || worst.is_nan() {
+            f64::NAN
+        } else {
+            worst.max(r)
+        };
     }
     Some(worst)
 }
@@ -884,10 +944,16 @@ pub fn summarise(trials: &[TrialResult]) -> BudgetReport {
             contribution_arcsec_per_c: c,
         });
     }
-    sensitivity.sort_by(|a, b| {
-        b.contribution_arcsec_per_c
-            .total_cmp(&a.contribution_arcsec_per_c)
-    });
+    // Largest first; a NaN contribution last (it names no dominant effect).
+    let rank = |s: &Sensitivity| {
+        let c = s.contribution_arcsec_per_c;
+        if c.is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            c
+        }
+    };
+    sensitivity.sort_by(|a, b| rank(b).total_cmp(&rank(a)));
     BudgetReport {
         trials: trials.len(),
         meets_0_02: !rates.is_empty()
@@ -895,7 +961,10 @@ pub fn summarise(trials: &[TrialResult]) -> BudgetReport {
                 .iter()
                 .all(|r| r.p95_abs_arcsec_per_c <= CLAIM_ARCSEC_PER_C),
         rates,
-        dominant_effect: sensitivity.first().map(|s| s.effect.clone()),
+        dominant_effect: sensitivity
+            .first()
+            .filter(|s| s.contribution_arcsec_per_c.is_finite())
+            .map(|s| s.effect.clone()),
         sensitivity,
         noise_only_sigma_arcsec_per_c: worst_rms(trials, "none", None),
         elapsed_s: trials.iter().map(|t| t.elapsed_s).sum(),
@@ -1016,6 +1085,16 @@ mod tests {
         let c0 = gauss4(b.seed, 0, 0, draws::RIG_COEFFICIENTS);
         // 10 °C of rig: δ = c·σ·10 µm, over 1122.5 mm.
         let du = c0[0] * b.rig_thermal.plate_lateral_um_per_c * 10.0;
+        let dv = c0[1] * b.rig_thermal.plate_lateral_um_per_c * 10.0;
+        let rot = c0[2] * b.rig_thermal.plate_rotation_arcsec_per_c * 10.0 / ARCSEC_PER_RAD;
+        assert!((e.star_path_rad[0][0][1] - dv / 1_122_500.0).abs() < 1e-15);
+        assert!((e.star_path_rad[0][0][0] - rot).abs() < 1e-15);
+        // The autocollimator's and the X-CCD's turn on the return path only.
+        let c1 = gauss4(b.seed, 0, 1, draws::RIG_COEFFICIENTS);
+        let ac = [c1[1] * 0.05, c0[3] * 0.05, c1[0] * 0.05].map(|a| a * 10.0 / ARCSEC_PER_RAD);
+        for (got, want) in e.return_path_rad[0].iter().zip(ac) {
+            assert!((got - want).abs() < 1e-15);
+        }
         let expect = -du / 1_122_500.0;
         assert!(
             (e.star_path_rad[0][0][2] - expect).abs() < 1e-15,

@@ -192,6 +192,11 @@ fn moved_pinholes(
         s.x_px += p.offset_px.0;
         s.y_px += p.offset_px.1;
         s.electrons_e *= flux * p.flux_factor;
+        if let Some(sky) = s.sky.as_mut() {
+            for b in sky.band_electrons_e.iter_mut() {
+                *b *= flux * p.flux_factor;
+            }
+        }
         s.sigma_px = s.sigma_px.hypot(p.extra_sigma_px);
         let scale = scale * p.angular_scale;
         if q != DQuat::IDENTITY || scale != 1.0 {
@@ -453,10 +458,13 @@ fn read_prisms(
         None,
     )?;
     let ac = &rig.autocollimator;
-    // The reading's constants, as the rig knows them (`errors`: to a tolerance).
-    let f_mm = rig.geometry.collimator.focal_length_mm * (1.0 + errors.reader_focal_error);
+    // The reading's constants, as the rig knows them (`errors`: to a tolerance): the focal
+    // length of eq. 1–4, and k_x, k_y of eq. 5–7, calibrated on their own (k = pitch/f by
+    // design, its error its own).
+    let f_true_mm = rig.geometry.collimator.focal_length_mm;
+    let f_mm = f_true_mm * (1.0 + errors.reader_focal_error);
     let pitch_mm = ac.pixel_pitch_um * 1e-3;
-    let k = pitch_mm / f_mm;
+    let k = pitch_mm / f_true_mm;
     let (kx, ky) = (
         k * (1.0 + errors.reader_k_error.0),
         k * (1.0 + errors.reader_k_error.1),

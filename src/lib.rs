@@ -96,3 +96,12 @@ pub mod types;
 pub mod views;
 
 pub use error::{Error, Result};
+
+/// This build's identity: the crate's version and a digest of its sources, shaders and assets
+/// (`build.rs`). What is cached on disk (budget trials, PSF atlases) is keyed by it, so a
+/// changed code never reuses a stale result.
+pub const BUILD_ID: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    "+",
+    env!("STARPLATE_SOURCE_DIGEST")
+);

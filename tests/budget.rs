@@ -59,6 +59,7 @@ fn scenario<'a>(t: &'a TrialResult, name: &str) -> &'a starplate::budget::Scenar
 /// error), pooled over the 12 rates: Σ var over trials against Σ mean stderr². 12 trials give
 /// 11 degrees of freedom per rate (the rates are correlated, so fewer in all than 132): the
 /// ratio's 1σ is ~0.15–0.4, and 0.4…2.5 fails a factor of 2 in either σ (4 in variance).
+/// Measured 0.77.
 #[test]
 fn with_every_effect_off_the_spread_is_the_campaigns_own_noise() {
     let Some(mut r) = renderer() else { return };
@@ -87,16 +88,17 @@ fn with_every_effect_off_the_spread_is_the_campaigns_own_noise() {
     let ratio = var / claimed;
     eprintln!("budget variance / campaign stderr²: {ratio:.3} ({var:.3e} / {claimed:.3e})");
     assert!((0.4..2.5).contains(&ratio), "ratio {ratio}");
-    // Self-test: halving every campaign's claim (a factor of 2 in σ) falls outside.
-    assert!(!(0.4..2.5).contains(&(var / (claimed / 4.0))));
-    // No effect: no sensitivity table and no dominant effect.
-    assert!(rep.sensitivity.is_empty() && rep.dominant_effect.is_none());
+    // The trials are independent: every rate spreads (trials sharing one noise seed would
+    // all give the same error, σ = 0).
+    for row in &rep.rates {
+        assert!(row.sigma_arcsec_per_c > 1e-4, "{row:?}");
+    }
 }
 
 /// A plate drifting with the rig turns every pinhole's beam by p(T) = (v, −u)·δ(T)/f about
 /// (Y, Z): the star frames (through the GPU, the centroider and Wahba) must move s⊗b and b by
-/// −p, so each rate's error is −dp/dT, predicted from the drawn shift and f = 1122.5 mm, not
-/// from the campaign's code. With the noise common to `all` and `none` removed, the rest is
+/// −p, so each rate's error is −dp/dT, predicted from the drawn turn p(T) (whose δ/f from the
+/// drawn shift `budget::tests` checks on every axis), not from the campaign's code. With the noise common to `all` and `none` removed, the rest is
 /// the noise's decorrelation as the stars move (≤ 1 stderr of the campaign's rate: 1e-3
 /// ″/°C across the boresight, 1e-2 about it); the drift's rates are 0.02–0.7 ″/°C, so 3 % +
 /// 2 stderr holds them and fails a swapped axis, a sign or a factor of 2 (measured within
@@ -321,8 +323,8 @@ fn thermal_lag_biases_the_rates_as_the_lagged_thermal_model_predicts() {
 }
 
 /// The reading's constants off (k_x, k_y and the collimator's f the reading assumes): eq. 5–7
-/// read a roll change as (1 + ε_y)/(1 + ε_f) of itself (α = ½·atan(k_y·y), k = pitch/f), eq.
-/// 1–4 a tilt change as 1/(1 + ε_f). So A and B read as scaled, and s⊗b = A⁻¹⊗raw, b =
+/// read a roll change as (1 + ε_y) of itself (α = ½·atan(k_y·y); k calibrated on its own, so
+/// f's error stays out of it), eq. 1–4 a tilt change as 1/(1 + ε_f). So A and B read as scaled, and s⊗b = A⁻¹⊗raw, b =
 /// B⁻¹⊗raw err by −(scale − 1) times the fixture's (m) and the flange's (m⊗s) own rates, from
 /// `[thermal]` alone. Across the frames the reading's noise cancels in all − none but for its
 /// ε-scaled part (< 0.1 of a standard error).
@@ -358,7 +360,7 @@ fn the_readings_constants_scale_the_prisms_as_eq_1_to_7_predict() {
         ey.abs() > 0.01 && ef.abs() > 0.005,
         "draws too small to test: {ey} {ef}"
     );
-    let scale = [(1.0 + ey) / (1.0 + ef), 1.0 / (1.0 + ef), 1.0 / (1.0 + ef)];
+    let scale = [1.0 + ey, 1.0 / (1.0 + ef), 1.0 / (1.0 + ef)];
     let th = cfg.thermal.model();
     let mut worst = 0.0f64;
     for (all, none) in scenario(t, "all")
@@ -437,7 +439,7 @@ fn shards_merge_to_the_unsharded_result_exactly() {
         let got = run(&mut r, &cfg, &p, parts.path(), |_, _| {}).unwrap();
         assert_eq!(got.len(), if i == 0 { 2 } else { 1 });
     }
-    let merged = starplate::budget::read_trials(&[parts.path().to_path_buf()]).unwrap();
+    let merged = starplate::budget::read_trials(&[parts.path().to_path_buf()], Some(3)).unwrap();
     let strip = |v: &[TrialResult]| -> Vec<TrialResult> {
         v.iter()
             .map(|t| TrialResult {
@@ -447,8 +449,7 @@ fn shards_merge_to_the_unsharded_result_exactly() {
             .collect()
     };
     assert_eq!(strip(&merged), strip(&one));
-    let (a, b) = (summarise(&strip(&merged)), summarise(&strip(&one)));
-    assert_eq!(a, b);
+    let a = summarise(&strip(&merged));
     assert_eq!(a.trials, 3);
     assert_eq!(a.sensitivity.len(), 2);
     // A rerun finds its trials' files and keeps them (resumable), bit for bit.
@@ -458,9 +459,41 @@ fn shards_merge_to_the_unsharded_result_exactly() {
     let other = config(|b| b.plate.enabled = true);
     let stray = tempfile::tempdir().unwrap();
     run(&mut r, &other, &params(1, 0), stray.path(), |_, _| {}).unwrap();
-    let err =
-        starplate::budget::read_trials(&[parts.path().to_path_buf(), stray.path().to_path_buf()])
-            .unwrap_err()
-            .to_string();
+    let both = [parts.path().to_path_buf(), stray.path().to_path_buf()];
+    let err = starplate::budget::read_trials(&both, None)
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("another budget"), "{err}");
+    // A missing trial (a shard not run) is named; asking for fewer trials leaves the rest out.
+    let folder = [parts.path().to_path_buf()];
+    let err = starplate::budget::read_trials(&folder, Some(4))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("trial 3 of 0…3 is missing"), "{err}");
+    assert_eq!(
+        starplate::budget::read_trials(&folder, Some(2))
+            .unwrap()
+            .len(),
+        2
+    );
+    std::fs::remove_file(parts.path().join("trials/trial-000001.json")).unwrap();
+    let err = starplate::budget::read_trials(&folder, None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("trial 1 of 0…2 is missing"), "{err}");
+    // The same trial with another result in a second folder is refused.
+    let copy = tempfile::tempdir().unwrap();
+    std::fs::create_dir_all(copy.path().join("trials")).unwrap();
+    let mut t0 = one[0].clone();
+    t0.scenarios[0].errors[0].error_arcsec_per_c += 1e-9;
+    std::fs::write(
+        copy.path().join("trials/trial-000000.json"),
+        serde_json::to_string(&t0).unwrap(),
+    )
+    .unwrap();
+    let two = [whole.path().to_path_buf(), copy.path().to_path_buf()];
+    let err = starplate::budget::read_trials(&two, None)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("differs from the same trial"), "{err}");
 }

@@ -1005,6 +1005,82 @@ fn campaign<'py>(
     )
 }
 
+/// The Monte Carlo error budget of `cfg`'s calibration (the CLI's `budget --json`): `trials`
+/// campaigns with the `[budget]` effects drawn per trial, the first `sensitivity_trials` also
+/// each effect alone and all but it; one file per trial under `out/trials/` (a rerun keeps
+/// them). `shard` (i, n) runs trials i, i + n, … and the report then covers this shard's
+/// trials only (`budget_merge` summarises every shard's). Returns "trials", "rates" (mean,
+/// sigma, p95 |error| per range, axis and quantity, ″/°C), "sensitivity", "meets_0_02",
+/// "dominant_effect", "noise_only_sigma_arcsec_per_c", "elapsed_s".
+#[pyfunction]
+#[pyo3(signature = (cfg, out, trials = 100, sensitivity_trials = 5, temps = "-25:60:5", frames_per_temp = 1, shard = (0, 1), renderer = None))]
+#[allow(clippy::too_many_arguments)]
+fn budget<'py>(
+    py: Python<'py>,
+    cfg: &PyConfig,
+    out: PathBuf,
+    trials: u32,
+    sensitivity_trials: u32,
+    temps: &str,
+    frames_per_temp: u32,
+    shard: (u32, u32),
+    renderer: Option<&Bound<'py, PyRenderer>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let temps_c = starplate::campaign::parse_temps(temps).map_err(py_err)?;
+    if !(1..=100_000).contains(&trials) {
+        return Err(value_err(format!("`trials` = {trials}: expected 1…100000")));
+    }
+    if !(1..=1000).contains(&frames_per_temp) {
+        return Err(value_err(format!(
+            "`frames_per_temp` = {frames_per_temp}: expected 1…1000 star frames a temperature"
+        )));
+    }
+    let shard =
+        starplate::batch::Shard::parse(&format!("{}/{}", shard.0, shard.1)).map_err(py_err)?;
+    let params = starplate::budget::BudgetParams {
+        temps_c,
+        trials,
+        sensitivity_trials: sensitivity_trials.min(trials),
+        star_frames_per_temperature: frames_per_temp,
+        shard,
+        atlas_cache: AtlasCache::user(),
+    };
+    let run = |inner: &mut Renderer| {
+        starplate::budget::run(inner, &cfg.cfg, &params, &out, |_, _| {})
+            .map(|t| starplate::budget::summarise(&t))
+    };
+    let rep = match renderer {
+        Some(r) => {
+            let mut r = r.borrow_mut();
+            let inner = &mut r.inner;
+            py.detach(|| run(inner))
+        }
+        None => py.detach(|| {
+            let (mut inner, _) = Renderer::open(BackendChoice::Auto)?;
+            run(&mut inner)
+        }),
+    }
+    .map_err(py_err)?;
+    json_to_py(py, &to_json(&rep)?)
+}
+
+/// Summarises the budget trials under each of `dirs` (`budget merge`): the same report.
+/// `trials`: the count the run was asked for (0…N−1 must all be there).
+#[pyfunction]
+#[pyo3(signature = (dirs, trials = None))]
+fn budget_merge<'py>(
+    py: Python<'py>,
+    dirs: Vec<PathBuf>,
+    trials: Option<u32>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let rep = py
+        .detach(|| {
+            starplate::budget::read_trials(&dirs, trials).map(|t| starplate::budget::summarise(&t))
+        })
+        .map_err(py_err)?;
+    json_to_py(py, &to_json(&rep)?)
+}
+
 /// Runs a batch job (a `Config` with a `[batch]` table, or its file) into `out`, the CLI's
 /// `batch`: shard `(i, n)` renders frames i, i + n, …; `resume` keeps verified frames;
 /// `progress(done, total)` is called as frames land. Returns the report (rendered, skipped,
@@ -1117,6 +1193,8 @@ fn _starplate(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(plate, m)?)?;
     m.add_function(wrap_pyfunction!(optics_report, m)?)?;
     m.add_function(wrap_pyfunction!(campaign, m)?)?;
+    m.add_function(wrap_pyfunction!(budget, m)?)?;
+    m.add_function(wrap_pyfunction!(budget_merge, m)?)?;
     m.add_function(wrap_pyfunction!(run_batch, m)?)?;
     m.add_function(wrap_pyfunction!(merge_batch, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;

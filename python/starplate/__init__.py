@@ -33,6 +33,8 @@ __all__ = [
     "centroid",
     "plate",
     "campaign",
+    "budget",
+    "budget_merge",
     "optics_report",
     "batch",
     "batch_merge",
@@ -338,6 +340,31 @@ def campaign(cfg: Config, temps: Union[str, Sequence[float]], frames_per_temp: i
     if not isinstance(temps, str):
         temps = [float(t) for t in temps]
     return _starplate.campaign(cfg, temps, int(frames_per_temp), native)
+
+
+def budget(cfg: Config, out: Union[str, os.PathLike], trials: int = 100,
+           sensitivity_trials: int = 5, temps: str = "-25:60:5", frames_per_temp: int = 1,
+           shard: Tuple[int, int] = (0, 1), renderer: Optional[Renderer] = None
+           ) -> Dict[str, Any]:
+    """The Monte Carlo error budget (`starplate budget --json`): `trials` campaigns with the
+    [budget] effects drawn per trial, one file each under `out`/trials (a rerun keeps them);
+    the first `sensitivity_trials` also run each effect alone and all but it. `shard` (i, n)
+    runs trials i, i+n, ... (the report then covers that shard; `budget_merge` joins shards).
+    Returns "trials", "rates" (mean, sigma, p95 |error| per range, axis and quantity
+    [arcsec/deg C]), "sensitivity", "meets_0_02", "dominant_effect",
+    "noise_only_sigma_arcsec_per_c", "elapsed_s"."""
+    native = None if renderer is None else renderer._native
+    i, n = shard
+    return _starplate.budget(cfg, os.fspath(out), int(trials), int(sensitivity_trials),
+                             str(temps), int(frames_per_temp), (int(i), int(n)), native)
+
+
+def budget_merge(dirs: Sequence[Union[str, os.PathLike]],
+                 trials: Optional[int] = None) -> Dict[str, Any]:
+    """Summarises the budget trials under each of `dirs` (`starplate budget merge`); with
+    `trials`, trials 0..trials-1 must all be there."""
+    return _starplate.budget_merge([os.fspath(d) for d in dirs],
+                                   None if trials is None else int(trials))
 
 
 def batch(job: Union[Config, str, os.PathLike], out: Union[str, os.PathLike],

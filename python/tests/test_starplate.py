@@ -351,6 +351,29 @@ def test_campaign_returns_the_clis_report_shape(renderer):
         starplate.campaign(cfg, [-20.0, 40.0], frames_per_temp=0)
 
 
+def test_budget_from_python_is_the_clis_and_shards_merge(tmp_path, renderer):
+    cfg = starplate.Config.from_toml("[frame]\nwidth_px = 1024\nheight_px = 1024\n")
+    toml = tmp_path / "b.toml"
+    toml.write_text(cfg.to_toml())
+    want = json.loads(cli("budget", "--config", toml, "--temps", "0:40:20", "--trials", 2,
+                          "--sensitivity-trials", 0, "--out", tmp_path / "cli",
+                          "--json").stdout)
+    for i in range(2):
+        part = starplate.budget(cfg, tmp_path / "py", trials=2, sensitivity_trials=0,
+                                temps="0:40:20", shard=(i, 2), renderer=renderer)
+        assert part["trials"] == 1
+    got = starplate.budget_merge([tmp_path / "py"], trials=2)
+    for rep in (got, want):
+        rep.pop("elapsed_s")
+    assert got == want and got["trials"] == 2 and len(got["rates"]) == 12
+    with pytest.raises(ValueError, match="--shard"):
+        starplate.budget(cfg, tmp_path / "bad", shard=(2, 2))
+    with pytest.raises(ValueError, match="trials"):
+        starplate.budget(cfg, tmp_path / "bad", trials=0)
+    with pytest.raises(ValueError, match="trial 2 of"):
+        starplate.budget_merge([tmp_path / "py"], trials=3)
+
+
 def test_truth_frame_is_a_pandas_frame_when_pandas_is_there(renderer):
     pd = pytest.importorskip("pandas")
     f = renderer.render(small_sky(256), frame=0)

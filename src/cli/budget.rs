@@ -6,7 +6,6 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use serde::Serialize;
 use starplate::batch::Shard;
 use starplate::budget::{read_trials, run as run_budget, summarise, BudgetParams, BudgetReport};
 use starplate::campaign::parse_temps;
@@ -67,30 +66,15 @@ pub enum BudgetCommand {
         /// Print the JSON report.
         #[arg(long)]
         json: bool,
+        /// The trial count the run was asked for: trials 0…N−1 must all be there (higher
+        /// ones are left out). Without it, the trials present must run 0…K−1 with no gap.
+        #[arg(long)]
+        trials: Option<u32>,
     },
 }
 
-#[derive(Serialize)]
-struct Json<'a> {
-    trials: usize,
-    rates: &'a [starplate::budget::BudgetRate],
-    sensitivity: &'a [starplate::budget::Sensitivity],
-    noise_only_sigma_arcsec_per_c: Option<f64>,
-    meets_0_02: bool,
-    dominant_effect: &'a Option<String>,
-    elapsed_s: f64,
-}
-
 fn json_of(r: &BudgetReport) -> Result<String> {
-    Ok(serde_json::to_string_pretty(&Json {
-        trials: r.trials,
-        rates: &r.rates,
-        sensitivity: &r.sensitivity,
-        noise_only_sigma_arcsec_per_c: r.noise_only_sigma_arcsec_per_c,
-        meets_0_02: r.meets_0_02,
-        dominant_effect: &r.dominant_effect,
-        elapsed_s: r.elapsed_s,
-    })?)
+    Ok(serde_json::to_string_pretty(r)?)
 }
 
 fn markdown(r: &BudgetReport) -> String {
@@ -202,8 +186,8 @@ fn write_report(out: &Path, r: &BudgetReport, json: bool) -> Result<()> {
 
 /// Runs `budget`.
 pub fn run(a: &BudgetArgs) -> Result<()> {
-    if let Some(BudgetCommand::Merge { dirs, json }) = &a.command {
-        let trials = read_trials(dirs)?;
+    if let Some(BudgetCommand::Merge { dirs, json, trials }) = &a.command {
+        let trials = read_trials(dirs, *trials)?;
         let rep = summarise(&trials);
         return write_report(&dirs[0], &rep, *json);
     }

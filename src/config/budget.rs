@@ -120,6 +120,7 @@ pub struct InstrumentEffect {
     /// Switch.
     pub enabled: bool,
     /// Relative σ of the X-CCD's k_x and k_y (each drawn; assumption: calibrated to 0.2 %).
+    /// Eq. 5–7's rigorous roll reads k_y only (α = ½·atan(k_y·y)); k_x enters its literal form.
     pub k_tolerance: f64,
     /// Relative σ of the collimator focal length the reading uses (assumption: 1122.5 mm
     /// known to 0.1 %).
@@ -133,7 +134,9 @@ pub struct InstrumentEffect {
     /// σ of one X-CCD roll reading, ″ (assumption).
     pub x_ccd_repeatability_arcsec: f64,
     /// σ of the X-CCD's orientation about its beam as the reading knows it, ″ (assumption:
-    /// 1′): the spot's coordinates are read turned by it.
+    /// 1′): the spot's coordinates are read turned by it. The roll moves the spot along one
+    /// axis only, so a turn ψ scales the roll's change by cos ψ: a second-order effect
+    /// (1 − cos 1′ = 4e-8), which the budget shows as such.
     pub x_ccd_orientation_arcsec: f64,
     /// σ of each prism's pyramidal error, ″ (assumption: a 10″ prism): it couples the tilts
     /// into the roll reading, C[X][Y] and C[X][Z] = the error in rad.

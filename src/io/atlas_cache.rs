@@ -2,7 +2,7 @@
 //! that shapes them, so that a `render`, a `batch` or a `campaign` of the same optics builds it
 //! once.
 //!
-//! **The key** is the SHA-256 of [`FORMAT`], the crate's version, the builder (the CPU's f64
+//! **The key** is the SHA-256 of [`FORMAT`], the build's identity ([`crate::BUILD_ID`]: the version and a digest of the sources), the builder (the CPU's f64
 //! build or the named GPU adapter's f32 one: their tables differ by ~1e-6) and the atlas spec's
 //! full `Debug` text: every field of [`AtlasSpec`] (the sensor, its wavefront, the collimator's
 //! field table, the pupil offset, the bands, the colours and their weights, the pixel pitch, the
@@ -80,7 +80,7 @@ pub fn key(spec: &AtlasSpec, builder: &str) -> String {
     let mut h = Sha256::new();
     h.update(format!(
         "starplate atlas format {FORMAT}\nstarplate {}\nbuilder {builder}\n{spec:?}",
-        env!("CARGO_PKG_VERSION")
+        crate::BUILD_ID
     ));
     hex(&h.finalize())
 }
