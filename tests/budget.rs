@@ -54,6 +54,74 @@ fn scenario<'a>(t: &'a TrialResult, name: &str) -> &'a starplate::budget::Scenar
     t.scenarios.iter().find(|s| s.scenario == name).unwrap()
 }
 
+/// One rate of a trial, as a prediction sees it.
+struct Rate<'a> {
+    /// 0, 1, 2 for X, Y, Z.
+    axis: usize,
+    /// The range below the reference temperature.
+    low: bool,
+    /// `sensor_own` or `boresight`.
+    quantity: &'a str,
+    /// The sweep's indices in its range, and their temperatures, °C.
+    indices: Vec<usize>,
+    temps_c: Vec<f64>,
+}
+
+/// Holds every rate error of trial `t` (all − none: the noise common to both removed) against
+/// `predict`, within 3 % + `k_stderr` of the campaign's standard errors of that rate, printing
+/// each. `temps` is the sweep the campaign ran. Returns the largest |prediction| (for the
+/// test's "too small to test" guard) and each rate's (axis, measured error).
+fn holds_against(
+    t: &TrialResult,
+    temps: &[f64],
+    k_stderr: f64,
+    predict: impl Fn(&Rate) -> f64,
+) -> (f64, Vec<(usize, f64)>) {
+    let mut worst = 0.0f64;
+    let mut measured_all = Vec::new();
+    for (all, none) in scenario(t, "all")
+        .errors
+        .iter()
+        .zip(&scenario(t, "none").errors)
+    {
+        let axis = ["x", "y", "z"].iter().position(|a| *a == all.axis).unwrap();
+        let low = all.range.ends_with("..20");
+        let indices: Vec<usize> = (0..temps.len())
+            .filter(|&i| {
+                if low {
+                    temps[i] <= 20.0
+                } else {
+                    temps[i] >= 20.0
+                }
+            })
+            .collect();
+        let rate = Rate {
+            axis,
+            low,
+            quantity: &all.quantity,
+            temps_c: indices.iter().map(|&i| temps[i]).collect(),
+            indices,
+        };
+        let predicted = predict(&rate);
+        let measured = all.error_arcsec_per_c - none.error_arcsec_per_c;
+        eprintln!(
+            "{} {} {}: measured {measured:.6}, predicted {predicted:.6}, stderr {:.5}",
+            all.range, all.axis, all.quantity, all.stderr_arcsec_per_c
+        );
+        let tol = 0.03 * predicted.abs() + k_stderr * all.stderr_arcsec_per_c;
+        assert!(
+            (measured - predicted).abs() <= tol,
+            "{} {} {}: measured {measured:.6} ″/°C, predicted {predicted:.6}",
+            all.range,
+            all.axis,
+            all.quantity
+        );
+        worst = worst.max(predicted.abs());
+        measured_all.push((axis, measured));
+    }
+    (worst, measured_all)
+}
+
 /// With every effect off, a trial is a campaign with its own noise: the spread of the rates
 /// over trials must be the spread each campaign claims for itself (its line fit's standard
 /// error), pooled over the 12 rates: Σ var over trials against Σ mean stderr². 12 trials give
@@ -127,47 +195,15 @@ fn a_drifting_plate_moves_the_rates_by_its_own_turn_and_scales_with_its_input() 
         let facts = rig_facts(&cfg, &rig, &[]);
         let e = draw_errors(&cfg.budget, &facts, &TEMPS, 1, 0, Scenario::all());
         assert!(e.return_path_rad.iter().all(|r| *r == [0.0; 3]) && e.body_temps_c.is_empty());
-        let mut worst = 0.0f64;
-        for (all, none) in scenario(t, "all")
-            .errors
-            .iter()
-            .zip(&scenario(t, "none").errors)
-        {
-            let axis = ["x", "y", "z"].iter().position(|a| *a == all.axis).unwrap();
-            let low = all.range.ends_with("..20");
-            let sel: Vec<usize> = (0..TEMPS.len())
-                .filter(|&i| {
-                    if low {
-                        TEMPS[i] <= 20.0
-                    } else {
-                        TEMPS[i] >= 20.0
-                    }
-                })
-                .collect();
-            let x: Vec<f64> = sel.iter().map(|&i| TEMPS[i]).collect();
-            let p: Vec<f64> = sel
+        let (worst, measured) = holds_against(t, &TEMPS, 2.0, |r| {
+            let p: Vec<f64> = r
+                .indices
                 .iter()
-                .map(|&i| e.star_path_rad[i][0][axis] * ARCSEC_PER_RAD)
+                .map(|&i| e.star_path_rad[i][0][r.axis] * ARCSEC_PER_RAD)
                 .collect();
-            let predicted = -fit_line(&x, &p).0;
-            let measured = all.error_arcsec_per_c - none.error_arcsec_per_c;
-            let tol = 0.03 * predicted.abs() + 2.0 * all.stderr_arcsec_per_c;
-            eprintln!(
-                "{} {} {}: measured {measured:.5}, predicted {predicted:.5}, stderr {:.5}",
-                all.range, all.axis, all.quantity, all.stderr_arcsec_per_c
-            );
-            assert!(
-                (measured - predicted).abs() <= tol,
-                "{} {} {}: measured {measured:.5} ″/°C, predicted {predicted:.5}",
-                all.range,
-                all.axis,
-                all.quantity
-            );
-            worst = worst.max(predicted.abs());
-            if axis == 2 {
-                contributions.push(measured);
-            }
-        }
+            -fit_line(&r.temps_c, &p).0
+        });
+        contributions.extend(measured.iter().filter(|m| m.0 == 2).map(|m| m.1));
         assert!(worst > 0.05, "the drift is too small to test: {worst}");
     }
     // 1× and 2× (each range, each quantity): twice the input, twice the error.
@@ -209,43 +245,14 @@ fn a_drifting_autocollimator_moves_the_rates_by_its_own_turn() {
     let facts = rig_facts(&cfg, &rig, &[]);
     let e = draw_errors(&cfg.budget, &facts, &TEMPS, 1, 0, Scenario::all());
     assert!(e.star_path_rad.iter().flatten().all(|p| *p == [0.0; 3]));
-    let mut worst = 0.0f64;
-    for (all, none) in scenario(t, "all")
-        .errors
-        .iter()
-        .zip(&scenario(t, "none").errors)
-    {
-        let axis = ["x", "y", "z"].iter().position(|a| *a == all.axis).unwrap();
-        let low = all.range.ends_with("..20");
-        let sel: Vec<usize> = (0..TEMPS.len())
-            .filter(|&i| {
-                if low {
-                    TEMPS[i] <= 20.0
-                } else {
-                    TEMPS[i] >= 20.0
-                }
-            })
-            .collect();
-        let x: Vec<f64> = sel.iter().map(|&i| TEMPS[i]).collect();
-        let a: Vec<f64> = sel
+    let (worst, _) = holds_against(t, &TEMPS, 2.0, |r| {
+        let a: Vec<f64> = r
+            .indices
             .iter()
-            .map(|&i| e.return_path_rad[i][axis] * ARCSEC_PER_RAD)
+            .map(|&i| e.return_path_rad[i][r.axis] * ARCSEC_PER_RAD)
             .collect();
-        let predicted = fit_line(&x, &a).0;
-        let measured = all.error_arcsec_per_c - none.error_arcsec_per_c;
-        eprintln!(
-            "{} {} {}: measured {measured:.5}, predicted {predicted:.5}, stderr {:.5}",
-            all.range, all.axis, all.quantity, all.stderr_arcsec_per_c
-        );
-        assert!(
-            (measured - predicted).abs() <= 0.03 * predicted.abs() + 2.0 * all.stderr_arcsec_per_c,
-            "{} {} {}: measured {measured:.5} ″/°C, predicted {predicted:.5}",
-            all.range,
-            all.axis,
-            all.quantity
-        );
-        worst = worst.max(predicted.abs());
-    }
+        fit_line(&r.temps_c, &a).0
+    });
     assert!(worst > 0.02, "the drift is too small to test: {worst}");
 }
 
@@ -273,52 +280,18 @@ fn thermal_lag_biases_the_rates_as_the_lagged_thermal_model_predicts() {
     assert_eq!(temps.len(), 10, "up and down");
     let lag = starplate::budget::lagged_temperatures(&temps, 20.0, &cfg.budget);
     let th = cfg.thermal.model();
-    let mut worst = 0.0f64;
-    for (all, none) in scenario(t, "all")
-        .errors
-        .iter()
-        .zip(&scenario(t, "none").errors)
-    {
-        let k = ["x", "y", "z"].iter().position(|a| *a == all.axis).unwrap();
-        let low = all.range.ends_with("..20");
-        let sel: Vec<usize> = (0..temps.len())
-            .filter(|&i| {
-                if low {
-                    temps[i] <= 20.0
-                } else {
-                    temps[i] >= 20.0
-                }
-            })
-            .collect();
-        let x: Vec<f64> = sel.iter().map(|&i| temps[i]).collect();
+    let (worst, _) = holds_against(t, &temps, 2.0, |r| {
+        let k = r.axis;
         // s⊗b ≈ s + b to first order (the angles are < 10″: second order < 1e-9 ″).
         let angle = |t: f64| {
             let b = th.boresight.angles_rad(t, 20.0)[k];
             let s = th.flange.angles_rad(t, 20.0)[k];
-            ARCSEC_PER_RAD
-                * if all.quantity == "boresight" {
-                    b
-                } else {
-                    s + b
-                }
+            ARCSEC_PER_RAD * if r.quantity == "boresight" { b } else { s + b }
         };
-        let lagged: Vec<f64> = sel.iter().map(|&i| angle(lag[i].1[k])).collect();
-        let set: Vec<f64> = sel.iter().map(|&i| angle(temps[i])).collect();
-        let predicted = fit_line(&x, &lagged).0 - fit_line(&x, &set).0;
-        let measured = all.error_arcsec_per_c - none.error_arcsec_per_c;
-        eprintln!(
-            "{} {} {}: measured {measured:.5}, predicted {predicted:.5}, stderr {:.5}",
-            all.range, all.axis, all.quantity, all.stderr_arcsec_per_c
-        );
-        assert!(
-            (measured - predicted).abs() <= 0.03 * predicted.abs() + 2.0 * all.stderr_arcsec_per_c,
-            "{} {} {}: measured {measured:.5} ″/°C, predicted {predicted:.5}",
-            all.range,
-            all.axis,
-            all.quantity
-        );
-        worst = worst.max(predicted.abs());
-    }
+        let lagged: Vec<f64> = r.indices.iter().map(|&i| angle(lag[i].1[k])).collect();
+        let set: Vec<f64> = r.temps_c.iter().map(|&t| angle(t)).collect();
+        fit_line(&r.temps_c, &lagged).0 - fit_line(&r.temps_c, &set).0
+    });
     assert!(worst > 0.005, "the lag is too small to test: {worst}");
 }
 
@@ -362,36 +335,17 @@ fn the_readings_constants_scale_the_prisms_as_eq_1_to_7_predict() {
     );
     let scale = [1.0 + ey, 1.0 / (1.0 + ef), 1.0 / (1.0 + ef)];
     let th = cfg.thermal.model();
-    let mut worst = 0.0f64;
-    for (all, none) in scenario(t, "all")
-        .errors
-        .iter()
-        .zip(&scenario(t, "none").errors)
-    {
-        let k = ["x", "y", "z"].iter().position(|a| *a == all.axis).unwrap();
-        let low = all.range.ends_with("..20");
-        let pick = |r: &starplate::decouple::thermal::Rates| if low { r.low[k] } else { r.high[k] };
-        let prism_rate = if all.quantity == "boresight" {
+    let (worst, _) = holds_against(t, &TEMPS, 0.1, |r| {
+        let k = r.axis;
+        let pick =
+            |x: &starplate::decouple::thermal::Rates| if r.low { x.low[k] } else { x.high[k] };
+        let prism_rate = if r.quantity == "boresight" {
             pick(&th.fixture) + pick(&th.flange)
         } else {
             pick(&th.fixture)
         };
-        let predicted = -(scale[k] - 1.0) * prism_rate;
-        let measured = all.error_arcsec_per_c - none.error_arcsec_per_c;
-        eprintln!(
-            "{} {} {}: measured {measured:.6}, predicted {predicted:.6}, stderr {:.5}",
-            all.range, all.axis, all.quantity, all.stderr_arcsec_per_c
-        );
-        let tol = 0.03 * predicted.abs() + 0.1 * all.stderr_arcsec_per_c;
-        assert!(
-            (measured - predicted).abs() <= tol,
-            "{} {} {}: measured {measured:.6} ″/°C, predicted {predicted:.6}",
-            all.range,
-            all.axis,
-            all.quantity
-        );
-        worst = worst.max(predicted.abs());
-    }
+        -(scale[k] - 1.0) * prism_rate
+    });
     assert!(worst > 0.002, "too small to test: {worst}");
 }
 
