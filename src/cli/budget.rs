@@ -9,7 +9,6 @@ use clap::{Args, Subcommand};
 use starplate::batch::Shard;
 use starplate::budget::{read_trials, run as run_budget, summarise, BudgetParams, BudgetReport};
 use starplate::campaign::parse_temps;
-use starplate::config::Config;
 use starplate::io::atomic::write_bytes_atomic;
 use starplate::io::plot::{write_chart, Chart, Series};
 use starplate::render::{BackendChoice, Renderer};
@@ -209,10 +208,7 @@ pub fn run(a: &BudgetArgs) -> Result<()> {
         Some(s) => Shard::parse(s)?,
         None => Shard::ALL,
     };
-    let cfg = match &a.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default_scene(),
-    };
+    let cfg = super::load_config(&a.config)?;
     let (mut renderer, warning) = Renderer::open(a.backend)?;
     if let Some(w) = warning {
         eprintln!("{w}");

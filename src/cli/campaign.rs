@@ -7,7 +7,6 @@ use anyhow::{Context, Result};
 use clap::Args;
 use serde::Serialize;
 use starplate::campaign::{parse_temps, run as run_campaign, CampaignParams, CampaignReport};
-use starplate::config::Config;
 use starplate::io::atomic::write_bytes_atomic;
 use starplate::io::plot::{write_chart, Chart, Series};
 use starplate::render::{BackendChoice, Renderer};
@@ -123,10 +122,7 @@ fn plot(path: &std::path::Path, r: &CampaignReport) -> Result<()> {
 /// Runs `campaign`.
 pub fn run(a: &CampaignArgs) -> Result<()> {
     let temps = parse_temps(&a.temps)?;
-    let cfg = match &a.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default_scene(),
-    };
+    let cfg = super::load_config(&a.config)?;
     let (mut renderer, warning) = Renderer::open(a.backend)?;
     if let Some(w) = warning {
         eprintln!("{w}");

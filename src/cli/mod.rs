@@ -55,6 +55,16 @@ pub enum Command {
     Validate(config::ValidateArgs),
 }
 
+/// The configuration a `--config` value names: the file, or the embedded default scene.
+pub fn load_config(
+    path: &Option<std::path::PathBuf>,
+) -> starplate::Result<starplate::config::Config> {
+    match path {
+        Some(p) => starplate::config::Config::load(p),
+        None => Ok(starplate::config::Config::default_scene()),
+    }
+}
+
 /// The atlas cache a `--atlas-cache` value names: `off`, a folder, or (absent) the user's.
 pub fn atlas_cache(arg: &Option<String>) -> starplate::io::atlas_cache::AtlasCache {
     use starplate::io::atlas_cache::AtlasCache;

@@ -4,7 +4,6 @@ use std::path::PathBuf;
 
 use anyhow::Result;
 use clap::{Args, Subcommand};
-use starplate::config::Config;
 use starplate::optics::report;
 
 /// Optics commands.
@@ -31,10 +30,7 @@ pub struct ReportArgs {
 
 /// Runs `optics report`.
 pub fn run(a: &ReportArgs) -> Result<()> {
-    let cfg = match &a.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default_scene(),
-    };
+    let cfg = super::load_config(&a.config)?;
     cfg.validate()?;
     let optics = cfg.collimator_optics()?;
     let r = report::write(&optics, &a.out)?;

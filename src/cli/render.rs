@@ -4,7 +4,6 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Args;
-use starplate::config::Config;
 use starplate::frame::RenderOptions;
 use starplate::render::{BackendChoice, Renderer};
 use starplate::scene;
@@ -54,10 +53,7 @@ fn parse_view(s: &str) -> Result<ViewChoice, String> {
 
 /// Runs `render`. Everything is validated before the output folder is touched.
 pub fn run(args: &RenderArgs) -> Result<()> {
-    let mut cfg = match &args.config {
-        Some(p) => Config::load(p)?,
-        None => Config::default_scene(),
-    };
+    let mut cfg = super::load_config(&args.config)?;
     if let Some(s) = args.seed {
         cfg.render.seed = s;
     }
