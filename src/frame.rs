@@ -59,13 +59,15 @@ impl FrameSpec<'_> {
         }
         let d = &self.detector;
         let fields = [
-            ("background_e", d.background_e, d.background_e >= 0.0),
+            ("sky_e", d.sky_e, d.sky_e >= 0.0),
+            ("dark_e", d.dark_e, d.dark_e >= 0.0),
+            ("exposure_s", d.exposure_s, d.exposure_s >= 0.0),
+            ("pixel_pitch_um", d.pixel_pitch_um, d.pixel_pitch_um > 0.0),
             ("gain_e_per_adu", d.gain_e_per_adu, d.gain_e_per_adu > 0.0),
             ("bias_adu", d.bias_adu, true),
             ("read_noise_e", d.read_noise_e, d.read_noise_e >= 0.0),
             ("full_well_e", d.full_well_e, d.full_well_e > 0.0),
-            ("adc_inl_adu", d.adc_inl_adu, true),
-            ("defects.dark_e", d.defects.dark_e, d.defects.dark_e >= 0.0),
+            ("defects.adc_inl_adu", d.defects.adc_inl_adu, true),
         ];
         for (k, v, ok) in fields {
             if !(v.is_finite() && ok) {

@@ -246,7 +246,7 @@ pub fn render_views(
                 let mut det = rig.detector;
                 // Its own CCD: its own fixed pattern, its pitch for the cosmic-ray area.
                 det.defects.sensor_seed = det.defects.sensor_seed.wrapping_add(view.seed_offset());
-                det.defects.pixel_pitch_um = ac.pixel_pitch_um;
+                det.pixel_pitch_um = ac.pixel_pitch_um;
                 (ac.width_px, ac.height_px, rows, on, det, r)
             }
         };

@@ -148,20 +148,19 @@ fn hot_pixels_and_cosmic_rays_are_not_stars() {
     // at 300 hits cm⁻² s⁻¹ for 1 s (60× a low orbit's rate, for counts: ~170 hits), 10 µm
     // pixels, on the benchmark's sky.
     let mut det = bench_detector();
-    det.defects.dark_e = 4.0;
-    det.background_e += 4.0;
-    det.defects.hot_fraction = 1e-3;
-    det.defects.hot_factor = 100.0;
+    det.dark_e = 4.0;
+    det.defects.hot_pixel_fraction = 1e-3;
+    det.defects.hot_pixel_factor = 100.0;
     det.defects.cosmic_rate_per_cm2_s = 300.0;
-    det.defects.exposure_s = 1.0;
-    det.defects.pixel_pitch_um = 10.0;
+    det.exposure_s = 1.0;
+    det.pixel_pitch_um = 10.0;
     let side = SIDE * SPACING_PX as usize;
     let adu = render(&mut gpu, &[], det, 7);
     let img = Image::new(side, side, &adu).unwrap();
     let hot = fixed_pattern(&det.defects, side as u32, side as u32)
         .hot
         .clone();
-    let rays = cosmic_rays(&det.defects, side as u32, side as u32, 61, 7);
+    let rays = cosmic_rays(&det, side as u32, side as u32, 61, 7);
     assert!(
         hot.len() > 400 && rays.len() > 100,
         "{} hot, {} rays",

@@ -49,9 +49,11 @@ fn check_statistics(mut render: impl FnMut(&FrameSpec) -> Vec<u16>, label: &str)
     for lambda in [0.1, 1.0, 5.0, 9.9, 10.1, 30.0, 100.0, 1e3, 1e4, 1e5] {
         let gain = if lambda >= 1e4 { 4.0 } else { 1.0 };
         let det = Detector {
-            adc_inl_adu: 0.0,
             defects: starplate::model::sensor::Defects::default(),
-            background_e: lambda,
+            sky_e: lambda,
+            dark_e: 0.0,
+            exposure_s: 1.0,
+            pixel_pitch_um: 10.0,
             gain_e_per_adu: gain,
             bias_adu: 100.0,
             read_noise_e: 3.0,
@@ -130,7 +132,7 @@ fn chi2_critical(dof: f64) -> f64 {
 
 fn shot_only(lambda: f64) -> Detector {
     Detector {
-        background_e: lambda,
+        sky_e: lambda,
         shot_noise: true,
         ..noiseless_detector()
     }
@@ -252,10 +254,11 @@ fn gpu_and_cpu_draw_the_same_noise() {
     };
     // The scene's background has the host's Poisson tables; a zero background has none, so
     // that frame runs the shader variant without them (the stars' whole means inverted).
-    assert!(starplate::model::detector::background_cdf(spec.detector.background_e).is_some());
+    assert!(starplate::model::detector::background_cdf(spec.detector.background_e()).is_some());
     assert!(starplate::model::detector::background_cdf(0.0).is_none());
     let mut no_tables = spec.clone();
-    no_tables.detector.background_e = 0.0;
+    no_tables.detector.sky_e = 0.0;
+    no_tables.detector.dark_e = 0.0;
     for spec in [&no_tables, &spec] {
         let gpu_adu = g.render(spec, &POISONED).unwrap().adu;
         let cpu_adu = render_cpu(spec, &RenderOptions::default()).adu;
@@ -283,7 +286,7 @@ fn gpu_and_cpu_draw_the_same_noise() {
 fn full_well_clips_and_adc_saturates_on_the_gpu() {
     let Some(mut g) = gpu() else { return };
     let d = Detector {
-        background_e: 2e5,
+        sky_e: 2e5,
         full_well_e: 1e5,
         gain_e_per_adu: 4.0,
         bias_adu: 10.0,
@@ -304,7 +307,7 @@ fn full_well_clips_and_adc_saturates_on_the_gpu() {
     // Rounding: 10.5 e⁻ at gain 1 → 11 (half up), 10.49 → 10.
     for (bg, want) in [(10.5, 11u16), (10.49, 10)] {
         let d = Detector {
-            background_e: bg,
+            sky_e: bg,
             ..noiseless_detector()
         };
         let adu = g.render(&flat(5, 3, d, 1, 0), &POISONED).unwrap().adu;

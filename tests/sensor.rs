@@ -20,19 +20,17 @@ const POISONED: RenderOptions = RenderOptions {
 fn all_defects() -> Defects {
     Defects {
         sensor_seed: 7,
-        dark_e: 4.0,
         prnu_sigma: 0.02,
         dsnu_sigma: 0.4,
-        hot_fraction: 0.01,
-        hot_factor: 40.0,
-        dead_fraction: 0.005,
+        hot_pixel_fraction: 0.01,
+        hot_pixel_factor: 40.0,
+        dead_pixel_fraction: 0.005,
         bad_column_fraction: 0.02,
         column_offset_sigma_adu: 3.0,
         vignetting_corner: 0.2,
         blooming: true,
+        adc_inl_adu: 4.0,
         cosmic_rate_per_cm2_s: 2e4,
-        exposure_s: 1.0,
-        pixel_pitch_um: 10.0,
         depletion_depth_um: 15.0,
     }
 }
@@ -49,15 +47,14 @@ fn spec<'a>(stars: &'a [StarOnDetector], det: Detector, seed: u64, frame: u32) -
     }
 }
 
-/// A noiseless detector with `defects`, `full_well_e` and the ADC's bow of `all_defects`'
-/// sensor (4 ADU).
+/// A noiseless detector with `defects`, `full_well_e`, sky 6 e⁻ and dark 4 e⁻.
 fn noiseless_with(defects: Defects, full_well_e: f64) -> Detector {
     Detector {
-        background_e: 10.0,
+        sky_e: 6.0,
+        dark_e: 4.0,
         bias_adu: 100.0,
         full_well_e,
         defects,
-        adc_inl_adu: 4.0,
         ..noiseless_detector()
     }
 }
@@ -162,7 +159,7 @@ fn gpu_and_cpu_draw_the_same_noise_with_every_defect() {
     let stars = random_stars(22, 120, 160, 128);
     let det = Detector {
         defects: all_defects(),
-        adc_inl_adu: 4.0,
+        dark_e: 4.0,
         ..starplate::config::Config::default().detector()
     };
     let s = spec(&stars, det, 5, 2);
@@ -185,7 +182,7 @@ fn frames_wider_than_the_uniform_column_block_keep_their_column_offsets() {
     let stars = random_stars(23, 60, w, h);
     let noisy = Detector {
         defects: all_defects(),
-        adc_inl_adu: 4.0,
+        dark_e: 4.0,
         ..starplate::config::Config::default().detector()
     };
     for det in [noiseless_with(all_defects(), 1e5), noisy] {
@@ -233,7 +230,7 @@ fn bands_of_16_rows_give_the_same_frame_with_every_defect_but_blooming() {
             blooming: false,
             ..all_defects()
         },
-        adc_inl_adu: 4.0,
+        dark_e: 4.0,
         ..starplate::config::Config::default().detector()
     };
     let s = spec(&stars, det, 5, 3);
@@ -409,9 +406,9 @@ fn bloom_total(mut render: impl FnMut(&FrameSpec) -> Vec<u16>) -> (f64, f64, usi
     };
     // full well 2e4: the core holds ~1.6e6 e- in its column, ~80 pixels' worth.
     let det = Detector {
-        background_e: 0.0,
+        sky_e: 0.0,
+        dark_e: 0.0,
         bias_adu: 0.0,
-        adc_inl_adu: 0.0,
         ..noiseless_with(d, 2e4)
     };
     let adu = render(&spec(&stars, det, 1, 0));
@@ -454,9 +451,9 @@ fn blooming_conserves_charge_on_both_backends() {
         colour_nm: None,
     }];
     let det = Detector {
-        background_e: 0.0,
+        sky_e: 0.0,
+        dark_e: 0.0,
         bias_adu: 0.0,
-        adc_inl_adu: 0.0,
         ..noiseless_with(d, 2e4)
     };
     let clipped: f64 = render_cpu(&spec(&stars, det, 1, 0), &POISONED)
@@ -534,11 +531,14 @@ fn dark_current_follows_its_temperature_law_in_frames() {
 
 #[test]
 fn cosmic_ray_rate_matches_its_configured_value() {
-    let d = Defects {
-        cosmic_rate_per_cm2_s: 5.0,
+    let d = Detector {
+        defects: Defects {
+            cosmic_rate_per_cm2_s: 5.0,
+            ..Defects::default()
+        },
         exposure_s: 2.0,
         pixel_pitch_um: 10.0,
-        ..Defects::default()
+        ..noiseless_detector()
     };
     // 1000 x 1000 px of 10 um = 1 cm2: 10 hits a frame on average.
     let mean = sensor::cosmic_mean(&d, 1000, 1000);
@@ -562,8 +562,11 @@ fn cosmic_ray_rate_matches_its_configured_value() {
     let want: f64 = rays.iter().map(|r| r.electrons_e).sum();
     assert!(q <= want * (1.0 + 1e-12) && q > 0.9 * want, "{q} of {want}");
     // Self-test: double the rate, double the count.
-    let d2 = Defects {
-        cosmic_rate_per_cm2_s: 10.0,
+    let d2 = Detector {
+        defects: Defects {
+            cosmic_rate_per_cm2_s: 10.0,
+            ..d.defects
+        },
         ..d
     };
     let n2: usize = (0..frames)

@@ -27,6 +27,7 @@ use crate::centroid::matching::{match_stars, stats, truth_points};
 use crate::centroid::{centroid_frame, CentroidParams, Method};
 use crate::error::Result;
 use crate::frame::{FrameSpec, RenderOptions};
+use crate::model::defects::Defects;
 use crate::model::detector::Detector;
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
 use crate::model::star::StarOnDetector;
@@ -82,9 +83,11 @@ impl Default for BenchParams {
 /// peak of an SNR-1000 star (≈1.5e5 e⁻ at σ = 1 px) neither saturates nor fills the well.
 pub fn bench_detector() -> Detector {
     Detector {
-        adc_inl_adu: 0.0,
-        defects: crate::model::sensor::Defects::default(),
-        background_e: 10.0,
+        defects: Defects::default(),
+        sky_e: 10.0,
+        dark_e: 0.0,
+        exposure_s: 1.0,
+        pixel_pitch_um: 10.0,
         gain_e_per_adu: 4.0,
         bias_adu: 200.0,
         read_noise_e: 8.0,
@@ -97,7 +100,7 @@ pub fn bench_detector() -> Detector {
 
 /// Per-pixel variance of the sky, read noise and ADC rounding, e⁻².
 pub fn sky_variance_e2(d: &Detector) -> f64 {
-    d.background_e + d.read_noise_e.powi(2) + d.gain_e_per_adu.powi(2) / 12.0
+    d.background_e() + d.read_noise_e.powi(2) + d.gain_e_per_adu.powi(2) / 12.0
 }
 
 /// One accuracy point (keys are the JSON contract).
@@ -389,7 +392,7 @@ fn accuracy(
                     phase_x_px: s.x_px - s.x_px.round(),
                     phase_y_px: s.y_px - s.y_px.round(),
                     flux_e: flux,
-                    background_e: det.background_e,
+                    background_e: det.background_e(),
                     read_noise_e: det.read_noise_e,
                     gain_e_per_adu: det.gain_e_per_adu,
                     fit_background: true,

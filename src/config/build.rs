@@ -9,7 +9,6 @@
 use crate::error::{check_range, Error, Range, Result};
 use crate::model::detector::Detector;
 use crate::model::motion::Motion;
-use crate::model::sensor::Defects;
 use crate::optics::geometry::{Camera, Collimator, RigGeometry};
 use crate::optics::zernike::Wavefront;
 use crate::rig::Rig;
@@ -54,28 +53,6 @@ impl Config {
         }
     }
 
-    /// The sensor-defect model.
-    pub fn sensor_defects(&self) -> Defects {
-        let (d, x) = (&self.detector, &self.defects);
-        Defects {
-            sensor_seed: x.sensor_seed,
-            dark_e: d.dark_current_at_temperature_e_per_s() * d.exposure_s,
-            prnu_sigma: x.prnu_sigma,
-            dsnu_sigma: x.dsnu_sigma,
-            hot_fraction: x.hot_pixel_fraction,
-            hot_factor: x.hot_pixel_factor,
-            dead_fraction: x.dead_pixel_fraction,
-            bad_column_fraction: x.bad_column_fraction,
-            column_offset_sigma_adu: x.column_offset_sigma_adu,
-            vignetting_corner: x.vignetting_corner,
-            blooming: x.blooming,
-            cosmic_rate_per_cm2_s: x.cosmic_rate_per_cm2_s,
-            exposure_s: d.exposure_s,
-            pixel_pitch_um: self.sensor.pixel_pitch_um,
-            depletion_depth_um: x.depletion_depth_um,
-        }
-    }
-
     /// The sensor's motion during an exposure (`model::motion`): the `[motion]` table, the
     /// exposure, and the `[sensor]`'s camera.
     pub fn motion(&self) -> Motion {
@@ -91,10 +68,11 @@ impl Config {
     pub fn detector(&self) -> Detector {
         let d = &self.detector;
         Detector {
-            adc_inl_adu: self.defects.adc_inl_adu,
-            defects: self.sensor_defects(),
-            background_e: (d.background_e_per_s + d.dark_current_at_temperature_e_per_s())
-                * d.exposure_s,
+            defects: self.defects,
+            sky_e: d.background_e_per_s * d.exposure_s,
+            dark_e: d.dark_current_at_temperature_e_per_s() * d.exposure_s,
+            exposure_s: d.exposure_s,
+            pixel_pitch_um: self.sensor.pixel_pitch_um,
             gain_e_per_adu: d.gain_e_per_adu,
             bias_adu: d.bias_adu,
             read_noise_e: d.read_noise_e,

@@ -17,6 +17,7 @@ pub mod reference;
 pub mod sky;
 pub use crate::io::fits::FitsCompression;
 pub use crate::io::Format;
+pub use crate::model::defects::Defects;
 pub use crate::optics::autocollimator::{AutocollimatorConfig, Reticle};
 pub use crate::optics::collimator::CollimatorOptics;
 pub use optics::{
@@ -51,7 +52,7 @@ pub struct Config {
     /// Detector.
     pub detector: DetectorConfig,
     /// The sensor's defects and response (all off by default).
-    pub defects: DefectsConfig,
+    pub defects: Defects,
     /// The sensor's motion during the exposure.
     pub motion: MotionConfig,
     /// The error-measurement path: the autocollimator and X-CCD views, and the prism tilts.
@@ -160,59 +161,6 @@ impl Default for DetectorConfig {
             temperature_c: 20.0,
             shot_noise: true,
             read_noise: true,
-        }
-    }
-}
-
-/// The sensor's defects and response (`model::sensor` states the model). Every term is off by
-/// default.
-#[derive(Clone, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
-#[serde(deny_unknown_fields, default)]
-pub struct DefectsConfig {
-    /// Seed of the fixed patterns: one sensor, the same map in every frame.
-    pub sensor_seed: u64,
-    /// PRNU: σ of the pixel response, fraction.
-    pub prnu_sigma: f64,
-    /// DSNU: σ of ln(dark current) across pixels.
-    pub dsnu_sigma: f64,
-    /// Fraction of hot pixels.
-    pub hot_pixel_fraction: f64,
-    /// Dark current of a hot pixel, in multiples of the mean.
-    pub hot_pixel_factor: f64,
-    /// Fraction of dead pixels.
-    pub dead_pixel_fraction: f64,
-    /// Fraction of dead columns.
-    pub bad_column_fraction: f64,
-    /// σ of the per-column bias offsets, ADU.
-    pub column_offset_sigma_adu: f64,
-    /// Fractional response loss at the frame's corners (quadratic vignetting / flat field).
-    pub vignetting_corner: f64,
-    /// Charge above full well spills along its column.
-    pub blooming: bool,
-    /// ADC integral nonlinearity at mid-scale, ADU.
-    pub adc_inl_adu: f64,
-    /// Cosmic-ray hits per cm² per s (sea-level muons: ~0.017, i.e. ~1 cm⁻² min⁻¹).
-    pub cosmic_rate_per_cm2_s: f64,
-    /// Depth of the charge-collecting silicon, µm.
-    pub depletion_depth_um: f64,
-}
-
-impl Default for DefectsConfig {
-    fn default() -> Self {
-        Self {
-            sensor_seed: 1,
-            prnu_sigma: 0.0,
-            dsnu_sigma: 0.0,
-            hot_pixel_fraction: 0.0,
-            hot_pixel_factor: 50.0,
-            dead_pixel_fraction: 0.0,
-            bad_column_fraction: 0.0,
-            column_offset_sigma_adu: 0.0,
-            vignetting_corner: 0.0,
-            blooming: false,
-            adc_inl_adu: 0.0,
-            cosmic_rate_per_cm2_s: 0.0,
-            depletion_depth_um: 10.0,
         }
     }
 }

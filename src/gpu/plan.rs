@@ -209,7 +209,7 @@ impl FramePlan {
         let det = &spec.detector;
         let defects = &det.defects;
         let sensor = defects.has_sensor_pass().then(|| {
-            let cosmic_rays = sensor::cosmic_rays(defects, w, h, spec.seed, spec.frame);
+            let cosmic_rays = sensor::cosmic_rays(det, w, h, spec.seed, spec.frame);
             SensorPlan {
                 pattern: sensor::fixed_pattern(defects, w, h),
                 deposits: sensor::deposits(&cosmic_rays, w, h),
@@ -270,6 +270,7 @@ impl FramePlan {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::model::defects::Defects;
     use crate::model::detector::Detector;
     use crate::model::star::StarOnDetector;
 
@@ -283,9 +284,11 @@ mod tests {
 
     fn detector() -> Detector {
         Detector {
-            adc_inl_adu: 0.0,
-            defects: crate::model::defects::Defects::default(),
-            background_e: 10.0,
+            defects: Defects::default(),
+            sky_e: 10.0,
+            dark_e: 0.0,
+            exposure_s: 1.0,
+            pixel_pitch_um: 10.0,
             gain_e_per_adu: 1.0,
             bias_adu: 100.0,
             read_noise_e: 2.0,
@@ -380,8 +383,6 @@ mod tests {
         let mut det = detector();
         det.defects.prnu_sigma = 0.01;
         det.defects.cosmic_rate_per_cm2_s = 1e4;
-        det.defects.exposure_s = 1.0;
-        det.defects.pixel_pitch_um = 10.0;
         let with = FramePlan::new(&spec(64, 64, &stars, det), &budget(1 << 20)).unwrap();
         let s = with.sensor.as_ref().expect("sensor terms");
         assert!(!s.cosmic_rays.is_empty() && !s.deposits.is_empty());

@@ -1,38 +1,40 @@
-//! The sensor's defect and response settings ([`Defects`]): a leaf that the detector model
-//! carries and the sensor pass (`model::sensor`, `shaders/sensor.wgsl`) reads.
+//! The sensor's defect and response settings ([`Defects`], the `[defects]` table): a leaf that
+//! the detector model carries and the sensor pass (`model::sensor`, `shaders/sensor.wgsl`)
+//! reads. The configuration deserialises this type itself, so there is one struct per concept;
+//! the frame's dark charge, exposure and pixel pitch, which come from other tables, live on
+//! [`crate::model::detector::Detector`].
 
-/// The sensor's defect and response settings (physical units). All terms default to off.
-#[derive(Clone, Copy, Debug, PartialEq)]
+use serde::{Deserialize, Serialize};
+
+/// The sensor's defects and response (`model::sensor` states the model). Every term is off by
+/// default.
+#[derive(Clone, Copy, Debug, Deserialize, Serialize, PartialEq, schemars::JsonSchema)]
+#[serde(deny_unknown_fields, default)]
 pub struct Defects {
-    /// Seed of the fixed patterns (a property of the sensor, not of the frame).
+    /// Seed of the fixed patterns: one sensor, the same map in every frame.
     pub sensor_seed: u64,
-    /// Mean dark charge in this exposure at this temperature, e⁻ (part of the detector's
-    /// uniform background; the rest of that background is sky).
-    pub dark_e: f64,
     /// PRNU: σ of the pixel response, fraction.
     pub prnu_sigma: f64,
-    /// DSNU: σ of ln(dark factor).
+    /// DSNU: σ of ln(dark current) across pixels.
     pub dsnu_sigma: f64,
     /// Fraction of hot pixels.
-    pub hot_fraction: f64,
-    /// Dark-current multiple of a hot pixel.
-    pub hot_factor: f64,
+    pub hot_pixel_fraction: f64,
+    /// Dark current of a hot pixel, in multiples of the mean.
+    pub hot_pixel_factor: f64,
     /// Fraction of dead pixels.
-    pub dead_fraction: f64,
+    pub dead_pixel_fraction: f64,
     /// Fraction of dead columns.
     pub bad_column_fraction: f64,
     /// σ of the per-column bias offsets, ADU.
     pub column_offset_sigma_adu: f64,
-    /// Fractional response loss at the frame's corners (quadratic vignetting).
+    /// Fractional response loss at the frame's corners (quadratic vignetting / flat field).
     pub vignetting_corner: f64,
-    /// Charge above full well spills along the column.
+    /// Charge above full well spills along its column.
     pub blooming: bool,
-    /// Cosmic-ray hits per cm² per s.
+    /// ADC integral nonlinearity at mid-scale, ADU.
+    pub adc_inl_adu: f64,
+    /// Cosmic-ray hits per cm² per s (sea-level muons: ~0.017, i.e. ~1 cm⁻² min⁻¹).
     pub cosmic_rate_per_cm2_s: f64,
-    /// Exposure, s (for the cosmic-ray count).
-    pub exposure_s: f64,
-    /// Pixel pitch, µm.
-    pub pixel_pitch_um: f64,
     /// Depth of the charge-collecting silicon, µm.
     pub depletion_depth_um: f64,
 }
@@ -41,19 +43,19 @@ impl Default for Defects {
     fn default() -> Self {
         Self {
             sensor_seed: 1,
-            dark_e: 0.0,
             prnu_sigma: 0.0,
             dsnu_sigma: 0.0,
-            hot_fraction: 0.0,
-            hot_factor: 1.0,
-            dead_fraction: 0.0,
+            hot_pixel_fraction: 0.0,
+            // Assumption: a hot pixel's dark current ~50× the mean, a typical order for
+            // silicon sensors' outliers (only used when hot_pixel_fraction > 0).
+            hot_pixel_factor: 50.0,
+            dead_pixel_fraction: 0.0,
             bad_column_fraction: 0.0,
             column_offset_sigma_adu: 0.0,
             vignetting_corner: 0.0,
             blooming: false,
+            adc_inl_adu: 0.0,
             cosmic_rate_per_cm2_s: 0.0,
-            exposure_s: 0.0,
-            pixel_pitch_um: 10.0,
             depletion_depth_um: 10.0,
         }
     }
@@ -65,8 +67,8 @@ impl Defects {
         self.column_offset_sigma_adu > 0.0
             || self.prnu_sigma > 0.0
             || self.dsnu_sigma > 0.0
-            || self.hot_fraction > 0.0
-            || self.dead_fraction > 0.0
+            || self.hot_pixel_fraction > 0.0
+            || self.dead_pixel_fraction > 0.0
             || self.bad_column_fraction > 0.0
             || self.vignetting_corner > 0.0
     }
@@ -82,9 +84,9 @@ impl Defects {
             self.sensor_seed,
             self.prnu_sigma.to_bits(),
             self.dsnu_sigma.to_bits(),
-            self.hot_fraction.to_bits(),
-            self.hot_factor.to_bits(),
-            self.dead_fraction.to_bits(),
+            self.hot_pixel_fraction.to_bits(),
+            self.hot_pixel_factor.to_bits(),
+            self.dead_pixel_fraction.to_bits(),
             self.bad_column_fraction.to_bits(),
             self.column_offset_sigma_adu.to_bits(),
             self.vignetting_corner.to_bits(),

@@ -24,8 +24,14 @@ use crate::types::{
 /// uniform block for one band.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Detector {
-    /// Uniform background, e⁻ per pixel per exposure.
-    pub background_e: f64,
+    /// Sky (stray-light) background, e⁻ per pixel per exposure.
+    pub sky_e: f64,
+    /// Mean dark charge in this exposure at the detector's temperature, e⁻ per pixel.
+    pub dark_e: f64,
+    /// Exposure, s (the cosmic-ray count).
+    pub exposure_s: f64,
+    /// Pixel pitch, µm (the cosmic rays' area and track length).
+    pub pixel_pitch_um: f64,
     /// Conversion gain, e⁻/ADU.
     pub gain_e_per_adu: f64,
     /// Bias, ADU.
@@ -40,14 +46,18 @@ pub struct Detector {
     pub shot_noise: bool,
     /// Gaussian read noise on.
     pub read_noise: bool,
-    /// Integral nonlinearity of the ADC: a bow of this many ADU at mid-scale, 4·INL·x(1 − x)
-    /// of the code fraction x (`defects.adc_inl_adu`).
-    pub adc_inl_adu: f64,
-    /// The sensor's response and defects (`model::sensor`; `Defects::default()`: none).
+    /// The sensor's response and defects (`model::sensor`; `Defects::default()`: none),
+    /// with the ADC's integral nonlinearity `adc_inl_adu`: a bow of that many ADU at
+    /// mid-scale, 4·INL·x(1 − x) of the code fraction x.
     pub defects: Defects,
 }
 
 impl Detector {
+    /// The uniform background B = sky + dark, e⁻ per pixel per exposure.
+    pub fn background_e(&self) -> f64 {
+        self.sky_e + self.dark_e
+    }
+
     /// The uniform block of a band starting at global pixel `band_pixel0` (even).
     pub fn params(
         &self,
@@ -72,13 +82,13 @@ impl Detector {
             seed_hi: (seed >> 32) as u32,
             frame,
             flags,
-            background_e: self.background_e as f32,
+            background_e: self.background_e() as f32,
             gain_e_per_adu: self.gain_e_per_adu as f32,
             bias_adu: self.bias_adu as f32,
             read_noise_e: self.read_noise_e as f32,
             full_well_e: self.full_well_e as f32,
             adc_max_adu: ((1u32 << self.bit_depth) - 1) as f32,
-            adc_inl_adu: self.adc_inl_adu as f32,
+            adc_inl_adu: self.defects.adc_inl_adu as f32,
             inv_gain_adu_per_e: (1.0 / self.gain_e_per_adu) as f32,
             inv_adc_max: (1.0 / f64::from((1u32 << self.bit_depth) - 1)) as f32,
             tables: 1,
@@ -347,9 +357,11 @@ mod tests {
 
     fn quiet() -> Detector {
         Detector {
-            adc_inl_adu: 0.0,
             defects: Defects::default(),
-            background_e: 0.0,
+            sky_e: 0.0,
+            dark_e: 0.0,
+            exposure_s: 1.0,
+            pixel_pitch_um: 10.0,
             gain_e_per_adu: 2.0,
             bias_adu: 100.0,
             read_noise_e: 0.0,

@@ -10,7 +10,7 @@
 //! - g = vignetting · PRNU, 0 for a dead pixel or a pixel of a bad (dead) column. Vignetting
 //!   falls quadratically with the distance r from the frame centre: 1 − v·(r/r_corner)².
 //!   PRNU = max(0, 1 + σ_PRNU·z).
-//! - d = exp(σ_DSNU·z' − σ_DSNU²/2) (log-normal, mean 1), times `hot_factor` for a hot pixel.
+//! - d = exp(σ_DSNU·z' − σ_DSNU²/2) (log-normal, mean 1), times `hot_pixel_factor` for a hot pixel.
 //! - g and d are stored as f16 (both backends read the same rounded values).
 //! - Cosmic-ray charge goes straight into the well (no response, none in a dead pixel).
 //! - Blooming (optional) walks each column from row 0 down. A pixel whose own charge λ is
@@ -131,7 +131,7 @@ fn generate(d: &Defects, width: u32, height: u32) -> FixedPattern {
         .map(|p| {
             let (col, row) = ((p % width as usize) as u32, (p / width as usize) as u32);
             let w = draw(seed, Counter::new(Purpose::FixedPattern, p as u32));
-            let dead = columns[col as usize].0 || uniform_open01(w[3]) < d.dead_fraction;
+            let dead = columns[col as usize].0 || uniform_open01(w[3]) < d.dead_pixel_fraction;
             if dead {
                 return 0;
             }
@@ -140,8 +140,8 @@ fn generate(d: &Defects, width: u32, height: u32) -> FixedPattern {
             let vignetting = 1.0 - d.vignetting_corner * (x * x + y * y) / r2_corner;
             let g = (vignetting * (1.0 + d.prnu_sigma * z1)).max(0.0);
             let mut dark = (d.dsnu_sigma * z2 - 0.5 * d.dsnu_sigma * d.dsnu_sigma).exp();
-            if uniform_open01(w[2]) < d.hot_fraction {
-                dark *= d.hot_factor;
+            if uniform_open01(w[2]) < d.hot_pixel_fraction {
+                dark *= d.hot_pixel_factor;
             }
             // A live pixel keeps g > 0 so that g = 0 means dead alone.
             pack(g.max(f16::MIN_POSITIVE.to_f64()), dark)
@@ -159,7 +159,7 @@ fn generate(d: &Defects, width: u32, height: u32) -> FixedPattern {
         gain_min = gain_min.min(g);
         dark_min = dark_min.min(dk);
         gain_dark_max = (gain_dark_max.0.max(g), gain_dark_max.1.max(dk));
-        if d.hot_factor > 1.0 && dk > 0.5 * d.hot_factor {
+        if d.hot_pixel_factor > 1.0 && dk > 0.5 * d.hot_pixel_factor {
             hot.push(i as u32);
         }
     }
@@ -207,17 +207,24 @@ pub struct CosmicRay {
 }
 
 /// Mean number of hits in one frame.
-pub fn cosmic_mean(d: &Defects, width: u32, height: u32) -> f64 {
-    let area_cm2 = f64::from(width) * f64::from(height) * (d.pixel_pitch_um * 1e-4).powi(2);
-    d.cosmic_rate_per_cm2_s * area_cm2 * d.exposure_s
+pub fn cosmic_mean(det: &Detector, width: u32, height: u32) -> f64 {
+    let area_cm2 = f64::from(width) * f64::from(height) * (det.pixel_pitch_um * 1e-4).powi(2);
+    det.defects.cosmic_rate_per_cm2_s * area_cm2 * det.exposure_s
 }
 
 /// The cosmic-ray hits of frame `frame` under noise seed `seed`. Count ~ Poisson(rate × area ×
 /// exposure); positions uniform; directions isotropic over the upper hemisphere, so that
 /// cos²θ is uniform (flux through a plane ∝ cos θ); projected length depth·tan θ / pitch;
 /// charge 80 e⁻/µm of path, depth / cos θ.
-pub fn cosmic_rays(d: &Defects, width: u32, height: u32, seed: u64, frame: u32) -> Vec<CosmicRay> {
-    let mean = cosmic_mean(d, width, height);
+pub fn cosmic_rays(
+    det: &Detector,
+    width: u32,
+    height: u32,
+    seed: u64,
+    frame: u32,
+) -> Vec<CosmicRay> {
+    let (d, pitch_um) = (&det.defects, det.pixel_pitch_um);
+    let mean = cosmic_mean(det, width, height);
     if mean <= 0.0 {
         return Vec::new();
     }
@@ -251,7 +258,7 @@ pub fn cosmic_rays(d: &Defects, width: u32, height: u32, seed: u64, frame: u32) 
             let phi = std::f64::consts::TAU * uniform_open01(w[2]);
             let cos_t = uniform_open01(w[3]).sqrt();
             let tan_t = (1.0 - cos_t * cos_t).sqrt() / cos_t;
-            let len = (d.depletion_depth_um * tan_t / d.pixel_pitch_um).min(MAX_TRACK_PX);
+            let len = (d.depletion_depth_um * tan_t / pitch_um).min(MAX_TRACK_PX);
             CosmicRay {
                 x0_px: x0,
                 y0_px: y0,
@@ -310,10 +317,10 @@ pub fn frame_cpu(
 ) -> (f64, Vec<f32>, Vec<CosmicRay>, f64) {
     let d = &det.defects;
     if !d.has_sensor_pass() {
-        return (det.background_e, Vec::new(), Vec::new(), 0.0);
+        return (det.background_e(), Vec::new(), Vec::new(), 0.0);
     }
     let pattern = fixed_pattern(d, width, height);
-    let rays = cosmic_rays(d, width, height, seed, frame);
+    let rays = cosmic_rays(det, width, height, seed, frame);
     let deps = deposits(&rays, width, height);
     let band = SensorBand::of_frame(det, &pattern, width, 0, height);
     apply(&band, &pattern, &deps, signal);
@@ -361,8 +368,8 @@ impl SensorBand {
         rows: u32,
     ) -> Self {
         let r = |v: f64| f64::from(v as f32);
-        let dark_e = r(det.defects.dark_e);
-        let sky_e = r((det.background_e - det.defects.dark_e).max(0.0));
+        let dark_e = r(det.dark_e);
+        let sky_e = r(det.sky_e);
         Self {
             width,
             row0,

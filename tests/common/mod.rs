@@ -33,9 +33,11 @@ pub fn gpu() -> Option<GpuRenderer> {
 /// A detector with every noise term off and gain 1: ADU = round(e + bias).
 pub fn noiseless_detector() -> Detector {
     Detector {
-        adc_inl_adu: 0.0,
         defects: starplate::model::sensor::Defects::default(),
-        background_e: 0.0,
+        sky_e: 0.0,
+        dark_e: 0.0,
+        exposure_s: 1.0,
+        pixel_pitch_um: 10.0,
         gain_e_per_adu: 1.0,
         bias_adu: 0.0,
         read_noise_e: 0.0,
