@@ -259,9 +259,10 @@ impl AtlasSpec {
         let n = grid.n;
         let convolved: Vec<Vec<f64>>;
         let fine = if self.pinhole_um > 0.0 {
+            let h = disk_transfer(grid, self.pinhole_um);
             convolved = fine
                 .par_iter()
-                .map(|p| convolve_disk(p, grid, self.pinhole_um))
+                .map(|p| convolve_disk_with(p, grid, &h))
                 .collect();
             &convolved[..]
         } else {
@@ -497,24 +498,39 @@ pub fn circular(focal_length_mm: f64, diameter_mm: f64) -> System {
 /// the disk's transfer function 2·J1(π·d·ν)/(π·d·ν) (circular convolution; the disk is a few
 /// samples wide against a grid of hundreds).
 pub fn convolve_disk(psf: &[f64], grid: Grid, d_um: f64) -> Vec<f64> {
+    convolve_disk_with(psf, grid, &disk_transfer(grid, d_um))
+}
+
+/// The disk's transfer function 2·J1(π·d·ν)/(π·d·ν) on `grid`'s frequencies (row-major, the
+/// FFT's order), computed once for every PSF of an atlas.
+pub fn disk_transfer(grid: Grid, d_um: f64) -> Vec<f64> {
+    let n = grid.n;
+    let df = 1.0 / (n as f64 * grid.step_um);
+    let freq = |k: usize| if k < n / 2 { k as f64 } else { k as f64 - n as f64 } * df;
+    (0..n * n)
+        .map(|i| {
+            let a = std::f64::consts::PI * d_um * freq(i / n).hypot(freq(i % n));
+            if a < 1e-8 {
+                1.0
+            } else {
+                2.0 * libm::j1(a) / a
+            }
+        })
+        .collect()
+}
+
+/// [`convolve_disk`] with the transfer function `h` of [`disk_transfer`].
+pub fn convolve_disk_with(psf: &[f64], grid: Grid, h: &[f64]) -> Vec<f64> {
     use rustfft::num_complex::Complex64;
     let n = grid.n;
     let mut z: Vec<Complex64> = psf.iter().map(|&v| Complex64::new(v, 0.0)).collect();
     psf::fft2(&mut z, n);
-    let df = 1.0 / (n as f64 * grid.step_um);
-    let freq = |k: usize| if k < n / 2 { k as f64 } else { k as f64 - n as f64 } * df;
-    for (r, line) in z.chunks_mut(n).enumerate() {
-        for (c, v) in line.iter_mut().enumerate() {
-            let a = std::f64::consts::PI * d_um * freq(r).hypot(freq(c));
-            let h = if a < 1e-8 { 1.0 } else { 2.0 * libm::j1(a) / a };
-            *v *= h;
-        }
+    // Times H, and the inverse by conjugation: IFFT(X) = conj(FFT(conj(X)))/n².
+    for (v, h) in z.iter_mut().zip(h) {
+        *v = (*v * h).conj();
     }
-    // Inverse by conjugation: IFFT(X) = conj(FFT(conj(X)))/n².
-    for v in z.iter_mut() {
-        *v = v.conj();
-    }
-    psf::fft2(&mut z, n);
+    let t = psf::fft2_within_transposed(&mut z, n, 0..n);
     let nn = (n * n) as f64;
-    z.iter().map(|v| v.re / nn).collect()
+    let re: Vec<f64> = t.iter().map(|v| v.re / nn).collect();
+    psf::untranspose(&re, n)
 }

@@ -92,27 +92,48 @@ pub fn fft2(data: &mut [Complex64], n: usize) {
 /// [`fft2`] of an array whose rows outside `rows` are zero: their row transforms are zero and
 /// are skipped (a pupil padded ≥ 2× fills at most half of them).
 pub fn fft2_rows_within(data: &mut [Complex64], n: usize, rows: std::ops::Range<usize>) {
+    let t = fft2_within_transposed(data, n, rows);
+    transpose(&t, data, n, 0..n);
+}
+
+/// [`fft2_rows_within`] left transposed: returns X with `t[c·n + r]` = X[r][c] (the same
+/// numbers, the same operations; the transpose back is left to the caller, who can often read
+/// the spectrum in this order instead). Only the rows in `rows` are transposed into the column
+/// pass; the rest of it is zero.
+pub fn fft2_within_transposed(
+    data: &mut [Complex64],
+    n: usize,
+    rows: std::ops::Range<usize>,
+) -> Vec<Complex64> {
     let fft = FftPlanner::<f64>::new().plan_fft_forward(n);
     data[rows.start * n..rows.end * n]
         .par_chunks_mut(n)
         .for_each(|row| fft.process(row));
     let mut t = vec![Complex64::new(0.0, 0.0); n * n];
-    transpose(data, &mut t, n);
+    transpose(data, &mut t, n, rows);
     t.par_chunks_mut(n).for_each(|row| fft.process(row));
-    transpose(&t, data, n);
+    t
 }
 
-fn transpose(src: &[Complex64], dst: &mut [Complex64], n: usize) {
+/// `dst[c·n + r] = src[r·n + c]` for the source rows r in `rows` (blocked for the cache).
+fn transpose<T: Copy>(src: &[T], dst: &mut [T], n: usize, rows: std::ops::Range<usize>) {
     const B: usize = 32;
-    for r0 in (0..n).step_by(B) {
+    for r0 in rows.clone().step_by(B) {
         for c0 in (0..n).step_by(B) {
-            for r in r0..(r0 + B).min(n) {
+            for r in r0..(r0 + B).min(rows.end) {
                 for c in c0..(c0 + B).min(n) {
                     dst[c * n + r] = src[r * n + c];
                 }
             }
         }
     }
+}
+
+/// `out` = the transpose of the n × n `t` (real values).
+pub fn untranspose(t: &[f64], n: usize) -> Vec<f64> {
+    let mut out = vec![0.0; n * n];
+    transpose(t, &mut out, n, 0..n);
+    out
 }
 
 /// |F|² of a transformed pupil, fft-shifted so the zero frequency lands at (n/2, n/2), scaled
@@ -123,6 +144,17 @@ pub fn accumulate_shifted(spectrum: &[Complex64], n: usize, scale: f64, out: &mu
         let orow = (r + h) % n;
         for (c, z) in line.iter().enumerate() {
             out[orow * n + (c + h) % n] += scale * z.norm_sqr();
+        }
+    }
+}
+
+/// [`accumulate_shifted`] of a spectrum held transposed (`t[c·n + r]` = X[r][c]).
+pub fn accumulate_shifted_transposed(t: &[Complex64], n: usize, scale: f64, out: &mut [f64]) {
+    let h = n / 2;
+    for (c, line) in t.chunks(n).enumerate() {
+        let ocol = (c + h) % n;
+        for (r, z) in line.iter().enumerate() {
+            out[((r + h) % n) * n + ocol] += scale * z.norm_sqr();
         }
     }
 }
@@ -161,19 +193,8 @@ pub fn add_monochromatic_view(
     weight: f64,
     out: &mut [f64],
 ) -> Result<()> {
-    grid.check(system, wavelength_nm)?;
-    let step = grid.pupil_step_mm(system, wavelength_nm);
-    let scale = system.reference_wavelength_nm / wavelength_nm;
-    let mut p = pupil::sample_view(&system.aperture, wavefront, scale, grid.n, step);
-    if p.energy == 0.0 {
-        return Err(Error::Invalid {
-            key: "optics.aperture".into(),
-            message: "the aperture transmits nothing".into(),
-        });
-    }
-    fft2_rows_within(&mut p.field, grid.n, p.support.clone());
-    let nn = (grid.n * grid.n) as f64;
-    accumulate_shifted(&p.field, grid.n, weight / (nn * p.energy), out);
+    let (t, norm) = band_spectrum(system, wavefront, wavelength_nm, grid)?;
+    accumulate_shifted_transposed(&t, grid.n, weight / norm, out);
     Ok(())
 }
 
@@ -233,20 +254,61 @@ pub fn polychromatic_colours(
     colours: &[Vec<f64>],
     grid: Grid,
 ) -> Result<Vec<Vec<f64>>> {
-    let mut out = vec![vec![0.0; grid.n * grid.n]; colours.len()];
+    let n = grid.n;
+    // Each colour is summed transposed (the spectra's order, `fft2_within_transposed`) and
+    // turned back once at the end: the same sums, term by term, as adding each band's
+    // unit-sum PSF (`add_monochromatic_view`) to every colour.
+    let mut out_t = vec![vec![0.0; n * n]; colours.len()];
     let totals: Vec<f64> = colours.iter().map(|w| w.iter().sum()).collect();
-    let mut mono = vec![0.0; grid.n * grid.n];
+    let mut mono_t = vec![0.0; n * n];
+    let h = n / 2;
     for (b, band) in bands.iter().enumerate() {
-        mono.iter_mut().for_each(|v| *v = 0.0);
-        add_monochromatic_view(system, wavefront, band.wavelength_nm, grid, 1.0, &mut mono)?;
-        for (c, o) in out.iter_mut().enumerate() {
+        let (t, norm) = band_spectrum(system, wavefront, band.wavelength_nm, grid)?;
+        let scale = 1.0 / norm;
+        // fft-shifted, still transposed: the line of column c is row (c + h) mod n.
+        for (c, line) in t.chunks(n).enumerate() {
+            let o = &mut mono_t[((c + h) % n) * n..][..n];
+            let (lo, hi) = line.split_at(n - h);
+            o[h..]
+                .iter_mut()
+                .zip(lo)
+                .for_each(|(o, z)| *o = scale * z.norm_sqr());
+            o[..h]
+                .iter_mut()
+                .zip(hi)
+                .for_each(|(o, z)| *o = scale * z.norm_sqr());
+        }
+        for (c, o) in out_t.iter_mut().enumerate() {
             let w = colours[c][b] / totals[c];
             if w != 0.0 {
-                o.iter_mut().zip(&mono).for_each(|(o, m)| *o += w * m);
+                o.iter_mut().zip(&mono_t).for_each(|(o, m)| *o += w * m);
             }
         }
     }
-    Ok(out)
+    Ok(out_t.iter().map(|o| untranspose(o, n)).collect())
+}
+
+/// A band's transformed pupil, transposed ([`fft2_within_transposed`]), and the divisor
+/// n²·energy that makes its |F|² a unit-sum PSF.
+fn band_spectrum(
+    system: &System,
+    wavefront: &PupilWavefront,
+    wavelength_nm: f64,
+    grid: Grid,
+) -> Result<(Vec<Complex64>, f64)> {
+    grid.check(system, wavelength_nm)?;
+    let step = grid.pupil_step_mm(system, wavelength_nm);
+    let scale = system.reference_wavelength_nm / wavelength_nm;
+    let mut p = pupil::sample_view(&system.aperture, wavefront, scale, grid.n, step);
+    if p.energy == 0.0 {
+        return Err(Error::Invalid {
+            key: "optics.aperture".into(),
+            message: "the aperture transmits nothing".into(),
+        });
+    }
+    let t = fft2_within_transposed(&mut p.field, grid.n, p.support.clone());
+    let nn = (grid.n * grid.n) as f64;
+    Ok((t, nn * p.energy))
 }
 
 /// Strehl ratio |⟨A·e^{iφ}⟩|²/⟨A⟩² with piston and tilt (Z1–Z3) removed, so the peak is
