@@ -39,6 +39,14 @@ use crate::rig::Rig;
 use crate::views::{render_views, View, ViewFrame};
 
 pub use crate::config::batch_plan::{frame_config, frame_params, plan, FrameParams};
+use crate::io;
+use crate::io::atlas_cache::AtlasCache;
+use crate::io::atlas_cache::CacheOutcome;
+use crate::io::atomic;
+use crate::io::preview;
+use crate::render;
+use crate::scene;
+use crate::views;
 
 /// A shard: frames `index`, `index + count`, ….
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -219,7 +227,7 @@ pub enum BatchEvent<'a> {
         message: String,
     },
     /// The job's PSF atlas came from (or went into) the atlas cache.
-    Atlas(crate::io::atlas_cache::CacheOutcome),
+    Atlas(CacheOutcome),
 }
 
 /// A rendered frame on its way to the writer.
@@ -242,14 +250,14 @@ fn write_done(
     let mut files = Vec::new();
     for vf in &d.views {
         let dir = view_dir(out, vf.view);
-        let meta = crate::views::fits_meta(
+        let meta = views::fits_meta(
             &d.rig,
             vf.view,
             d.params.frame,
             backend.to_owned(),
             adapter.to_owned(),
         );
-        let written = crate::io::write_frame_formats(
+        let written = io::write_frame_formats(
             &dir,
             &vf.frame,
             &vf.truth_stars,
@@ -443,7 +451,7 @@ pub struct RunOptions {
     /// Device faults to provoke (tests).
     pub faults: Faults,
     /// Where the job's PSF atlas is cached.
-    pub atlas_cache: crate::io::atlas_cache::AtlasCache,
+    pub atlas_cache: AtlasCache,
 }
 
 /// Runs the shard `o.shard` of the job `cfg` into `out`. `reopen` gives a fresh renderer after
@@ -529,8 +537,7 @@ pub fn run(
     };
     let (backend, adapter) = (renderer.backend_name(), renderer.adapter());
     // One atlas for the job (frames vary exposure, temperature and stars, not the optics).
-    let (atlas, outcome) =
-        crate::render::build_atlas_cached(&cfg.rig()?, renderer, &o.atlas_cache)?;
+    let (atlas, outcome) = render::build_atlas_cached(&cfg.rig()?, renderer, &o.atlas_cache)?;
     if let Some(o) = outcome {
         events(BatchEvent::Atlas(o));
     }
@@ -554,7 +561,7 @@ pub fn run(
                 .map_err(io)?;
             let mut n = 0;
             for (e, files) in sync_rx {
-                crate::io::atomic::sync_files(&files)?;
+                atomic::sync_files(&files)?;
                 let mut line = serde_json::to_string(&e).map_err(|e| Error::Format {
                     path: manifest.clone(),
                     message: e.to_string(),
@@ -571,9 +578,8 @@ pub fn run(
         let (out, cfg) = (out.to_owned(), cfg.clone());
         std::thread::spawn(move || -> Result<()> {
             for d in rx {
-                let (e, files) = crate::io::atomic::deferring_sync(|| {
-                    write_done(&out, &cfg, &d, &backend, &adapter)
-                });
+                let (e, files) =
+                    atomic::deferring_sync(|| write_done(&out, &cfg, &d, &backend, &adapter));
                 if sync_tx.send((e?, files)).is_err() {
                     break; // the syncer failed; its error is reported below
                 }
@@ -671,7 +677,7 @@ pub fn run(
                 shard.index,
                 shard.count
             ));
-            crate::io::preview::write_contact_sheet(&sheet, &previews, 8, 192)?;
+            preview::write_contact_sheet(&sheet, &previews, 8, 192)?;
         }
     }
     report.rendered = written;
@@ -705,7 +711,7 @@ fn fc_render(
     opts: &RenderOptions,
     atlas: Option<&Atlas>,
 ) -> Result<Vec<ViewFrame>> {
-    let stars = crate::scene::build(&rig.scene)?;
+    let stars = scene::build(&rig.scene)?;
     render_views(renderer, rig, &stars, views, k, opts, atlas)
 }
 

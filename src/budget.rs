@@ -31,8 +31,12 @@ use crate::decouple::thermal::ARCSEC_PER_RAD;
 use crate::error::{Error, Result};
 use crate::io::atlas_cache::AtlasCache;
 use crate::io::atomic::write_bytes_atomic;
+use crate::model::rng;
 use crate::model::rng::{draw, normals, Counter, Purpose};
 use crate::render::Renderer;
+use crate::rig::Rig;
+use crate::scene;
+use crate::truth::TruthStar;
 
 /// The calibration this budget is held against: the seed paper's claim, ″/°C.
 pub const CLAIM_ARCSEC_PER_C: f64 = 0.02;
@@ -512,7 +516,7 @@ pub fn draw_errors(
                                 .with_frame(word)
                                 .with_draw(draws::PWM_PHASE),
                         );
-                        let t0 = crate::model::rng::uniform_open01(w[0]) * period;
+                        let t0 = rng::uniform_open01(w[0]) * period;
                         let flicker = pwm_on_time(t0, facts.exposure_s, period, facts.pwm_duty)
                             / (facts.pwm_duty * facts.exposure_s);
                         drift * flicker
@@ -565,11 +569,7 @@ pub fn draw_errors(
 }
 
 /// What the budget's draws need to know of `cfg`'s rig and its scene's `stars`.
-pub fn rig_facts(
-    cfg: &Config,
-    rig: &crate::rig::Rig,
-    stars: &[crate::truth::TruthStar],
-) -> RigFacts {
+pub fn rig_facts(cfg: &Config, rig: &Rig, stars: &[TruthStar]) -> RigFacts {
     RigFacts {
         collimator_focal_mm: rig.geometry.collimator.focal_length_mm,
         sensor_focal_px: rig.geometry.camera.focal_px,
@@ -677,7 +677,7 @@ pub fn run(
     let key = budget_key(cfg, p)?;
     let temps = sweep(&p.temps_c, b);
     let rig = cfg.rig()?;
-    let stars = crate::scene::build(&rig.scene)?;
+    let stars = scene::build(&rig.scene)?;
     let thermal = cfg.thermal.model();
     let facts = rig_facts(cfg, &rig, &stars);
     let enabled: Vec<Effect> = Effect::ALL.into_iter().filter(|e| e.enabled(b)).collect();
@@ -974,6 +974,7 @@ pub fn summarise(trials: &[TrialResult]) -> BudgetReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::decouple::angles;
 
     fn facts() -> RigFacts {
         RigFacts {
@@ -1131,7 +1132,7 @@ mod tests {
         let m = e.reader_measurement_matrix.unwrap();
         let mq = glam::DMat3::from_cols_array_2d(&m).transpose();
         assert!((mq * mq.transpose() - glam::DMat3::IDENTITY).abs_diff_eq(glam::DMat3::ZERO, 1e-12));
-        let turn = crate::decouple::angles(glam::DQuat::from_mat3(&mq));
+        let turn = angles(glam::DQuat::from_mat3(&mq));
         let turn_arcsec = glam::DVec3::from_array(turn).length() * ARCSEC_PER_RAD;
         assert!(turn_arcsec > 1.0 && turn_arcsec < 200.0, "{turn_arcsec}");
         // The wedge alone where the chamber is at the lab's 20 °C: no turbulence.

@@ -35,8 +35,10 @@ use serde::Serialize;
 use crate::attitude::wahba::{q_method, Observation};
 use crate::centroid::image::Image;
 use crate::centroid::matching::{match_stars, TruthPoint};
+use crate::centroid::CentroidReport;
 use crate::centroid::{centroid_frame, CentroidParams, Method};
 use crate::config::Config;
+use crate::decouple::thermal::Rates;
 use crate::decouple::thermal::{ThermalModel, ARCSEC_PER_RAD};
 use crate::decouple::{
     angles, decoupled, prism_roll, prism_rotation, prism_tilt, rotation, to_measurement_frame,
@@ -44,8 +46,13 @@ use crate::decouple::{
 };
 use crate::error::{Error, Result};
 use crate::frame::RenderOptions;
+use crate::io::atlas_cache::AtlasCache;
+use crate::optics::geometry::Camera;
 use crate::render::{build_atlas_cached, Renderer};
 use crate::rig::Rig;
+use crate::scene;
+use crate::truth::TruthStar;
+use crate::views::ViewFrame;
 use crate::views::{render_views, View};
 use glam::DQuat;
 
@@ -65,7 +72,7 @@ pub struct CampaignParams {
     /// every raw angle's noise by √N).
     pub star_frames_per_temperature: u32,
     /// Where the star sensor's PSF atlas is cached (`Off`: built each run).
-    pub atlas_cache: crate::io::atlas_cache::AtlasCache,
+    pub atlas_cache: AtlasCache,
     /// What the rig does that its measurement does not know of (the error budget's effects,
     /// `crate::budget`); the default is the ideal rig.
     pub errors: RigErrors,
@@ -180,12 +187,12 @@ impl RigErrors {
 /// drawn as its `pinholes` entry says, its off-axis angle scaled by `scale` (about the
 /// collimator's axis, the boresight X) and its flux by `flux`, then turned by `q`.
 fn moved_pinholes(
-    cam: &crate::optics::geometry::Camera,
-    stars: &[crate::truth::TruthStar],
+    cam: &Camera,
+    stars: &[TruthStar],
     q: DQuat,
     (scale, flux): (f64, f64),
     pinholes: &std::collections::HashMap<u32, PinholeError>,
-) -> Vec<crate::truth::TruthStar> {
+) -> Vec<TruthStar> {
     let mut out = stars.to_vec();
     for s in out.iter_mut() {
         let p = pinholes.get(&s.id).copied().unwrap_or_default();
@@ -222,7 +229,7 @@ impl Default for CampaignParams {
             // Our choice: 16 frames keep 18 temperatures at 2048² under a minute on lavapipe
             // and bring the roll's rate error to ~0.001–0.004 ″/°C (BENCHMARKS.md).
             star_frames_per_temperature: 16,
-            atlas_cache: crate::io::atlas_cache::AtlasCache::Off,
+            atlas_cache: AtlasCache::Off,
             errors: RigErrors::default(),
         }
     }
@@ -382,11 +389,7 @@ struct PrismReading {
 }
 
 /// Centroids `frame` as a user would: `method`, the rig detector's gain and saturation.
-fn centroid_view(
-    frame: &crate::views::ViewFrame,
-    method: Method,
-    rig: &Rig,
-) -> Result<crate::centroid::CentroidReport> {
+fn centroid_view(frame: &ViewFrame, method: Method, rig: &Rig) -> Result<CentroidReport> {
     let f = &frame.frame;
     let img = Image::new(f.width_px as usize, f.height_px as usize, &f.adu)?;
     let mut cp = CentroidParams {
@@ -403,11 +406,7 @@ fn centroid_view(
 
 /// The measured centres of the detections in `frame` (centroided as a user would: the
 /// campaign's return method, the CCD's gain), brightest first.
-fn centroids(
-    frame: &crate::views::ViewFrame,
-    method: Method,
-    rig: &Rig,
-) -> Result<Vec<(f64, f64, f64)>> {
+fn centroids(frame: &ViewFrame, method: Method, rig: &Rig) -> Result<Vec<(f64, f64, f64)>> {
     let mut v: Vec<(f64, f64, f64)> = centroid_view(frame, method, rig)?
         .stars
         .iter()
@@ -519,9 +518,7 @@ fn rig_at(
     returns: Option<(DQuat, &RigErrors)>,
 ) -> Result<(Rig, [DQuat; 3])> {
     let tr = th.t_ref_c;
-    let per_axis = |r: &crate::decouple::thermal::Rates, t: [f64; 3]| {
-        [0, 1, 2].map(|k| r.angles_rad(t[k], tr)[k])
-    };
+    let per_axis = |r: &Rates, t: [f64; 3]| [0, 1, 2].map(|k| r.angles_rad(t[k], tr)[k]);
     let (m, s, b) = (
         rotation(per_axis(&th.fixture, t_fixture)),
         rotation(per_axis(&th.flange, t_sensor)),
@@ -571,7 +568,7 @@ pub fn run(
         ([tr; 3], [tr; 3]),
         Some((rotation(e.zero_return_path_rad), e)),
     )?;
-    let stars = crate::scene::build(&base.scene)?;
+    let stars = scene::build(&base.scene)?;
     let (atlas, _) = build_atlas_cached(&base, renderer, &p.atlas_cache)?;
     let cam = base.geometry.camera;
     // Reference directions: single-star pinholes only (merged ones sit between two stars).

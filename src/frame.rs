@@ -1,7 +1,10 @@
 //! What one frame render takes and gives, independent of the backend.
 
+use crate::error::Result;
 use crate::model::detector::Detector;
+use crate::model::sensor::CosmicRay;
 use crate::model::star::StarOnDetector;
+use crate::optics::atlas::Atlas;
 
 /// Everything needed to render one frame.
 #[derive(Clone, Debug)]
@@ -19,7 +22,7 @@ pub struct FrameSpec<'a> {
     /// Frame index (a counter word: frames are independent of each other).
     pub frame: u32,
     /// The PSF atlas every star is drawn with (`None`: each star's Gaussian σ).
-    pub psf_atlas: Option<&'a crate::optics::atlas::Atlas>,
+    pub psf_atlas: Option<&'a Atlas>,
 }
 
 impl FrameSpec<'_> {
@@ -27,7 +30,7 @@ impl FrameSpec<'_> {
     /// non-finite position, negative or non-finite electrons or a non-positive σ, and a
     /// detector with a non-finite or out-of-range value. (A configuration is range-checked
     /// before it becomes a spec; this guards the library API.)
-    pub fn check(&self) -> crate::error::Result<()> {
+    pub fn check(&self) -> Result<()> {
         use crate::error::Error;
         let bad = |key: String, message: String| Err(Error::Invalid { key, message });
         if self.width_px == 0 || self.height_px == 0 {
@@ -126,5 +129,5 @@ pub struct RenderedFrame {
     /// Stage timings.
     pub timings: StageTimings,
     /// The frame's cosmic-ray hits (truth).
-    pub cosmic_rays: Vec<crate::model::sensor::CosmicRay>,
+    pub cosmic_rays: Vec<CosmicRay>,
 }

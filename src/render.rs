@@ -7,6 +7,8 @@ use crate::error::{Error, Result};
 use crate::frame::{FrameSpec, RenderOptions, RenderedFrame, StageTimings};
 use crate::gpu::psf::GpuPsf;
 use crate::gpu::{GpuBackend, GpuContext, GpuRenderer};
+use crate::io::atlas_cache::AtlasCache;
+use crate::io::atlas_cache::CacheOutcome;
 use crate::model;
 use crate::optics::atlas::{self, Atlas};
 use crate::rig::Rig;
@@ -146,8 +148,8 @@ pub fn render_cpu(spec: &FrameSpec, opts: &RenderOptions) -> RenderedFrame {
 pub fn build_atlas_cached(
     rig: &Rig,
     renderer: &Renderer,
-    cache: &crate::io::atlas_cache::AtlasCache,
-) -> Result<(Option<Atlas>, Option<crate::io::atlas_cache::CacheOutcome>)> {
+    cache: &AtlasCache,
+) -> Result<(Option<Atlas>, Option<CacheOutcome>)> {
     use crate::io::atlas_cache::{key, load_or_build, AtlasCache};
     let (Some(spec), AtlasCache::Dir(dir)) = (&rig.atlas, cache) else {
         return Ok((build_atlas(rig, renderer)?, None));
@@ -209,7 +211,7 @@ pub fn build_atlas(rig: &Rig, renderer: &Renderer) -> Result<Option<Atlas>> {
                     );
                 }
             }
-            spec.from_fine(&crate::optics::atlas::colour_major(per_view))
+            spec.from_fine(&atlas::colour_major(per_view))
                 .map(with_camera)
         }
     }

@@ -4,6 +4,7 @@
 
 use crate::error::Result;
 use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+use crate::sky::starfield;
 use crate::sky::starfield::{SkyFrame, SkySpec};
 use crate::truth::TruthStar;
 
@@ -139,7 +140,7 @@ pub fn build(spec: &SceneSpec) -> Result<Vec<TruthStar>> {
                 psf_sigma_px: sigma,
                 exposure_s: ph.exposure_s,
             };
-            crate::sky::starfield::build(sky, &frame)?
+            starfield::build(sky, &frame)?
         }
     })
 }
@@ -148,7 +149,7 @@ pub fn build(spec: &SceneSpec) -> Result<Vec<TruthStar>> {
 /// source's seeded jitter; other scenes' stars unchanged.
 pub fn for_frame(spec: &SceneSpec, seed: u64, stars: &[TruthStar], frame: u32) -> Vec<TruthStar> {
     match spec.sky() {
-        Some(sky) => crate::sky::starfield::for_frame(sky, seed, stars, frame),
+        Some(sky) => starfield::for_frame(sky, seed, stars, frame),
         None => stars.to_vec(),
     }
 }

@@ -9,6 +9,7 @@
 
 use crate::error::{Error, Result};
 use crate::model::star::StarOnDetector;
+use crate::optics::atlas;
 use crate::optics::atlas::Atlas;
 use crate::types::{AtlasStar, GpuStar, TILE_PX};
 
@@ -146,7 +147,7 @@ pub fn atlas_chunks(
     let mut entries = 0u64;
     let offsets = u64::from(w.div_ceil(TILE_PX) * h.div_ceil(TILE_PX)) + 1;
     for s in stars {
-        let Some(b) = crate::optics::atlas::footprint(atlas, s, w, h) else {
+        let Some(b) = atlas::footprint(atlas, s, w, h) else {
             continue;
         };
         let blocks = [

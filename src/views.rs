@@ -22,6 +22,7 @@ use crate::decouple::rotation;
 use crate::decouple::thermal::ARCSEC_PER_RAD;
 use crate::error::Result;
 use crate::frame::{FrameSpec, RenderOptions, RenderedFrame};
+use crate::inject;
 use crate::inject::InjectConfig;
 use crate::io::fits::{FitsMeta, Wcs};
 use crate::optics::atlas::Atlas;
@@ -211,7 +212,7 @@ pub fn render_views(
                 // Injected errors: the truth keeps the stars, the frame shows `drawn`.
                 let cam = &rig.geometry.camera;
                 let (truth, drawn) =
-                    crate::inject::apply(&rig.inject, &rig.scene, cam, rig.seed, &moved, frame);
+                    inject::apply(&rig.inject, &rig.scene, cam, rig.seed, &moved, frame);
                 let still: Vec<_> = drawn.iter().map(|s| s.on_detector()).collect();
                 let on = rig.motion.apply(&still);
                 let (w, h) = (rig.width_px(), rig.height_px());

@@ -368,6 +368,7 @@ pub fn bivariate_normal_cdf(h: f64, k: f64, rho: f64) -> f64 {
 mod tests {
     use super::*;
     use crate::model::rng::{draw, normals, Counter, Purpose};
+    use crate::model::star::{render_expected, StarOnDetector};
 
     fn noise_frame(w: usize, h: usize, sigma: f32, seed: u64) -> Vec<f32> {
         (0..w * h)
@@ -442,14 +443,14 @@ mod tests {
     fn a_centred_matched_star_has_the_significance_of_its_psf_fit_snr() {
         // Noiseless star of F at a pixel centre, σ = σ_f: S = F‖P‖₂/σₙ with ‖P‖₂² = Σ p².
         let (w, h, f_adu, sigma) = (41, 41, 500.0, 1.3);
-        let stars = [crate::model::star::StarOnDetector {
+        let stars = [StarOnDetector {
             x_px: 20.0,
             y_px: 20.0,
             electrons_e: f_adu,
             sigma_px: sigma,
             colour_nm: None,
         }];
-        let d: Vec<f32> = crate::model::star::render_expected(w as u32, h as u32, &stars)
+        let d: Vec<f32> = render_expected(w as u32, h as u32, &stars)
             .into_iter()
             .map(|v| v as f32)
             .collect();

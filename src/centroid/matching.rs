@@ -6,6 +6,7 @@
 use serde::Serialize;
 
 use crate::centroid::Centroid;
+use crate::model::star::StarOnDetector;
 
 /// A true star position.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -40,7 +41,7 @@ pub fn visible_truth(
 }
 
 /// The truth points of stars on the detector, indexed by their position in `stars`.
-pub fn truth_points(stars: &[crate::model::star::StarOnDetector]) -> Vec<TruthPoint> {
+pub fn truth_points(stars: &[StarOnDetector]) -> Vec<TruthPoint> {
     stars
         .iter()
         .enumerate()

@@ -36,7 +36,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde::Serialize;
 
-use crate::error::{Error, Result};
+use crate::error::{check_range, Error, Range, Result};
 use background::{BackgroundMap, BackgroundParams};
 use detect::{DetectParams, Source, FLAG_FIT_FAILED, FLAG_NOT_CONVERGED};
 use fit::{FitModel, GaussianPsf, PsfModel};
@@ -184,7 +184,7 @@ pub fn centroid_frame<T: Pixel>(
     psf: Option<&dyn PsfModel>,
 ) -> Result<CentroidReport> {
     if let Some(s) = p.psf_sigma_px {
-        crate::error::check_range("psf_sigma_px", s, crate::error::Range::closed(0.1, 64.0))?;
+        check_range("psf_sigma_px", s, Range::closed(0.1, 64.0))?;
     }
     let gauss_psf = p.psf_sigma_px.map(|s| GaussianPsf { sigma_px: s });
     let psf: Option<&dyn PsfModel> = psf.or(gauss_psf.as_ref().map(|g| g as &dyn PsfModel));

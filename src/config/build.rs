@@ -7,17 +7,23 @@
 //! checks the atlas it builds.
 
 use crate::error::{check_range, Error, Range, Result};
+use crate::gpu::shaders::FFT_SIZES;
 use crate::model::detector::Detector;
 use crate::model::motion::Motion;
+use crate::optics::atlas::{circular, AtlasColour, AtlasSpec};
+use crate::optics::collimator::CollimatorOptics;
 use crate::optics::geometry::{Camera, Collimator, RigGeometry};
+use crate::optics::psf::Band;
 use crate::optics::zernike::Wavefront;
 use crate::rig::Rig;
 use crate::scene::{ListStar, Photometry, SceneSpec, Stars};
-use crate::sky::photometry::zero_point_e_per_s;
+use crate::sky::photometry::{
+    band_weights, black_body, interp, reference_spectrum, rms_wavelength_nm, zero_point_e_per_s,
+};
 use crate::sky::plate::PlateParams;
 use crate::sky::starfield::SkySpec;
 
-use super::optics::parse_terms;
+use super::optics::{self as optics_config, parse_terms};
 use super::{Config, PsfModel, SceneKind};
 
 impl Config {
@@ -183,11 +189,7 @@ impl Config {
     /// The atlas's colours and the reference spectrum's rms wavelength (`[optics.atlas]
     /// colour_temperatures_k`; one colour of the configured weights when `[optics.bands]
     /// weights` are given).
-    fn atlas_colours(
-        &self,
-        bands: &[crate::optics::psf::Band],
-    ) -> Result<(Vec<crate::optics::atlas::AtlasColour>, f64)> {
-        use crate::sky::photometry::{band_weights, rms_wavelength_nm};
+    fn atlas_colours(&self, bands: &[Band]) -> Result<(Vec<AtlasColour>, f64)> {
         let b = &self.optics.bands;
         if !b.weights.is_empty() {
             let total: f64 = b.weights.iter().sum();
@@ -197,7 +199,7 @@ impl Config {
                 .map(|(band, w)| w * band.wavelength_nm.powi(2))
                 .sum::<f64>()
                 / total;
-            let colour = crate::optics::atlas::AtlasColour {
+            let colour = AtlasColour {
                 label: "optics.bands.weights".into(),
                 rms_wavelength_nm: ms.sqrt(),
                 weights: b.weights.iter().map(|w| w / total).collect(),
@@ -225,21 +227,20 @@ impl Config {
             }
         }
         let qe = self.sensor_qe_fn();
-        let colour =
-            |label: String, spectrum: &dyn Fn(f64) -> f64| crate::optics::atlas::AtlasColour {
-                label,
-                rms_wavelength_nm: rms_wavelength_nm(spectrum, &qe),
-                weights: band_weights(spectrum, &qe, b.min_nm, b.max_nm, b.count),
-            };
-        let mut colours: Vec<crate::optics::atlas::AtlasColour> = t
+        let colour = |label: String, spectrum: &dyn Fn(f64) -> f64| AtlasColour {
+            label,
+            rms_wavelength_nm: rms_wavelength_nm(spectrum, &qe),
+            weights: band_weights(spectrum, &qe, b.min_nm, b.max_nm, b.count),
+        };
+        let mut colours: Vec<AtlasColour> = t
             .iter()
-            .map(|&k| colour(format!("black body {k} K"), &super::black_body(k)))
+            .map(|&k| colour(format!("black body {k} K"), &black_body(k)))
             .collect();
         // The reference spectrum is a colour of its own: stars without a spectrum (random and
         // list scenes) are then drawn from one colour's tables, exactly, at no blending cost.
         let reference = colour(
             "the reference spectrum (B−V 0.65)".into(),
-            &super::reference_spectrum(),
+            &reference_spectrum(),
         );
         let reference_nm = reference.rms_wavelength_nm;
         if colours
@@ -253,7 +254,7 @@ impl Config {
     }
 
     /// The atlas this configuration asks for (`None` for the Gaussian PSF), checked.
-    pub fn atlas_spec(&self) -> Result<Option<crate::optics::atlas::AtlasSpec>> {
+    pub fn atlas_spec(&self) -> Result<Option<AtlasSpec>> {
         if self.optics.psf_model != PsfModel::Atlas {
             return Ok(None);
         }
@@ -278,14 +279,10 @@ impl Config {
             a.footprint_px as f64,
             Range::closed(2.0, 64.0),
         )?;
-        if !crate::gpu::shaders::FFT_SIZES.contains(&(a.grid_n as u32)) {
+        if !FFT_SIZES.contains(&(a.grid_n as u32)) {
             return Err(Error::Invalid {
                 key: "optics.atlas.grid_n".into(),
-                message: format!(
-                    "{} is not one of {:?}",
-                    a.grid_n,
-                    crate::gpu::shaders::FFT_SIZES
-                ),
+                message: format!("{} is not one of {:?}", a.grid_n, FFT_SIZES),
             });
         }
         check_range(
@@ -316,8 +313,8 @@ impl Config {
             });
         }
         let (colours, reference_colour_nm) = self.atlas_colours(&c.bands)?;
-        let spec = crate::optics::atlas::AtlasSpec {
-            sensor: crate::optics::atlas::circular(
+        let spec = AtlasSpec {
+            sensor: circular(
                 self.sensor.focal_length_mm,
                 self.sensor.aperture_diameter_mm,
             ),
@@ -349,5 +346,46 @@ impl Config {
         spec.view(0, 0)?;
         spec.view(a.nodes_x - 1, a.nodes_y - 1)?;
         Ok(Some(spec))
+    }
+}
+
+impl Config {
+    /// The sensor's quantum efficiency as a function of λ, nm.
+    pub fn sensor_qe_fn(&self) -> impl Fn(f64) -> f64 {
+        let qe = self.sensor.qe();
+        move |l| interp(&qe, l)
+    }
+
+    /// The collimator's optics (checked).
+    pub fn collimator_optics(&self) -> Result<CollimatorOptics> {
+        let mut c = optics_config::collimator_optics(
+            &self.optics.collimator,
+            &self.optics.bands,
+            &self.optics.psf,
+            self.rig.collimator_focal_length_mm,
+            self.rig.collimator_field_deg,
+        )?;
+        // Without configured weights, the bands are weighted by the electrons of the reference
+        // spectrum (a black body of B−V 0.65) through the sensor's QE: the report's "poly".
+        if self.optics.bands.weights.is_empty() {
+            let b = &self.optics.bands;
+            let w = band_weights(
+                reference_spectrum(),
+                self.sensor_qe_fn(),
+                b.min_nm,
+                b.max_nm,
+                b.count,
+            );
+            for (band, w) in c.bands.iter_mut().zip(w) {
+                band.weight = w;
+            }
+        }
+        // The sensor's Nyquist, 1/(2p) on its focal plane, is ν_s·f_s rad⁻¹, ν_s·f_s/f_c on
+        // the plate.
+        let s = &self.sensor;
+        c.sensor_nyquist_lp_per_mm_at_plate = 1.0 / (2.0 * s.pixel_pitch_um * 1e-3)
+            * s.focal_length_mm
+            / self.rig.collimator_focal_length_mm;
+        Ok(c)
     }
 }

@@ -12,6 +12,7 @@ use serde_json::Value;
 use toml_edit::{ImDocument, Item, Table};
 
 use crate::error::Error;
+use crate::text;
 
 /// The object schema of `p` ($ref and Option's anyOf resolved), if it is one.
 fn object<'a>(p: &'a Value, defs: &'a Value) -> Option<&'a Value> {
@@ -49,7 +50,7 @@ impl Walk<'_> {
         let (line, column) = span.map_or((1, 1), |s| super::line_column(self.text, s.start));
         let best = allowed
             .iter()
-            .map(|c| (crate::text::edit_distance(key, c), *c))
+            .map(|c| (text::edit_distance(key, c), *c))
             .min();
         let hint = match best {
             Some((d, c)) if d <= (c.len() / 3).max(1) => format!(" (did you mean `{c}`?)"),

@@ -8,6 +8,7 @@ use crate::error::{check_range, Error, Range, Result};
 use crate::optics::collimator::CollimatorOptics;
 use crate::optics::distortion::Distortion;
 use crate::optics::field::{self, FieldNode, FieldTable};
+use crate::optics::psf;
 use crate::optics::psf::{Grid, System};
 use crate::optics::pupil::Aperture;
 use crate::optics::zernike::Wavefront;
@@ -248,7 +249,7 @@ pub fn collimator_optics(
         b.count as f64,
         Range::closed(1.0, 256.0),
     )?;
-    let mut bands = crate::optics::psf::flat_bands(b.min_nm, b.max_nm, b.count);
+    let mut bands = psf::flat_bands(b.min_nm, b.max_nm, b.count);
     if !b.weights.is_empty() {
         if b.weights.len() != b.count {
             return Err(Error::Invalid {

@@ -2,7 +2,13 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::decouple::thermal::ThermalModel;
+use crate::error::Error;
 use crate::error::{check_range, Range, Result};
+use crate::optics::distortion::Distortion;
+use crate::sky::photometry::DEFAULT_QE;
+use crate::sky::plate::SyntheticPlate;
+use crate::sky::pointing::Attitude;
 use crate::sky::rig::RigParams;
 pub use crate::sky::starfield::SkySource;
 
@@ -83,7 +89,7 @@ impl Default for PlateConfig {
 
 impl PlateConfig {
     /// The synthetic plate, `None` for `sky`.
-    pub fn synthetic(&self) -> Option<crate::sky::plate::SyntheticPlate> {
+    pub fn synthetic(&self) -> Option<SyntheticPlate> {
         use crate::sky::plate::SyntheticPlate as S;
         Some(match self.kind {
             PlateKind::Sky => return None,
@@ -132,7 +138,7 @@ pub struct PointingConfig {
 
 impl PointingConfig {
     /// The pointing as an attitude: the quaternion when given, else RA, Dec and roll.
-    pub fn attitude(&self) -> crate::sky::pointing::Attitude {
+    pub fn attitude(&self) -> Attitude {
         use crate::sky::pointing::Attitude;
         match self.quaternion {
             Some(q) => Attitude::from_quaternion(q),
@@ -182,7 +188,7 @@ pub struct SensorConfig {
     /// The detector's rotation about the boresight, deg (from +Y towards +Z).
     pub rotation_deg: f64,
     /// The lens's Brown–Conrady distortion (`optics::geometry`; zero: none).
-    pub distortion: crate::optics::distortion::Distortion,
+    pub distortion: Distortion,
 }
 
 impl Default for SensorConfig {
@@ -199,7 +205,7 @@ impl Default for SensorConfig {
             qe_table: None,
             principal_offset_px: [0.0, 0.0],
             rotation_deg: 0.0,
-            distortion: crate::optics::distortion::Distortion::default(),
+            distortion: Distortion::default(),
         }
     }
 }
@@ -275,7 +281,7 @@ impl SensorConfig {
     pub fn qe(&self) -> Vec<(f64, f64)> {
         self.qe_table
             .as_deref()
-            .map_or_else(|| crate::sky::photometry::DEFAULT_QE.to_vec(), table)
+            .map_or_else(|| DEFAULT_QE.to_vec(), table)
     }
 }
 
@@ -314,7 +320,7 @@ pub fn validate_plate(p: &PlateConfig) -> Result<()> {
         Range::closed(-2.0, 2.0),
     )?;
     if p.kind == PlateKind::Csv && p.csv_path.is_none() {
-        return Err(crate::error::Error::Invalid {
+        return Err(Error::Invalid {
             key: "plate.csv_path".into(),
             message: "a `csv` plate needs its file".into(),
         });
@@ -445,7 +451,7 @@ pub fn validate(p: &PointingConfig, s: &SensorConfig, r: &RigConfig) -> Result<(
 /// A spectral table: at least two rows, wavelengths increasing within 200–2000 nm, values in
 /// [0, `max`].
 fn check_table(key: &str, t: &[[f64; 2]], max: f64) -> Result<()> {
-    let bad = |m: String| crate::error::Error::Invalid {
+    let bad = |m: String| Error::Invalid {
         key: key.into(),
         message: m,
     };
@@ -491,7 +497,7 @@ pub struct ThermalConfig {
 
 impl Default for ThermalConfig {
     fn default() -> Self {
-        let t = crate::decouple::thermal::ThermalModel::default();
+        let t = ThermalModel::default();
         Self {
             t_ref_c: t.t_ref_c,
             fixture_low: t.fixture.low,
@@ -507,9 +513,9 @@ impl Default for ThermalConfig {
 
 impl ThermalConfig {
     /// The model.
-    pub fn model(&self) -> crate::decouple::thermal::ThermalModel {
+    pub fn model(&self) -> ThermalModel {
         use crate::decouple::thermal::Rates;
-        crate::decouple::thermal::ThermalModel {
+        ThermalModel {
             t_ref_c: self.t_ref_c,
             fixture: Rates {
                 low: self.fixture_low,

@@ -5,6 +5,7 @@ use std::fmt;
 use std::sync::{Arc, Mutex};
 
 use crate::error::{Error, Result};
+use crate::gpu::shaders::ShaderCaps;
 
 /// Which GPU API to ask wgpu for.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -38,7 +39,7 @@ pub struct GpuContext {
     /// The limits the device was created with.
     pub limits: wgpu::Limits,
     /// What the shaders may use on this device.
-    pub caps: crate::gpu::shaders::ShaderCaps,
+    pub caps: ShaderCaps,
     /// Set once the device is lost (driver reset, `destroy`), with wgpu's reason, and for
     /// errors outside any error scope: read by [`GpuContext::fault`].
     fault: Arc<Mutex<Option<String>>>,
@@ -179,7 +180,7 @@ impl GpuContext {
             queue,
             info,
             limits,
-            caps: crate::gpu::shaders::ShaderCaps {
+            caps: ShaderCaps {
                 int64: features.contains(wgpu::Features::SHADER_INT64),
             },
         })

@@ -462,6 +462,7 @@ impl DetectorPipeline {
 mod tests {
     use super::*;
     use crate::model::detector::background_cdf;
+    use crate::model::poisson::poisson_inversion;
 
     #[test]
     fn background_table_is_the_poisson_cdf_and_searches_like_the_loop() {
@@ -474,7 +475,7 @@ mod tests {
         let search = |u: f32| t.iter().filter(|&&c| u > c).count() as f64;
         for i in 1..1000 {
             let u = i as f64 / 1000.0 + 1.3e-4;
-            let want = crate::model::poisson::poisson_inversion(11.0, u);
+            let want = poisson_inversion(11.0, u);
             assert_eq!(search(u as f32), want, "u {u}");
         }
         assert!(background_cdf(0.0).is_none());

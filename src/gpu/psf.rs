@@ -8,6 +8,7 @@ use rustfft::num_complex::Complex64;
 
 use crate::error::{Error, Result};
 use crate::gpu::context::GpuContext;
+use crate::gpu::pipeline;
 use crate::gpu::pipeline::{read_back, uniform, Binding, Stage};
 use crate::gpu::shaders;
 use crate::optics::psf::{Band, Grid, System};
@@ -123,7 +124,7 @@ fn storage_init(ctx: &GpuContext, label: &str, bytes: &[u8]) -> wgpu::Buffer {
     // A binding is never empty: pad to 256 bytes.
     let mut v = bytes.to_vec();
     v.resize(bytes.len().max(256), 0);
-    crate::gpu::pipeline::buffer_init(ctx, label, STORAGE, &v)
+    pipeline::buffer_init(ctx, label, STORAGE, &v)
 }
 
 fn gpu_err(message: String) -> Error {

@@ -3,6 +3,7 @@
 use crate::error::Result;
 use crate::frame::FrameSpec;
 use crate::gpu::context::GpuContext;
+use crate::gpu::pipeline;
 use crate::gpu::pipeline::{uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::plan::{Band, FramePlan, StarChunks};
 use crate::gpu::shaders;
@@ -96,7 +97,7 @@ impl StarPipeline {
         if params.active_count == 0 {
             return;
         }
-        let groups = crate::gpu::pipeline::fold_groups(
+        let groups = pipeline::fold_groups(
             params.active_count,
             ctx.limits.max_compute_workgroups_per_dimension,
         );

@@ -4,6 +4,7 @@
 use crate::error::{Error, Result};
 use crate::frame::FrameSpec;
 use crate::gpu::context::GpuContext;
+use crate::gpu::pipeline;
 use crate::gpu::pipeline::{uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::plan::{Band, FramePlan, StarChunks};
 use crate::gpu::shaders;
@@ -113,7 +114,7 @@ impl StarAtlasPipeline {
                 });
             }
             let v = quads(atlas);
-            let b = crate::gpu::pipeline::buffer_init(
+            let b = pipeline::buffer_init(
                 ctx,
                 "starplate.star_atlas.quads",
                 wgpu::BufferUsages::STORAGE,
@@ -177,7 +178,7 @@ impl StarAtlasPipeline {
         let u = uniform(ctx, "starplate.star_atlas.params", &params);
         if stamps {
             let bg = self.stamp.bind(ctx, &[&u, &up.stars, table, &up.stamps]);
-            let groups = crate::gpu::pipeline::fold_groups(
+            let groups = pipeline::fold_groups(
                 up.star_count.div_ceil(64),
                 ctx.limits.max_compute_workgroups_per_dimension,
             );
@@ -192,7 +193,7 @@ impl StarAtlasPipeline {
             &self.stage
         };
         let bg = stage.bind(ctx, &[&u, &up.stars, &up.tiles, expected_e, &up.stamps]);
-        let groups = crate::gpu::pipeline::fold_groups(
+        let groups = pipeline::fold_groups(
             params.active_count,
             ctx.limits.max_compute_workgroups_per_dimension,
         );

@@ -22,7 +22,10 @@ use std::path::{Path, PathBuf};
 use sha2::{Digest, Sha256};
 
 use crate::error::{Error, Result};
+use crate::io::atomic;
+use crate::optics::atlas;
 use crate::optics::atlas::{Atlas, AtlasSpec};
+use crate::optics::geometry::Camera;
 
 /// The file format's version: part of the key and of the header.
 pub const FORMAT: u32 = 1;
@@ -181,14 +184,14 @@ pub fn decode(bytes: &[u8], key: &str) -> std::result::Result<Atlas, String> {
     let tan_per_px = f[4];
     let centre_px = [f[2], f[3]];
     // The centred camera of the stored geometry (the caller sets the rig's, as after a build).
-    let camera = crate::optics::geometry::Camera::centred(
+    let camera = Camera::centred(
         1.0,
         tan_per_px * 1e3,
         (2.0 * centre_px[0] + 1.0).round() as u32,
         (2.0 * centre_px[1] + 1.0).round() as u32,
     );
     Ok(Atlas {
-        id: crate::optics::atlas::next_id(),
+        id: atlas::next_id(),
         nodes: [nx, ny],
         half_tan: [f[0], f[1]],
         centre_px,
@@ -225,7 +228,7 @@ pub fn load_or_build(
         path: dir.to_owned(),
         source,
     })?;
-    crate::io::atomic::write_bytes_atomic(&file, &encode(&a, key))?;
+    atomic::write_bytes_atomic(&file, &encode(&a, key))?;
     let outcome = match problem {
         None => CacheOutcome::Stored(file),
         Some(why) => CacheOutcome::Replaced(file, why),

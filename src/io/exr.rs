@@ -4,6 +4,7 @@ use std::path::Path;
 
 use exr::prelude::*;
 
+use crate::centroid::image::MAX_PIXELS;
 use crate::error::{Error, Result};
 use crate::io::atomic::write_atomic;
 use crate::io::frame_data::check_declared;
@@ -42,11 +43,11 @@ pub fn read_exr(path: &Path) -> Result<(u32, u32, Vec<f32>)> {
         let samples = w
             .checked_mul(hh)
             .and_then(|n| n.checked_mul(h.channels.list.len().max(1)));
-        if samples.is_none_or(|n| n > crate::centroid::image::MAX_PIXELS) {
+        if samples.is_none_or(|n| n > MAX_PIXELS) {
             return Err(err(format!(
                 "a layer of {w} x {hh} px and {} channel(s) exceeds the limit of {} samples",
                 h.channels.list.len(),
-                crate::centroid::image::MAX_PIXELS
+                MAX_PIXELS
             )));
         }
         // Decoded as f32: 4 bytes a sample.

@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
 use crate::model::sensor::CosmicRay;
+use crate::truth::InjectedKind;
 use crate::truth::{electrons_in_frame, placement, Placement, TruthStar};
 
 /// One row of the truth table.
@@ -82,7 +83,7 @@ pub struct TruthRow {
     pub merged_hip: Option<String>,
     /// Injected error (`[inject]`): perturbed, missing or false; empty when none.
     #[serde(default)]
-    pub injected: Option<crate::truth::InjectedKind>,
+    pub injected: Option<InjectedKind>,
     /// Where the frame shows the star, px (a missing star: its nominal place).
     #[serde(default)]
     pub rendered_x_px: Option<f64>,

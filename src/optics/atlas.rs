@@ -30,6 +30,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::model::star::StarOnDetector;
 use crate::optics::field::FieldTable;
+use crate::optics::geometry::Camera;
 use crate::optics::psf::{self, Band, Grid, System};
 use crate::optics::pupil::{Aperture, PupilWavefront};
 use crate::optics::zernike::Wavefront;
@@ -122,7 +123,7 @@ pub struct Atlas {
     /// for the node weights (built: the centred ideal camera of `centre_px` and `tan_per_px`;
     /// `render::build_atlas` sets the configuration's, with its principal point and
     /// distortion).
-    pub camera: crate::optics::geometry::Camera,
+    pub camera: Camera,
 }
 
 static NEXT_ID: AtomicU64 = AtomicU64::new(1);
@@ -302,7 +303,7 @@ impl AtlasSpec {
                 0.5 * (f64::from(self.height_px) - 1.0),
             ],
             tan_per_px: self.pixel_pitch_um * 1e-3 / self.sensor.focal_length_mm,
-            camera: crate::optics::geometry::Camera::centred(
+            camera: Camera::centred(
                 self.sensor.focal_length_mm,
                 self.pixel_pitch_um,
                 self.width_px,

@@ -25,6 +25,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::decouple;
 use crate::decouple::thermal::ARCSEC_PER_RAD;
 use crate::model::motion::MAX_STEP_PX;
 use crate::model::star::StarOnDetector;
@@ -140,7 +141,7 @@ impl AutocollimatorConfig {
 /// included) behind a collimator of focal length `f_mm`: the mirror image of the arriving beam
 /// (see the module's doc), computed as vectors.
 pub fn return_offset_mm(rotation: [f64; 3], f_mm: f64) -> (f64, f64) {
-    let n = crate::decouple::rotation(rotation) * glam::DVec3::X;
+    let n = decouple::rotation(rotation) * glam::DVec3::X;
     let d = -glam::DVec3::X;
     let t = d - 2.0 * d.dot(n) * n;
     (f_mm * t.y / t.x, f_mm * t.z / t.x)
@@ -183,12 +184,9 @@ pub fn returns(ac: &AutocollimatorConfig, f_mm: f64, ccd: ReturnCcd) -> Vec<Pris
                 ),
                 ReturnCcd::Autocollimator => {
                     // The prism's rotation, then its nominal mounting tilt (about Y and Z).
-                    let mount = crate::decouple::rotation([
-                        0.0,
-                        off[0] / ARCSEC_PER_RAD,
-                        off[1] / ARCSEC_PER_RAD,
-                    ]);
-                    let turned = crate::decouple::angles(crate::decouple::rotation(a) * mount);
+                    let mount =
+                        decouple::rotation([0.0, off[0] / ARCSEC_PER_RAD, off[1] / ARCSEC_PER_RAD]);
+                    let turned = decouple::angles(decouple::rotation(a) * mount);
                     let (dy, dz) = return_offset_mm(turned, f_mm);
                     (cx + dy / pitch_mm, cy + dz / pitch_mm)
                 }

@@ -33,6 +33,7 @@
 //! # Ok::<(), starplate::error::Error>(())
 //! ```
 
+use crate::centroid::Centroid;
 use crate::error::Result;
 use crate::optics::distortion::Distortion;
 
@@ -155,7 +156,7 @@ impl Camera {
 
     /// A centroid's angular 1σ, rad (its x and y σ averaged; a floor of 1e-3 px keeps
     /// noiseless fits finite).
-    pub fn sigma_rad(&self, c: &crate::centroid::Centroid) -> f64 {
+    pub fn sigma_rad(&self, c: &Centroid) -> f64 {
         let s = 0.5 * (c.sigma_x_px + c.sigma_y_px);
         let s = if s.is_finite() { s.max(1e-3) } else { 1.0 };
         s / self.focal_px

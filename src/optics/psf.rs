@@ -16,7 +16,9 @@ use rustfft::num_complex::Complex64;
 use rustfft::FftPlanner;
 
 use crate::error::{Error, Result};
+use crate::optics;
 use crate::optics::pupil::{self, Aperture, PupilWavefront};
+use crate::optics::zernike;
 use crate::optics::zernike::Wavefront;
 
 /// An imaging system: focal length and aperture stop.
@@ -392,7 +394,7 @@ pub fn otf(
 fn mtf_clear(r: f64, wavefront: &Wavefront, scale: f64, shear_mm: f64, axis: Axis) -> Complex64 {
     use std::f64::consts::{FRAC_PI_2, PI, TAU};
     let terms = wavefront.compiled();
-    let (nodes, weights) = crate::optics::gauss_legendre(96);
+    let (nodes, weights) = optics::gauss_legendre(96);
     let half = 0.5 * shear_mm;
     let big_v = (r * r - half * half).sqrt();
     let w_at = |along: f64, across: f64| {
@@ -404,7 +406,7 @@ fn mtf_clear(r: f64, wavefront: &Wavefront, scale: f64, shear_mm: f64, axis: Axi
         if terms.is_empty() {
             0.0
         } else {
-            crate::optics::zernike::eval_compiled(&terms, rho, v.atan2(u))
+            zernike::eval_compiled(&terms, rho, v.atan2(u))
         }
     };
     let mut acc = Complex64::new(0.0, 0.0);

@@ -12,12 +12,14 @@ use std::path::Path;
 
 use serde::Serialize;
 
+use crate::error::Error;
 use crate::error::Result;
 use crate::io::atomic::write_bytes_atomic;
 use crate::io::plot::{self, Chart, Series};
 use crate::optics::collimator::CollimatorOptics;
 use crate::optics::psf::{self, Axis, Band};
 use crate::optics::pupil;
+use crate::optics::zernike;
 use crate::optics::zernike::Wavefront;
 
 /// The spatial frequency the paper specifies the MTF at: its detector's Nyquist frequency,
@@ -343,7 +345,7 @@ pub fn csv(r: &Report) -> String {
 /// Writes report.json, report.csv, mtf_sagittal.png, mtf_tangential.png and wavefront.png
 /// into `dir`; returns the report.
 pub fn write(o: &CollimatorOptics, dir: &Path) -> Result<Report> {
-    std::fs::create_dir_all(dir).map_err(|e| crate::error::Error::Io {
+    std::fs::create_dir_all(dir).map_err(|e| Error::Io {
         path: dir.to_owned(),
         source: e,
     })?;
@@ -410,7 +412,7 @@ pub fn write(o: &CollimatorOptics, dir: &Path) -> Result<Report> {
                 let u = (col as f64 + 0.5) * step - r;
                 let v = r - (row as f64 + 0.5) * step; // +v up in the picture
                 if o.system.aperture.transmits(u, v) {
-                    crate::optics::zernike::eval_compiled(&terms, u.hypot(v) / r, v.atan2(u))
+                    zernike::eval_compiled(&terms, u.hypot(v) / r, v.atan2(u))
                 } else {
                     f64::NAN
                 }

@@ -191,6 +191,7 @@ pub fn eval_compiled(terms: &[(Term, f64)], rho: f64, theta: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::optics::gauss_legendre;
 
     #[test]
     fn noll_table_matches_noll_1976() {
@@ -221,7 +222,7 @@ mod tests {
     /// to ~1e-10 (Gauss–Legendre in ρ, uniform in θ is exact for trigonometric degree < N).
     #[test]
     fn terms_are_orthonormal_over_the_unit_disk() {
-        let (nodes, weights) = crate::optics::gauss_legendre(24);
+        let (nodes, weights) = gauss_legendre(24);
         let n_theta = 64;
         let terms: Vec<Term> = (1..=28).map(Term::new).collect();
         let mut gram = vec![vec![0.0; terms.len()]; terms.len()];

@@ -285,6 +285,17 @@ pub fn electrons_per_band(
         .collect()
 }
 
+/// The reference spectrum's photon spectrum (unit scale: only its shape is used): a black body
+/// of B−V = [`REFERENCE_B_V`].
+pub fn reference_spectrum() -> impl Fn(f64) -> f64 {
+    black_body(teff_from_bv(REFERENCE_B_V))
+}
+
+/// A black body's photon spectrum of temperature `teff_k` (unit scale).
+pub fn black_body(teff_k: f64) -> impl Fn(f64) -> f64 {
+    move |l| planck_photons_per_nm(l, teff_k)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

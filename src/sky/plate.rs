@@ -13,7 +13,10 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
+use crate::sky::catalog::Catalog;
+use crate::sky::catalog::CATALOG_EPOCH_JYEAR;
 use crate::sky::field_query::FieldStar;
+use crate::sky::pointing::Attitude;
 
 /// How the plate is made.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -208,7 +211,7 @@ pub enum SyntheticPlate {
 /// as field stars (HIP 0 unless the CSV names one; RA/Dec through `att`).
 pub fn synthetic_stars(
     kind: &SyntheticPlate,
-    att: &crate::sky::pointing::Attitude,
+    att: &Attitude,
     f_mm: f64,
     half_x_rad: f64,
     half_y_rad: f64,
@@ -352,7 +355,7 @@ impl Default for PlateRequest {
             roll_deg: 0.0,
             mag_limit: 6.5,
             field_deg: 12.0,
-            epoch_jyear: crate::sky::catalog::CATALOG_EPOCH_JYEAR,
+            epoch_jyear: CATALOG_EPOCH_JYEAR,
             focal_length_mm: p.focal_length_mm,
             pinhole_um: p.pinhole_diameter_um,
             min_separation_mm: p.min_separation_mm,
@@ -452,7 +455,7 @@ impl PlateRequest {
     }
 
     /// The plate of `catalog`'s stars for this request.
-    pub fn make(&self, catalog: &crate::sky::catalog::Catalog) -> Result<MadePlate> {
+    pub fn make(&self, catalog: &Catalog) -> Result<MadePlate> {
         use crate::sky::field_query::{query, FieldParams};
         use crate::sky::pointing::Attitude;
         self.check()?;
