@@ -12,7 +12,8 @@
 // `accumulate` entry points) is common/tile_pass.wgsl, which the host appends.
 // Each invocation renders a 4x4 pixel block from 4 column and 4 row factors (separability),
 // computed from 5 shared pixel edges each. Sharing factors across invocations through
-// workgroup memory needs barriers, which cost lavapipe ~12x the whole pass (BENCHMARKS.md).
+// workgroup memory needs barriers, which cost lavapipe many times the whole pass
+// (BENCHMARKS.md "Shader design figures").
 // Bindings: 0 params (uniform), 1 stars, 2 tile_offsets (the CSR offsets, then from
 // params.active_at the band's active tiles), 3 tile_stars, 4 expected_e (band).
 

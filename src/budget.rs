@@ -1,5 +1,5 @@
-//! The rig designer's question (issue #24): a Monte Carlo error budget of the thermal-drift
-//! calibration. Each trial draws every error of the rig from its distribution (`[budget]`,
+//! The rig designer's question, "can this rig calibrate this sensor?": a Monte Carlo error
+//! budget of the thermal-drift calibration. Each trial draws every error of the rig from its distribution (`[budget]`,
 //! `config::budget`) and runs a whole campaign through the real path (`campaign::run`: GPU
 //! frames, the centroider, Wahba, the decoupling core), with the errors applied where their
 //! physics acts (`campaign::RigErrors`). A trial's calibration error is, per range, axis and

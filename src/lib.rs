@@ -10,7 +10,8 @@
 //! nothing below it reads the configuration. Then:
 //!
 //! scene ([`scene`], [`sky`]: stars on the detector, from a pointing through the star plate and
-//! the rig's photometry) → **star pass** (a Gaussian PSF integrated exactly over each pixel,
+//! the rig's photometry) → injected errors ([`inject`], when asked) → motion ([`model::motion`]:
+//! a moving star becomes sub-stars along its path) → **star pass** (a Gaussian PSF integrated exactly over each pixel,
 //! `shaders/star.wgsl` ↔ [`model::star`]; or the diffraction PSF atlas, `shaders/star_atlas.wgsl`
 //! ↔ [`optics::atlas`], whose PSFs `shaders/psf.wgsl` and `shaders/fft.wgsl` compute) → **sensor
 //! terms** (response, defects, cosmic rays, blooming: `shaders/sensor.wgsl` ↔ [`model::sensor`])
@@ -20,7 +21,8 @@
 //! frame on the host first: [`gpu::plan`]) or the CPU reference; [`views`] draws the rig's
 //! three views from one truth. Downstream, [`centroid`] measures the frames (CPU), [`attitude`]
 //! solves Wahba's problem and [`decouple`] removes the fixture's deformation; [`benchmark`],
-//! [`campaign`] and [`batch`] sit on top. Imports flow one way, from the applications through
+//! [`campaign`], [`batch`] and [`budget`] (the Monte Carlo error budget over campaigns) sit on
+//! top. Imports flow one way, from the applications through
 //! `config` to the domain (`tests/architecture.rs` checks it).
 //!
 //! ## Example: render a frame and centroid it

@@ -126,7 +126,8 @@ pub struct PreparedStars {
     pub stamp_bytes: u64,
 }
 
-/// Pixels a side of a stamp's block (`BLOCK` in the shader).
+/// Pixels a side of an invocation's block (`BLOCK` of `star.wgsl` and `star_atlas.wgsl`, which
+/// `common/tile_pass.wgsl` shares; checked by `tests/shaders.rs`).
 pub const BLOCK: i64 = 4;
 /// Corners a stamp row may have (`MAX_STAMP_CORNERS` in the shader).
 pub const MAX_STAMP_CORNERS: i64 = 69;

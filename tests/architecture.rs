@@ -1,4 +1,4 @@
-//! The library's layering, read from `src/` (issue #20, STYLE.md principle 6):
+//! The library's layering, read from `src/` (STYLE.md, principle 6):
 //!
 //! ```text
 //! applications   batch  budget  campaign  benchmark (and the binary: main.rs, cli/)
@@ -6,7 +6,7 @@
 //! config         parses and validates a run; builds the domain's values (config::build)
 //!      ↓
 //! domain         scene sky optics model gpu render views rig inject truth frame centroid
-//!                attitude decouple io tiling types error
+//!                attitude decouple io tiling types error text
 //! ```
 //!
 //! Arrows point from the importer to what it imports. The test fails when a domain module
@@ -483,4 +483,67 @@ fn a_cycle_and_a_domain_import_of_config_are_reported() {
     fixed.insert("scene".into(), "pub struct Star;".into());
     let (cycles, violations) = report(&fixed);
     assert!(cycles.is_empty() && violations.is_empty());
+}
+
+/// The inline `crate::a::b…` paths of `code` (two segments or more after `crate`, outside
+/// `use` items): a file's dependencies belong in its `use` block, where they are read at its
+/// top.
+fn inline_paths(code: &str) -> Vec<String> {
+    let b = code.as_bytes();
+    let ident = |c: u8| c.is_ascii_alphanumeric() || c == b'_';
+    // The byte ranges of `use …;` items.
+    let mut uses = Vec::new();
+    let mut i = 0;
+    while let Some(k) = code[i..].find("use ") {
+        let at = i + k;
+        if at == 0 || !ident(b[at - 1]) {
+            let end = code[at..].find(';').map_or(code.len(), |e| at + e);
+            uses.push(at..end);
+            i = end;
+        } else {
+            i = at + 4;
+        }
+    }
+    let mut out = Vec::new();
+    let mut i = 0;
+    while let Some(k) = code[i..].find("crate::") {
+        let at = i + k;
+        i = at + 7;
+        if (at > 0 && ident(b[at - 1])) || uses.iter().any(|r| r.contains(&at)) {
+            continue;
+        }
+        let mut end = at + 7;
+        while end < b.len() && (ident(b[end]) || code[end..].starts_with("::")) {
+            end += if b[end] == b':' { 2 } else { 1 };
+        }
+        let path = code[at..end].trim_end_matches(':');
+        if path.matches("::").count() >= 2 {
+            out.push(path.to_owned());
+        }
+    }
+    out
+}
+
+#[test]
+fn library_files_name_their_dependencies_in_use_blocks() {
+    // Self-test: the reader finds an inline path and leaves use trees and one-segment paths.
+    let probe = code_of(
+        "use crate::a::{b::C, d::E};\npub use crate::f::G;\nfn f() { crate::h::i(); \
+         crate::BUILD_ID; let s = \"crate::q::r\"; }\n",
+    );
+    assert_eq!(inline_paths(&probe), ["crate::h::i"]);
+    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("src");
+    let found: Vec<String> = modules(&src)
+        .iter()
+        .flat_map(|(m, text)| {
+            inline_paths(&code_of(text))
+                .into_iter()
+                .map(move |p| format!("{m}: {p}"))
+        })
+        .collect();
+    assert!(
+        found.is_empty(),
+        "inline paths (move them into the file's use block):\n  {}",
+        found.join("\n  ")
+    );
 }

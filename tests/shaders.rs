@@ -64,7 +64,7 @@ fn pod_sizes_match_naga_layout() {
         std::mem::size_of::<DetectorParams>()
     );
     let psf = shaders::validate(&shaders::psf()).unwrap();
-    use starplate::gpu::psf::{PsfJob, PsfParams, PsfTerm};
+    use starplate::types::{PsfJob, PsfParams, PsfTerm};
     assert_eq!(
         struct_size(&psf, "Params") as usize,
         std::mem::size_of::<PsfParams>()
@@ -90,7 +90,7 @@ fn pod_sizes_match_naga_layout() {
     let fft = shaders::validate(&shaders::fft(256)).unwrap();
     assert_eq!(
         struct_size(&fft, "FftParams") as usize,
-        std::mem::size_of::<starplate::gpu::psf::FftParams>()
+        std::mem::size_of::<starplate::types::FftParams>()
     );
 }
 
@@ -177,7 +177,10 @@ fn shared_constants() -> Vec<SharedConstants> {
         (
             "star",
             shaders::validate(&shaders::star()).unwrap(),
-            vec![("TILE", f64::from(TILE_PX))],
+            vec![
+                ("TILE", f64::from(TILE_PX)),
+                ("BLOCK", star_atlas::BLOCK as f64),
+            ],
         ),
         (
             "star_atlas",
@@ -191,7 +194,10 @@ fn shared_constants() -> Vec<SharedConstants> {
         (
             "psf",
             shaders::validate(&shaders::psf()).unwrap(),
-            vec![("MAX_COLOURS", starplate::gpu::psf::MAX_COLOURS as f64)],
+            vec![
+                ("MAX_COLOURS", starplate::gpu::psf::MAX_COLOURS as f64),
+                ("EDGE", starplate::optics::pupil::EDGE_SUBSAMPLES as f64),
+            ],
         ),
     ]
 }

@@ -770,7 +770,10 @@ fn run_centroid<T: Pixel + numpy::Element>(
 #[pyo3(signature = (image, method = "gauss", gain = None, saturation = None, psf_sigma = None,
     detect = "matched", threshold_sigma = 5.0, min_area = 2, min_star_sigma = 0.5, tile = 64,
     truth = None, gate = 2.0))]
-#[allow(clippy::too_many_arguments)]
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a Python function's keyword arguments, one Rust parameter each"
+)]
 fn centroid<'py>(
     py: Python<'py>,
     image: &Bound<'py, PyAny>,
@@ -883,7 +886,10 @@ fn centroid<'py>(
 #[pyo3(signature = (ra_deg = 0.0, dec_deg = 0.0, roll_deg = 0.0, mag_limit = 6.5, field_deg = 12.0,
     epoch_jyear = 1991.25, focal_length_mm = 1122.5, pinhole_um = 25.0, min_separation_mm = 0.25,
     merge = true, quaternion = None, out = None))]
-#[allow(clippy::too_many_arguments)]
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a Python function's keyword arguments, one Rust parameter each"
+)]
 fn plate<'py>(
     py: Python<'py>,
     ra_deg: f64,
@@ -1014,7 +1020,10 @@ fn campaign<'py>(
 /// "dominant_effect", "noise_only_sigma_arcsec_per_c", "elapsed_s".
 #[pyfunction]
 #[pyo3(signature = (cfg, out, trials = 100, sensitivity_trials = 5, temps = "-25:60:5", frames_per_temp = 1, shard = (0, 1), renderer = None))]
-#[allow(clippy::too_many_arguments)]
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a Python function's keyword arguments, one Rust parameter each"
+)]
 fn budget<'py>(
     py: Python<'py>,
     cfg: &PyConfig,
@@ -1087,7 +1096,10 @@ fn budget_merge<'py>(
 /// retried, seconds). The GIL is released while it runs.
 #[pyfunction]
 #[pyo3(signature = (job, out, shard = (0, 1), resume = false, backend = "auto", atlas_cache = None, progress = None))]
-#[allow(clippy::too_many_arguments)]
+#[expect(
+    clippy::too_many_arguments,
+    reason = "a Python function's keyword arguments, one Rust parameter each"
+)]
 fn run_batch<'py>(
     py: Python<'py>,
     job: &Bound<'py, PyAny>,

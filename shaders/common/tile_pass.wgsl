@@ -5,8 +5,9 @@
 // offsets and the active tiles) and its `render_block(tile, lid)`, which sums the stars of a
 // block started by `block_of`.
 // One 4x4 workgroup per active tile (one some star touches; the host clears the band first,
-// so an empty tile is exact zeros without a workgroup: on lavapipe the empty tiles' stores had
-// cost a 1024^2 frame 12 ms, BENCHMARKS.md), each invocation a 4x4 pixel block. Entry points:
+// so an empty tile is exact zeros without a workgroup: the empty tiles' stores were a large
+// share of lavapipe's pass, BENCHMARKS.md "Shader design figures"), each invocation a 4x4
+// pixel block. Entry points:
 // `main` for the first chunk of stars (overwrites its tiles), `accumulate` for later chunks.
 
 // The tile of this workgroup's slot in the band's active list, or NO_TILE past its end.
@@ -37,8 +38,8 @@ fn block_of(tile: u32, lid: vec3<u32>) -> Block {
 }
 
 // Stores the block into the band: added to what is there with `accumulate` (a literal at
-// each call: lavapipe runs both sides of a uniform branch, and the read-modify-write side
-// had cost the overwriting pass 3.5 ms a 1024^2 frame, BENCHMARKS.md), else overwriting.
+// each call: lavapipe runs both sides of a uniform branch, so a run-time flag made the
+// overwriting pass pay for the read-modify-write, BENCHMARKS.md), else overwriting.
 fn store_block(b: Block, accumulate: bool) {
     let band_end = min(params.band_row0 + params.band_rows, params.height_px);
     for (var r = 0u; r < BLOCK; r = r + 1u) {

@@ -72,7 +72,7 @@ impl Default for BenchParams {
             field_stars: 1000,
             throughput_runs: 7,
             detection_snrs: vec![3.0, 5.0, 7.0, 10.0, 15.0, 20.0],
-            // σ = 0.5 px: the sharp stars of issue #22 (FWHM 1.2 px).
+            // σ = 0.5 px: sharp stars (FWHM 1.2 px), which a minimum-area rule would lose.
             detection_sigmas_px: vec![0.5, 1.0],
             seed: 20261214,
         }

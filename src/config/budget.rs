@@ -1,4 +1,4 @@
-//! The `[budget]` table: the effects of the error budget (issue #24, `starplate budget`), each
+//! The `[budget]` table: the effects of the error budget (`starplate budget`), each
 //! switchable, each default with its source or marked as our assumption.
 //!
 //! Every magnitude is the standard deviation of a zero-mean normal draw per trial (a rig

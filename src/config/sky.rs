@@ -9,7 +9,7 @@ use crate::optics::distortion::Distortion;
 use crate::sky::photometry::DEFAULT_QE;
 use crate::sky::plate::SyntheticPlate;
 use crate::sky::pointing::Attitude;
-use crate::sky::rig::RigParams;
+use crate::sky::source_chain::RigParams;
 pub use crate::sky::starfield::SkySource;
 
 /// Where the rig's reference magnitude is measured.
@@ -245,7 +245,7 @@ pub struct RigConfig {
     /// (`optics.collimator.distortion`) so that its beam leaves along its star. false: the
     /// pinholes sit at f·tan θ and the distortion deflects the beams (the truth records it).
     pub plate_precompensated: bool,
-    /// LED relative photon spectrum as [[nm, value], …] (default: `sky::rig::white_led`).
+    /// LED relative photon spectrum as [[nm, value], …] (default: `sky::source_chain::white_led`).
     pub led_table: Option<Vec<[f64; 2]>>,
 }
 

@@ -1,5 +1,8 @@
 //! The only code that uses wgpu: device creation, one struct per pipeline, buffers, readback.
-//! Each pipeline has a CPU twin in [`crate::model`] with the same inputs.
+//! Each pipeline has a CPU twin in f64 with the same inputs: the frame's passes (`star`,
+//! `star_atlas`'s star pass, `detector`, the sensor terms) in [`crate::model`] (the atlas star
+//! pass's is `optics::atlas::render_expected`), the PSF stages (`psf`: pupils, FFTs, the
+//! polychromatic sums) in [`crate::optics::psf`] and `optics::atlas` (see `model`'s list).
 
 pub mod context;
 pub mod detector;

@@ -3,7 +3,6 @@
 //! weighted sum of |F|² — from `shaders/psf.wgsl` and `shaders/fft.wgsl`. CPU twin:
 //! `optics::psf::polychromatic_view` (f64, rustfft).
 
-use bytemuck::{Pod, Zeroable};
 use rustfft::num_complex::Complex64;
 
 use crate::error::{Error, Result};
@@ -14,97 +13,11 @@ use crate::gpu::shaders;
 use crate::optics::psf::{Band, Grid, System};
 use crate::optics::pupil::{self, PupilWavefront};
 use crate::optics::zernike::{Term, Wavefront};
+use crate::types::{FftParams, PsfJob, PsfParams, PsfTerm};
 
 /// Colours one accumulation sums at most (`psf.wgsl`'s `MAX_COLOURS`; the configuration allows
 /// 1–15 `[optics.atlas] colour_temperatures_k` and the reference spectrum).
 pub const MAX_COLOURS: usize = 16;
-
-/// `Params` of `psf.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct PsfParams {
-    /// Grid side.
-    pub n: u32,
-    /// First job of the batch.
-    pub job_base: u32,
-    /// Jobs in the batch.
-    pub job_count: u32,
-    /// Vanes.
-    pub spider_count: u32,
-    /// Obscuration ratio.
-    pub obscuration: f32,
-    /// Half vane width over the radius.
-    pub spider_half_width: f32,
-    /// First vane's angle, rad.
-    pub spider_angle: f32,
-    /// Atlas slot.
-    pub out_slot: u32,
-    /// First row and column of the pupils' square.
-    pub box_lo: u32,
-    /// Colours the accumulation sums (their runs of jobs follow each other; their sums go to
-    /// consecutive slots).
-    pub colour_count: u32,
-    /// Padding.
-    pub pad: [u32; 2],
-}
-
-/// `Job` of `psf.wgsl`: one band of one field node.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct PsfJob {
-    /// λ_ref/λ.
-    pub scale: f32,
-    /// Pupil sample spacing over the radius.
-    pub step: f32,
-    /// weight/(Σw·n²·Σ|A|²).
-    pub gain: f32,
-    /// Sub-aperture scale.
-    pub sub_scale: f32,
-    /// Sub-aperture centre.
-    pub sub_offset: [f32; 2],
-    /// First own term.
-    pub own_first: u32,
-    /// Own terms.
-    pub own_count: u32,
-    /// First outer term.
-    pub outer_first: u32,
-    /// Outer terms.
-    pub outer_count: u32,
-    /// Padding.
-    pub pad: [u32; 2],
-}
-
-/// `Term` of `psf.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct PsfTerm {
-    /// Signed azimuthal order.
-    pub m: i32,
-    /// Radial coefficients in use.
-    pub count: u32,
-    /// Padding.
-    pub pad: [u32; 2],
-    /// amplitude × normalisation × radial coefficients, highest power first.
-    pub c: [f32; 8],
-}
-
-/// `FftParams` of `fft.wgsl`.
-#[repr(C)]
-#[derive(Clone, Copy, Debug, Pod, Zeroable)]
-pub struct FftParams {
-    /// Element step along a line.
-    pub stride: u32,
-    /// Step between lines.
-    pub line_step: u32,
-    /// Step between arrays.
-    pub array_step: u32,
-    /// Line length (as a run-time value).
-    pub n: u32,
-    /// First line transformed; lines [first_line, n − first_line) are.
-    pub first_line: u32,
-    /// Padding.
-    pub pad: [u32; 3],
-}
 
 /// Builds the GPU FFT and PSF stages for one grid size.
 pub struct GpuPsf {

@@ -1,4 +1,4 @@
-//! The PSF atlas on disk (issue #23): a built atlas's tables, keyed by a hash of everything
+//! The PSF atlas on disk: a built atlas's tables, keyed by a hash of everything
 //! that shapes them, so that a `render`, a `batch` or a `campaign` of the same optics builds it
 //! once.
 //!

@@ -7,7 +7,7 @@ use exr::prelude::*;
 use crate::centroid::image::MAX_PIXELS;
 use crate::error::{Error, Result};
 use crate::io::atomic::write_atomic;
-use crate::io::frame_data::check_declared;
+use crate::io::frame_data::{check_declared, check_size, FrameData, ReadFrame};
 
 /// Writes a `width` × `height` f32 image to `path` as single-channel EXR, atomically.
 pub fn write_exr(path: &Path, width: u32, height: u32, values: &[f32]) -> Result<()> {
@@ -26,6 +26,19 @@ pub fn write_exr(path: &Path, width: u32, height: u32, values: &[f32]) -> Result
                 path: path.to_owned(),
                 message: e.to_string(),
             })
+    })
+}
+
+/// An EXR frame for the centroider ([`read_exr`]'s `Y` channel as f32, its size checked).
+pub fn read_exr_frame(path: &Path) -> Result<ReadFrame> {
+    let (w, h, v) = read_exr(path)?;
+    check_size(path, w as usize, h as usize)?;
+    Ok(ReadFrame {
+        width: w as usize,
+        height: h as usize,
+        data: FrameData::F32(v),
+        gain_e_per_adu: None,
+        saturate_adu: None,
     })
 }
 

@@ -9,7 +9,7 @@ use npyz::WriterBuilder;
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_atomic;
-use crate::io::frame_data::{check_declared, check_size, FrameData};
+use crate::io::frame_data::{check_declared, check_size, FrameData, ReadFrame};
 
 /// Writes a `width` × `height` u16 image to `path` as `.npy`, atomically.
 pub fn write_npy(path: &Path, width: u32, height: u32, adu: &[u16]) -> Result<()> {
@@ -41,6 +41,19 @@ pub fn write_npy(path: &Path, width: u32, height: u32, adu: &[u16]) -> Result<()
             path: tmp.to_owned(),
             source,
         })
+    })
+}
+
+/// A `.npy` frame for the centroider ([`read_npy`], its size checked).
+pub fn read_npy_frame(path: &Path) -> Result<ReadFrame> {
+    let (width, height, data) = read_npy(path)?;
+    check_size(path, width, height)?;
+    Ok(ReadFrame {
+        width,
+        height,
+        data,
+        gain_e_per_adu: None,
+        saturate_adu: None,
     })
 }
 

@@ -20,11 +20,11 @@
 use std::path::Path;
 
 use crate::error::Result;
-use crate::io::exr::read_exr;
+use crate::io::exr::read_exr_frame;
 use crate::io::fits::read_fits;
-use crate::io::frame_data::{check_size, format_err};
+use crate::io::frame_data::format_err;
 pub use crate::io::frame_data::{FrameData, ReadFrame};
-use crate::io::npy::read_npy;
+use crate::io::npy::read_npy_frame;
 use crate::io::png::read_png;
 
 /// Reads a frame, choosing the reader by the file's extension (`.fits`, `.fit`, `.fts`,
@@ -38,28 +38,8 @@ pub fn read_frame(path: &Path) -> Result<ReadFrame> {
     match ext.as_str() {
         "fits" | "fit" | "fts" => read_fits(path),
         "png" => read_png(path),
-        "npy" => {
-            let (width, height, data) = read_npy(path)?;
-            check_size(path, width, height)?;
-            Ok(ReadFrame {
-                width,
-                height,
-                data,
-                gain_e_per_adu: None,
-                saturate_adu: None,
-            })
-        }
-        "exr" => {
-            let (w, h, v) = read_exr(path)?;
-            check_size(path, w as usize, h as usize)?;
-            Ok(ReadFrame {
-                width: w as usize,
-                height: h as usize,
-                data: FrameData::F32(v),
-                gain_e_per_adu: None,
-                saturate_adu: None,
-            })
-        }
+        "npy" => read_npy_frame(path),
+        "exr" => read_exr_frame(path),
         _ => Err(format_err(
             path,
             format!("unknown frame format `.{ext}` (fits, fit, fts, png, exr, npy)"),

@@ -19,7 +19,7 @@ use crate::sky::photometry::{
 };
 use crate::sky::plate::{make_plate, synthetic_stars, PlateParams, SyntheticPlate};
 use crate::sky::pointing::Attitude;
-use crate::sky::rig::RigParams;
+use crate::sky::source_chain::RigParams;
 use crate::truth::{SkyTruth, TruthStar};
 
 /// Which source sets a sky scene's electrons.
@@ -196,13 +196,8 @@ pub fn build(sky: &SkySpec, scene: &SkyFrame) -> Result<Vec<TruthStar>> {
                 ),
             };
             let electrons: f64 = band_e.iter().sum();
+            let id = out.len() as u32 + 1;
             TruthStar {
-                id: out.len() as u32 + 1,
-                x_px,
-                y_px,
-                mag: Some(ph.v_mag),
-                electrons_e: electrons,
-                sigma_px: scene.psf_sigma_px,
                 sky: Some(Box::new(SkyTruth {
                     hip: ph.hip,
                     v_mag: ph.v_mag,
@@ -228,7 +223,14 @@ pub fn build(sky: &SkySpec, scene: &SkyFrame) -> Result<Vec<TruthStar>> {
                     dec_deg,
                     epoch_jyear: sky.epoch_jyear,
                 })),
-                injected: None,
+                ..TruthStar::new(
+                    id,
+                    x_px,
+                    y_px,
+                    Some(ph.v_mag),
+                    electrons,
+                    scene.psf_sigma_px,
+                )
             }
         });
     }
