@@ -7,12 +7,11 @@ use std::sync::Arc;
 use crate::error::Result;
 use crate::gpu::context::GpuContext;
 use crate::gpu::pipeline::{fold_groups, uniform, Binding, GrowBuffer, Stage};
+pub use crate::gpu::plan::{extra_words, pair_texture_rows, PAIR_TEXTURE_WIDTH};
+use crate::gpu::plan::{BandDetector, SensorPlan};
 use crate::gpu::shaders::{self, DetectorVariant};
-use crate::model::detector::{background_tables, set_background};
-use crate::model::sensor::{FixedPattern, SensorBand};
-use crate::types::{
-    DetectorParams, BACKGROUND_CDF_LEN, FLAG_BACKGROUND_CDF, FLAG_BLOOMING, MAX_BACKGROUND_TABLES,
-};
+use crate::model::sensor::FixedPattern;
+use crate::types::{BACKGROUND_CDF_LEN, FLAG_BACKGROUND_CDF, MAX_BACKGROUND_TABLES};
 
 /// Invocations per detector workgroup (one pixel pair each).
 const WORKGROUP: u32 = 64;
@@ -23,23 +22,6 @@ pub const MAIN_WORKGROUP: u32 = 256;
 
 /// Workgroups of the PTRS, redo and blooming passes (grid-stride loops over their lists).
 const PTRS_GROUPS: u32 = 64;
-
-/// Words of `lists` and `sensor_words` beside the per-pixel ones, for a band of `width`
-/// columns with `deposits` cosmic-ray deposits: the bloom list (1 + 3·width), the counts,
-/// the column offsets (width) and the deposits (2 each). Bands are sized to leave room.
-pub fn extra_words(width: u32, deposits: usize) -> u64 {
-    4 * u64::from(width) + 8 + 2 * deposits as u64
-}
-
-/// Pixel pairs a row of the detector's pair textures (`PAIR_TEXTURE_WIDTH` in
-/// `detector.wgsl`): the main pass reads a band's signal and pattern with `textureLoad`, which
-/// lavapipe vectorises, where its storage loads go lane by lane (BENCHMARKS.md).
-pub const PAIR_TEXTURE_WIDTH: u32 = 2048;
-
-/// Texture rows holding `pairs` pixel pairs.
-pub fn pair_texture_rows(pairs: u32) -> u32 {
-    pairs.div_ceil(PAIR_TEXTURE_WIDTH).max(1)
-}
 
 /// A `PAIR_TEXTURE_WIDTH`-wide 2-D texture of two 32-bit channels that grows on demand.
 struct PairTexture {
@@ -128,19 +110,6 @@ fn copy_pairs_to_texture(
     }
 }
 
-/// The variant of a band: with the sensor terms, with the ADC's nonlinearity, of `width`
-/// columns, with background tables.
-fn variant_key(sensor: bool, adc_inl: bool, width: u32, tables: bool) -> DetectorVariant {
-    let column_terms = sensor || adc_inl;
-    DetectorVariant {
-        column_terms,
-        sensor,
-        // (Only variants with column terms read the offsets: the others keep one key.)
-        uniform_columns: column_terms && width <= shaders::MAX_UNIFORM_COLUMNS,
-        background_tables: tables,
-    }
-}
-
 /// One variant's entry points.
 struct Variant {
     main: Stage,
@@ -148,16 +117,6 @@ struct Variant {
     redo: Stage,
     deposit: Stage,
     bloom: Stage,
-}
-
-/// The sensor terms of one band: its pattern, deposits and sky/dark split.
-pub struct SensorTerms<'a> {
-    /// The band.
-    pub band: &'a SensorBand,
-    /// The sensor's fixed pattern (whole frame).
-    pub pattern: &'a Arc<FixedPattern>,
-    /// The frame's cosmic-ray deposits (global pixel, e⁻), each pixel once.
-    pub deposits: &'a [(u32, f64)],
 }
 
 /// What the detector's sensor words and pattern texture hold: the band of one sensor's fixed
@@ -276,26 +235,26 @@ impl DetectorPipeline {
         Ok(&self.variants.last().expect("pushed").1)
     }
 
-    /// Records the pass over one band: `expected_e` (f32 per pixel, the star signal; changed in
-    /// place by the sensor terms) → `frame_adu` (u16 pairs). `sensor`: the sensor terms, if
-    /// any (with them, or the ADC's nonlinearity in `params`, the column terms are compiled in).
+    /// Records the pass over one band of the plan: `expected_e` (f32 per pixel, the star
+    /// signal; changed in place by the sensor terms) → `frame_adu` (u16 pairs). `frame_sensor`:
+    /// the frame's sensor terms (pattern and deposits), when `band.sensor` has numbers.
     pub fn encode(
         &mut self,
         ctx: &GpuContext,
         encoder: &mut wgpu::CommandEncoder,
-        params: &DetectorParams,
-        sensor: Option<&SensorTerms>,
+        band: &BandDetector,
+        frame_sensor: Option<&SensorPlan>,
         expected_e: &wgpu::Buffer,
         frame_adu: &wgpu::Buffer,
     ) -> Result<()> {
+        let mut params = band.params;
         let width = params.width_px;
         let n = params.band_pixels;
-        let mut params = *params;
-        params.band_rows = n.div_ceil(width);
+        let sensor = band.sensor.as_ref().zip(frame_sensor);
         // sensor_words: column offsets, then the band's pattern and deposits.
         let band_deposits: Vec<u32> = match sensor {
-            Some(t) => {
-                let px0 = t.band.row0 * t.band.width;
+            Some((b, t)) => {
+                let px0 = b.row0 * b.width;
                 t.deposits
                     .iter()
                     .filter(|&&(p, _)| p >= px0 && p < px0 + n)
@@ -321,8 +280,8 @@ impl DetectorPipeline {
         };
         let (pattern_tex, pattern_view, pattern_grown) = self.pattern.get(ctx, pattern_rows);
         let want = Resident {
-            pattern: sensor.map(|t| t.pattern.clone()),
-            row0: sensor.map_or(0, |t| t.band.row0),
+            pattern: sensor.map(|(_, t)| t.pattern.clone()),
+            row0: sensor.map_or(0, |(b, _)| b.row0),
             width_px: width,
             band_pixels: n,
         };
@@ -333,8 +292,8 @@ impl DetectorPipeline {
                 None => vec![0; width as usize],
             };
             head.resize(head_words as usize, 0);
-            if let Some(t) = sensor {
-                let px0 = (t.band.row0 * t.band.width) as usize;
+            if let Some((b, t)) = sensor {
+                let px0 = (b.row0 * b.width) as usize;
                 head.extend_from_slice(&t.pattern.packed[px0..px0 + n as usize]);
                 head.resize((head_words + pattern_words) as usize, 0);
             }
@@ -380,19 +339,12 @@ impl DetectorPipeline {
                 bytemuck::cast_slice(&band_deposits),
             );
         }
-        let blooming = sensor.is_some_and(|t| t.band.blooming);
-        if let Some(t) = sensor {
+        let blooming = sensor.is_some_and(|(b, _)| b.blooming);
+        if sensor.is_some() {
             params.pattern0 = (head_words / 2) as u32;
             params.n_deposits = (band_deposits.len() / 2) as u32;
-            params.sky_e = t.band.sky_e as f32;
-            params.dark_e = t.band.dark_e as f32;
-            set_background(&mut params, t.band.base_e, t.band.spread_e);
-            params.band_rows = t.band.rows;
-            if blooming {
-                params.flags |= FLAG_BLOOMING;
-            }
         }
-        let table = background_tables(&params);
+        let table = &band.tables;
         let cdf = self
             .cdf
             .get(ctx, 4 * (MAX_BACKGROUND_TABLES * BACKGROUND_CDF_LEN) as u64)
@@ -425,13 +377,7 @@ impl DetectorPipeline {
             r.push(wgpu::BindingResource::TextureView(&pattern_view));
             r
         };
-        let key = variant_key(
-            sensor.is_some(),
-            params.adc_inl_adu != 0.0,
-            width,
-            table.is_some(),
-        );
-        let v = self.variant(ctx, key)?;
+        let v = self.variant(ctx, band.variant)?;
         let run = |stage: &Stage, encoder: &mut wgpu::CommandEncoder, groups: [u32; 3]| {
             let bg = stage.bind_resources(ctx, resources());
             stage.dispatch(encoder, &bg, groups);

@@ -15,11 +15,29 @@ use std::sync::Arc;
 
 use crate::error::{Error, Result};
 use crate::frame::FrameSpec;
-use crate::gpu::detector::{extra_words, PAIR_TEXTURE_WIDTH};
+use crate::gpu::shaders::{DetectorVariant, MAX_UNIFORM_COLUMNS};
+use crate::model::detector::{background_tables, set_background};
 use crate::model::sensor::{self, CosmicRay, FixedPattern, SensorBand};
 use crate::model::star::to_gpu;
 use crate::tiling::{atlas_chunks, bin_stars, chunk_stars, PreparedStars, TileBins};
-use crate::types::{GpuStar, TILE_PX};
+use crate::types::{DetectorParams, GpuStar, FLAG_BLOOMING, TILE_PX};
+
+/// Words of `lists` and `sensor_words` beside the per-pixel ones, for a band of `width`
+/// columns with `deposits` cosmic-ray deposits: the bloom list (1 + 3·width), the counts,
+/// the column offsets (width) and the deposits (2 each). Bands are sized to leave room.
+pub fn extra_words(width: u32, deposits: usize) -> u64 {
+    4 * u64::from(width) + 8 + 2 * deposits as u64
+}
+
+/// Pixel pairs a row of the detector's pair textures (`PAIR_TEXTURE_WIDTH` in
+/// `detector.wgsl`): the main pass reads a band's signal and pattern with `textureLoad`, which
+/// lavapipe vectorises, where its storage loads go lane by lane (BENCHMARKS.md).
+pub const PAIR_TEXTURE_WIDTH: u32 = 2048;
+
+/// Texture rows holding `pairs` pixel pairs.
+pub fn pair_texture_rows(pairs: u32) -> u32 {
+    pairs.div_ceil(PAIR_TEXTURE_WIDTH).max(1)
+}
 
 /// What the device allows, as the plan needs it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -117,12 +135,75 @@ impl StarChunks {
 }
 
 /// One band of rows.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Band {
     /// First row.
     pub row0: u32,
     /// Rows.
     pub rows: u32,
+    /// The detector pass's numbers for the band.
+    pub detector: BandDetector,
+}
+
+/// What the detector pass of one band computes with, decided on the host: its uniform block
+/// (noise terms, the background's ladder of tables, the sensor's sky and dark), the sensor
+/// pass's numbers, the background's Poisson tables and the shader variant. (The buffers'
+/// layout words, `pattern0`, `n_deposits` and the lists, are the encoder's.)
+#[derive(Clone, Debug, PartialEq)]
+pub struct BandDetector {
+    /// The uniform block.
+    pub params: DetectorParams,
+    /// The sensor pass's numbers (None without sensor terms).
+    pub sensor: Option<SensorBand>,
+    /// The background tables' CDFs, table after table (None: no table reaches 1).
+    pub tables: Option<Vec<f32>>,
+    /// The shader variant that runs the band.
+    pub variant: DetectorVariant,
+}
+
+impl BandDetector {
+    /// The band `row0..row0 + rows` of `spec`'s frame (`sensor`: the frame's sensor terms).
+    fn new(spec: &FrameSpec, sensor: Option<&SensorPlan>, row0: u32, rows: u32) -> Self {
+        let w = spec.width_px;
+        let det = &spec.detector;
+        let mut params = det.params(spec.seed, spec.frame, w, row0 * w, rows * w);
+        params.band_rows = rows;
+        let sensor = sensor.map(|s| SensorBand::of_frame(det, &s.pattern, w, row0, rows));
+        if let Some(b) = &sensor {
+            params.sky_e = b.sky_e as f32;
+            params.dark_e = b.dark_e as f32;
+            set_background(&mut params, b.base_e, b.spread_e);
+            if b.blooming {
+                params.flags |= FLAG_BLOOMING;
+            }
+        }
+        let tables = background_tables(&params);
+        let variant = variant_of(
+            sensor.is_some(),
+            params.adc_inl_adu != 0.0,
+            w,
+            tables.is_some(),
+        );
+        Self {
+            params,
+            sensor,
+            tables,
+            variant,
+        }
+    }
+}
+
+/// The variant of a band: with the sensor terms, with the ADC's nonlinearity, of `width`
+/// columns, with background tables.
+pub fn variant_of(sensor: bool, adc_inl: bool, width: u32, tables: bool) -> DetectorVariant {
+    let column_terms = sensor || adc_inl;
+    DetectorVariant {
+        column_terms,
+        sensor,
+        // (Only variants with column terms read the offsets: the others keep one key.)
+        uniform_columns: column_terms && width <= MAX_UNIFORM_COLUMNS,
+        background_tables: tables,
+    }
 }
 
 impl Band {
@@ -241,6 +322,7 @@ impl FramePlan {
             bands.push(Band {
                 row0,
                 rows: end - row0,
+                detector: BandDetector::new(spec, sensor.as_ref(), row0, end - row0),
             });
             row0 = end;
         }
@@ -250,19 +332,6 @@ impl FramePlan {
             stars,
             sensor,
             bands,
-        })
-    }
-
-    /// The sensor pass's numbers for `band` (None without sensor terms).
-    pub fn sensor_band(&self, spec: &FrameSpec, band: &Band) -> Option<SensorBand> {
-        self.sensor.as_ref().map(|s| {
-            SensorBand::of_frame(
-                &spec.detector,
-                &s.pattern,
-                self.width_px,
-                band.row0,
-                band.rows,
-            )
         })
     }
 }
@@ -340,7 +409,8 @@ mod tests {
         assert!(p.bands.len() > 1, "{:?}", p.bands);
         // A budget that holds the frame: one band.
         let one = FramePlan::new(&s, &budget(1 << 20)).unwrap();
-        assert_eq!(one.bands, [Band { row0: 0, rows: 70 }]);
+        let rows: Vec<(u32, u32)> = one.bands.iter().map(|b| (b.row0, b.rows)).collect();
+        assert_eq!(rows, [(0, 70)]);
         // Self-test: the checks above see a gap.
         let mut bad = p.bands.clone();
         bad[1].row0 += 1;
@@ -387,8 +457,51 @@ mod tests {
         let s = with.sensor.as_ref().expect("sensor terms");
         assert!(!s.cosmic_rays.is_empty() && !s.deposits.is_empty());
         assert_eq!(s.pattern.packed.len(), 64 * 64);
-        let band = with.sensor_band(&spec(64, 64, &stars, det), &with.bands[0]);
-        assert_eq!(band.map(|b| b.rows), Some(64));
+        assert_eq!(with.bands[0].detector.sensor.map(|b| b.rows), Some(64));
+        assert!(plain.bands[0].detector.sensor.is_none());
+    }
+
+    /// The shader variant each band runs: the sensor terms and the ADC's bow compile the
+    /// column terms in, frames wider than the uniform block read the offsets from storage, and
+    /// a background with no Poisson table runs without tables.
+    #[test]
+    fn each_band_is_planned_with_its_shader_variant() {
+        let stars = [star(10.0, 10.0, 1e3)];
+        let variant = |det: Detector, w: u32| {
+            let p = FramePlan::new(&spec(w, 32, &stars, det), &budget(1 << 24)).unwrap();
+            p.bands[0].detector.variant
+        };
+        let plain = variant(detector(), 64);
+        assert_eq!(
+            plain,
+            DetectorVariant {
+                column_terms: false,
+                sensor: false,
+                uniform_columns: false,
+                background_tables: true,
+            }
+        );
+        let mut bowed = detector();
+        bowed.defects.adc_inl_adu = 2.0;
+        let v = variant(bowed, 64);
+        assert!(v.column_terms && !v.sensor && v.uniform_columns);
+        assert!(!variant(bowed, MAX_UNIFORM_COLUMNS + 2).uniform_columns);
+        let mut sensor = detector();
+        sensor.defects.prnu_sigma = 0.01;
+        let v = variant(sensor, 64);
+        assert!(v.column_terms && v.sensor);
+        let dark = Detector {
+            sky_e: 0.0,
+            ..detector()
+        };
+        assert!(!variant(dark, 64).background_tables);
+        // The band's uniform block carries the sensor's sky and dark split.
+        let mut split = sensor;
+        split.dark_e = 3.0;
+        let p = FramePlan::new(&spec(64, 32, &stars, split), &budget(1 << 24)).unwrap();
+        let d = &p.bands[0].detector;
+        assert_eq!((d.params.sky_e, d.params.dark_e), (10.0, 3.0));
+        assert_eq!(d.params.band_rows, 32);
     }
 
     #[test]

@@ -10,13 +10,12 @@ use std::time::Instant;
 use crate::error::{Error, Result};
 use crate::frame::{FrameSpec, RenderOptions, RenderedFrame, StageTimings};
 use crate::gpu::context::GpuContext;
-use crate::gpu::detector::{extra_words, DetectorPipeline, SensorTerms};
+use crate::gpu::detector::{extra_words, DetectorPipeline};
 use crate::gpu::pipeline::{read_back, GrowBuffer};
 use crate::gpu::plan::{Band, DeviceBudget, FramePlan, StarChunks};
 use crate::gpu::star::StarPipeline;
 use crate::gpu::star_atlas::StarAtlasPipeline;
 use crate::gpu::star_pass::StarPass;
-use crate::types::DetectorParams;
 
 /// Renders frames on one GPU device.
 pub struct GpuRenderer {
@@ -216,7 +215,7 @@ impl GpuRenderer {
             self.draw_stars(&plan, band, exp_bytes)?;
             t.star_pass_ms += ms_since(ts);
             let td = Instant::now();
-            let expected_copied = self.detect(spec, &plan, band, exp_bytes, expected.is_some())?;
+            let expected_copied = self.detect(&plan, band, exp_bytes, expected.is_some())?;
             t.detector_pass_ms += ms_since(td);
             let tr = Instant::now();
             let band_px = px0..px0 + band_pixels as usize;
@@ -269,27 +268,13 @@ impl GpuRenderer {
     /// Returns whether that copy was made.
     fn detect(
         &mut self,
-        spec: &FrameSpec,
         plan: &FramePlan,
         band: &Band,
         exp_bytes: u64,
         want_expected: bool,
     ) -> Result<bool> {
-        let w = plan.width_px;
-        let params: DetectorParams =
-            spec.detector
-                .params(spec.seed, spec.frame, w, band.row0 * w, band.pixels(w));
         let mut enc = self.encoder("starplate.detector");
-        let sensor_band = plan.sensor_band(spec, band);
-        let terms = match (&plan.sensor, &sensor_band) {
-            (Some(s), Some(b)) => Some(SensorTerms {
-                band: b,
-                pattern: &s.pattern,
-                deposits: &s.deposits,
-            }),
-            _ => None,
-        };
-        let expected_copied = terms.is_some() && want_expected;
+        let expected_copied = band.detector.sensor.is_some() && want_expected;
         if expected_copied {
             let src = self.expected.get(&self.ctx, 0).clone();
             let d = self.readback_expected.get(&self.ctx, exp_bytes).clone();
@@ -300,8 +285,8 @@ impl GpuRenderer {
         self.detector.encode(
             &self.ctx,
             &mut enc,
-            &params,
-            terms.as_ref(),
+            &band.detector,
+            plan.sensor.as_ref(),
             &expected_buf,
             &frame_buf,
         )?;
