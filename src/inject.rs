@@ -21,7 +21,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{check_range, Range, Result};
 use crate::model::rng::{draw, normals, uniform_open01, Counter, Purpose};
 use crate::optics::geometry::Camera;
 use crate::scene::SceneSpec;
@@ -69,50 +68,6 @@ impl InjectConfig {
             || self.centroid_sigma_px > 0.0
             || self.brightness_sigma > 0.0
             || self.focal_length_error != 0.0
-    }
-
-    /// Checks every key's range.
-    pub fn validate(&self) -> Result<()> {
-        check_range(
-            "inject.false_stars",
-            f64::from(self.false_stars),
-            Range::closed(0.0, 10_000.0),
-        )?;
-        check_range(
-            "inject.false_star_mag[0]",
-            self.false_star_mag[0],
-            Range::closed(-2.0, 30.0),
-        )?;
-        check_range(
-            "inject.false_star_mag[1]",
-            self.false_star_mag[1],
-            Range::closed(self.false_star_mag[0], 30.0),
-        )?;
-        check_range(
-            "inject.false_star_sigma_factor",
-            self.false_star_sigma_factor,
-            Range::closed(0.1, 20.0),
-        )?;
-        check_range(
-            "inject.missing_probability",
-            self.missing_probability,
-            Range::closed(0.0, 1.0),
-        )?;
-        check_range(
-            "inject.centroid_sigma_px",
-            self.centroid_sigma_px,
-            Range::closed(0.0, 100.0),
-        )?;
-        check_range(
-            "inject.brightness_sigma",
-            self.brightness_sigma,
-            Range::closed(0.0, 10.0),
-        )?;
-        check_range(
-            "inject.focal_length_error",
-            self.focal_length_error,
-            Range::closed(-0.5, 0.5),
-        )
     }
 }
 

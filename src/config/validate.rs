@@ -48,7 +48,7 @@ impl Config {
         })());
         keep(sky::validate_plate(&self.plate));
         keep(self.thermal.validate());
-        keep(self.inject.validate());
+        keep(self.validate_inject());
         keep(self.budget.validate());
         if frame_ok && basics_ok {
             keep(self.validate_scene());
@@ -387,5 +387,50 @@ impl Config {
             check_range(&key("sigma_px"), sig, Range::open_min(0.0, MAX_SIGMA_PX))?;
         }
         Ok(())
+    }
+
+    /// `[inject]`: every key's range.
+    fn validate_inject(&self) -> Result<()> {
+        let i = &self.inject;
+        check_range(
+            "inject.false_stars",
+            f64::from(i.false_stars),
+            Range::closed(0.0, 10_000.0),
+        )?;
+        check_range(
+            "inject.false_star_mag[0]",
+            i.false_star_mag[0],
+            Range::closed(-2.0, 30.0),
+        )?;
+        check_range(
+            "inject.false_star_mag[1]",
+            i.false_star_mag[1],
+            Range::closed(i.false_star_mag[0], 30.0),
+        )?;
+        check_range(
+            "inject.false_star_sigma_factor",
+            i.false_star_sigma_factor,
+            Range::closed(0.1, 20.0),
+        )?;
+        check_range(
+            "inject.missing_probability",
+            i.missing_probability,
+            Range::closed(0.0, 1.0),
+        )?;
+        check_range(
+            "inject.centroid_sigma_px",
+            i.centroid_sigma_px,
+            Range::closed(0.0, 100.0),
+        )?;
+        check_range(
+            "inject.brightness_sigma",
+            i.brightness_sigma,
+            Range::closed(0.0, 10.0),
+        )?;
+        check_range(
+            "inject.focal_length_error",
+            i.focal_length_error,
+            Range::closed(-0.5, 0.5),
+        )
     }
 }
