@@ -256,6 +256,12 @@ fn bench_centroid_keeps_its_contract_and_writes_its_plots() {
                 "throughput_methods: {m}"
             );
         }
+        // The fitting methods also report their single-star fits alone; the moments do not.
+        let single = &m["us_per_star_without_pair_fits"];
+        match m["method"].as_str().unwrap() {
+            "gauss" | "psf" => assert!(single.as_f64().is_some_and(|x| x > 0.0), "{m}"),
+            _ => assert!(single.is_null(), "{m}"),
+        }
     }
     let det = v["detection"].as_array().unwrap();
     assert_eq!(det.len(), 6 * 2, "six SNRs, two PSF widths");

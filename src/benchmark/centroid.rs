@@ -229,6 +229,9 @@ pub struct MethodThroughputRow {
     pub ms_per_frame: f64,
     /// Median of the centroid step per measured star, µs.
     pub us_per_star: f64,
+    /// The same with the pair fits off (`detect.split_pairs = false`): the single-star fits
+    /// alone, i.e. the cost of an isolated star (the fitting methods; null for the moments).
+    pub us_per_star_without_pair_fits: Option<f64>,
     /// Stars measured.
     pub stars_measured: usize,
     /// Rayon threads.
@@ -569,21 +572,37 @@ pub fn run(r: &mut Renderer, bp: &BenchParams) -> Result<BenchReport> {
     let mut throughput_methods = Vec::new();
     for method in Method::ALL {
         let q = params(method, (method == Method::Psf).then_some(1.0), &det);
-        let mut runs = Vec::new();
-        for _ in 0..bp.throughput_runs.clamp(1, 3) {
-            let t = Instant::now();
-            let rr = centroid_frame(&img, &q, None)?;
-            runs.push((
-                t.elapsed().as_secs_f64() * 1e3,
-                rr.timings.measure_ms,
-                rr.stars.len(),
-            ));
-        }
-        let measured = runs[0].2;
+        let timed = |q: &CentroidParams| -> Result<(f64, f64, usize)> {
+            let mut runs = Vec::new();
+            for _ in 0..bp.throughput_runs.clamp(1, 3) {
+                let t = Instant::now();
+                let rr = centroid_frame(&img, q, None)?;
+                runs.push((
+                    t.elapsed().as_secs_f64() * 1e3,
+                    rr.timings.measure_ms * 1e3 / rr.stars.len().max(1) as f64,
+                    rr.stars.len(),
+                ));
+            }
+            Ok((
+                median(runs.iter().map(|t| t.0).collect()),
+                median(runs.iter().map(|t| t.1).collect()),
+                runs[0].2,
+            ))
+        };
+        let (ms_per_frame, us_per_star, measured) = timed(&q)?;
+        let fits = matches!(method, Method::Gauss | Method::Psf);
+        let without = if fits {
+            let mut single = q.clone();
+            single.detect.split_pairs = false;
+            Some(timed(&single)?.1)
+        } else {
+            None
+        };
         throughput_methods.push(MethodThroughputRow {
             method,
-            ms_per_frame: median(runs.iter().map(|t| t.0).collect()),
-            us_per_star: median(runs.iter().map(|t| t.1).collect()) * 1e3 / measured.max(1) as f64,
+            ms_per_frame,
+            us_per_star,
+            us_per_star_without_pair_fits: without,
             stars_measured: measured,
             threads: rayon::current_num_threads(),
         });
@@ -669,14 +688,16 @@ pub fn markdown(rep: &BenchReport) -> String {
         t.width, t.height, t.stars, t.method.name(), t.ms_per_frame, t.background_ms, t.detect_ms, t.measure_ms, t.threads
     ));
     s.push_str(
-        "\n| method | ms per frame | µs per star | stars | threads |\n|---|---|---|---|---|\n",
+        "\n| method | ms per frame | µs per star | without pair fits | stars | threads |\n|---|---|---|---|---|---|\n",
     );
     for m in &rep.throughput_methods {
         s.push_str(&format!(
-            "| {} | {:.2} | {:.1} | {} | {} |\n",
+            "| {} | {:.2} | {:.1} | {} | {} | {} |\n",
             m.method.name(),
             m.ms_per_frame,
             m.us_per_star,
+            m.us_per_star_without_pair_fits
+                .map_or("—".into(), |u| format!("{u:.1}")),
             m.stars_measured,
             m.threads
         ));

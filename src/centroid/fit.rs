@@ -458,15 +458,23 @@ pub fn fit_gaussian_stamp(
             && p[3] <= bounds.3
     };
     let mut weights = vec![0.0; st.value.len()];
-    let reweight = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &mut [f64]| {
+    // The weights at `p` and χ² under them, in one pass over the stamp (the same numbers as
+    // `reweight` then `chi2`).
+    let reweight_chi2 = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &mut [f64]| -> f64 {
+        let mut c = 0.0;
         for j in 0..st.h {
             for i in 0..st.w {
                 let k = j * st.w + i;
                 let star = p[4] * tx.e[i] * ty.e[j];
                 let var = st.noise[k].powi(2) + gain.map_or(0.0, |g| star.max(0.0) / g);
                 w[k] = 1.0 / var.max(1e-12);
+                let v = st.value[k];
+                if !v.is_nan() {
+                    c += w[k] * (v - p[0] - p[4] * tx.e[i] * ty.e[j]).powi(2);
+                }
             }
         }
+        c
     };
     let chi2 = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &[f64]| -> f64 {
         let mut c = 0.0;
@@ -560,8 +568,7 @@ pub fn fit_gaussian_stamp(
     let mut converged = false;
     for pass in 0..2 {
         tables(&p, &mut tx, &mut ty);
-        reweight(&p, &tx, &ty, &mut weights);
-        let mut c = chi2(&p, &tx, &ty, &weights);
+        let mut c = reweight_chi2(&p, &tx, &ty, &mut weights);
         // The second pass starts at the first's minimum: Gauss–Newton steps at once.
         let mut lambda = if pass == 0 { 1e-3 } else { 1e-6 };
         converged = false;
@@ -616,8 +623,7 @@ pub fn fit_gaussian_stamp(
         }
     }
     tables(&p, &mut tx, &mut ty);
-    reweight(&p, &tx, &ty, &mut weights);
-    let c = chi2(&p, &tx, &ty, &weights);
+    let c = reweight_chi2(&p, &tx, &ty, &mut weights);
     let (a, _) = normal(&p, &tx, &ty, &weights);
     let mut covariance = spd_inverse(&flat(&a), N)?;
     let dof = npix - N;
