@@ -592,7 +592,7 @@ pub fn run(r: &mut Renderer, bp: &BenchParams) -> Result<BenchReport> {
         let (ms_per_frame, us_per_star, measured) = timed(&q)?;
         let fits = matches!(method, Method::Gauss | Method::Psf);
         let without = if fits {
-            let mut single = q.clone();
+            let mut single = q;
             single.detect.split_pairs = false;
             Some(timed(&single)?.1)
         } else {
