@@ -8,8 +8,9 @@
 #
 #     bash scripts/gpu-bench.sh            # carry: target/release/starplate, .gl
 #
-# Writes $OUT (default ./gpu-bench-out): adapter.txt (nvidia-smi, the adapter wgpu picked),
-# render.json, batch.json, atlas.json, and summary.txt; BENCHMARKS.md records them by hand.
+# Writes $OUT (default ./gpu-bench-out): adapter.txt (nvidia-smi and the Vulkan driver file),
+# render.json and atlas.json (each names the adapter wgpu picked), batch.json, summary.txt;
+# BENCHMARKS.md records them by hand. Exits non-zero when any bench failed.
 # Each bench is bounded by `timeout` so that one hang leaves the others' figures.
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -19,7 +20,7 @@ bin="${STARPLATE_BIN:-target/release/starplate}"
 [ -x "$bin" ] || { echo "no $bin: build it first (cargo build --release --bin starplate)" >&2; exit 2; }
 
 # The Vulkan loader, when the machine has none (the device README's recipe).
-if ! ldconfig -p | grep -q libvulkan.so.1; then
+if ! grep -q libvulkan.so.1 < <(ldconfig -p); then
     if compgen -G ".gl/*.deb" >/dev/null; then
         for f in .gl/*.deb; do dpkg -x "$f" /; done
         ldconfig
@@ -39,6 +40,7 @@ export STARPLATE_BACKEND=vulkan
     echo "VK_DRIVER_FILES=${VK_DRIVER_FILES:-}"
 } >"$out/adapter.txt"
 
+failed=0
 run() { # name, limit (s), args…
     local name="$1" limit="$2"
     shift 2
@@ -48,7 +50,7 @@ run() { # name, limit (s), args…
     echo "   rc=$rc"
     tail -c 600 "$out/$name.json"
     echo
-    [ $rc -eq 0 ] || tail -5 "$out/$name.err"
+    [ $rc -eq 0 ] || { tail -5 "$out/$name.err"; failed=1; }
 }
 
 run render 120 bench render --width 2048 --height 2048 --stars 1000 --frames 50 --backend vulkan
@@ -59,3 +61,4 @@ run atlas 180 bench atlas --repeats 3 --backend vulkan
     for n in render batch atlas; do echo "$n: $(head -c 2000 "$out/$n.json")"; done
 } >"$out/summary.txt"
 cat "$out/summary.txt"
+exit $failed

@@ -1,6 +1,6 @@
 //! What one frame render takes and gives, independent of the backend.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::model::detector::Detector;
 use crate::model::sensor::CosmicRay;
 use crate::model::star::StarOnDetector;
@@ -31,7 +31,6 @@ impl FrameSpec<'_> {
     /// detector with a non-finite or out-of-range value. (A configuration is range-checked
     /// before it becomes a spec; this guards the library API.)
     pub fn check(&self) -> Result<()> {
-        use crate::error::Error;
         let bad = |key: String, message: String| Err(Error::Invalid { key, message });
         if self.width_px == 0 || self.height_px == 0 {
             return bad(

@@ -7,8 +7,7 @@ use crate::error::{Error, Result};
 use crate::frame::{FrameSpec, RenderOptions, RenderedFrame, StageTimings};
 use crate::gpu::psf::GpuPsf;
 use crate::gpu::{GpuBackend, GpuContext, GpuRenderer};
-use crate::io::atlas_cache::AtlasCache;
-use crate::io::atlas_cache::CacheOutcome;
+use crate::io::atlas_cache::{key, load_or_build, AtlasCache, CacheOutcome};
 use crate::model;
 use crate::optics::atlas::{self, Atlas};
 use crate::rig::Rig;
@@ -150,7 +149,6 @@ pub fn build_atlas_cached(
     renderer: &Renderer,
     cache: &AtlasCache,
 ) -> Result<(Option<Atlas>, Option<CacheOutcome>)> {
-    use crate::io::atlas_cache::{key, load_or_build, AtlasCache};
     let (Some(spec), AtlasCache::Dir(dir)) = (&rig.atlas, cache) else {
         return Ok((build_atlas(rig, renderer)?, None));
     };

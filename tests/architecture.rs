@@ -491,12 +491,24 @@ fn a_cycle_and_a_domain_import_of_config_are_reported() {
 fn inline_paths(code: &str) -> Vec<String> {
     let b = code.as_bytes();
     let ident = |c: u8| c.is_ascii_alphanumeric() || c == b'_';
+    // Brace depth at each byte: a `use` item counts only at a module's top (depth 0; a `use`
+    // inside a function body is one more place to read a file's dependencies from).
+    let mut depth = Vec::with_capacity(b.len());
+    let mut d = 0i32;
+    for &c in b {
+        depth.push(d);
+        match c {
+            b'{' => d += 1,
+            b'}' => d -= 1,
+            _ => {}
+        }
+    }
     // The byte ranges of `use …;` items.
     let mut uses = Vec::new();
     let mut i = 0;
     while let Some(k) = code[i..].find("use ") {
         let at = i + k;
-        if at == 0 || !ident(b[at - 1]) {
+        if (at == 0 || !ident(b[at - 1])) && depth[at] == 0 {
             let end = code[at..].find(';').map_or(code.len(), |e| at + e);
             uses.push(at..end);
             i = end;
@@ -509,7 +521,8 @@ fn inline_paths(code: &str) -> Vec<String> {
     while let Some(k) = code[i..].find("crate::") {
         let at = i + k;
         i = at + 7;
-        if (at > 0 && ident(b[at - 1])) || uses.iter().any(|r| r.contains(&at)) {
+        let after_dollar = at > 0 && b[at - 1] == b'$';
+        if (at > 0 && ident(b[at - 1])) || after_dollar || uses.iter().any(|r| r.contains(&at)) {
             continue;
         }
         let mut end = at + 7;
@@ -529,9 +542,9 @@ fn library_files_name_their_dependencies_in_use_blocks() {
     // Self-test: the reader finds an inline path and leaves use trees and one-segment paths.
     let probe = code_of(
         "use crate::a::{b::C, d::E};\npub use crate::f::G;\nfn f() { crate::h::i(); \
-         crate::BUILD_ID; let s = \"crate::q::r\"; }\n",
+         crate::BUILD_ID; let s = \"crate::q::r\"; use crate::j::K; }\n",
     );
-    assert_eq!(inline_paths(&probe), ["crate::h::i"]);
+    assert_eq!(inline_paths(&probe), ["crate::h::i", "crate::j::K"]);
     let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("src");
     let found: Vec<String> = modules(&src)
         .iter()

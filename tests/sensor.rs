@@ -35,6 +35,20 @@ fn all_defects() -> Defects {
     }
 }
 
+/// The default configuration's detector (its noise, gain and ADC) with every defect: its
+/// 11 e⁻ background as sky 7 e⁻ and dark 4 e⁻, a 1 s exposure and 10 µm pixels (~400 cosmic
+/// rays in 160 × 128 px).
+fn noisy_with_every_defect() -> Detector {
+    Detector {
+        defects: all_defects(),
+        sky_e: 7.0,
+        dark_e: 4.0,
+        exposure_s: 1.0,
+        pixel_pitch_um: 10.0,
+        ..starplate::config::Config::default().detector()
+    }
+}
+
 fn spec<'a>(stars: &'a [StarOnDetector], det: Detector, seed: u64, frame: u32) -> FrameSpec<'a> {
     FrameSpec {
         psf_atlas: None,
@@ -157,11 +171,7 @@ fn gpu_sensor_pass_matches_the_cpu_twin_noiseless() {
 fn gpu_and_cpu_draw_the_same_noise_with_every_defect() {
     let Some(mut g) = gpu() else { return };
     let stars = random_stars(22, 120, 160, 128);
-    let det = Detector {
-        defects: all_defects(),
-        dark_e: 4.0,
-        ..starplate::config::Config::default().detector()
-    };
+    let det = noisy_with_every_defect();
     let s = spec(&stars, det, 5, 2);
     let a = g.render(&s, &POISONED).unwrap().adu;
     let c = render_cpu(&s, &POISONED).adu;
@@ -180,11 +190,7 @@ fn frames_wider_than_the_uniform_column_block_keep_their_column_offsets() {
     let Some(mut g) = gpu() else { return };
     let (w, h) = (starplate::gpu::shaders::MAX_UNIFORM_COLUMNS + 4, 24);
     let stars = random_stars(23, 60, w, h);
-    let noisy = Detector {
-        defects: all_defects(),
-        dark_e: 4.0,
-        ..starplate::config::Config::default().detector()
-    };
+    let noisy = noisy_with_every_defect();
     for det in [noiseless_with(all_defects(), 1e5), noisy] {
         let s = FrameSpec {
             width_px: w,
@@ -230,8 +236,7 @@ fn bands_of_16_rows_give_the_same_frame_with_every_defect_but_blooming() {
             blooming: false,
             ..all_defects()
         },
-        dark_e: 4.0,
-        ..starplate::config::Config::default().detector()
+        ..noisy_with_every_defect()
     };
     let s = spec(&stars, det, 5, 3);
     let whole = g.render(&s, &POISONED).unwrap();

@@ -2,7 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::decouple::thermal::ThermalModel;
+use crate::decouple::thermal::{Rates, ThermalModel};
 use crate::error::Error;
 use crate::error::{check_range, Range, Result};
 use crate::optics::distortion::Distortion;
@@ -90,19 +90,18 @@ impl Default for PlateConfig {
 impl PlateConfig {
     /// The synthetic plate, `None` for `sky`.
     pub fn synthetic(&self) -> Option<SyntheticPlate> {
-        use crate::sky::plate::SyntheticPlate as S;
         Some(match self.kind {
             PlateKind::Sky => return None,
-            PlateKind::Single => S::Single {
+            PlateKind::Single => SyntheticPlate::Single {
                 v_mag: self.v_mag,
                 b_v: self.b_v,
             },
-            PlateKind::Grid => S::Grid {
+            PlateKind::Grid => SyntheticPlate::Grid {
                 n: self.grid_n,
                 v_mag: self.v_mag,
                 b_v: self.b_v,
             },
-            PlateKind::Random => S::Random {
+            PlateKind::Random => SyntheticPlate::Random {
                 count: self.count,
                 v_min: self.v_min,
                 v_max: self.v_max,
@@ -110,7 +109,7 @@ impl PlateConfig {
                 b_v: self.b_v,
                 seed: self.seed,
             },
-            PlateKind::Csv => S::Csv(self.csv_path.clone().unwrap_or_default()),
+            PlateKind::Csv => SyntheticPlate::Csv(self.csv_path.clone().unwrap_or_default()),
         })
     }
 }
@@ -139,7 +138,6 @@ pub struct PointingConfig {
 impl PointingConfig {
     /// The pointing as an attitude: the quaternion when given, else RA, Dec and roll.
     pub fn attitude(&self) -> Attitude {
-        use crate::sky::pointing::Attitude;
         match self.quaternion {
             Some(q) => Attitude::from_quaternion(q),
             None => Attitude::from_ra_dec_roll(
@@ -514,7 +512,6 @@ impl Default for ThermalConfig {
 impl ThermalConfig {
     /// The model.
     pub fn model(&self) -> ThermalModel {
-        use crate::decouple::thermal::Rates;
         ThermalModel {
             t_ref_c: self.t_ref_c,
             fixture: Rates {

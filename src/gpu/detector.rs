@@ -250,6 +250,11 @@ impl DetectorPipeline {
         let mut params = band.params;
         let width = params.width_px;
         let n = params.band_pixels;
+        debug_assert_eq!(
+            band.sensor.is_some(),
+            frame_sensor.is_some(),
+            "a band's sensor numbers come with the frame's sensor terms (FramePlan)"
+        );
         let sensor = band.sensor.as_ref().zip(frame_sensor);
         // sensor_words: column offsets, then the band's pattern and deposits.
         let band_deposits: Vec<u32> = match sensor {

@@ -13,9 +13,9 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::io::atomic::write_bytes_atomic;
-use crate::sky::catalog::Catalog;
-use crate::sky::catalog::CATALOG_EPOCH_JYEAR;
-use crate::sky::field_query::FieldStar;
+use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
+use crate::sky::catalog::{Catalog, CatalogStar, CATALOG_EPOCH_JYEAR};
+use crate::sky::field_query::{query, FieldParams, FieldStar};
 use crate::sky::pointing::Attitude;
 
 /// How the plate is made.
@@ -216,8 +216,6 @@ pub fn synthetic_stars(
     half_x_rad: f64,
     half_y_rad: f64,
 ) -> Result<Vec<FieldStar>> {
-    use crate::model::rng::{draw, uniform_open01, Counter, Purpose};
-    use crate::sky::catalog::CatalogStar;
     let (tx_max, ty_max) = (half_x_rad.tan(), half_y_rad.tan());
     let star = |hip: u32, tan_x: f64, tan_y: f64, v: f64, b_v: f64| {
         let u = att.unproject(tan_x, tan_y);
@@ -456,8 +454,6 @@ impl PlateRequest {
 
     /// The plate of `catalog`'s stars for this request.
     pub fn make(&self, catalog: &Catalog) -> Result<MadePlate> {
-        use crate::sky::field_query::{query, FieldParams};
-        use crate::sky::pointing::Attitude;
         self.check()?;
         let att = match self.quaternion {
             Some(q) => Attitude::from_quaternion(q),
