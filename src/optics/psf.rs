@@ -88,20 +88,15 @@ impl Grid {
 
 /// In-place 2-D forward FFT of an n × n row-major array (rows, then columns).
 pub fn fft2(data: &mut [Complex64], n: usize) {
-    fft2_rows_within(data, n, 0..n);
-}
-
-/// [`fft2`] of an array whose rows outside `rows` are zero: their row transforms are zero and
-/// are skipped (a pupil padded ≥ 2× fills at most half of them).
-pub fn fft2_rows_within(data: &mut [Complex64], n: usize, rows: std::ops::Range<usize>) {
-    let t = fft2_within_transposed(data, n, rows);
+    let t = fft2_within_transposed(data, n, 0..n);
     transpose(&t, data, n, 0..n);
 }
 
-/// [`fft2_rows_within`] left transposed: returns X with `t[c·n + r]` = X[r][c] (the same
-/// numbers, the same operations; the transpose back is left to the caller, who can often read
-/// the spectrum in this order instead). Only the rows in `rows` are transposed into the column
-/// pass; the rest of it is zero.
+/// [`fft2`] of an array whose rows outside `rows` are zero (their row transforms are zero and
+/// are skipped: a pupil padded ≥ 2× fills at most half of them), left transposed: returns X
+/// with `t[c·n + r]` = X[r][c] (the same numbers, the same operations; the transpose back is
+/// left to the caller, who can often read the spectrum in this order instead). Only the rows
+/// in `rows` are transposed into the column pass; the rest of it is zero.
 pub fn fft2_within_transposed(
     data: &mut [Complex64],
     n: usize,
@@ -138,19 +133,8 @@ pub fn untranspose(t: &[f64], n: usize) -> Vec<f64> {
     out
 }
 
-/// |F|² of a transformed pupil, fft-shifted so the zero frequency lands at (n/2, n/2), scaled
-/// by `scale` and added to `out`.
-pub fn accumulate_shifted(spectrum: &[Complex64], n: usize, scale: f64, out: &mut [f64]) {
-    let h = n / 2;
-    for (r, line) in spectrum.chunks(n).enumerate() {
-        let orow = (r + h) % n;
-        for (c, z) in line.iter().enumerate() {
-            out[orow * n + (c + h) % n] += scale * z.norm_sqr();
-        }
-    }
-}
-
-/// [`accumulate_shifted`] of a spectrum held transposed (`t[c·n + r]` = X[r][c]).
+/// |F|² of a transformed pupil held transposed (`t[c·n + r]` = X[r][c]), fft-shifted so the
+/// zero frequency lands at (n/2, n/2), scaled by `scale` and added to `out` (row-major).
 pub fn accumulate_shifted_transposed(t: &[Complex64], n: usize, scale: f64, out: &mut [f64]) {
     let h = n / 2;
     for (c, line) in t.chunks(n).enumerate() {
