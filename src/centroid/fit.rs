@@ -80,7 +80,7 @@ impl FitModel<'_> {
 
     /// Whether `step` (to `trial`) moved every position by under 1e-7 px and every flux by
     /// under 1e-9 of itself.
-    fn step_is_small(&self, step: &[f64], trial: &[f64]) -> bool {
+    pub(super) fn step_is_small(&self, step: &[f64], trial: &[f64]) -> bool {
         let flux_ok = |d: f64, t: f64| d.abs() < 1e-9 * t.abs().max(1.0);
         if let Self::Trail = self {
             return flux_ok(step[4], trial[4])
@@ -152,7 +152,7 @@ impl FitModel<'_> {
         m
     }
 
-    fn valid(&self, p: &[f64], bounds: (f64, f64, f64, f64)) -> bool {
+    pub(super) fn valid(&self, p: &[f64], bounds: (f64, f64, f64, f64)) -> bool {
         let s0 = self.star0();
         if let Self::Gaussian | Self::Trail = self {
             if !(p[1] > 0.1 && p[1] < 64.0) {
@@ -359,39 +359,61 @@ impl Stamp {
 /// pixels' w + 1 edges (each edge shared by two pixels: half the erfc and exp calls of
 /// [`gaussian_1d`]).
 #[derive(Clone, Debug, Default)]
-struct AxisTable {
-    e: Vec<f64>,
-    de: Vec<f64>,
-    ds: Vec<f64>,
+pub(super) struct AxisTable {
+    /// Each pixel's share.
+    pub(super) e: Vec<f64>,
+    /// ∂e/∂d, d = pixel − star.
+    pub(super) de: Vec<f64>,
+    /// ∂e/∂σ.
+    pub(super) ds: Vec<f64>,
     /// ∂²e/∂c², ∂²e/∂c∂σ, ∂²e/∂σ² (c the star's coordinate), for Newton's Hessian.
     ecc: Vec<f64>,
     ecs: Vec<f64>,
     ess: Vec<f64>,
+    /// The Gaussian's density at the edges (scratch).
+    phi: Vec<f64>,
 }
 
 impl AxisTable {
-    fn fill(&mut self, first: i64, n: usize, centre: f64, sigma: f64) {
+    pub(super) fn fill(&mut self, first: i64, n: usize, centre: f64, sigma: f64) {
         let s = 1.0 / (sigma * std::f64::consts::SQRT_2);
+        let s2 = sigma * sigma;
+        let u0 = first as f64 - 0.5 - centre;
+        // φ at the n + 1 edges u₀ + k by the recurrence exp(−(u ± 1)²/2σ²) = exp(−u²/2σ²)·
+        // exp((∓2u − 1)/2σ²), whose factor itself steps by exp(−1/σ²): four exp a table
+        // instead of n + 1, outward from the edge nearest the star so that every factor is ≤ 1
+        // (no overflow; the tails underflow to 0 as they should). Each step rounds once more:
+        // a relative error ≤ 2(n + 1)ε, ~1e-14 for the widest stamps.
+        self.phi.clear();
+        self.phi.resize(n + 1, 0.0);
+        let k0 = ((-u0).round().max(0.0) as usize).min(n);
+        let uk0 = u0 + k0 as f64;
+        let (inv2s2, rho) = (0.5 / s2, (-1.0 / s2).exp());
+        self.phi[k0] = INV_SQRT_2PI / sigma * (-uk0 * uk0 * inv2s2).exp();
+        let mut q = (-(2.0 * uk0 + 1.0) * inv2s2).exp();
+        for k in k0..n {
+            self.phi[k + 1] = self.phi[k] * q;
+            q *= rho;
+        }
+        let mut q = ((2.0 * uk0 - 1.0) * inv2s2).exp();
+        for k in (1..=k0).rev() {
+            self.phi[k - 1] = self.phi[k] * q;
+            q *= rho;
+        }
         // Per edge u: erfc(|u|·s) and φ(u); a pixel's share from its two edges by the
-        // cancellation-free forms of `half_erf_diff` (one erfc and one exp an edge).
-        let edge = |u: f64| {
-            (
-                libm::erfc(u.abs() * s),
-                INV_SQRT_2PI / sigma * (-0.5 * (u / sigma).powi(2)).exp(),
-            )
-        };
+        // cancellation-free forms of `half_erf_diff` (one erfc an edge).
+        let erfc = |u: f64| libm::erfc(u.abs() * s);
         self.e.clear();
         self.de.clear();
         self.ds.clear();
         self.ecc.clear();
         self.ecs.clear();
         self.ess.clear();
-        let s2 = sigma * sigma;
-        let mut ua = first as f64 - 0.5 - centre;
-        let (mut ea, mut pa) = edge(ua);
-        for _ in 0..n {
+        let mut ua = u0;
+        let (mut ea, mut pa) = (erfc(ua), self.phi[0]);
+        for k in 0..n {
             let ub = ua + 1.0;
-            let (eb, pb) = edge(ub);
+            let (eb, pb) = (erfc(ub), self.phi[k + 1]);
             let e = if ua >= 0.0 {
                 0.5 * (ea - eb)
             } else if ub <= 0.0 {
@@ -457,9 +479,15 @@ pub fn fit_gaussian_stamp(
             && p[3] >= bounds.2
             && p[3] <= bounds.3
     };
+    // The pixels with those left out as 0 of weight 0, so that every pass runs branch-free
+    // over whole rows.
+    let values: Vec<f64> = st
+        .value
+        .iter()
+        .map(|&v| if v.is_nan() { 0.0 } else { v })
+        .collect();
     let mut weights = vec![0.0; st.value.len()];
-    // The weights at `p` and χ² under them, in one pass over the stamp (the same numbers as
-    // `reweight` then `chi2`).
+    // The weights at `p` and χ² under them, in one pass over the stamp.
     let reweight_chi2 = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &mut [f64]| -> f64 {
         let mut c = 0.0;
         for j in 0..st.h {
@@ -467,11 +495,12 @@ pub fn fit_gaussian_stamp(
                 let k = j * st.w + i;
                 let star = p[4] * tx.e[i] * ty.e[j];
                 let var = st.noise[k].powi(2) + gain.map_or(0.0, |g| star.max(0.0) / g);
-                w[k] = 1.0 / var.max(1e-12);
-                let v = st.value[k];
-                if !v.is_nan() {
-                    c += w[k] * (v - p[0] - p[4] * tx.e[i] * ty.e[j]).powi(2);
-                }
+                w[k] = if st.value[k].is_nan() {
+                    0.0
+                } else {
+                    1.0 / var.max(1e-12)
+                };
+                c += w[k] * (values[k] - p[0] - star).powi(2);
             }
         }
         c
@@ -479,12 +508,13 @@ pub fn fit_gaussian_stamp(
     let chi2 = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &[f64]| -> f64 {
         let mut c = 0.0;
         for j in 0..st.h {
-            let row = &st.value[j * st.w..(j + 1) * st.w];
-            for (i, &v) in row.iter().enumerate() {
-                if !v.is_nan() {
-                    let k = j * st.w + i;
-                    c += w[k] * (v - p[0] - p[4] * tx.e[i] * ty.e[j]).powi(2);
-                }
+            let fy = p[4] * ty.e[j];
+            let (row, wrow) = (
+                &values[j * st.w..(j + 1) * st.w],
+                &w[j * st.w..(j + 1) * st.w],
+            );
+            for i in 0..st.w {
+                c += wrow[i] * (row[i] - p[0] - fy * tx.e[i]).powi(2);
             }
         }
         c
@@ -492,51 +522,89 @@ pub fn fit_gaussian_stamp(
     // The Gauss–Newton matrix JᵀWJ, the gradient JᵀWr and, with `newton`, the residual term
     // Σ w·r·∇²m that makes the Hessian exact (noise-level residuals make Gauss–Newton converge
     // only linearly, ×0.3–0.4 a step for a faint star; Newton's steps converge quadratically).
+    //
+    // By separability: every term of J and ∇²m at pixel (i, j) is a column term (e, ∂e/∂σ,
+    // ∂e/∂d, the second derivatives) of i times a row term of j, so each sum over the stamp is
+    // Σⱼ (row term)·Σᵢ w·(column terms), or Σᵢ w·r·(column term) for the gradient and ∇²m: 17
+    // multiply-adds a pixel (10 products with w, 7 with w·r) where the terms' products are
+    // formed once a row, against ~60 a pixel for J, JᵀWJ and Σ w·r·∇²m pixel by pixel.
     let normal_with = |p: &[f64; N], tx: &AxisTable, ty: &AxisTable, w: &[f64], newton: bool| {
         let (mut a, mut b) = ([[0.0f64; N]; N], [0.0f64; N]);
         let mut hr = [[0.0f64; N]; N];
         let f = p[4];
         for j in 0..st.h {
-            let (ey, dey, sy) = (ty.e[j], ty.de[j], ty.ds[j]);
+            let (y, t, e) = (ty.e[j], ty.ds[j], ty.de[j]);
+            let fy = f * y;
+            // Σᵢ w·q for the column terms q ∈ {1, x, s, d} and their products (x = e, s =
+            // ∂e/∂σ, d = ∂e/∂d of the column), and Σᵢ w·r·q with q ∈ {1, x, s, d, ∂²e/∂σ²,
+            // ∂²e/∂c∂σ, ∂²e/∂c²}.
+            let [mut w1, mut wx, mut ws, mut wd] = [0.0f64; 4];
+            let [mut wss, mut wsx, mut wxx, mut wds, mut wdx, mut wdd] = [0.0f64; 6];
+            let [mut r1, mut rx, mut rs, mut rd, mut rss, mut rcs, mut rcc] = [0.0f64; 7];
+            let (row, wrow) = (
+                &values[j * st.w..(j + 1) * st.w],
+                &w[j * st.w..(j + 1) * st.w],
+            );
             for i in 0..st.w {
-                let k = j * st.w + i;
-                let v = st.value[k];
-                if v.is_nan() {
-                    continue;
-                }
-                let (ex, dex, sx) = (tx.e[i], tx.de[i], tx.ds[i]);
-                let g = [
-                    1.0,
-                    f * (sx * ey + ex * sy),
-                    -f * dex * ey,
-                    -f * ex * dey,
-                    ex * ey,
-                ];
-                let r = v - p[0] - f * ex * ey;
-                let wi = w[k];
-                for r_ in 0..N {
-                    let wg = wi * g[r_];
-                    b[r_] += wg * r;
-                    for c_ in 0..=r_ {
-                        a[r_][c_] += wg * g[c_];
-                    }
-                }
+                let (x, s, d) = (tx.e[i], tx.ds[i], tx.de[i]);
+                let wi = wrow[i];
+                let wr = wi * (row[i] - p[0] - fy * x);
+                let (wxi, wsi, wdi) = (wi * x, wi * s, wi * d);
+                w1 += wi;
+                wx += wxi;
+                ws += wsi;
+                wd += wdi;
+                wss += wsi * s;
+                wsx += wsi * x;
+                wxx += wxi * x;
+                wds += wdi * s;
+                wdx += wdi * x;
+                wdd += wdi * d;
+                r1 += wr;
+                rx += wr * x;
+                rs += wr * s;
+                rd += wr * d;
                 if newton {
-                    // ∇²m over [b, σ, x, y, F] (b enters linearly, F bilinearly).
-                    let (exc, eyc) = (-dex, -dey);
-                    let (ecc_x, ecs_x, ess_x) = (tx.ecc[i], tx.ecs[i], tx.ess[i]);
-                    let (ecc_y, ecs_y, ess_y) = (ty.ecc[j], ty.ecs[j], ty.ess[j]);
-                    let wr = wi * r;
-                    hr[1][1] += wr * f * (ess_x * ey + 2.0 * sx * sy + ex * ess_y);
-                    hr[2][1] += wr * f * (ecs_x * ey + exc * sy);
-                    hr[3][1] += wr * f * (sx * eyc + ex * ecs_y);
-                    hr[4][1] += wr * (sx * ey + ex * sy);
-                    hr[2][2] += wr * f * ecc_x * ey;
-                    hr[3][2] += wr * f * exc * eyc;
-                    hr[4][2] += wr * exc * ey;
-                    hr[3][3] += wr * f * ex * ecc_y;
-                    hr[4][3] += wr * ex * eyc;
+                    rss += wr * tx.ess[i];
+                    rcs += wr * tx.ecs[i];
+                    rcc += wr * tx.ecc[i];
                 }
+            }
+            // J's columns at (i, j): [1, f(s·y + x·t), −f·d·y, −f·x·e, x·y] (t, e the row's
+            // ∂e/∂σ and ∂e/∂d).
+            let ff = f * f;
+            a[0][0] += w1;
+            a[1][0] += f * (ws * y + wx * t);
+            a[1][1] += ff * (wss * y * y + 2.0 * wsx * y * t + wxx * t * t);
+            a[2][0] -= f * wd * y;
+            a[2][1] -= ff * (wds * y * y + wdx * y * t);
+            a[2][2] += ff * wdd * y * y;
+            a[3][0] -= f * wx * e;
+            a[3][1] -= ff * (wsx * e * y + wxx * e * t);
+            a[3][2] += ff * wdx * y * e;
+            a[3][3] += ff * wxx * e * e;
+            a[4][0] += wx * y;
+            a[4][1] += f * (wsx * y * y + wxx * y * t);
+            a[4][2] -= f * wdx * y * y;
+            a[4][3] -= f * wxx * y * e;
+            a[4][4] += wxx * y * y;
+            b[0] += r1;
+            b[1] += f * (rs * y + rx * t);
+            b[2] -= f * rd * y;
+            b[3] -= f * rx * e;
+            b[4] += rx * y;
+            if newton {
+                // ∇²m over [b, σ, x, y, F] (b enters linearly, F bilinearly); ∂e/∂c = −d.
+                let (yss, ycs, ycc) = (ty.ess[j], ty.ecs[j], ty.ecc[j]);
+                hr[1][1] += f * (rss * y + 2.0 * rs * t + rx * yss);
+                hr[2][1] += f * (rcs * y - rd * t);
+                hr[3][1] += f * (rx * ycs - rs * e);
+                hr[4][1] += rs * y + rx * t;
+                hr[2][2] += f * rcc * y;
+                hr[3][2] += f * rd * e;
+                hr[4][2] -= rd * y;
+                hr[3][3] += f * rx * ycc;
+                hr[4][3] -= rx * e;
             }
         }
         let mut h = a;

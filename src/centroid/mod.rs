@@ -29,6 +29,7 @@ pub mod matching;
 pub mod moments;
 pub mod pair;
 pub mod sampled_psf;
+pub mod separable;
 
 use std::str::FromStr;
 use std::time::Instant;
@@ -526,6 +527,8 @@ fn fit_group<T: Pixel>(
     let res = match (model, <[f64; 5]>::try_from(p0.as_slice())) {
         // One star of the free-width Gaussian: the separable fit (the same solution).
         (FitModel::Gaussian, Ok(p5)) => fit::fit_gaussian_stamp(&stamp, &p5, gain, bounds),
+        // Several (a blended component): the separable general fit.
+        (FitModel::Gaussian, _) => separable::fit(model, &stamp, &p0, gain, bounds),
         _ => fit::fit(model, &stamp.data(), &p0, gain, bounds),
     };
     let Some(res) = res else {

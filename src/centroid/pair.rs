@@ -16,6 +16,7 @@
 //! star must hold at least [`PAIR_MIN_FLUX_SNR`] of its own σ.
 
 use crate::centroid::fit::{self, FitModel, FitResult, Stamp};
+use crate::centroid::separable;
 
 /// The single fit's χ² excess over its degrees of freedom, in units of its standard deviation
 /// √(2·dof), above which a pair is tried. Below it the single star explains the stamp to
@@ -107,7 +108,13 @@ pub fn fit_pair(
         return None;
     }
     let (u, excess) = elongation(st, b, cx, cy, 3.0 * sigma_px + 1.0);
+    // A sum of Gaussians is fitted separably (the same solution at a fraction of the cost);
+    // a given PSF by the general fit.
     let data = st.data();
+    let fit_model = |model: &FitModel, p0: &[f64]| match model {
+        FitModel::Psf(_) => fit::fit(model, &data, p0, gain, bounds),
+        FitModel::Gaussian | FitModel::Trail => separable::fit(model, st, p0, gain, bounds),
+    };
     // Starts along the major axis: an equal pair (variance excess d²/4), and a 4:1 pair with
     // its faint star on either side (excess 0.16 d²).
     let equal_half = excess.max((0.5 * sigma_px).powi(2)).sqrt();
@@ -130,7 +137,7 @@ pub fn fit_pair(
         }
         p0.extend([cx + a1 * u[0], cy + a1 * u[1], share * flux]);
         p0.extend([cx + a2 * u[0], cy + a2 * u[1], (1.0 - share) * flux]);
-        if let Some(r) = fit::fit(model, &data, &p0, gain, bounds) {
+        if let Some(r) = fit_model(model, &p0) {
             if r.chi2.is_finite() && best.as_ref().is_none_or(|b| r.chi2 < b.chi2) {
                 best = Some(r);
             }
@@ -185,7 +192,7 @@ pub fn fit_pair(
         mx - hx,
         my - hy,
     ];
-    let trail = fit::fit(&FitModel::Trail, &data, &t0, gain, bounds);
+    let trail = fit_model(&FitModel::Trail, &t0);
     let beats_trail = trail
         .as_ref()
         .is_none_or(|t| !t.chi2.is_finite() || pair.chi2 + PAIR_OVER_TRAIL_CHI2 < t.chi2);

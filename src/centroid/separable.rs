@@ -1,0 +1,425 @@
+//! The general fit of [`fit::fit`] for models that are sums of pixel-integrated Gaussians of
+//! one width over a flat background, on a stamp: [`FitModel::Gaussian`] with any number of stars
+//! (a pair of `centroid::pair`, the joint fit of a blended component) and [`FitModel::Trail`]
+//! (its [`TRAIL_STEPS`] Gaussians along a segment).
+//!
+//! Each Gaussian is separable, e(i, j) = eₓ(i)·e_y(j), so one evaluation computes each
+//! component's 1-D shares at the stamp's w + 1 column edges and h + 1 row edges (one erfc and
+//! one exp an edge, [`AxisTable`]) instead of 2·w·h erfc and exp a component at its pixels, and
+//! an accepted trial's tables serve the next step. The algorithm is [`fit::fit`]'s step for step
+//! (Levenberg–Marquardt with the same damping schedule and stopping rule, χ² with model
+//! variances refreshed once after the first convergence), so the solution is the same to
+//! rounding; `tests` check it against [`fit::fit`] on noisy stamps.
+
+use crate::centroid::fit::{AxisTable, FitModel, FitResult, Stamp, TRAIL_STEPS};
+use crate::centroid::linalg::{cholesky, cholesky_solve, spd_inverse};
+
+/// The components' 1-D tables at the parameters they were last filled for.
+struct Tables {
+    at: Vec<f64>,
+    x: Vec<AxisTable>,
+    y: Vec<AxisTable>,
+    /// Each component's flux.
+    flux: Vec<f64>,
+}
+
+/// Components of a model: (cx, cy, flux) of the k-th Gaussian for the parameters `p`, and
+/// their count.
+fn components(model: &FitModel, p: &[f64]) -> Vec<(f64, f64, f64)> {
+    match model {
+        FitModel::Gaussian => p[2..].chunks(3).map(|s| (s[0], s[1], s[2])).collect(),
+        FitModel::Trail => (0..TRAIL_STEPS)
+            .map(|k| {
+                let t = k as f64 / (TRAIL_STEPS - 1) as f64;
+                (
+                    p[2] + t * (p[5] - p[2]),
+                    p[3] + t * (p[6] - p[3]),
+                    p[4] / TRAIL_STEPS as f64,
+                )
+            })
+            .collect(),
+        FitModel::Psf(_) => unreachable!("a given PSF is not a sum of Gaussians"),
+    }
+}
+
+impl Tables {
+    fn new(model: &FitModel, p: &[f64]) -> Self {
+        let k = components(model, p).len();
+        Self {
+            at: Vec::new(),
+            x: vec![AxisTable::default(); k],
+            y: vec![AxisTable::default(); k],
+            flux: vec![0.0; k],
+        }
+    }
+
+    /// Fills the tables for `p` unless they hold it already.
+    fn fill(&mut self, model: &FitModel, st: &Stamp, p: &[f64]) {
+        if self.at == p {
+            return;
+        }
+        for (k, (cx, cy, f)) in components(model, p).into_iter().enumerate() {
+            self.x[k].fill(st.x0, st.w, cx, p[1]);
+            self.y[k].fill(st.y0, st.h, cy, p[1]);
+            self.flux[k] = f;
+        }
+        self.at.clear();
+        self.at.extend_from_slice(p);
+    }
+
+    /// The stars' part of the model (above the background) at stamp pixel (i, j).
+    #[inline]
+    fn star(&self, i: usize, j: usize) -> f64 {
+        (0..self.flux.len())
+            .map(|k| self.flux[k] * self.x[k].e[i] * self.y[k].e[j])
+            .sum()
+    }
+
+    /// The model at stamp pixel (i, j) and its gradient into `g` (layout of `model`, the same
+    /// terms as `FitModel::eval`).
+    #[inline]
+    fn eval(&self, model: &FitModel, p: &[f64], i: usize, j: usize, g: &mut [f64]) -> f64 {
+        g.iter_mut().for_each(|v| *v = 0.0);
+        g[0] = 1.0;
+        let mut m = p[0];
+        for k in 0..self.flux.len() {
+            let (tx, ty, f) = (&self.x[k], &self.y[k], self.flux[k]);
+            let (ex, dex, sx) = (tx.e[i], tx.de[i], tx.ds[i]);
+            let (ey, dey, sy) = (ty.e[j], ty.de[j], ty.ds[j]);
+            let e = ex * ey;
+            m += f * e;
+            g[1] += f * (sx * ey + ex * sy);
+            let (gx, gy) = (-f * dex * ey, -f * ex * dey);
+            match model {
+                FitModel::Gaussian => {
+                    let s = 2 + 3 * k;
+                    g[s] = gx;
+                    g[s + 1] = gy;
+                    g[s + 2] = e;
+                }
+                FitModel::Trail => {
+                    // The k-th centre is x₁ + t(x₂ − x₁): ∂/∂x₁ = (1 − t), ∂/∂x₂ = t.
+                    let t = k as f64 / (TRAIL_STEPS - 1) as f64;
+                    g[2] += (1.0 - t) * gx;
+                    g[3] += (1.0 - t) * gy;
+                    g[5] += t * gx;
+                    g[6] += t * gy;
+                    g[4] += e / TRAIL_STEPS as f64;
+                }
+                FitModel::Psf(_) => unreachable!("a given PSF is not a sum of Gaussians"),
+            }
+        }
+        m
+    }
+}
+
+/// [`fit::fit`] of `model` ([`FitModel::Gaussian`] with any number of stars, or
+/// [`FitModel::Trail`]) to the stamp's pixels from `p0`, computed separably (module doc);
+/// `None` if the normal matrix is singular.
+///
+/// # Panics
+/// For [`FitModel::Psf`], which is not a sum of Gaussians.
+pub fn fit(
+    model: &FitModel,
+    st: &Stamp,
+    p0: &[f64],
+    gain: Option<f64>,
+    bounds: (f64, f64, f64, f64),
+) -> Option<FitResult> {
+    assert!(
+        !matches!(model, FitModel::Psf(_)),
+        "the separable fit is for sums of Gaussians"
+    );
+    let n = p0.len();
+    let npix = st.value.iter().filter(|v| !v.is_nan()).count();
+    if npix <= n {
+        return None;
+    }
+    let mut p = p0.to_vec();
+    let mut tables = Tables::new(model, &p);
+    let mut g = vec![0.0; n];
+    let mut weights = vec![0.0; st.value.len()];
+    let reweight = |t: &Tables, w: &mut [f64]| {
+        for j in 0..st.h {
+            for i in 0..st.w {
+                let k = j * st.w + i;
+                let star = t.star(i, j);
+                let var = st.noise[k].powi(2) + gain.map_or(0.0, |gn| star.max(0.0) / gn);
+                w[k] = 1.0 / var.max(1e-12);
+            }
+        }
+    };
+    let chi2 = |p: &[f64], t: &Tables, w: &[f64]| -> f64 {
+        let mut c = 0.0;
+        for j in 0..st.h {
+            for i in 0..st.w {
+                let k = j * st.w + i;
+                let v = st.value[k];
+                if !v.is_nan() {
+                    c += w[k] * (v - p[0] - t.star(i, j)).powi(2);
+                }
+            }
+        }
+        c
+    };
+    let normal = |p: &[f64], t: &Tables, w: &[f64], g: &mut [f64]| {
+        let (mut a, mut b) = (vec![0.0; n * n], vec![0.0; n]);
+        for j in 0..st.h {
+            for i in 0..st.w {
+                let k = j * st.w + i;
+                let v = st.value[k];
+                if v.is_nan() {
+                    continue;
+                }
+                let r = v - t.eval(model, p, i, j, g);
+                let wi = w[k];
+                for r_ in 0..n {
+                    let wg = wi * g[r_];
+                    b[r_] += wg * r;
+                    for c_ in 0..=r_ {
+                        a[r_ * n + c_] += wg * g[c_];
+                    }
+                }
+            }
+        }
+        for r_ in 0..n {
+            for c_ in 0..r_ {
+                a[c_ * n + r_] = a[r_ * n + c_];
+            }
+        }
+        (a, b)
+    };
+    let mut converged = false;
+    for _pass in 0..2 {
+        tables.fill(model, st, &p);
+        reweight(&tables, &mut weights);
+        let mut c = chi2(&p, &tables, &weights);
+        let mut lambda = 1e-3;
+        converged = false;
+        for _ in 0..100 {
+            tables.fill(model, st, &p);
+            let (a, b) = normal(&p, &tables, &weights, &mut g);
+            let mut accepted = None;
+            for _ in 0..12 {
+                let mut damped = a.clone();
+                for j in 0..n {
+                    damped[j * n + j] *= 1.0 + lambda;
+                }
+                let Some(l) = cholesky(&damped, n) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let mut step = b.clone();
+                cholesky_solve(&l, n, &mut step);
+                let trial: Vec<f64> = p.iter().zip(&step).map(|(a, b)| a + b).collect();
+                if model.valid(&trial, bounds) {
+                    tables.fill(model, st, &trial);
+                    let ct = chi2(&trial, &tables, &weights);
+                    if ct <= c {
+                        accepted = Some((trial, step, ct));
+                        lambda = (lambda * 0.1).max(1e-12);
+                        break;
+                    }
+                }
+                lambda *= 10.0;
+            }
+            let Some((trial, step, ct)) = accepted else {
+                // No step lowers χ²: at the minimum to working precision.
+                converged = true;
+                break;
+            };
+            let small = model.step_is_small(&step, &trial);
+            p = trial;
+            let dc = c - ct;
+            c = ct;
+            if small || dc < 1e-12 * c.max(1.0) {
+                converged = true;
+                break;
+            }
+        }
+    }
+    tables.fill(model, st, &p);
+    reweight(&tables, &mut weights);
+    let c = chi2(&p, &tables, &weights);
+    let (a, _) = normal(&p, &tables, &weights, &mut g);
+    let mut covariance = spd_inverse(&a, n)?;
+    let dof = npix - n;
+    if gain.is_none() {
+        let scale = c / dof as f64;
+        covariance.iter_mut().for_each(|v| *v *= scale);
+    }
+    Some(FitResult {
+        params: p,
+        covariance,
+        chi2: c,
+        dof,
+        converged,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::centroid::fit::{self, gaussian_1d};
+    use crate::model::rng::{draw, normals, uniform_open01, Counter, Purpose};
+
+    /// A noisy stamp of `stars` Gaussians (cx, cy, flux) of width σ over background 50 (noise 3
+    /// ADU, gain 2), with one pixel left out.
+    fn noisy_stamp(k: u32, sigma: f64, stars: &[(f64, f64, f64)], n: usize) -> Stamp {
+        let (b, noise, g) = (50.0, 3.0, 2.0);
+        let mut st = Stamp {
+            x0: 10,
+            y0: 20,
+            w: n,
+            h: n,
+            ..Default::default()
+        };
+        for j in 0..n {
+            for i in 0..n {
+                let (x, y) = ((st.x0 + i as i64) as f64, (st.y0 + j as i64) as f64);
+                let m: f64 = stars
+                    .iter()
+                    .map(|&(cx, cy, f)| {
+                        f * gaussian_1d(x - cx, sigma)[0] * gaussian_1d(y - cy, sigma)[0]
+                    })
+                    .sum();
+                let r = draw(
+                    5,
+                    Counter::new(Purpose::Scene, k).with_draw(10 + (j * n + i) as u32),
+                );
+                let z = normals(r[0], r[1]).0;
+                st.value.push(b + m + z * (noise * noise + m / g).sqrt());
+                st.noise.push(noise);
+            }
+        }
+        st.value[n + 2] = f64::NAN;
+        st
+    }
+
+    fn bounds(st: &Stamp) -> (f64, f64, f64, f64) {
+        (
+            st.x0 as f64 - 2.0,
+            (st.x0 + st.w as i64) as f64 + 1.0,
+            st.y0 as f64 - 2.0,
+            (st.y0 + st.h as i64) as f64 + 1.0,
+        )
+    }
+
+    /// Whether the two fits agree: positions within 1e-6 px, fluxes and σ within 1e-6 of
+    /// themselves, covariances within 1e-6 of √(Cᵢᵢ·Cⱼⱼ), χ² within 1e-8 of itself; the largest
+    /// parameter difference, or what differs. The general fit stops at steps of 1e-7 px; the
+    /// two compute the same terms in different orders (rounding ~1e-13), so they take the same
+    /// steps and 10× the stopping rule holds.
+    fn compare(fast: &FitResult, slow: &FitResult) -> Result<f64, String> {
+        let n = slow.params.len();
+        let mut worst = 0.0f64;
+        for i in 0..n {
+            let scale = slow.params[i].abs().max(1.0);
+            let d = (fast.params[i] - slow.params[i]).abs() / scale;
+            worst = worst.max(d);
+            if d >= 1e-6 {
+                return Err(format!("p[{i}]: {:?} vs {:?}", fast.params, slow.params));
+            }
+        }
+        let c = &slow.covariance;
+        for i in 0..n * n {
+            let (r, q) = (i / n, i % n);
+            let scale = (c[r * n + r] * c[q * n + q]).sqrt();
+            if (fast.covariance[i] - c[i]).abs() > 1e-6 * scale {
+                return Err(format!("cov {i}: {} vs {}", fast.covariance[i], c[i]));
+            }
+        }
+        if (fast.chi2 - slow.chi2).abs() > 1e-8 * slow.chi2.max(1.0) {
+            return Err(format!("χ² {} vs {}", fast.chi2, slow.chi2));
+        }
+        if (fast.dof, fast.converged) != (slow.dof, slow.converged) {
+            return Err("dof or convergence differ".into());
+        }
+        Ok(worst)
+    }
+
+    fn assert_same(fast: &FitResult, slow: &FitResult, what: &str) -> f64 {
+        compare(fast, slow).unwrap_or_else(|e| panic!("{what}: {e}"))
+    }
+
+    #[test]
+    fn the_separable_pair_joint_and_trail_fits_find_the_general_fits_solution() {
+        let mut worst = 0.0f64;
+        for k in 0..24 {
+            let r = draw(5, Counter::new(Purpose::Scene, k).with_draw(1));
+            let u = |i: usize| uniform_open01(r[i]);
+            let sigma = 0.7 + 1.0 * u(0);
+            let f1 = 10f64.powf(3.0 + 1.5 * u(1));
+            let (cx, cy) = (17.0 + u(2) - 0.5, 27.0 + u(3) - 0.5);
+            let (dx, dy) = (2.0 * sigma, 1.2 * sigma * (u(1) - 0.5));
+            let pair = [
+                (cx - dx / 2.0, cy - dy / 2.0, f1),
+                (cx + dx / 2.0, cy + dy / 2.0, f1 / 3.0),
+            ];
+            let st = noisy_stamp(k, sigma, &pair, 15);
+            let b = bounds(&st);
+            for gain in [Some(2.0), None] {
+                // A pair (8 parameters), started off the truth.
+                let p0 = [
+                    51.0,
+                    sigma * 1.1,
+                    pair[0].0 + 0.3,
+                    pair[0].1 - 0.2,
+                    f1 * 0.9,
+                    pair[1].0 - 0.2,
+                    pair[1].1 + 0.1,
+                    f1 / 3.0 * 1.2,
+                ];
+                let fast = fit(&FitModel::Gaussian, &st, &p0, gain, b).unwrap();
+                let slow = fit::fit(&FitModel::Gaussian, &st.data(), &p0, gain, b).unwrap();
+                worst = worst.max(assert_same(&fast, &slow, &format!("pair {k}")));
+                // Three stars (a joint fit of 11 parameters): the pair and a third.
+                let third = (cx + 3.0, cy - 3.5, 0.3 * f1);
+                let st3 = noisy_stamp(k + 100, sigma, &[pair[0], pair[1], third], 15);
+                let mut p3 = p0.to_vec();
+                p3.extend([third.0 - 0.2, third.1 + 0.3, 1.2 * third.2]);
+                let fast = fit(&FitModel::Gaussian, &st3, &p3, gain, b).unwrap();
+                let slow = fit::fit(&FitModel::Gaussian, &st3.data(), &p3, gain, b).unwrap();
+                worst = worst.max(assert_same(&fast, &slow, &format!("three {k}")));
+                // The trail started on the pair's segment.
+                let t0 = [
+                    50.0,
+                    sigma,
+                    pair[0].0,
+                    pair[0].1,
+                    1.3 * f1,
+                    pair[1].0,
+                    pair[1].1,
+                ];
+                let fast = fit(&FitModel::Trail, &st, &t0, gain, b).unwrap();
+                let slow = fit::fit(&FitModel::Trail, &st.data(), &t0, gain, b).unwrap();
+                worst = worst.max(assert_same(&fast, &slow, &format!("trail {k}")));
+            }
+        }
+        eprintln!("largest difference {worst:e} (px, or relative)");
+        // Self-test: the stamp one column off (a wrong origin) moves the solution by 1 px, which
+        // the comparison must see.
+        let st = noisy_stamp(0, 1.0, &[(15.0, 25.0, 3000.0), (17.5, 25.5, 1000.0)], 13);
+        let p0 = [50.0, 1.0, 15.2, 25.1, 2800.0, 17.3, 25.4, 1100.0];
+        let slow = fit::fit(
+            &FitModel::Gaussian,
+            &st.data(),
+            &p0,
+            Some(2.0),
+            (0.0, 99.0, 0.0, 99.0),
+        )
+        .unwrap();
+        let mut shifted = st.clone();
+        shifted.x0 += 1;
+        let fast = fit(
+            &FitModel::Gaussian,
+            &shifted,
+            &p0,
+            Some(2.0),
+            (0.0, 99.0, 0.0, 99.0),
+        )
+        .unwrap();
+        assert!((fast.params[2] - slow.params[2] - 1.0).abs() < 1e-3);
+        assert!(compare(&fast, &slow).is_err());
+    }
+}
