@@ -181,7 +181,10 @@ impl BackgroundMap {
     }
 
     /// Fills `level` and `noise` (each `width` long) with row `y` of the maps: per run of
-    /// columns between two tile centres, a linear ramp (no allocation, vectorisable).
+    /// columns between two tile centres (found by bisection: the tile index rises with x), a
+    /// linear ramp (no allocation, vectorisable; inlined, so compiled for the caller's
+    /// features).
+    #[inline]
     pub fn row_into(&self, y: usize, level: &mut [f32], noise: &mut [f32]) {
         let (j0, fy) = locate(&self.centre_y, y as f64);
         let j1 = (j0 + 1).min(self.tiles_y - 1);
@@ -194,10 +197,7 @@ impl BackgroundMap {
         let mut x = 0;
         while x < self.width {
             let i0 = self.column_tile[x].0;
-            let mut end = x + 1;
-            while end < self.width && self.column_tile[end].0 == i0 {
-                end += 1;
-            }
+            let end = x + self.column_tile[x..].partition_point(|c| c.0 == i0);
             let i0 = i0 as usize;
             let (l0, l1) = (at(&self.level, i0), at(&self.level, i0 + 1));
             let (n0, n1) = (at(&self.noise, i0), at(&self.noise, i0 + 1));

@@ -302,10 +302,7 @@ fn filtered_runs<T: Pixel>(
         .map(|b| {
             let mut runs = Vec::new();
             f.for_each_row(img, bg, norms, b * BAND, ((b + 1) * BAND).min(h), |y, s| {
-                // Most rows of a star field hold nothing above k: one vectorised max first.
-                if s.iter().fold(f32::NEG_INFINITY, |a, &v| a.max(v)) > k {
-                    row_runs(y, s.iter().map(|&v| v > k), &mut runs)
-                }
+                above_runs(y, s, k, &mut runs);
             });
             runs
         })
@@ -313,16 +310,29 @@ fn filtered_runs<T: Pixel>(
     bands.concat()
 }
 
-/// Appends the runs of `above` (one flag per column) of row `y`.
-fn row_runs(y: usize, above: impl Iterator<Item = bool>, runs: &mut Vec<Run>) {
+/// Appends the runs of the columns of row `y` where `s` exceeds `k`. A star field's rows are
+/// mostly below `k`: each block of [`RUN_BLOCK`] columns is tested at once (an or of
+/// comparisons, which vectorises) and only a block with a column above is walked column by
+/// column; a block all below closes an open run at its first column, as walking it would.
+fn above_runs(y: usize, s: &[f32], k: f32, runs: &mut Vec<Run>) {
     let mut row = RowRuns::new(y, runs);
-    let mut w = 0;
-    for (x, a) in above.enumerate() {
-        row.step(x, a);
-        w = x + 1;
+    for (b, block) in s.chunks(RUN_BLOCK).enumerate() {
+        let x0 = b * RUN_BLOCK;
+        if !block.iter().fold(false, |a, &v| a | (v > k)) {
+            if row.open() {
+                row.step(x0, false);
+            }
+            continue;
+        }
+        for (i, &v) in block.iter().enumerate() {
+            row.step(x0 + i, v > k);
+        }
     }
-    row.finish(w);
+    row.finish(s.len());
 }
+
+/// Columns [`above_runs`] tests at once.
+const RUN_BLOCK: usize = 32;
 
 /// The runs of one row, built column by column.
 struct RowRuns<'a> {

@@ -102,7 +102,53 @@ impl MatchedFilter {
     }
 
     /// Calls `each(y, s)` with the significance row `s` of every row `y` of `y0..y1`, in order.
+    ///
+    /// On x86-64 CPUs with AVX2 the same loops run compiled for AVX2 (8 lanes instead of SSE2's
+    /// 4), chosen at run time; without FMA, so each lane's multiplies and adds round as the
+    /// SSE2 build's do and the two give the same bits.
     pub fn for_each_row<T: Pixel>(
+        &self,
+        img: &Image<T>,
+        bg: &BackgroundMap,
+        norms: &EdgeNorms,
+        y0: usize,
+        y1: usize,
+        each: impl FnMut(usize, &[f32]),
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { self.for_each_row_avx2(img, bg, norms, y0, y1, each) };
+            return;
+        }
+        self.rows(img, bg, norms, y0, y1, each);
+    }
+
+    /// [`Self::rows`] compiled for AVX2.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn for_each_row_avx2<T: Pixel>(
+        &self,
+        img: &Image<T>,
+        bg: &BackgroundMap,
+        norms: &EdgeNorms,
+        y0: usize,
+        y1: usize,
+        each: impl FnMut(usize, &[f32]),
+    ) {
+        self.rows(img, bg, norms, y0, y1, each);
+    }
+
+    /// The body of [`Self::for_each_row`]: every loop over a row indexes slices of one length,
+    /// so that each vectorises. The rows filtered horizontally and their noise rows live in a
+    /// ring of 2R + 1 (row y in slot y mod 2R + 1): each output row needs the 2R + 1 around it,
+    /// and the ring (80 KB for a 2048-px row at R = 2) stays in the core's cache where a band's
+    /// rows did not.
+    #[inline(always)]
+    fn rows<T: Pixel>(
         &self,
         img: &Image<T>,
         bg: &BackgroundMap,
@@ -113,56 +159,92 @@ impl MatchedFilter {
     ) {
         let (w, h) = (img.width(), img.height());
         let r = self.radius();
-        let (ya, yb) = (y0.saturating_sub(r), (y1 + r).min(h));
+        let n = self.taps.len();
+        let mut hor = vec![0f32; n * w];
+        let mut noise_ring = vec![0f32; n * w];
         let mut level = vec![0f32; w];
-        // Horizontal pass over the band and its margins; `pad` holds r with R zeros each side.
-        let mut rows = vec![0f32; (yb - ya) * w];
-        let mut noise_rows = vec![0f32; (yb - ya) * w];
+        // `pad` holds a row's residuals with R zeros each side.
         let mut pad = vec![0f32; w + 2 * r];
-        for y in ya..yb {
-            let noise = &mut noise_rows[(y - ya) * w..(y - ya + 1) * w];
-            bg.row_into(y, &mut level, noise);
-            for ((p, &v), (&l, &n)) in pad[r..r + w]
-                .iter_mut()
-                .zip(img.row(y))
-                .zip(level.iter().zip(noise.iter()))
-            {
-                let d = v.value() - l;
-                // Branch-free: NaN and ±∞ (|d| not below ∞) count as zero.
-                *p = if d.abs() < f32::INFINITY {
-                    d.max(-NEGATIVE_CLIP_SIGMA * n)
-                } else {
-                    0.0
-                };
-            }
-            let out = &mut rows[(y - ya) * w..(y - ya + 1) * w];
-            out.fill(0.0);
-            for (i, &k) in self.taps.iter().enumerate() {
-                for (o, &p) in out.iter_mut().zip(&pad[i..i + w]) {
-                    *o += k * p;
-                }
-            }
-        }
-        // Vertical pass and the noise normalisation.
         let mut s = vec![0f32; w];
-        for (y, &fy) in norms.y.iter().enumerate().take(y1).skip(y0) {
-            s.fill(0.0);
-            for (j, &k) in self.taps.iter().enumerate() {
-                let yy = y as i64 + j as i64 - r as i64;
-                if yy < 0 || yy >= h as i64 {
-                    continue;
+        let mut next = y0.saturating_sub(r);
+        for y in y0..y1 {
+            // Horizontal pass of the rows up to y + R not yet filtered.
+            while next < (y + r + 1).min(h) {
+                let slot = next % n;
+                let noise = &mut noise_ring[slot * w..(slot + 1) * w];
+                bg.row_into(next, &mut level, noise);
+                let (src, level, noise) = (&img.row(next)[..w], &level[..w], &noise[..w]);
+                let inner = &mut pad[r..r + w];
+                for x in 0..w {
+                    let d = src[x].value() - level[x];
+                    // Branch-free: NaN and ±∞ (|d| not below ∞) count as zero.
+                    inner[x] = if d.abs() < f32::INFINITY {
+                        d.max(-NEGATIVE_CLIP_SIGMA * noise[x])
+                    } else {
+                        0.0
+                    };
                 }
-                let src = &rows[(yy as usize - ya) * w..(yy as usize - ya + 1) * w];
-                for (o, &v) in s.iter_mut().zip(src) {
-                    *o += k * v;
-                }
+                let out = &mut hor[slot * w..(slot + 1) * w];
+                let taps: Vec<&[f32]> = (0..n).map(|i| &pad[i..i + w]).collect();
+                weighted_sum(&self.taps, &taps, out);
+                next += 1;
             }
-            let noise = &noise_rows[(y - ya) * w..(y - ya + 1) * w];
-            for ((o, &n), &fx) in s.iter_mut().zip(noise).zip(&norms.x) {
-                *o /= n * fx * fy;
+            // Vertical pass (the rows inside the frame) and the noise normalisation.
+            let (j0, j1) = (r.saturating_sub(y), n.min(h + r - y));
+            let src: Vec<&[f32]> = (j0..j1)
+                .map(|j| {
+                    let slot = (y + j - r) % n;
+                    &hor[slot * w..(slot + 1) * w]
+                })
+                .collect();
+            weighted_sum(&self.taps[j0..j1], &src, &mut s);
+            let slot = y % n;
+            let (noise, nx, fy) = (
+                &noise_ring[slot * w..(slot + 1) * w],
+                &norms.x[..w],
+                norms.y[y],
+            );
+            for x in 0..w {
+                s[x] /= noise[x] * nx[x] * fy;
             }
             each(y, &s);
         }
+    }
+}
+
+/// out[x] = Σᵢ kᵢ·rowsᵢ[x], accumulated from 0 in the order of i (the same roundings as adding
+/// one term at a time over the whole row), in one pass: for the common tap counts the terms
+/// are summed in registers, one store a pixel instead of one read-modify-write a tap.
+#[inline(always)]
+fn weighted_sum(k: &[f32], rows: &[&[f32]], out: &mut [f32]) {
+    match (k.len(), rows.len()) {
+        (3, 3) => weighted_sum_n::<3>(k, rows, out),
+        (5, 5) => weighted_sum_n::<5>(k, rows, out),
+        (7, 7) => weighted_sum_n::<7>(k, rows, out),
+        (9, 9) => weighted_sum_n::<9>(k, rows, out),
+        _ => {
+            out.fill(0.0);
+            for (&k, row) in k.iter().zip(rows) {
+                let row = &row[..out.len()];
+                for (o, &v) in out.iter_mut().zip(row) {
+                    *o += k * v;
+                }
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn weighted_sum_n<const N: usize>(k: &[f32], rows: &[&[f32]], out: &mut [f32]) {
+    let w = out.len();
+    let k: [f32; N] = k.try_into().expect("N taps");
+    let rows: [&[f32]; N] = std::array::from_fn(|i| &rows[i][..w]);
+    for x in 0..w {
+        let mut acc = 0.0f32;
+        for i in 0..N {
+            acc += k[i] * rows[i][x];
+        }
+        out[x] = acc;
     }
 }
 
@@ -377,6 +459,60 @@ mod tests {
                 100.0 + sigma * normals(r[0], r[1]).0 as f32
             })
             .collect()
+    }
+
+    /// The row passes (f32, in registers for 3–9 taps, compiled for AVX2 where the CPU has it)
+    /// against the f64 window twin over the whole frame, for every tap count the sums
+    /// specialise and one they do not, with missing pixels and a dead one; and the dispatched
+    /// path against the baseline build's, bit for bit.
+    #[test]
+    fn the_row_passes_match_the_f64_twin_and_the_baseline_build() {
+        let (w, h) = (97, 61);
+        let mut d = noise_frame(w, h, 3.0, 11);
+        // A bright star, two missing pixels and a dead one (clipped from below).
+        d[30 * w + 40] += 4000.0;
+        d[30 * w + 41] += 1500.0;
+        d[5 * w + 7] = f32::NAN;
+        d[50 * w + 90] = f32::INFINITY;
+        d[20 * w + 60] = 0.0;
+        let img = Image::new(w, h, &d).unwrap();
+        let bg = BackgroundMap::uniform(w, h, 100.0, 3.0);
+        for sigma in [0.5, 1.0, 1.5, 2.0, 2.5] {
+            let f = MatchedFilter::gaussian(sigma);
+            let norms = f.edge_norms(w, h);
+            let fast = significance_map(&img, &bg, &f);
+            let twin = f.window(&img, &bg, &norms, 0, 0, w, h);
+            let mut baseline = vec![0f32; w * h];
+            f.rows(&img, &bg, &norms, 0, h, |y, s| {
+                baseline[y * w..(y + 1) * w].copy_from_slice(s)
+            });
+            assert!(
+                fast.iter()
+                    .zip(&baseline)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "σ {sigma}: the dispatched build differs from the baseline's"
+            );
+            // f32 rounding: each pass sums n terms of |kᵢ·rᵢ| ≤ max|r| (the taps sum to 1), an
+            // error ≤ n·2⁻²⁴·max|r| a pass, two passes, over the filtered noise σ·Σk² (at
+            // least its interior value's square, the edges' being larger).
+            let n = f.taps().len() as f64;
+            let max_r = 5400.0;
+            let n2: f64 = f.taps().iter().map(|&t| f64::from(t).powi(2)).sum();
+            let tol = 2.0 * n * 2f64.powi(-24) * max_r / (3.0 * n2);
+            let worst = fast
+                .iter()
+                .zip(&twin)
+                .map(|(a, b)| (f64::from(*a) - b).abs())
+                .fold(0.0, f64::max);
+            assert!(worst <= tol, "σ {sigma}: {worst} > {tol}");
+            // Self-test: the twin one row off is far outside the tolerance.
+            let off = fast[w..]
+                .iter()
+                .zip(&twin)
+                .map(|(a, b)| (f64::from(*a) - b).abs())
+                .fold(0.0, f64::max);
+            assert!(off > 100.0 * tol, "σ {sigma}: {off}");
+        }
     }
 
     #[test]
