@@ -107,15 +107,16 @@ impl BackgroundMap {
         let (w, h) = (img.width(), img.height());
         let tile = p.tile_px.max(8);
         let (tx, ty) = (w.div_ceil(tile), h.div_ceil(tile));
-        let stats: Vec<Option<TileStats>> = (0..tx * ty)
+        // A row of tiles at a time, its image rows read in order (a tile at a time, each
+        // subsample pixel was a cache miss: a third of the estimate).
+        let bands: Vec<Vec<Option<TileStats>>> = (0..ty)
             .into_par_iter()
-            .map_init(TileScratch::default, |s, t| {
-                let (i, j) = (t % tx, t / tx);
-                let (x0, y0) = (i * tile, j * tile);
-                let (x1, y1) = ((x0 + tile).min(w), (y0 + tile).min(h));
-                tile_stats(img, (x0, x1, y0, y1), p, s)
+            .map_init(BandScratch::default, |s, j| {
+                let (y0, y1) = (j * tile, ((j + 1) * tile).min(h));
+                band_stats(img, tile, (y0, y1), p, s)
             })
             .collect();
+        let stats: Vec<Option<TileStats>> = bands.concat();
         let valid: Vec<TileStats> = stats.iter().flatten().copied().collect();
         if valid.is_empty() {
             return Err(Error::Invalid {
@@ -280,53 +281,142 @@ fn locate(centres: &[f64], x: f64) -> (usize, f64) {
     (i, (x - centres[i]) / (centres[i + 1] - centres[i]))
 }
 
-/// Per-thread buffers of the tile statistics.
+/// Per-thread buffers of a row of tiles: per tile its subsample, four interleaved histograms,
+/// the counts below and above their range, the range (origin, bin width) and where its
+/// subsample walk stands (column, row within the tile); and the merged histogram and its
+/// cumulative counts.
 #[derive(Default)]
-struct TileScratch {
-    rough: Vec<f32>,
-    hist: Vec<u32>,
+struct BandScratch {
+    rough: Vec<Vec<f32>>,
     hist4: Vec<u32>,
+    out: Vec<[u32; 2]>,
+    range: Vec<Option<[f64; 4]>>,
+    cursor: Vec<(usize, usize)>,
+    hist: Vec<u32>,
     cum: Vec<f64>,
 }
 
-/// Clipped median and σ of the pixels of the box (x0..x1, y0..y1), `None` if none is finite.
-fn tile_stats<T: Pixel>(
+/// The clipped median and σ of each tile of the row of tiles covering rows `y0..y1` (`None`
+/// for a tile without a finite pixel), tiles `tile` px wide.
+///
+/// Per tile: a rough median m₀ and MAD from up to 63 pixels spread over it (the pixels k = 0,
+/// step, 2·step, … in row-major order, step = ⌊n/63⌋), then a histogram of its pixels over
+/// m₀ ± 8σ₀ (every other row of a tile of 16 rows or more: 2048 samples of a 64-px tile put
+/// the median's standard error at 1.25σ/√2048 = 0.03σ), clipped and read by [`clipped_stats`].
+/// Both passes walk the band's rows in order, every tile of a row in turn.
+fn band_stats<T: Pixel>(
     img: &Image<T>,
-    (x0, x1, y0, y1): (usize, usize, usize, usize),
+    tile: usize,
+    (y0, y1): (usize, usize),
     p: &BackgroundParams,
-    s: &mut TileScratch,
-) -> Option<TileStats> {
-    // Rough median and MAD from a subsample of up to 63 pixels spread over the tile.
-    let (w, n) = (x1 - x0, (x1 - x0) * (y1 - y0));
-    let step = (n / 63).max(1);
-    s.rough.clear();
-    s.rough.extend(
-        (0..n)
-            .step_by(step)
-            .map(|k| img.get(x0 + k % w, y0 + k / w))
-            .filter(|v| v.is_finite()),
-    );
-    if s.rough.is_empty() {
-        // The subsample may have missed the few finite pixels of a mostly-NaN tile.
-        s.rough.extend(
-            (y0..y1)
-                .flat_map(|y| img.row(y)[x0..x1].iter().map(|v| v.value()))
-                .filter(|v| v.is_finite())
-                .take(63),
-        );
-        if s.rough.is_empty() {
-            return None;
+    s: &mut BandScratch,
+) -> Vec<Option<TileStats>> {
+    let w = img.width();
+    let tx = w.div_ceil(tile);
+    let cols = |i: usize| (i * tile, ((i + 1) * tile).min(w));
+    let bh = y1 - y0;
+    s.rough.resize_with(tx, Vec::new);
+    s.rough.iter_mut().for_each(Vec::clear);
+    s.cursor.clear();
+    s.cursor.resize(tx, (0, 0));
+    // The subsamples, row by row.
+    for y in 0..bh {
+        let row = img.row(y0 + y);
+        for i in 0..tx {
+            let (x0, x1) = cols(i);
+            let tw = x1 - x0;
+            let step = (tw * bh / 63).max(1);
+            let (mut x, mut yy) = s.cursor[i];
+            while yy == y {
+                let v = row[x0 + x].value();
+                if v.is_finite() {
+                    s.rough[i].push(v);
+                }
+                x += step;
+                while x >= tw {
+                    x -= tw;
+                    yy += 1;
+                }
+            }
+            s.cursor[i] = (x, yy);
         }
     }
-    let mid = s.rough.len() / 2;
-    let m0 = f64::from(*s.rough.select_nth_unstable_by(mid, f32::total_cmp).1);
-    s.rough
-        .iter_mut()
-        .for_each(|v| *v = (f64::from(*v) - m0).abs() as f32);
-    let dev = f64::from(*s.rough.select_nth_unstable_by(mid, f32::total_cmp).1);
-    let sigma0 = SIGMA_PER_MAD * dev;
+    // Each tile's histogram range from its subsample.
+    s.range.clear();
+    for i in 0..tx {
+        let (x0, x1) = cols(i);
+        let rough = &mut s.rough[i];
+        if rough.is_empty() {
+            // The subsample may have missed the few finite pixels of a mostly-NaN tile.
+            rough.extend(
+                (y0..y1)
+                    .flat_map(|y| img.row(y)[x0..x1].iter().map(|v| v.value()))
+                    .filter(|v| v.is_finite())
+                    .take(63),
+            );
+        }
+        s.range.push(histogram_range::<T>(rough));
+    }
+    // The histograms, row by row.
+    s.hist4.clear();
+    s.hist4.resize(tx * 4 * HISTOGRAM_BINS, 0);
+    s.out.clear();
+    s.out.resize(tx, [0, 0]);
+    let row_step = if bh >= 16 { 2 } else { 1 };
+    for y in (y0..y1).step_by(row_step) {
+        let row = img.row(y);
+        for i in 0..tx {
+            let Some([_, _, origin, delta]) = s.range[i] else {
+                continue;
+            };
+            let (x0, x1) = cols(i);
+            T::histogram(
+                &row[x0..x1],
+                HISTOGRAM_BINS,
+                origin,
+                delta,
+                &mut s.hist4[i * 4 * HISTOGRAM_BINS..(i + 1) * 4 * HISTOGRAM_BINS],
+                &mut s.out[i],
+            );
+        }
+    }
+    (0..tx)
+        .map(|i| {
+            let [m0, sigma0, origin, delta] = s.range[i]?;
+            let hist4 = &s.hist4[i * 4 * HISTOGRAM_BINS..(i + 1) * 4 * HISTOGRAM_BINS];
+            Some(clipped_stats(
+                hist4,
+                s.out[i],
+                (m0, sigma0),
+                (origin, delta),
+                p,
+                &mut s.hist,
+                &mut s.cum,
+            ))
+        })
+        .collect()
+}
 
-    // Bins spanning m0 ± 8σ0 (σ0/16 wide); whole multiples of the quantum for integer data.
+/// The rough median and σ (1.4826·MAD) of a non-empty subsample (reordered).
+fn rough_stats(rough: &mut [f32]) -> (f64, f64) {
+    let mid = rough.len() / 2;
+    let m0 = f64::from(*rough.select_nth_unstable_by(mid, f32::total_cmp).1);
+    let mut dev: Vec<f32> = rough
+        .iter()
+        .map(|&v| (f64::from(v) - m0).abs() as f32)
+        .collect();
+    let d = f64::from(*dev.select_nth_unstable_by(mid, f32::total_cmp).1);
+    (m0, SIGMA_PER_MAD * d)
+}
+
+/// A tile's rough median m₀ and σ₀ and its histogram's origin and bin width, from its
+/// subsample: bins spanning m₀ ± 8σ₀ (σ₀/16 wide), whole multiples of the quantum for integer
+/// data; `None` for an empty subsample.
+fn histogram_range<T: Pixel>(rough: &mut [f32]) -> Option<[f64; 4]> {
+    if rough.is_empty() {
+        return None;
+    }
+    let (m0, sigma0) = rough_stats(rough);
     let half = (HISTOGRAM_BINS / 2) as f64;
     let mut delta = (8.0 * sigma0 / half).max(m0.abs() * 1e-6).max(1e-30);
     let origin = if T::QUANTUM > 0.0 {
@@ -335,40 +425,38 @@ fn tile_stats<T: Pixel>(
     } else {
         m0 - half * delta
     };
-    s.hist.clear();
-    s.hist.resize(HISTOGRAM_BINS, 0);
-    // Every other row: 2048 samples of a 64-px tile put the median's standard error at
-    // 1.25σ/√2048 = 0.03σ, and halve the cost.
-    s.hist4.clear();
-    s.hist4.resize(4 * HISTOGRAM_BINS, 0);
-    let mut out = [0u32; 2];
-    let row_step = if y1 - y0 >= 16 { 2 } else { 1 };
-    for y in (y0..y1).step_by(row_step) {
-        T::histogram(
-            &img.row(y)[x0..x1],
-            HISTOGRAM_BINS,
-            origin,
-            delta,
-            &mut s.hist4,
-            &mut out,
-        );
-    }
-    for k in 0..HISTOGRAM_BINS {
-        s.hist[k] = (0..4).map(|j| s.hist4[j * HISTOGRAM_BINS + k]).sum();
-    }
-    let [below, above] = out;
-    let total = f64::from(below + above) + s.hist.iter().map(|&c| f64::from(c)).sum::<f64>();
+    Some([m0, sigma0, origin, delta])
+}
+
+/// A tile's clipped median and σ from its four interleaved histograms `hist4`, the counts
+/// below and above their range, its rough (m₀, σ₀) and the range (origin, bin width).
+fn clipped_stats(
+    hist4: &[u32],
+    [below, above]: [u32; 2],
+    (m0, sigma0): (f64, f64),
+    (origin, delta): (f64, f64),
+    p: &BackgroundParams,
+    merged: &mut Vec<u32>,
+    cum: &mut Vec<f64>,
+) -> TileStats {
+    let half = (HISTOGRAM_BINS / 2) as f64;
+    merged.clear();
+    merged.extend(
+        (0..HISTOGRAM_BINS).map(|k| (0..4).map(|j| hist4[j * HISTOGRAM_BINS + k]).sum::<u32>()),
+    );
+    let total = f64::from(below + above) + merged.iter().map(|&c| f64::from(c)).sum::<f64>();
     // cum[k] = number of values below bin edge k (values below the range sit below edge 0).
-    s.cum.clear();
-    s.cum.push(f64::from(below));
-    for &c in &s.hist {
-        let last = *s.cum.last().unwrap_or(&0.0);
-        s.cum.push(last + f64::from(c));
+    cum.clear();
+    let mut running = f64::from(below);
+    cum.push(running);
+    for &c in merged.iter() {
+        running += f64::from(c);
+        cum.push(running);
     }
     let hist = Histogram {
         origin,
         delta,
-        cum: &s.cum,
+        cum,
         total,
     };
     let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
@@ -383,20 +471,39 @@ fn tile_stats<T: Pixel>(
             break;
         }
         let m = hist.quantile(f_lo + 0.5 * count);
-        // MAD: the radius r holding half of the clipped values around m (bisection).
+        // MAD: the radius r holding half of the clipped values around m. W(r) = within(r) is
+        // piecewise linear (the histogram's cdf is), with knots where m ± r crosses a bin edge
+        // or a clip; bisect until [a, b] holds no knot, then solve the line exactly (~10
+        // evaluations where 24 bisection steps took 24 and left an error of 1.5e-5 bins).
         let within = |r: f64| hist.cdf((m + r).min(hi)) - hist.cdf((m - r).max(lo));
+        let bin = |v: f64| ((v - origin) / delta).floor();
+        let one_line = |a: f64, b: f64| {
+            bin(m + a) == bin(m + b)
+                && bin(m - a) == bin(m - b)
+                && !(m + a < hi && hi < m + b)
+                && !(m - b < lo && lo < m - a)
+        };
+        let target = 0.5 * count;
         let (mut a, mut b) = (0.0, half * delta * 2.0);
-        for _ in 0..24 {
-            let c = 0.5 * (a + b);
-            if within(c) < 0.5 * count {
-                a = c;
-            } else {
-                b = c;
+        let (mut wa, mut wb) = (within(a), within(b));
+        let mut mad = 0.5 * (a + b);
+        for _ in 0..40 {
+            if wb > wa && one_line(a, b) {
+                mad = a + (target - wa) * (b - a) / (wb - wa);
+                break;
             }
+            let c = 0.5 * (a + b);
+            let wc = within(c);
+            if wc < target {
+                (a, wa) = (c, wc);
+            } else {
+                (b, wb) = (c, wc);
+            }
+            mad = 0.5 * (a + b);
         }
         let next = TileStats {
             level: m,
-            noise: SIGMA_PER_MAD * 0.5 * (a + b),
+            noise: SIGMA_PER_MAD * mad,
         };
         let converged = (next.level - stats.level).abs() <= 1e-3 * delta
             && (next.noise - stats.noise).abs() <= 1e-3 * delta;
@@ -407,7 +514,7 @@ fn tile_stats<T: Pixel>(
         lo = stats.level - p.clip_sigma * stats.noise;
         hi = stats.level + p.clip_sigma * stats.noise;
     }
-    Some(stats)
+    stats
 }
 
 /// A tile's histogram with values spread uniformly inside each bin.
