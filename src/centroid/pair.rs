@@ -43,6 +43,14 @@ pub const PAIR_MAX_EXCESS_SHARE: f64 = 0.2;
 /// of freedom.
 pub const PAIR_OVER_TRAIL_CHI2: f64 = 9.0;
 
+/// A pair's star (or its rival trail) is held below this multiple of the single fit's flux.
+/// The pair splits the light the single star fitted on the same pixels, so each star's flux is
+/// below the single's within its noise; one far above it has put its light on pixels the stamp
+/// leaves out (a neighbour's, masked), where nothing bounds it: on the throughput frame three
+/// such starts crawled 200 iterations (flux 700 → 13,000, χ² falling 3e-5 an iteration), 40 %
+/// of the frame's pair-fit time. An assumption with a factor of two's margin over the physics.
+pub const PAIR_MAX_FLUX_SHARE: f64 = 2.0;
+
 /// χ² − dof in units of √(2·dof).
 fn excess_sigma(r: &FitResult) -> f64 {
     let dof = r.dof.max(1) as f64;
@@ -111,9 +119,12 @@ pub fn fit_pair(
     // A sum of Gaussians is fitted separably (the same solution at a fraction of the cost);
     // a given PSF by the general fit.
     let data = st.data();
+    let max_flux = PAIR_MAX_FLUX_SHARE * flux;
     let fit_model = |model: &FitModel, p0: &[f64]| match model {
         FitModel::Psf(_) => fit::fit(model, &data, p0, gain, bounds),
-        FitModel::Gaussian | FitModel::Trail => separable::fit(model, st, p0, gain, bounds),
+        FitModel::Gaussian | FitModel::Trail => {
+            separable::fit_below(model, st, p0, gain, bounds, max_flux)
+        }
     };
     // Starts along the major axis: an equal pair (variance excess d²/4), and a 4:1 pair with
     // its faint star on either side (excess 0.16 d²).

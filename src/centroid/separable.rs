@@ -126,6 +126,22 @@ pub fn fit(
     gain: Option<f64>,
     bounds: (f64, f64, f64, f64),
 ) -> Option<FitResult> {
+    fit_below(model, st, p0, gain, bounds, f64::INFINITY)
+}
+
+/// [`fit`] with each star's flux (a trail's whole flux) held below `max_flux`: a trial step
+/// above it is refused as one outside `bounds` is.
+///
+/// # Panics
+/// For [`FitModel::Psf`], which is not a sum of Gaussians.
+pub fn fit_below(
+    model: &FitModel,
+    st: &Stamp,
+    p0: &[f64],
+    gain: Option<f64>,
+    bounds: (f64, f64, f64, f64),
+    max_flux: f64,
+) -> Option<FitResult> {
     assert!(
         !matches!(model, FitModel::Psf(_)),
         "the separable fit is for sums of Gaussians"
@@ -212,7 +228,7 @@ pub fn fit(
                 let mut step = b.clone();
                 cholesky_solve(&l, n, &mut step);
                 let trial: Vec<f64> = p.iter().zip(&step).map(|(a, b)| a + b).collect();
-                if model.valid(&trial, bounds) {
+                if model.valid(&trial, bounds) && fluxes_below(model, &trial, max_flux) {
                     tables.fill(model, st, &trial);
                     let ct = chi2(&trial, &tables, &weights);
                     if ct <= c {
@@ -255,6 +271,14 @@ pub fn fit(
         dof,
         converged,
     })
+}
+
+/// Whether every star's flux of `p` (`model`'s layout) is below `max_flux`.
+fn fluxes_below(model: &FitModel, p: &[f64], max_flux: f64) -> bool {
+    match model {
+        FitModel::Trail => p[4] < max_flux,
+        _ => p[model.star0()..].chunks(3).all(|s| s[2] < max_flux),
+    }
 }
 
 #[cfg(test)]
