@@ -446,4 +446,48 @@ mod tests {
         assert!((fast.params[2] - slow.params[2] - 1.0).abs() < 1e-3);
         assert!(compare(&fast, &slow).is_err());
     }
+
+    #[test]
+    fn a_flux_cap_holds_a_star_fitting_light_on_masked_pixels() {
+        // A star of 600 at the stamp's centre and a neighbour of 20,000 whose core (a 5×5
+        // block) is masked, as another component's pixels are: only its wings are seen.
+        let (x0, y0) = (10.0, 20.0);
+        let mut st = noisy_stamp(
+            7,
+            1.0,
+            &[
+                (x0 + 6.0, y0 + 6.0, 600.0),
+                (x0 + 11.0, y0 + 11.0, 20_000.0),
+            ],
+            13,
+        );
+        for j in 9..13 {
+            for i in 9..13 {
+                st.value[j * 13 + i] = f64::NAN;
+            }
+        }
+        // A pair started with its second star on the masked block.
+        let p0 = [
+            50.0,
+            1.0,
+            x0 + 6.0,
+            y0 + 6.0,
+            500.0,
+            x0 + 10.5,
+            y0 + 10.5,
+            100.0,
+        ];
+        let b = bounds(&st);
+        let cap = 1200.0;
+        let free = fit(&FitModel::Gaussian, &st, &p0, Some(2.0), b).unwrap();
+        let held = fit_below(&FitModel::Gaussian, &st, &p0, Some(2.0), b, cap).unwrap();
+        // Unbounded, the second star takes the neighbour's light (the test's premise: the cap
+        // is what binds), held it stays below the cap, and the first star is fitted either way.
+        assert!(free.params[7] > 2.0 * cap, "{:?}", free.params);
+        assert!(held.params[7] < cap, "{:?}", held.params);
+        for r in [&free, &held] {
+            assert!((r.params[2] - (x0 + 6.0)).abs() < 0.2, "{:?}", r.params);
+            assert!((r.params[4] - 600.0).abs() < 150.0, "{:?}", r.params);
+        }
+    }
 }
