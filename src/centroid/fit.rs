@@ -9,6 +9,7 @@
 //! maximum-likelihood fit). The covariance is the inverse of JᵀV⁻¹J at the solution; without a
 //! gain it is scaled by the reduced χ².
 
+use crate::centroid::erfc::erfc_given_gauss;
 use crate::centroid::linalg::{cholesky, cholesky_solve, spd_inverse};
 use crate::model::star::half_erf_diff;
 
@@ -29,6 +30,9 @@ pub struct GaussianPsf {
 }
 
 const INV_SQRT_2PI: f64 = 0.398_942_280_401_432_7;
+
+/// √(2π).
+const SQRT_2PI: f64 = 2.506_628_274_631_000_5;
 
 /// 1-D pixel share of a Gaussian at offset `d` (pixel centre − star), its derivative with
 /// respect to `d` and with respect to σ.
@@ -400,9 +404,10 @@ impl AxisTable {
             self.phi[k - 1] = self.phi[k] * q;
             q *= rho;
         }
-        // Per edge u: erfc(|u|·s) and φ(u); a pixel's share from its two edges by the
-        // cancellation-free forms of `half_erf_diff` (one erfc an edge).
-        let erfc = |u: f64| libm::erfc(u.abs() * s);
+        // Per edge u: erfc(|u|·s), from φ(u)'s e^(−u²/2σ²) (`centroid::erfc`), and φ(u); a
+        // pixel's share from its two edges by the cancellation-free forms of `half_erf_diff`
+        // (one erfc an edge).
+        let erfc = |u: f64, p: f64| erfc_given_gauss(u.abs() * s, p * sigma * SQRT_2PI);
         self.e.clear();
         self.de.clear();
         self.ds.clear();
@@ -410,10 +415,11 @@ impl AxisTable {
         self.ecs.clear();
         self.ess.clear();
         let mut ua = u0;
-        let (mut ea, mut pa) = (erfc(ua), self.phi[0]);
+        let (mut ea, mut pa) = (erfc(ua, self.phi[0]), self.phi[0]);
         for k in 0..n {
             let ub = ua + 1.0;
-            let (eb, pb) = (erfc(ub), self.phi[k + 1]);
+            let pb = self.phi[k + 1];
+            let eb = erfc(ub, pb);
             let e = if ua >= 0.0 {
                 0.5 * (ea - eb)
             } else if ub <= 0.0 {

@@ -21,6 +21,7 @@
 pub mod background;
 pub mod crlb;
 pub mod detect;
+pub mod erfc;
 pub mod filter;
 pub mod fit;
 pub mod image;
