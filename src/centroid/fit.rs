@@ -20,6 +20,11 @@ pub trait PsfModel: Sync {
     fn pixel(&self, dx: f64, dy: f64) -> [f64; 3];
     /// The σ of a Gaussian of similar width, px (for windows and fit boxes).
     fn sigma_px(&self) -> f64;
+    /// σ, px, where the PSF is exactly a pixel-integrated circular Gaussian (then sums of it
+    /// are fitted separably, `centroid::separable`); `None` for any other PSF.
+    fn gaussian_sigma_px(&self) -> Option<f64> {
+        None
+    }
 }
 
 /// The renderer's PSF: a circular Gaussian of width σ, integrated over the pixel.
@@ -56,6 +61,10 @@ impl PsfModel for GaussianPsf {
     fn sigma_px(&self) -> f64 {
         self.sigma_px
     }
+
+    fn gaussian_sigma_px(&self) -> Option<f64> {
+        Some(self.sigma_px)
+    }
 }
 
 /// What is fitted: the model's parameters and their layout.
@@ -74,6 +83,16 @@ pub enum FitModel<'a> {
 pub const TRAIL_STEPS: usize = 9;
 
 impl FitModel<'_> {
+    /// Whether the model is a sum of pixel-integrated Gaussians of one width (the free-width
+    /// Gaussians, the trail, or a given PSF that is a Gaussian), which `centroid::separable`
+    /// fits.
+    pub fn is_separable(&self) -> bool {
+        match self {
+            Self::Gaussian | Self::Trail => true,
+            Self::Psf(m) => m.gaussian_sigma_px().is_some(),
+        }
+    }
+
     /// Index of the first star parameter.
     pub fn star0(&self) -> usize {
         match self {

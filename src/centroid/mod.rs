@@ -530,6 +530,8 @@ fn fit_group<T: Pixel>(
         (FitModel::Gaussian, Ok(p5)) => fit::fit_gaussian_stamp(&stamp, &p5, gain, bounds),
         // Several (a blended component): the separable general fit.
         (FitModel::Gaussian, _) => separable::fit(model, &stamp, &p0, gain, bounds),
+        // A Gaussian PSF of given σ, one star or several: the separable general fit too.
+        _ if model.is_separable() => separable::fit(model, &stamp, &p0, gain, bounds),
         _ => fit::fit(model, &stamp.data(), &p0, gain, bounds),
     };
     let Some(res) = res else {

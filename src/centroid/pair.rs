@@ -116,14 +116,15 @@ pub fn fit_pair(
         return None;
     }
     let (u, excess) = elongation(st, b, cx, cy, 3.0 * sigma_px + 1.0);
-    // A sum of Gaussians is fitted separably (the same solution at a fraction of the cost);
-    // a given PSF by the general fit.
+    // A sum of Gaussians (a Gaussian PSF's too) is fitted separably (the same solution at a
+    // fraction of the cost); any other given PSF by the general fit.
     let data = st.data();
     let max_flux = PAIR_MAX_FLUX_SHARE * flux;
-    let fit_model = |model: &FitModel, p0: &[f64]| match model {
-        FitModel::Psf(_) => fit::fit(model, &data, p0, gain, bounds),
-        FitModel::Gaussian | FitModel::Trail => {
+    let fit_model = |model: &FitModel, p0: &[f64]| {
+        if model.is_separable() {
             separable::fit_below(model, st, p0, gain, bounds, max_flux)
+        } else {
+            fit::fit(model, &data, p0, gain, bounds)
         }
     };
     // Starts along the major axis: an equal pair (variance excess d²/4), and a 4:1 pair with

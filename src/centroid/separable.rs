@@ -1,7 +1,8 @@
 //! The general fit of [`fit::fit`] for models that are sums of pixel-integrated Gaussians of
 //! one width over a flat background, on a stamp: [`FitModel::Gaussian`] with any number of stars
-//! (a pair of `centroid::pair`, the joint fit of a blended component) and [`FitModel::Trail`]
-//! (its [`TRAIL_STEPS`] Gaussians along a segment).
+//! (a pair of `centroid::pair`, the joint fit of a blended component), [`FitModel::Trail`]
+//! (its [`TRAIL_STEPS`] Gaussians along a segment) and [`FitModel::Psf`] of a Gaussian PSF
+//! (its σ fixed, `PsfModel::gaussian_sigma_px`; [`FitModel::is_separable`]).
 //!
 //! Each Gaussian is separable, e(i, j) = eₓ(i)·e_y(j), so one evaluation computes each
 //! component's 1-D shares at the stamp's w + 1 column edges and h + 1 row edges (one erfc and
@@ -38,7 +39,17 @@ fn components(model: &FitModel, p: &[f64]) -> Vec<(f64, f64, f64)> {
                 )
             })
             .collect(),
-        FitModel::Psf(_) => unreachable!("a given PSF is not a sum of Gaussians"),
+        FitModel::Psf(_) => p[1..].chunks(3).map(|s| (s[0], s[1], s[2])).collect(),
+    }
+}
+
+/// The components' shared σ: the parameter p[1], or a Gaussian PSF's own.
+fn width(model: &FitModel, p: &[f64]) -> f64 {
+    match model {
+        FitModel::Gaussian | FitModel::Trail => p[1],
+        FitModel::Psf(m) => m
+            .gaussian_sigma_px()
+            .expect("the separable fit takes only a Gaussian PSF"),
     }
 }
 
@@ -58,9 +69,10 @@ impl Tables {
         if self.at == p {
             return;
         }
+        let sigma = width(model, p);
         for (k, (cx, cy, f)) in components(model, p).into_iter().enumerate() {
-            self.x[k].fill(st.x0, st.w, cx, p[1]);
-            self.y[k].fill(st.y0, st.h, cy, p[1]);
+            self.x[k].fill(st.x0, st.w, cx, sigma);
+            self.y[k].fill(st.y0, st.h, cy, sigma);
             self.flux[k] = f;
         }
         self.at.clear();
@@ -88,8 +100,17 @@ impl Tables {
             let (ey, dey, sy) = (ty.e[j], ty.de[j], ty.ds[j]);
             let e = ex * ey;
             m += f * e;
-            g[1] += f * (sx * ey + ex * sy);
             let (gx, gy) = (-f * dex * ey, -f * ex * dey);
+            match model {
+                FitModel::Psf(_) => {
+                    let s = 1 + 3 * k;
+                    g[s] = gx;
+                    g[s + 1] = gy;
+                    g[s + 2] = e;
+                    continue;
+                }
+                FitModel::Gaussian | FitModel::Trail => g[1] += f * (sx * ey + ex * sy),
+            }
             match model {
                 FitModel::Gaussian => {
                     let s = 2 + 3 * k;
@@ -106,7 +127,7 @@ impl Tables {
                     g[6] += t * gy;
                     g[4] += e / TRAIL_STEPS as f64;
                 }
-                FitModel::Psf(_) => unreachable!("a given PSF is not a sum of Gaussians"),
+                FitModel::Psf(_) => unreachable!("handled above"),
             }
         }
         m
@@ -118,7 +139,7 @@ impl Tables {
 /// `None` if the normal matrix is singular.
 ///
 /// # Panics
-/// For [`FitModel::Psf`], which is not a sum of Gaussians.
+/// For a [`FitModel::Psf`] that is not a Gaussian ([`FitModel::is_separable`]).
 pub fn fit(
     model: &FitModel,
     st: &Stamp,
@@ -133,7 +154,7 @@ pub fn fit(
 /// above it is refused as one outside `bounds` is.
 ///
 /// # Panics
-/// For [`FitModel::Psf`], which is not a sum of Gaussians.
+/// For a [`FitModel::Psf`] that is not a Gaussian ([`FitModel::is_separable`]).
 pub fn fit_below(
     model: &FitModel,
     st: &Stamp,
@@ -143,7 +164,7 @@ pub fn fit_below(
     max_flux: f64,
 ) -> Option<FitResult> {
     assert!(
-        !matches!(model, FitModel::Psf(_)),
+        model.is_separable(),
         "the separable fit is for sums of Gaussians"
     );
     let n = p0.len();
@@ -284,7 +305,7 @@ fn fluxes_below(model: &FitModel, p: &[f64], max_flux: f64) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::centroid::fit::{self, gaussian_1d};
+    use crate::centroid::fit::{self, gaussian_1d, GaussianPsf};
     use crate::model::rng::{draw, normals, uniform_open01, Counter, Purpose};
 
     /// A noisy stamp of `stars` Gaussians (cx, cy, flux) of width σ over background 50 (noise 3
@@ -367,7 +388,7 @@ mod tests {
     }
 
     #[test]
-    fn the_separable_pair_joint_and_trail_fits_find_the_general_fits_solution() {
+    fn the_separable_pair_joint_trail_and_gaussian_psf_fits_find_the_general_fits_solution() {
         let mut worst = 0.0f64;
         for k in 0..24 {
             let r = draw(5, Counter::new(Purpose::Scene, k).with_draw(1));
@@ -418,6 +439,19 @@ mod tests {
                 let fast = fit(&FitModel::Trail, &st, &t0, gain, b).unwrap();
                 let slow = fit::fit(&FitModel::Trail, &st.data(), &t0, gain, b).unwrap();
                 worst = worst.max(assert_same(&fast, &slow, &format!("trail {k}")));
+                // A Gaussian PSF of given σ (10 % off the truth, as a user's guess would be):
+                // the pair (7 parameters) and the brighter star alone (4).
+                let psf = GaussianPsf {
+                    sigma_px: 1.1 * sigma,
+                };
+                let model = FitModel::Psf(&psf);
+                let q0: Vec<f64> = [&p0[..1], &p0[2..]].concat();
+                let fast = fit(&model, &st, &q0, gain, b).unwrap();
+                let slow = fit::fit(&model, &st.data(), &q0, gain, b).unwrap();
+                worst = worst.max(assert_same(&fast, &slow, &format!("psf pair {k}")));
+                let fast = fit(&model, &st, &q0[..4], gain, b).unwrap();
+                let slow = fit::fit(&model, &st.data(), &q0[..4], gain, b).unwrap();
+                worst = worst.max(assert_same(&fast, &slow, &format!("psf one {k}")));
             }
         }
         eprintln!("largest difference {worst:e} (px, or relative)");
