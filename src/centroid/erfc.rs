@@ -75,10 +75,11 @@ fn table() -> &'static [[f64; 6]] {
 
 /// erfcx(z) = e^(z²)·erfc(z) for z ≥ 0 (module doc); NaN for NaN.
 pub fn erfcx(z: f64) -> f64 {
-    if !(z < Z_TABLE) {
-        if z.is_nan() {
-            return z;
-        }
+    if z.is_nan() {
+        return z;
+    }
+    debug_assert!(z >= 0.0, "erfcx is tabulated for z ≥ 0");
+    if z >= Z_TABLE {
         // The asymptotic series, summed from its smallest term.
         let x = 0.5 / (z * z);
         let mut terms = [0.0; SERIES_TERMS];
