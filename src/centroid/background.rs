@@ -299,10 +299,11 @@ struct BandScratch {
 /// The clipped median and σ of each tile of the row of tiles covering rows `y0..y1` (`None`
 /// for a tile without a finite pixel), tiles `tile` px wide.
 ///
-/// Per tile: a rough median m₀ and MAD from up to 63 pixels spread over it (the pixels k = 0,
-/// step, 2·step, … in row-major order, step = ⌊n/63⌋), then a histogram of its pixels over
-/// m₀ ± 8σ₀ (every other row of a tile of 16 rows or more: 2048 samples of a 64-px tile put
-/// the median's standard error at 1.25σ/√2048 = 0.03σ), clipped and read by [`clipped_stats`].
+/// Per tile: a rough median m₀ and MAD from about 63 pixels spread over it (the pixels k = 0,
+/// step, 2·step, … in row-major order, step = ⌊n/63⌋: at most 64), then a histogram of its
+/// pixels over m₀ ± 8σ₀ (every other row of a tile of 16 rows or more: 2048 samples of a 64-px
+/// tile put the median's standard error at 1.25σ/√2048 = 0.03σ), clipped and read by
+/// [`clipped_stats`].
 /// Both passes walk the band's rows in order, every tile of a row in turn.
 fn band_stats<T: Pixel>(
     img: &Image<T>,
@@ -401,11 +402,11 @@ fn band_stats<T: Pixel>(
 fn rough_stats(rough: &mut [f32]) -> (f64, f64) {
     let mid = rough.len() / 2;
     let m0 = f64::from(*rough.select_nth_unstable_by(mid, f32::total_cmp).1);
-    let mut dev: Vec<f32> = rough
-        .iter()
-        .map(|&v| (f64::from(v) - m0).abs() as f32)
-        .collect();
-    let d = f64::from(*dev.select_nth_unstable_by(mid, f32::total_cmp).1);
+    // The deviations in place (the subsample is not needed after).
+    rough
+        .iter_mut()
+        .for_each(|v| *v = (f64::from(*v) - m0).abs() as f32);
+    let d = f64::from(*rough.select_nth_unstable_by(mid, f32::total_cmp).1);
     (m0, SIGMA_PER_MAD * d)
 }
 

@@ -11,7 +11,7 @@
 //!   itself: erfcx′ = 2z·erfcx − 2/√π and erfcx″ = 2·erfcx + 2z·erfcx′ (from d erfc/dz =
 //!   −(2/√π)e^(−z²), DLMF 7.2.1 and 7.10.1). The interpolation error is ≤ max|erfcx⁽⁶⁾|/6!
 //!   · (h/2)⁶; erfcx's Taylor series Σ(−z)ⁿ/Γ(n/2 + 1) puts erfcx⁽⁶⁾(0) at 6!/3! = 120 and it
-//!   falls beyond, so ≤ 4e-14 relative (erfcx ≥ 0.066 on the table). The nodes are
+//!   falls beyond, so ≤ 4e-14 relative (erfcx ≥ 0.070 on the table, its value at z = 8). The nodes are
 //!   libm::erfc(z)·e^(z²), exact at z = i/64 up to their two roundings.
 //! - beyond: the asymptotic series erfcx(z) = (1/(z√π)) Σ (−1)ⁿ (2n − 1)!!/(2z²)ⁿ (DLMF
 //!   7.12.1), 20 terms: the first omitted is 39!!/(2·8²)²⁰ ≈ 2e-19 of the sum at z = 8.

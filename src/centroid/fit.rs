@@ -405,8 +405,10 @@ impl AxisTable {
         // φ at the n + 1 edges u₀ + k by the recurrence exp(−(u ± 1)²/2σ²) = exp(−u²/2σ²)·
         // exp((∓2u − 1)/2σ²), whose factor itself steps by exp(−1/σ²): four exp a table
         // instead of n + 1, outward from the edge nearest the star so that every factor is ≤ 1
-        // (no overflow; the tails underflow to 0 as they should). Each step rounds once more:
-        // a relative error ≤ 2(n + 1)ε, ~1e-14 for the widest stamps.
+        // (no overflow; the tails underflow to 0 as they should). The factor q is itself a
+        // product of k powers of exp(−1/σ²) after k steps, so φ at M steps from the nearest edge
+        // carries a relative error ≤ (M²/2 + 2M)ε: ~3e-13 for a 70-px blend stamp, ~1e-14 for
+        // a star's 11-px one (erfc, `centroid::erfc`, inherits it).
         self.phi.clear();
         self.phi.resize(n + 1, 0.0);
         let k0 = ((-u0).round().max(0.0) as usize).min(n);

@@ -43,8 +43,11 @@ pub const PAIR_MAX_EXCESS_SHARE: f64 = 0.2;
 /// of freedom.
 pub const PAIR_OVER_TRAIL_CHI2: f64 = 9.0;
 
-/// A pair's star (or its rival trail) is held below this multiple of the single fit's flux.
-/// The pair splits the light the single star fitted on the same pixels, so each star's flux is
+/// A pair's star is held below this multiple of the single fit's flux, and its rival trail
+/// below this multiple of the larger of that flux and the pair's total (the trail starts at
+/// the pair's total, and a start above its own cap could take no step). Sums of Gaussians only
+/// (the separable fits, a Gaussian PSF's too); a sampled PSF's pair is fitted by the general
+/// fit without it. The pair splits the light the single star fitted on the same pixels, so each star's flux is
 /// below the single's within its noise; one far above it has put its light on pixels the stamp
 /// leaves out (a neighbour's, masked), where nothing bounds it: on the throughput frame three
 /// such starts crawled 200 iterations (flux 700 → 13,000, χ² falling 3e-5 an iteration), 40 %
@@ -119,8 +122,7 @@ pub fn fit_pair(
     // A sum of Gaussians (a Gaussian PSF's too) is fitted separably (the same solution at a
     // fraction of the cost); any other given PSF by the general fit.
     let data = st.data();
-    let max_flux = PAIR_MAX_FLUX_SHARE * flux;
-    let fit_model = |model: &FitModel, p0: &[f64]| {
+    let fit_model = |model: &FitModel, p0: &[f64], max_flux: f64| {
         if model.is_separable() {
             separable::fit_below(model, st, p0, gain, bounds, max_flux)
         } else {
@@ -149,7 +151,7 @@ pub fn fit_pair(
         }
         p0.extend([cx + a1 * u[0], cy + a1 * u[1], share * flux]);
         p0.extend([cx + a2 * u[0], cy + a2 * u[1], (1.0 - share) * flux]);
-        if let Some(r) = fit_model(model, &p0) {
+        if let Some(r) = fit_model(model, &p0, PAIR_MAX_FLUX_SHARE * flux) {
             if r.chi2.is_finite() && best.as_ref().is_none_or(|b| r.chi2 < b.chi2) {
                 best = Some(r);
             }
@@ -204,7 +206,7 @@ pub fn fit_pair(
         mx - hx,
         my - hy,
     ];
-    let trail = fit_model(&FitModel::Trail, &t0);
+    let trail = fit_model(&FitModel::Trail, &t0, PAIR_MAX_FLUX_SHARE * flux.max(t0[4]));
     let beats_trail = trail
         .as_ref()
         .is_none_or(|t| !t.chi2.is_finite() || pair.chi2 + PAIR_OVER_TRAIL_CHI2 < t.chi2);

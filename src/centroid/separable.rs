@@ -134,8 +134,9 @@ impl Tables {
     }
 }
 
-/// [`fit::fit`] of `model` ([`FitModel::Gaussian`] with any number of stars, or
-/// [`FitModel::Trail`]) to the stamp's pixels from `p0`, computed separably (module doc);
+/// [`fit::fit`] of `model` ([`FitModel::Gaussian`] with any number of stars, [`FitModel::Trail`],
+/// or a [`FitModel::Psf`] of a Gaussian PSF) to the stamp's pixels from `p0`, computed
+/// separably (module doc);
 /// `None` if the normal matrix is singular.
 ///
 /// # Panics
@@ -483,8 +484,9 @@ mod tests {
 
     #[test]
     fn a_flux_cap_holds_a_star_fitting_light_on_masked_pixels() {
-        // A star of 600 at the stamp's centre and a neighbour of 20,000 whose core (a 5×5
-        // block) is masked, as another component's pixels are: only its wings are seen.
+        // A star of 600 at the stamp's centre and a neighbour of 20,000 at its corner pixel
+        // (12, 12) whose core, the 4×4 block 9..13 × 9..13 (the stamp's edge cuts it), is
+        // masked, as another component's pixels are: only its wings are seen.
         let (x0, y0) = (10.0, 20.0);
         let mut st = noisy_stamp(
             7,
