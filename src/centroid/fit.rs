@@ -229,37 +229,134 @@ pub struct FitResult {
     pub converged: bool,
 }
 
-/// Fits `model` to `data` from `p0`; `None` if the normal matrix is singular.
-pub fn fit(
-    model: &FitModel,
-    data: &FitData,
+/// What [`levenberg_marquardt`] minimises: χ² with model variances, over some pixels. The
+/// general fit ([`fit`]) evaluates the model pixel by pixel; `centroid::separable` evaluates
+/// sums of Gaussians from 1-D tables. Both share the iteration, so their solutions agree to
+/// rounding.
+pub(super) trait Objective {
+    /// Refreshes the weights 1/(σₙ² + model/gain) from the model at `p`.
+    fn reweight(&mut self, p: &[f64]);
+    /// χ² at `p` with the current weights.
+    fn chi2(&mut self, p: &[f64]) -> f64;
+    /// The normal equations JᵀWJ (n × n, row-major) and JᵀW·r at `p`.
+    fn normal(&mut self, p: &[f64]) -> (Vec<f64>, Vec<f64>);
+}
+
+/// Levenberg–Marquardt from `p0` over `npix` pixels: two passes (the weights refreshed from
+/// the model before each), each of up to 100 steps with the damping λ ×10 on a refused trial
+/// (singular, not `valid`, or raising χ²) and ×0.1 on an accepted one, a pass ending when no
+/// trial lowers χ², when `small(step, trial)` or when χ² falls by less than 1e-12 of itself;
+/// then the covariance (JᵀWJ)⁻¹ at the solution, scaled by χ²/dof without a gain. `None` if
+/// the normal matrix is singular there.
+pub(super) fn levenberg_marquardt(
+    obj: &mut impl Objective,
     p0: &[f64],
+    npix: usize,
     gain: Option<f64>,
-    bounds: (f64, f64, f64, f64),
+    valid: impl Fn(&[f64]) -> bool,
+    small: impl Fn(&[f64], &[f64]) -> bool,
 ) -> Option<FitResult> {
     let n = p0.len();
-    let npix = data.x.len();
-    if npix <= n {
-        return None;
-    }
     let mut p = p0.to_vec();
-    let mut g = vec![0.0; n];
-    let mut weights = vec![0.0; npix];
-    let reweight = |p: &[f64], w: &mut [f64], g: &mut [f64]| {
-        for (i, wi) in w.iter_mut().enumerate() {
-            let m = model.eval(p, data.x[i], data.y[i], g);
+    let mut converged = false;
+    for _pass in 0..2 {
+        obj.reweight(&p);
+        let mut c = obj.chi2(&p);
+        let mut lambda = 1e-3;
+        converged = false;
+        for _ in 0..100 {
+            let (a, b) = obj.normal(&p);
+            let mut accepted = None;
+            for _ in 0..12 {
+                let mut damped = a.clone();
+                for j in 0..n {
+                    damped[j * n + j] *= 1.0 + lambda;
+                }
+                let Some(l) = cholesky(&damped, n) else {
+                    lambda *= 10.0;
+                    continue;
+                };
+                let mut step = b.clone();
+                cholesky_solve(&l, n, &mut step);
+                let trial: Vec<f64> = p.iter().zip(&step).map(|(a, b)| a + b).collect();
+                if valid(&trial) {
+                    let ct = obj.chi2(&trial);
+                    if ct <= c {
+                        accepted = Some((trial, step, ct));
+                        lambda = (lambda * 0.1).max(1e-12);
+                        break;
+                    }
+                }
+                lambda *= 10.0;
+            }
+            let Some((trial, step, ct)) = accepted else {
+                // No step lowers χ²: at the minimum to working precision.
+                converged = true;
+                break;
+            };
+            let is_small = small(&step, &trial);
+            p = trial;
+            let dc = c - ct;
+            c = ct;
+            if is_small || dc < 1e-12 * c.max(1.0) {
+                converged = true;
+                break;
+            }
+        }
+    }
+    obj.reweight(&p);
+    let c = obj.chi2(&p);
+    let (a, _) = obj.normal(&p);
+    let mut covariance = spd_inverse(&a, n)?;
+    let dof = npix - n;
+    if gain.is_none() {
+        let scale = c / dof as f64;
+        covariance.iter_mut().for_each(|v| *v *= scale);
+    }
+    Some(FitResult {
+        params: p,
+        covariance,
+        chi2: c,
+        dof,
+        converged,
+    })
+}
+
+/// The general fit's [`Objective`]: `model` evaluated at each pixel of `data`.
+struct PixelObjective<'a, 'm> {
+    model: &'a FitModel<'m>,
+    data: &'a FitData,
+    gain: Option<f64>,
+    weights: Vec<f64>,
+    /// The gradient at a pixel (scratch).
+    g: Vec<f64>,
+}
+
+impl Objective for PixelObjective<'_, '_> {
+    fn reweight(&mut self, p: &[f64]) {
+        let (model, data, gain) = (self.model, self.data, self.gain);
+        for (i, wi) in self.weights.iter_mut().enumerate() {
+            let m = model.eval(p, data.x[i], data.y[i], &mut self.g);
             let var = data.noise[i].powi(2) + gain.map_or(0.0, |gn| (m - p[0]).max(0.0) / gn);
             *wi = 1.0 / var.max(1e-12);
         }
-    };
-    let chi2 = |p: &[f64], w: &[f64], g: &mut [f64]| -> f64 {
-        (0..npix)
-            .map(|i| w[i] * (data.value[i] - model.eval(p, data.x[i], data.y[i], g)).powi(2))
+    }
+
+    fn chi2(&mut self, p: &[f64]) -> f64 {
+        let (model, data) = (self.model, self.data);
+        (0..data.x.len())
+            .map(|i| {
+                self.weights[i]
+                    * (data.value[i] - model.eval(p, data.x[i], data.y[i], &mut self.g)).powi(2)
+            })
             .sum()
-    };
-    let normal = |p: &[f64], w: &[f64], g: &mut [f64]| {
+    }
+
+    fn normal(&mut self, p: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let (model, data, n) = (self.model, self.data, p.len());
+        let g = &mut self.g;
         let (mut a, mut b) = (vec![0.0; n * n], vec![0.0; n]);
-        for (i, &wi) in w.iter().enumerate() {
+        for (i, &wi) in self.weights.iter().enumerate() {
             let r = data.value[i] - model.eval(p, data.x[i], data.y[i], g);
             for j in 0..n {
                 let wg = wi * g[j];
@@ -275,69 +372,36 @@ pub fn fit(
             }
         }
         (a, b)
+    }
+}
+
+/// Fits `model` to `data` from `p0`; `None` if the normal matrix is singular.
+pub fn fit(
+    model: &FitModel,
+    data: &FitData,
+    p0: &[f64],
+    gain: Option<f64>,
+    bounds: (f64, f64, f64, f64),
+) -> Option<FitResult> {
+    let (n, npix) = (p0.len(), data.x.len());
+    if npix <= n {
+        return None;
+    }
+    let mut obj = PixelObjective {
+        model,
+        data,
+        gain,
+        weights: vec![0.0; npix],
+        g: vec![0.0; n],
     };
-    let mut converged = false;
-    for _pass in 0..2 {
-        reweight(&p, &mut weights, &mut g);
-        let mut c = chi2(&p, &weights, &mut g);
-        let mut lambda = 1e-3;
-        converged = false;
-        for _ in 0..100 {
-            let (a, b) = normal(&p, &weights, &mut g);
-            let mut accepted = None;
-            for _ in 0..12 {
-                let mut damped = a.clone();
-                for j in 0..n {
-                    damped[j * n + j] *= 1.0 + lambda;
-                }
-                let Some(l) = cholesky(&damped, n) else {
-                    lambda *= 10.0;
-                    continue;
-                };
-                let mut step = b.clone();
-                cholesky_solve(&l, n, &mut step);
-                let trial: Vec<f64> = p.iter().zip(&step).map(|(a, b)| a + b).collect();
-                if model.valid(&trial, bounds) {
-                    let ct = chi2(&trial, &weights, &mut g);
-                    if ct <= c {
-                        accepted = Some((trial, step, ct));
-                        lambda = (lambda * 0.1).max(1e-12);
-                        break;
-                    }
-                }
-                lambda *= 10.0;
-            }
-            let Some((trial, step, ct)) = accepted else {
-                // No step lowers χ²: at the minimum to working precision.
-                converged = true;
-                break;
-            };
-            let small = model.step_is_small(&step, &trial);
-            p = trial;
-            let dc = c - ct;
-            c = ct;
-            if small || dc < 1e-12 * c.max(1.0) {
-                converged = true;
-                break;
-            }
-        }
-    }
-    reweight(&p, &mut weights, &mut g);
-    let c = chi2(&p, &weights, &mut g);
-    let (a, _) = normal(&p, &weights, &mut g);
-    let mut covariance = spd_inverse(&a, n)?;
-    let dof = npix - n;
-    if gain.is_none() {
-        let scale = c / dof as f64;
-        covariance.iter_mut().for_each(|v| *v *= scale);
-    }
-    Some(FitResult {
-        params: p,
-        covariance,
-        chi2: c,
-        dof,
-        converged,
-    })
+    levenberg_marquardt(
+        &mut obj,
+        p0,
+        npix,
+        gain,
+        |t| model.valid(t, bounds),
+        |step, t| model.step_is_small(step, t),
+    )
 }
 
 /// One star's pixels on a rectangle: columns `x0..x0 + w`, rows `y0..y0 + h`; a value of NaN

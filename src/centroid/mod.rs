@@ -528,9 +528,8 @@ fn fit_group<T: Pixel>(
     let res = match (model, <[f64; 5]>::try_from(p0.as_slice())) {
         // One star of the free-width Gaussian: the separable fit (the same solution).
         (FitModel::Gaussian, Ok(p5)) => fit::fit_gaussian_stamp(&stamp, &p5, gain, bounds),
-        // Several (a blended component): the separable general fit.
-        (FitModel::Gaussian, _) => separable::fit(model, &stamp, &p0, gain, bounds),
-        // A Gaussian PSF of given σ, one star or several: the separable general fit too.
+        // Several (a blended component), or a Gaussian PSF of given σ: the separable general
+        // fit.
         _ if model.is_separable() => separable::fit(model, &stamp, &p0, gain, bounds),
         _ => fit::fit(model, &stamp.data(), &p0, gain, bounds),
     };

@@ -7,13 +7,14 @@
 //! Each Gaussian is separable, e(i, j) = eₓ(i)·e_y(j), so one evaluation computes each
 //! component's 1-D shares at the stamp's w + 1 column edges and h + 1 row edges (one erfc and
 //! one exp an edge, [`AxisTable`]) instead of 2·w·h erfc and exp a component at its pixels, and
-//! an accepted trial's tables serve the next step. The algorithm is [`fit::fit`]'s step for step
-//! (Levenberg–Marquardt with the same damping schedule and stopping rule, χ² with model
-//! variances refreshed once after the first convergence), so the solution is the same to
-//! rounding; `tests` check it against [`fit::fit`] on noisy stamps.
+//! an accepted trial's tables serve the next step. The iteration is [`fit::fit`]'s own
+//! (`fit::levenberg_marquardt` over this module's `Objective`: the same damping schedule and
+//! stopping rule, χ² with model variances refreshed once after the first convergence), so the
+//! solution is the same to rounding; `tests` check it against [`fit::fit`] on noisy stamps.
 
-use crate::centroid::fit::{AxisTable, FitModel, FitResult, Stamp, TRAIL_STEPS};
-use crate::centroid::linalg::{cholesky, cholesky_solve, spd_inverse};
+use crate::centroid::fit::{
+    levenberg_marquardt, AxisTable, FitModel, FitResult, Objective, Stamp, TRAIL_STEPS,
+};
 
 /// The components' 1-D tables at the parameters they were last filled for.
 struct Tables {
@@ -173,34 +174,70 @@ pub fn fit_below(
     if npix <= n {
         return None;
     }
-    let mut p = p0.to_vec();
-    let mut tables = Tables::new(model, &p);
-    let mut g = vec![0.0; n];
-    let mut weights = vec![0.0; st.value.len()];
-    let reweight = |t: &Tables, w: &mut [f64]| {
+    let mut obj = TableObjective {
+        model,
+        st,
+        gain,
+        tables: Tables::new(model, p0),
+        weights: vec![0.0; st.value.len()],
+        g: vec![0.0; n],
+    };
+    levenberg_marquardt(
+        &mut obj,
+        p0,
+        npix,
+        gain,
+        |t| model.valid(t, bounds) && fluxes_below(model, t, max_flux),
+        |step, t| model.step_is_small(step, t),
+    )
+}
+
+/// The separable fit's [`Objective`]: the model from the components' tables, filled for the
+/// parameters asked for (an accepted trial's tables serve the next step).
+struct TableObjective<'a, 'm> {
+    model: &'a FitModel<'m>,
+    st: &'a Stamp,
+    gain: Option<f64>,
+    tables: Tables,
+    weights: Vec<f64>,
+    /// The gradient at a pixel (scratch).
+    g: Vec<f64>,
+}
+
+impl Objective for TableObjective<'_, '_> {
+    fn reweight(&mut self, p: &[f64]) {
+        let (st, gain) = (self.st, self.gain);
+        self.tables.fill(self.model, st, p);
         for j in 0..st.h {
             for i in 0..st.w {
                 let k = j * st.w + i;
-                let star = t.star(i, j);
+                let star = self.tables.star(i, j);
                 let var = st.noise[k].powi(2) + gain.map_or(0.0, |gn| star.max(0.0) / gn);
-                w[k] = 1.0 / var.max(1e-12);
+                self.weights[k] = 1.0 / var.max(1e-12);
             }
         }
-    };
-    let chi2 = |p: &[f64], t: &Tables, w: &[f64]| -> f64 {
+    }
+
+    fn chi2(&mut self, p: &[f64]) -> f64 {
+        let st = self.st;
+        self.tables.fill(self.model, st, p);
         let mut c = 0.0;
         for j in 0..st.h {
             for i in 0..st.w {
                 let k = j * st.w + i;
                 let v = st.value[k];
                 if !v.is_nan() {
-                    c += w[k] * (v - p[0] - t.star(i, j)).powi(2);
+                    c += self.weights[k] * (v - p[0] - self.tables.star(i, j)).powi(2);
                 }
             }
         }
         c
-    };
-    let normal = |p: &[f64], t: &Tables, w: &[f64], g: &mut [f64]| {
+    }
+
+    fn normal(&mut self, p: &[f64]) -> (Vec<f64>, Vec<f64>) {
+        let (st, model, n) = (self.st, self.model, p.len());
+        self.tables.fill(model, st, p);
+        let (t, g) = (&self.tables, &mut self.g);
         let (mut a, mut b) = (vec![0.0; n * n], vec![0.0; n]);
         for j in 0..st.h {
             for i in 0..st.w {
@@ -210,7 +247,7 @@ pub fn fit_below(
                     continue;
                 }
                 let r = v - t.eval(model, p, i, j, g);
-                let wi = w[k];
+                let wi = self.weights[k];
                 for r_ in 0..n {
                     let wg = wi * g[r_];
                     b[r_] += wg * r;
@@ -226,73 +263,7 @@ pub fn fit_below(
             }
         }
         (a, b)
-    };
-    let mut converged = false;
-    for _pass in 0..2 {
-        tables.fill(model, st, &p);
-        reweight(&tables, &mut weights);
-        let mut c = chi2(&p, &tables, &weights);
-        let mut lambda = 1e-3;
-        converged = false;
-        for _ in 0..100 {
-            tables.fill(model, st, &p);
-            let (a, b) = normal(&p, &tables, &weights, &mut g);
-            let mut accepted = None;
-            for _ in 0..12 {
-                let mut damped = a.clone();
-                for j in 0..n {
-                    damped[j * n + j] *= 1.0 + lambda;
-                }
-                let Some(l) = cholesky(&damped, n) else {
-                    lambda *= 10.0;
-                    continue;
-                };
-                let mut step = b.clone();
-                cholesky_solve(&l, n, &mut step);
-                let trial: Vec<f64> = p.iter().zip(&step).map(|(a, b)| a + b).collect();
-                if model.valid(&trial, bounds) && fluxes_below(model, &trial, max_flux) {
-                    tables.fill(model, st, &trial);
-                    let ct = chi2(&trial, &tables, &weights);
-                    if ct <= c {
-                        accepted = Some((trial, step, ct));
-                        lambda = (lambda * 0.1).max(1e-12);
-                        break;
-                    }
-                }
-                lambda *= 10.0;
-            }
-            let Some((trial, step, ct)) = accepted else {
-                // No step lowers χ²: at the minimum to working precision.
-                converged = true;
-                break;
-            };
-            let small = model.step_is_small(&step, &trial);
-            p = trial;
-            let dc = c - ct;
-            c = ct;
-            if small || dc < 1e-12 * c.max(1.0) {
-                converged = true;
-                break;
-            }
-        }
     }
-    tables.fill(model, st, &p);
-    reweight(&tables, &mut weights);
-    let c = chi2(&p, &tables, &weights);
-    let (a, _) = normal(&p, &tables, &weights, &mut g);
-    let mut covariance = spd_inverse(&a, n)?;
-    let dof = npix - n;
-    if gain.is_none() {
-        let scale = c / dof as f64;
-        covariance.iter_mut().for_each(|v| *v *= scale);
-    }
-    Some(FitResult {
-        params: p,
-        covariance,
-        chi2: c,
-        dof,
-        converged,
-    })
 }
 
 /// Whether every star's flux of `p` (`model`'s layout) is below `max_flux`.
