@@ -4,7 +4,7 @@
 
 use rustfft::num_complex::Complex64;
 
-use crate::optics::zernike::{eval_compiled, Term, Wavefront};
+use crate::optics::zernike::{eval_compiled, Cartesian, Term, Wavefront};
 
 /// Sub-samples per side used to anti-alias the aperture's edges.
 pub const EDGE_SUBSAMPLES: usize = 4;
@@ -73,14 +73,20 @@ impl Aperture {
     /// [`EDGE_SUBSAMPLES`]² sub-samples (cells far from every edge skip the sub-sampling).
     pub fn cell_fraction(&self, u: f64, v: f64, cell_mm: f64) -> f64 {
         let r = self.radius_mm();
-        let rho = u.hypot(v);
+        // ρ compared through ρ² (no hypot: this runs for every pupil sample); a cell that a
+        // rounding difference sends to the sub-sampling instead gets the same 0 or 1 from it.
+        let rho2 = u * u + v * v;
         let half_diag = cell_mm * std::f64::consts::FRAC_1_SQRT_2;
-        if rho - half_diag > r {
+        if rho2 > (r + half_diag) * (r + half_diag) {
             return 0.0;
         }
         let ro = self.obscuration_ratio * r;
         let near_spider = self.spider_count > 0 && self.spider_width_mm > 0.0;
-        if !near_spider && rho + half_diag < r && rho - half_diag > ro {
+        if !near_spider
+            && r > half_diag
+            && rho2 < (r - half_diag) * (r - half_diag)
+            && rho2 > (ro + half_diag) * (ro + half_diag)
+        {
             return 1.0;
         }
         let k = EDGE_SUBSAMPLES;
@@ -141,10 +147,11 @@ impl From<&Wavefront> for PupilWavefront {
     }
 }
 
-/// [`PupilWavefront`] with its terms built, ready to evaluate.
+/// [`PupilWavefront`] with its terms built, ready to evaluate (in Cartesian form: the pupil is
+/// sampled at up to ~10⁴ points a band).
 pub struct Phase {
-    own: Vec<(Term, f64)>,
-    outer: Vec<(Term, f64)>,
+    own: Cartesian,
+    outer: Cartesian,
     scale: f64,
     offset: [f64; 2],
 }
@@ -153,8 +160,8 @@ impl PupilWavefront {
     /// Builds the terms.
     pub fn compile(&self) -> Phase {
         Phase {
-            own: self.own.compiled(),
-            outer: self.outer.compiled(),
+            own: Cartesian::new(&self.own.compiled()),
+            outer: Cartesian::new(&self.outer.compiled()),
             scale: self.sub_scale,
             offset: self.sub_offset,
         }
@@ -164,13 +171,16 @@ impl PupilWavefront {
 impl Phase {
     /// W at normalised pupil coordinates (x, y), waves at λ_ref (ρ clamped to 1 on each pupil).
     pub fn waves(&self, x: f64, y: f64) -> f64 {
-        let mut w = wavefront_at(&self.own, x.hypot(y).min(1.0), y.atan2(x));
+        let mut w = if self.own.is_empty() {
+            0.0
+        } else {
+            self.own.eval(x, y)
+        };
         if !self.outer.is_empty() {
-            let (ox, oy) = (
+            w += self.outer.eval(
                 self.offset[0] + self.scale * x,
                 self.offset[1] + self.scale * y,
             );
-            w += wavefront_at(&self.outer, ox.hypot(oy).min(1.0), oy.atan2(ox));
         }
         w
     }

@@ -188,6 +188,85 @@ pub fn eval_compiled(terms: &[(Term, f64)], rho: f64, theta: f64) -> f64 {
     terms.iter().map(|(t, a)| a * t.eval(rho, theta)).sum()
 }
 
+/// Compiled terms evaluated in Cartesian form, for the pupil's many samples: with z = x + iy,
+/// ρ^|m|·cos(mθ) = Re z^|m| and ρ^|m|·sin(|m|θ) = Im z^|m|, and the rest of each radial
+/// polynomial is a polynomial in ρ² = x² + y² (`Term::radial`, Horner in ρ²). Terms of the same
+/// m are summed into one polynomial. The same values as [`eval_compiled`] (to rounding: ~1e-15
+/// relative, `cartesian_form_matches_the_polar_one`) without atan2, hypot or sin/cos.
+#[derive(Clone, Debug, Default)]
+pub struct Cartesian {
+    /// (m, coefficients of the polynomial in ρ², highest power first).
+    by_m: Vec<(i32, Vec<f64>)>,
+    /// Largest |m|.
+    max_m: usize,
+}
+
+impl Cartesian {
+    /// From compiled terms (coefficients in waves).
+    pub fn new(terms: &[(Term, f64)]) -> Self {
+        let mut by_m: Vec<(i32, Vec<f64>)> = Vec::new();
+        for (t, a) in terms {
+            let poly: Vec<f64> = t.radial.iter().map(|c| a * c).collect();
+            match by_m.iter_mut().find(|(m, _)| *m == t.m) {
+                // Align the two by their constant terms (the ends of highest-first lists).
+                Some((_, p)) => {
+                    if p.len() < poly.len() {
+                        let pad = poly.len() - p.len();
+                        p.splice(0..0, std::iter::repeat_n(0.0, pad));
+                    }
+                    let off = p.len() - poly.len();
+                    p[off..].iter_mut().zip(&poly).for_each(|(p, c)| *p += c);
+                }
+                None => by_m.push((t.m, poly)),
+            }
+        }
+        by_m.sort_by_key(|(m, _)| *m);
+        let max_m = by_m
+            .iter()
+            .map(|(m, _)| m.unsigned_abs() as usize)
+            .max()
+            .unwrap_or(0);
+        Self { by_m, max_m }
+    }
+
+    /// Whether there is nothing to evaluate.
+    pub fn is_empty(&self) -> bool {
+        self.by_m.is_empty()
+    }
+
+    /// W at normalised pupil coordinates (x, y), waves; a point beyond the unit circle is
+    /// moved radially onto it (ρ clamped to 1, as the polar form clamps it).
+    pub fn eval(&self, x: f64, y: f64) -> f64 {
+        let mut r2 = x * x + y * y;
+        let (mut x, mut y) = (x, y);
+        if r2 > 1.0 {
+            let s = 1.0 / r2.sqrt();
+            x *= s;
+            y *= s;
+            r2 = 1.0;
+        }
+        // z^k for k = 0…max_m (|m| ≤ 10: radial order ≤ 10, `MAX_NOLL`).
+        let mut pw = [(1.0, 0.0); 11];
+        for k in 1..=self.max_m {
+            let (a, b) = pw[k - 1];
+            pw[k] = (a * x - b * y, a * y + b * x);
+        }
+        let mut w = 0.0;
+        for (m, poly) in &self.by_m {
+            let mut acc = 0.0;
+            for &c in poly {
+                acc = acc * r2 + c;
+            }
+            w += match m.cmp(&0) {
+                std::cmp::Ordering::Equal => acc,
+                std::cmp::Ordering::Greater => acc * pw[*m as usize].0,
+                std::cmp::Ordering::Less => acc * pw[m.unsigned_abs() as usize].1,
+            };
+        }
+        w
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -264,5 +343,49 @@ mod tests {
         // Self-test of the comparison: the wrong sense of rotation fails.
         let wrong = w.rotated(-alpha);
         assert!((w.eval(0.9, 2.0) - wrong.eval(0.9, 2.0 + alpha)).abs() > 1e-3);
+    }
+
+    /// Every Noll term (1…66), and a sum with repeated m, in Cartesian form against the polar
+    /// one at points inside, on and beyond the unit circle: equal to 1e-12 waves (the polar
+    /// form's own rounding at radial order 10 is ~1e-14; a sign, an axis or a power wrong would
+    /// differ by O(1)).
+    #[test]
+    fn cartesian_form_matches_the_polar_one() {
+        let pts = [
+            (0.0, 0.0),
+            (0.3, -0.2),
+            (-0.71, 0.7),
+            (0.999, 0.01),
+            (1.2, -0.9),
+            (-0.05, -0.6),
+        ];
+        let polar = |terms: &[(Term, f64)], x: f64, y: f64| {
+            eval_compiled(terms, x.hypot(y).min(1.0), y.atan2(x))
+        };
+        for j in 1..=MAX_NOLL {
+            let terms = vec![(Term::new(j), 0.7)];
+            let c = Cartesian::new(&terms);
+            for &(x, y) in &pts {
+                let (a, b) = (c.eval(x, y), polar(&terms, x, y));
+                assert!((a - b).abs() < 1e-12, "Z{j} at ({x}, {y}): {a} vs {b}");
+            }
+        }
+        let w = Wavefront {
+            terms: vec![
+                (4, 0.5),
+                (11, -0.2),
+                (22, 0.1),
+                (6, 0.3),
+                (12, 0.05),
+                (7, -0.4),
+            ],
+        }
+        .compiled();
+        let c = Cartesian::new(&w);
+        for &(x, y) in &pts {
+            assert!((c.eval(x, y) - polar(&w, x, y)).abs() < 1e-12);
+        }
+        // Self-test of the comparison: x and y swapped moves the astigmatism and the coma.
+        assert!((c.eval(0.3, -0.2) - polar(&w, -0.2, 0.3)).abs() > 1e-3);
     }
 }
