@@ -342,6 +342,53 @@ fn config_atlas_renders_with_flux_kept() {
     assert!(peak < 0.5e5, "peak {peak}");
 }
 
+/// Two PSFs convolved with the pinhole in one complex transform (`convolve_disk_pair`, as the
+/// atlas build does) give each its own convolution: equal to the one-PSF transform within
+/// 1e-15 of the peak (the two ride the real and imaginary parts; what leaks between them is
+/// rounding, ~n·ε of the larger), and the disk's transfer function is exactly symmetric, which
+/// lets it multiply the transposed spectrum. Self-test: the second output is not the first's.
+#[test]
+fn two_psfs_share_one_pinhole_transform() {
+    let g = psf::Grid {
+        n: 128,
+        step_um: 1.0,
+    };
+    let spot = |x0: f64, y0: f64, sx: f64, sy: f64| -> Vec<f64> {
+        let v: Vec<f64> = (0..128 * 128)
+            .map(|i| {
+                let (x, y) = (g.coord_um(i % 128) - x0, g.coord_um(i / 128) - y0);
+                (-0.5 * (x * x / (sx * sx) + y * y / (sy * sy))).exp()
+            })
+            .collect();
+        let t: f64 = v.iter().sum();
+        v.iter().map(|a| a / t).collect()
+    };
+    let (a, b) = (spot(0.3, -0.2, 2.0, 3.0), spot(-6.0, 9.5, 4.0, 1.5));
+    let h = atlas::disk_transfer(g, 6.0);
+    for r in 0..128 {
+        for c in 0..128 {
+            assert_eq!(h[r * 128 + c], h[c * 128 + r], "H({r}, {c})");
+        }
+    }
+    let (pa, pb) = atlas::convolve_disk_pair(&a, Some(&b), g, &h);
+    let pb = pb.unwrap();
+    let (sa, sb) = (
+        atlas::convolve_disk_pair(&a, None, g, &h).0,
+        atlas::convolve_disk_pair(&b, None, g, &h).0,
+    );
+    let diff = |x: &[f64], y: &[f64]| {
+        let peak = y.iter().fold(0f64, |m, &v| m.max(v));
+        x.iter()
+            .zip(y)
+            .map(|(p, q)| (p - q).abs())
+            .fold(0f64, f64::max)
+            / peak
+    };
+    assert!(diff(&pa, &sa) < 1e-15, "a: {}", diff(&pa, &sa));
+    assert!(diff(&pb, &sb) < 1e-15, "b: {}", diff(&pb, &sb));
+    assert!(diff(&pb, &sa) > 1e-3, "self-test: b's output is a's");
+}
+
 /// The pinhole: a uniform disk of diameter d adds d²/16 to a distribution's variance along
 /// each axis and moves nothing. On a Gaussian spot (no cut, no wings) that holds to 1e-6
 /// relative; through the atlas (a 4.4-µm disk, 0.8 px: a 92-µm pinhole seen through f_s/f_c)

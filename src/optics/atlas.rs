@@ -261,9 +261,14 @@ impl AtlasSpec {
         let convolved: Vec<Vec<f64>>;
         let fine = if self.pinhole_um > 0.0 {
             let h = disk_transfer(grid, self.pinhole_um);
+            // Two PSFs a transform ([`convolve_disk_pair`]), in order.
             convolved = fine
-                .par_iter()
-                .map(|p| convolve_disk_with(p, grid, &h))
+                .par_chunks(2)
+                .flat_map_iter(|pair| {
+                    let (a, b) =
+                        convolve_disk_pair(&pair[0], pair.get(1).map(|v| &v[..]), grid, &h);
+                    std::iter::once(a).chain(b)
+                })
                 .collect();
             &convolved[..]
         } else {
@@ -499,18 +504,21 @@ pub fn circular(focal_length_mm: f64, diameter_mm: f64) -> System {
 /// the disk's transfer function 2·J1(π·d·ν)/(π·d·ν) (circular convolution; the disk is a few
 /// samples wide against a grid of hundreds).
 pub fn convolve_disk(psf: &[f64], grid: Grid, d_um: f64) -> Vec<f64> {
-    convolve_disk_with(psf, grid, &disk_transfer(grid, d_um))
+    convolve_disk_pair(psf, None, grid, &disk_transfer(grid, d_um)).0
 }
 
 /// The disk's transfer function 2·J1(π·d·ν)/(π·d·ν) on `grid`'s frequencies (row-major, the
-/// FFT's order), computed once for every PSF of an atlas.
+/// FFT's order), computed once for every PSF of an atlas. Exactly symmetric, H[r][c] = H[c][r]
+/// (|ν| from the two frequencies' magnitudes in a fixed order), so it multiplies a transposed
+/// spectrum unchanged.
 pub fn disk_transfer(grid: Grid, d_um: f64) -> Vec<f64> {
     let n = grid.n;
     let df = 1.0 / (n as f64 * grid.step_um);
-    let freq = |k: usize| if k < n / 2 { k as f64 } else { k as f64 - n as f64 } * df;
+    let freq = |k: usize| if k < n / 2 { k as f64 } else { n as f64 - k as f64 } * df;
     (0..n * n)
         .map(|i| {
-            let a = std::f64::consts::PI * d_um * freq(i / n).hypot(freq(i % n));
+            let (a, b) = (freq(i / n), freq(i % n));
+            let a = std::f64::consts::PI * d_um * a.max(b).hypot(a.min(b));
             if a < 1e-8 {
                 1.0
             } else {
@@ -520,18 +528,37 @@ pub fn disk_transfer(grid: Grid, d_um: f64) -> Vec<f64> {
         .collect()
 }
 
-/// [`convolve_disk`] with the transfer function `h` of [`disk_transfer`].
-pub fn convolve_disk_with(psf: &[f64], grid: Grid, h: &[f64]) -> Vec<f64> {
+/// [`convolve_disk`] of one PSF, or of two at once, with the transfer function `h` of
+/// [`disk_transfer`]. Two real PSFs a, b ride one complex transform, z = a + i·b: H is real
+/// and even, so IFFT(FFT(z)·H) = a ⊛ h + i·(b ⊛ h) and its real and imaginary parts are the two
+/// convolutions. The inverse is the forward transform of the conjugate, IFFT(X) =
+/// conj(FFT(conj X))/n², and the spectrum is never turned back: the forward pass leaves it
+/// transposed, H (symmetric) multiplies it in that order, and the forward transform of a
+/// transposed array, left transposed, is the transform in row-major order.
+pub fn convolve_disk_pair(
+    a: &[f64],
+    b: Option<&[f64]>,
+    grid: Grid,
+    h: &[f64],
+) -> (Vec<f64>, Option<Vec<f64>>) {
     use rustfft::num_complex::Complex64;
     let n = grid.n;
-    let mut z: Vec<Complex64> = psf.iter().map(|&v| Complex64::new(v, 0.0)).collect();
-    psf::fft2(&mut z, n);
-    // Times H, and the inverse by conjugation: IFFT(X) = conj(FFT(conj(X)))/n².
-    for (v, h) in z.iter_mut().zip(h) {
+    let mut z: Vec<Complex64> = match b {
+        Some(b) => a
+            .iter()
+            .zip(b)
+            .map(|(&x, &y)| Complex64::new(x, y))
+            .collect(),
+        None => a.iter().map(|&x| Complex64::new(x, 0.0)).collect(),
+    };
+    let mut t = psf::fft2_within_transposed(&mut z, n, 0..n);
+    for (v, h) in t.iter_mut().zip(h) {
         *v = (*v * h).conj();
     }
-    let t = psf::fft2_within_transposed(&mut z, n, 0..n);
+    // FFT(conj(X)) = n²·conj(IFFT(X)): the real part is n²·(a ⊛ h), the imaginary −n²·(b ⊛ h).
+    let u = psf::fft2_within_transposed(&mut t, n, 0..n);
     let nn = (n * n) as f64;
-    let re: Vec<f64> = t.iter().map(|v| v.re / nn).collect();
-    psf::untranspose(&re, n)
+    let ca = u.iter().map(|v| v.re / nn).collect();
+    let cb = b.map(|_| u.iter().map(|v| -v.im / nn).collect());
+    (ca, cb)
 }
