@@ -112,9 +112,11 @@ pub fn fft2_within_transposed(
     t
 }
 
-/// `dst[c·n + r] = src[r·n + c]` for the source rows r in `rows` (blocked for the cache).
+/// `dst[c·n + r] = src[r·n + c]` for the source rows r in `rows`, in 8 × 8 blocks (two cache
+/// lines of complex samples a block row; measured against 32 × 32 and 16 × 16 on the default
+/// atlas build: 0.74–0.83 s against 0.94–0.98 and 0.87–0.91, BENCHMARKS.md).
 fn transpose<T: Copy>(src: &[T], dst: &mut [T], n: usize, rows: std::ops::Range<usize>) {
-    const B: usize = 32;
+    const B: usize = 8;
     for r0 in rows.clone().step_by(B) {
         for c0 in (0..n).step_by(B) {
             for r in r0..(r0 + B).min(rows.end) {
