@@ -55,7 +55,7 @@ run() { # name, limit (s), args…
 
 run render 120 bench render --width 2048 --height 2048 --stars 1000 --frames 50 --backend vulkan
 run batch 180 bench batch --frames 2000 --width 1024 --height 1024 --stars 300 --format fits --backend vulkan
-run atlas 180 bench atlas --repeats 3 --backend vulkan
+run atlas 180 bench atlas --repeats 3 --backend vulkan --builder gpu
 {
     cat "$out/adapter.txt"
     for n in render batch atlas; do echo "$n: $(head -c 2000 "$out/$n.json")"; done

@@ -152,9 +152,9 @@ pub fn build_atlas_cached(
     let (Some(spec), AtlasCache::Dir(dir)) = (&rig.atlas, cache) else {
         return Ok((build_atlas(rig, renderer)?, None));
     };
-    let builder = match renderer {
-        Renderer::Cpu => "cpu f64".to_owned(),
-        Renderer::Gpu(_) => format!("gpu {}", renderer.adapter()),
+    let builder = match AtlasBuilder::Auto.resolve(renderer) {
+        AtlasBuilder::Gpu => format!("gpu {}", renderer.adapter()),
+        _ => "cpu f64".to_owned(),
     };
     let k = key(spec, &builder);
     let (mut atlas, outcome) = load_or_build(dir, &k, || {
@@ -167,9 +167,49 @@ pub fn build_atlas_cached(
     Ok((Some(atlas), Some(outcome)))
 }
 
-/// Builds the PSF atlas `rig` asks for (`None`: the Gaussian PSF): on the renderer's GPU
-/// (`gpu::psf::GpuPsf`), or in f64 on the CPU.
+/// Where a PSF atlas is built.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AtlasBuilder {
+    /// The renderer's GPU when it is a real one; in f64 on the CPU when the renderer is the
+    /// CPU or its adapter is itself a CPU (lavapipe, llvmpipe, SwiftShader: the same cores
+    /// run the f64 build ~20× faster than they emulate the GPU's f32 one, BENCHMARKS.md).
+    Auto,
+    /// The renderer's GPU (`gpu::psf::GpuPsf`; the CPU when the renderer is the CPU).
+    Gpu,
+    /// f64 on the CPU (`AtlasSpec::build_cpu`, the GPU build's reference).
+    Cpu,
+}
+
+impl AtlasBuilder {
+    /// `Gpu` or `Cpu`: where this choice builds with `renderer`.
+    pub fn resolve(self, renderer: &Renderer) -> Self {
+        match (self, renderer) {
+            (_, Renderer::Cpu) | (Self::Cpu, _) => Self::Cpu,
+            (Self::Gpu, Renderer::Gpu(_)) => Self::Gpu,
+            (Self::Auto, Renderer::Gpu(g)) => {
+                if g.ctx.info.device_type == wgpu::DeviceType::Cpu {
+                    Self::Cpu
+                } else {
+                    Self::Gpu
+                }
+            }
+        }
+    }
+}
+
+/// Builds the PSF atlas `rig` asks for (`None`: the Gaussian PSF) where
+/// [`AtlasBuilder::Auto`] puts it.
 pub fn build_atlas(rig: &Rig, renderer: &Renderer) -> Result<Option<Atlas>> {
+    build_atlas_with(rig, renderer, AtlasBuilder::Auto)
+}
+
+/// Builds the PSF atlas `rig` asks for (`None`: the Gaussian PSF): on the renderer's GPU
+/// (`gpu::psf::GpuPsf`), or in f64 on the CPU, as `builder` says.
+pub fn build_atlas_with(
+    rig: &Rig,
+    renderer: &Renderer,
+    builder: AtlasBuilder,
+) -> Result<Option<Atlas>> {
     let Some(spec) = &rig.atlas else {
         return Ok(None);
     };
@@ -179,9 +219,8 @@ pub fn build_atlas(rig: &Rig, renderer: &Renderer) -> Result<Option<Atlas>> {
         a.camera = camera;
         Some(a)
     };
-    match renderer {
-        Renderer::Cpu => spec.build_cpu().map(with_camera),
-        Renderer::Gpu(g) => {
+    match (builder.resolve(renderer), renderer) {
+        (AtlasBuilder::Gpu, Renderer::Gpu(g)) => {
             let (_, grid) = spec.fine_grid()?;
             let gpu = GpuPsf::new(&g.ctx, grid.n)?;
             let views = spec.views()?;
@@ -212,5 +251,6 @@ pub fn build_atlas(rig: &Rig, renderer: &Renderer) -> Result<Option<Atlas>> {
             spec.from_fine(&atlas::colour_major(per_view))
                 .map(with_camera)
         }
+        _ => spec.build_cpu().map(with_camera),
     }
 }

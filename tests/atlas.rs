@@ -11,7 +11,7 @@ use starplate::optics::atlas::{self, Atlas, AtlasColour, AtlasSpec};
 use starplate::optics::field::{FieldNode, FieldTable};
 use starplate::optics::psf;
 use starplate::optics::zernike::Wavefront;
-use starplate::render::Renderer;
+use starplate::render::{AtlasBuilder, Renderer};
 
 const W: u32 = 128;
 const H: u32 = 96;
@@ -297,6 +297,32 @@ fn atlas_bands_and_star_chunks_give_the_same_image() {
     assert!(r.is_ok(), "{r:?}");
 }
 
+/// Where an atlas is built: `Auto` builds on the CPU when the renderer is the CPU or its
+/// adapter is itself a CPU (lavapipe), on the GPU otherwise; `Gpu` and `Cpu` are obeyed (the
+/// CPU renderer has no GPU to obey). Under lavapipe this holds the CPU route; on a real GPU
+/// (`scripts/gpu-bench.sh`'s machine) the GPU one.
+#[test]
+fn the_atlas_builder_follows_the_adapter() {
+    assert_eq!(
+        AtlasBuilder::Auto.resolve(&Renderer::Cpu),
+        AtlasBuilder::Cpu
+    );
+    assert_eq!(AtlasBuilder::Gpu.resolve(&Renderer::Cpu), AtlasBuilder::Cpu);
+    let Some(g) = common::gpu() else {
+        return;
+    };
+    let emulated = g.ctx.info.device_type == wgpu::DeviceType::Cpu;
+    let r = Renderer::Gpu(Box::new(g));
+    let want = if emulated {
+        AtlasBuilder::Cpu
+    } else {
+        AtlasBuilder::Gpu
+    };
+    assert_eq!(AtlasBuilder::Auto.resolve(&r), want);
+    assert_eq!(AtlasBuilder::Gpu.resolve(&r), AtlasBuilder::Gpu);
+    assert_eq!(AtlasBuilder::Cpu.resolve(&r), AtlasBuilder::Cpu);
+}
+
 /// `optics.psf_model = "atlas"` end to end: the configuration builds an atlas on the backend
 /// under test and a frame's expected electrons keep every interior star's flux.
 #[test]
@@ -316,7 +342,8 @@ fn config_atlas_renders_with_flux_kept() {
         None => Renderer::Cpu,
     };
     let mut renderer = renderer;
-    let a = starplate::render::build_atlas(&cfg.rig().unwrap(), &renderer)
+    // The GPU's own build (`Auto` would build on the CPU under lavapipe).
+    let a = starplate::render::build_atlas_with(&cfg.rig().unwrap(), &renderer, AtlasBuilder::Gpu)
         .unwrap()
         .unwrap();
     let stars = [star(40.3, 50.6), star(120.5, 100.25)];

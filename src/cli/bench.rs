@@ -36,9 +36,23 @@ pub struct BenchAtlasArgs {
     /// Configuration (its `[optics.atlas]` is used; `psf_model` is forced to `atlas`).
     #[arg(long)]
     pub config: Option<std::path::PathBuf>,
-    /// Print JSON: {"adapter","backend","nodes","bands","grid_n","build_ms"}.
+    /// Where the atlas is built: auto (what `render` does: the GPU unless the adapter is a
+    /// CPU), gpu (the backend's GPU, even a CPU-emulated one) or cpu (f64).
+    #[arg(long, default_value = "auto", value_parser = parse_builder)]
+    pub builder: starplate::render::AtlasBuilder,
+    /// Print JSON: {"adapter","backend","builder","nodes","bands","grid_n","build_ms"}.
     #[arg(long)]
     pub json: bool,
+}
+
+fn parse_builder(s: &str) -> std::result::Result<starplate::render::AtlasBuilder, String> {
+    use starplate::render::AtlasBuilder;
+    match s {
+        "auto" => Ok(AtlasBuilder::Auto),
+        "gpu" => Ok(AtlasBuilder::Gpu),
+        "cpu" => Ok(AtlasBuilder::Cpu),
+        _ => Err(format!("`{s}` is not one of auto, gpu, cpu")),
+    }
 }
 
 /// Runs `bench atlas`.
@@ -56,7 +70,7 @@ pub fn run_atlas(args: &BenchAtlasArgs) -> Result<()> {
     let mut times = Vec::new();
     for i in 0..=args.repeats.max(1) {
         let t0 = std::time::Instant::now();
-        let _ = starplate::render::build_atlas(&cfg.rig()?, &renderer)?;
+        let _ = starplate::render::build_atlas_with(&cfg.rig()?, &renderer, args.builder)?;
         if i > 0 {
             times.push(t0.elapsed().as_secs_f64() * 1e3);
         }
@@ -65,6 +79,10 @@ pub fn run_atlas(args: &BenchAtlasArgs) -> Result<()> {
     let r = serde_json::json!({
         "adapter": renderer.adapter(),
         "backend": renderer.backend_name(),
+        "builder": match args.builder.resolve(&renderer) {
+            starplate::render::AtlasBuilder::Gpu => "gpu",
+            _ => "cpu",
+        },
         "nodes": a.nodes_x * a.nodes_y,
         "bands": cfg.optics.bands.count,
         "grid_n": a.grid_n,
@@ -74,14 +92,15 @@ pub fn run_atlas(args: &BenchAtlasArgs) -> Result<()> {
         println!("{r}");
     } else {
         println!(
-            "atlas: {} nodes x {} bands, {}^2 FFTs: {:.1} ms (median of {}) on {} [{}]",
+            "atlas: {} nodes x {} bands, {}^2 FFTs: {:.1} ms (median of {}) on {} [{}], built on the {}",
             r["nodes"],
             r["bands"],
             a.grid_n,
             r["build_ms"].as_f64().unwrap_or(0.0),
             args.repeats.max(1),
             r["adapter"],
-            r["backend"]
+            r["backend"],
+            r["builder"]
         );
     }
     Ok(())
