@@ -96,6 +96,91 @@ pub struct IwcParams {
     pub max_iterations: u32,
 }
 
+/// The sums of one IWC window.
+#[derive(Clone, Copy, Default)]
+struct WindowSums {
+    s0: f64,
+    sx: f64,
+    sy: f64,
+    n: usize,
+    vx: f64,
+    vy: f64,
+    m2: f64,
+}
+
+/// What an IWC window is taken with: the image, its background, the pixels left out.
+struct WindowInput<'a, T: Pixel> {
+    img: &'a Image<'a, T>,
+    level: f64,
+    noise: f64,
+    gain: Option<f64>,
+    exclude: &'a [u32],
+    /// Half-side, px.
+    r: i64,
+    /// 2σ_w².
+    two_sw2: f64,
+}
+
+impl<T: Pixel> WindowInput<'_, T> {
+    /// The window's sums around c (`None`: the window misses the frame) and whether it is cut
+    /// by the frame's edge. `FULL` false sums only Σgs, Σgs·dx, Σgs·dy (what a step needs);
+    /// true also the pixel count, the propagated variances and the second moment, with the
+    /// first three summed by the same operations in the same order (the same bits).
+    fn sums<const FULL: bool>(
+        &self,
+        (cx, cy): (f64, f64),
+        gx: &mut Vec<f64>,
+    ) -> Option<(WindowSums, bool)> {
+        let img = self.img;
+        let (w, h) = (img.width() as i64, img.height() as i64);
+        let r = self.r;
+        let (ix, iy) = (cx.round() as i64, cy.round() as i64);
+        let (x0, x1, y0, y1) = (
+            (ix - r).max(0),
+            (ix + r).min(w - 1),
+            (iy - r).max(0),
+            (iy + r).min(h - 1),
+        );
+        if x0 > x1 || y0 > y1 {
+            return None;
+        }
+        let edge = ix - r < 0 || iy - r < 0 || ix + r >= w || iy + r >= h;
+        let mut t = WindowSums::default();
+        // The window is separable: one exp per column and per row.
+        gx.clear();
+        gx.extend((x0..=x1).map(|x| (-(x as f64 - cx).powi(2) / self.two_sw2).exp()));
+        for y in y0..=y1 {
+            let dy = y as f64 - cy;
+            let gy = (-(dy * dy) / self.two_sw2).exp();
+            let row = &img.row(y as usize)[x0 as usize..=x1 as usize];
+            for (i, v) in row.iter().enumerate() {
+                let raw = f64::from(v.value());
+                let x = x0 + i as i64;
+                if !raw.is_finite()
+                    || (!self.exclude.is_empty()
+                        && self.exclude.binary_search(&((y * w + x) as u32)).is_ok())
+                {
+                    continue;
+                }
+                let s = raw - self.level;
+                let dx = x as f64 - cx;
+                let g = gx[i] * gy;
+                t.s0 += g * s;
+                t.sx += g * s * dx;
+                t.sy += g * s * dy;
+                if FULL {
+                    t.n += 1;
+                    let v = pixel_variance(s, self.noise, self.gain) * g * g;
+                    t.vx += v * dx * dx;
+                    t.vy += v * dy * dy;
+                    t.m2 += g * s * (dx * dx + dy * dy);
+                }
+            }
+        }
+        Some((t, edge))
+    }
+}
+
 /// Iterative intensity-weighted centroid starting from (x, y). `exclude` (sorted flat pixel
 /// indices) are the pixels of the other sources of a blend, left out of the window.
 pub fn iwc<T: Pixel>(
@@ -106,16 +191,23 @@ pub fn iwc<T: Pixel>(
     gain: Option<f64>,
     exclude: &[u32],
 ) -> MomentEstimate {
-    let (w, h) = (img.width() as i64, img.height() as i64);
     let sw2 = p.window_sigma_px * p.window_sigma_px;
     let sp2 = p.psf_sigma_px * p.psf_sigma_px + 1.0 / 12.0;
     let k = (sw2 + sp2) / sw2;
-    let r = (3.0 * p.window_sigma_px).ceil().max(2.0) as i64;
     let (mut cx, mut cy) = start;
     // One background value for the window (the maps vary over tens of px).
     let (level, noise) = bg.at(cx, cy);
+    let input = WindowInput {
+        img,
+        level,
+        noise,
+        gain,
+        exclude,
+        r: (3.0 * p.window_sigma_px).ceil().max(2.0) as i64,
+        two_sw2: 2.0 * sw2,
+    };
     let mut flags = FLAG_NOT_CONVERGED;
-    let mut gx: Vec<f64> = Vec::with_capacity(2 * r as usize + 1);
+    let mut gx: Vec<f64> = Vec::with_capacity(2 * input.r as usize + 1);
     let mut est = MomentEstimate {
         x_px: cx,
         y_px: cy,
@@ -126,69 +218,27 @@ pub fn iwc<T: Pixel>(
         width_px: f64::NAN,
         flags: 0,
     };
-    for _ in 0..p.max_iterations {
-        let (ix, iy) = (cx.round() as i64, cy.round() as i64);
-        let (x0, x1, y0, y1) = (
-            (ix - r).max(0),
-            (ix + r).min(w - 1),
-            (iy - r).max(0),
-            (iy + r).min(h - 1),
-        );
-        if x0 > x1 || y0 > y1 {
-            break;
-        }
-        if ix - r < 0 || iy - r < 0 || ix + r >= w || iy + r >= h {
-            flags |= FLAG_EDGE;
-        }
-        let (mut s0, mut sx, mut sy, mut n) = (0.0, 0.0, 0.0, 0usize);
-        let (mut vx, mut vy, mut m2) = (0.0, 0.0, 0.0);
-        // The window is separable: one exp per column and per row.
-        gx.clear();
-        gx.extend((x0..=x1).map(|x| (-(x as f64 - cx).powi(2) / (2.0 * sw2)).exp()));
-        for y in y0..=y1 {
-            let dy = y as f64 - cy;
-            let gy = (-(dy * dy) / (2.0 * sw2)).exp();
-            let row = &img.row(y as usize)[x0 as usize..=x1 as usize];
-            for (i, v) in row.iter().enumerate() {
-                let raw = f64::from(v.value());
-                let x = x0 + i as i64;
-                if !raw.is_finite()
-                    || (!exclude.is_empty() && exclude.binary_search(&((y * w + x) as u32)).is_ok())
-                {
-                    continue;
-                }
-                let s = raw - level;
-                let dx = x as f64 - cx;
-                let g = gx[i] * gy;
-                s0 += g * s;
-                sx += g * s * dx;
-                sy += g * s * dy;
-                n += 1;
-                let v = pixel_variance(s, noise, gain) * g * g;
-                vx += v * dx * dx;
-                vy += v * dy * dy;
-                m2 += g * s * (dx * dx + dy * dy);
-            }
-        }
-        if s0.is_nan() || s0 <= 0.0 {
-            break;
-        }
-        let (mx, my) = (sx / s0, sy / s0);
+    // The estimate of the window around c, from its complete sums.
+    let complete = |c: (f64, f64), gx: &mut Vec<f64>| -> MomentEstimate {
+        let (t, _) = input
+            .sums::<true>(c, gx)
+            .expect("a window that held a step holds its sums");
+        let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
         // The step's derivative with respect to each pixel value is k·g·(x − c)/Σgs.
-        est = MomentEstimate {
-            x_px: cx + k * mx,
-            y_px: cy + k * my,
+        MomentEstimate {
+            x_px: c.0 + k * mx,
+            y_px: c.1 + k * my,
             // The flux from the windowed sum: Σg·s = F·σ_w²/(σ_w² + σ_p²) for a Gaussian, so
             // F = k·Σg·s. Weighted by the window (Σg = 2πσ_w², 14 px at σ_w = 1.5 px) it feels
             // an error of the background 9× less than the box's plain sum (121 px), which
             // read an SNR-10 star's flux 8 % low on the benchmark's crowded frames.
-            sum_adu: k * s0,
-            pixels: n,
-            sigma_x_px: k * vx.sqrt() / s0,
-            sigma_y_px: k * vy.sqrt() / s0,
+            sum_adu: k * t.s0,
+            pixels: t.n,
+            sigma_x_px: k * t.vx.sqrt() / t.s0,
+            sigma_y_px: k * t.vy.sqrt() / t.s0,
             // Windowed second moment: σ_m² = σ_w²σ_p²/(σ_w² + σ_p²) → σ_p² = σ_w²σ_m²/(σ_w² − σ_m²).
             width_px: {
-                let sm2 = m2 / (2.0 * s0);
+                let sm2 = t.m2 / (2.0 * t.s0);
                 if sm2 < sw2 {
                     (sw2 * sm2 / (sw2 - sm2) - 1.0 / 12.0).max(0.0).sqrt()
                 } else {
@@ -196,14 +246,40 @@ pub fn iwc<T: Pixel>(
                 }
             },
             flags: 0,
+        }
+    };
+    // Each step needs only the window's first three sums; the uncertainties, the count and
+    // the width are summed (to the same bits) only for the iterate returned: the one whose
+    // step converges, the last, or the one before a window that holds no flux.
+    let mut previous: Option<(f64, f64)> = None;
+    for it in 0..p.max_iterations {
+        let Some((t, edge)) = input.sums::<false>((cx, cy), &mut gx) else {
+            if let Some(c) = previous {
+                est = complete(c, &mut gx);
+            }
+            break;
         };
-        let step = (k * mx).hypot(k * my);
-        cx = est.x_px;
-        cy = est.y_px;
-        if step < p.tolerance_px {
-            flags &= !FLAG_NOT_CONVERGED;
+        if edge {
+            flags |= FLAG_EDGE;
+        }
+        if t.s0.is_nan() || t.s0 <= 0.0 {
+            if let Some(c) = previous {
+                est = complete(c, &mut gx);
+            }
             break;
         }
+        let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
+        let step = (k * mx).hypot(k * my);
+        if step < p.tolerance_px || it + 1 == p.max_iterations {
+            est = complete((cx, cy), &mut gx);
+            if step < p.tolerance_px {
+                flags &= !FLAG_NOT_CONVERGED;
+            }
+            break;
+        }
+        previous = Some((cx, cy));
+        cx += k * mx;
+        cy += k * my;
     }
     est.flags = flags;
     est
