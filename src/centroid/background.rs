@@ -63,6 +63,8 @@ pub struct BackgroundMap {
     column_tile: Vec<(u32, f32)>,
     /// The weights of `column_tile` alone (contiguous, for the vectorised rows).
     column_weight: Vec<f32>,
+    /// The runs of columns of one tile column in `column_tile`: (first column, end, tile).
+    column_runs: Vec<(usize, usize, usize)>,
 }
 
 /// Clipped median and σ of one tile.
@@ -88,6 +90,7 @@ impl BackgroundMap {
             noise: vec![noise as f32],
             column_tile: Vec::new(),
             column_weight: Vec::new(),
+            column_runs: Vec::new(),
         })
     }
 
@@ -99,6 +102,16 @@ impl BackgroundMap {
             })
             .collect();
         self.column_weight = self.column_tile.iter().map(|c| c.1).collect();
+        // The tile index rises with x: its runs, found once (a row's bisection for each run
+        // was half of `row_into`'s time).
+        self.column_runs.clear();
+        let mut x = 0;
+        while x < self.width {
+            let i0 = self.column_tile[x].0;
+            let end = x + self.column_tile[x..].partition_point(|c| c.0 == i0);
+            self.column_runs.push((x, end, i0 as usize));
+            x = end;
+        }
         self
     }
 
@@ -152,6 +165,7 @@ impl BackgroundMap {
                 .collect(),
             column_tile: Vec::new(),
             column_weight: Vec::new(),
+            column_runs: Vec::new(),
         }))
     }
 
@@ -182,8 +196,7 @@ impl BackgroundMap {
     }
 
     /// Fills `level` and `noise` (each `width` long) with row `y` of the maps: per run of
-    /// columns between two tile centres (found by bisection: the tile index rises with x), a
-    /// linear ramp (no allocation, vectorisable; inlined, so compiled for the caller's
+    /// columns between two tile centres (`column_runs`), a linear ramp (no allocation, vectorisable; inlined, so compiled for the caller's
     /// features).
     #[inline]
     pub fn row_into(&self, y: usize, level: &mut [f32], noise: &mut [f32]) {
@@ -195,11 +208,7 @@ impl BackgroundMap {
             let i = i.min(tx - 1);
             (1.0 - fy) * m[j0 * tx + i] + fy * m[j1 * tx + i]
         };
-        let mut x = 0;
-        while x < self.width {
-            let i0 = self.column_tile[x].0;
-            let end = x + self.column_tile[x..].partition_point(|c| c.0 == i0);
-            let i0 = i0 as usize;
+        for &(x, end, i0) in &self.column_runs {
             let (l0, l1) = (at(&self.level, i0), at(&self.level, i0 + 1));
             let (n0, n1) = (at(&self.noise, i0), at(&self.noise, i0 + 1));
             for ((l, n), &fx) in level[x..end]
@@ -210,7 +219,6 @@ impl BackgroundMap {
                 *l = l0 + fx * (l1 - l0);
                 *n = n0 + fx * (n1 - n0);
             }
-            x = end;
         }
     }
 
