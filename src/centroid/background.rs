@@ -372,19 +372,22 @@ fn band_stats<T: Pixel>(
     s.out.clear();
     s.out.resize(tx, [0, 0]);
     let row_step = if bh >= 16 { 2 } else { 1 };
-    for y in (y0..y1).step_by(row_step) {
-        let row = img.row(y);
-        for i in 0..tx {
-            let Some([_, _, origin, delta]) = s.range[i] else {
-                continue;
-            };
-            let (x0, x1) = cols(i);
+    // A tile at a time over the band's rows: its 4 KB of histograms stay in L1 (a row at a
+    // time across all tiles kept 128 KB of them in use), and the band's rows (256 KB at
+    // 2048 px) in L2. The same counts.
+    for i in 0..tx {
+        let Some([_, _, origin, delta]) = s.range[i] else {
+            continue;
+        };
+        let (x0, x1) = cols(i);
+        let hist = &mut s.hist4[i * 4 * HISTOGRAM_BINS..(i + 1) * 4 * HISTOGRAM_BINS];
+        for y in (y0..y1).step_by(row_step) {
             T::histogram(
-                &row[x0..x1],
+                &img.row(y)[x0..x1],
                 HISTOGRAM_BINS,
                 origin,
                 delta,
-                &mut s.hist4[i * 4 * HISTOGRAM_BINS..(i + 1) * 4 * HISTOGRAM_BINS],
+                hist,
                 &mut s.out[i],
             );
         }

@@ -76,6 +76,46 @@ impl Pixel for u16 {
             return;
         }
         let first = first as i64;
+        if bins == 256 && hist.len() == 4 * 256 {
+            // The background's 256 bins as four fixed arrays: a bin index below 256 needs no
+            // bounds check, and the four are picked by position in the chunk, not by j & 3.
+            let (h01, h23) = hist.split_at_mut(512);
+            let (h0, h1) = h01.split_at_mut(256);
+            let (h2, h3) = h23.split_at_mut(256);
+            let h: [&mut [u32; 256]; 4] = [
+                h0.try_into().expect("256 bins"),
+                h1.try_into().expect("256 bins"),
+                h2.try_into().expect("256 bins"),
+                h3.try_into().expect("256 bins"),
+            ];
+            let mut count = |h: &mut [u32; 256], v: u16| {
+                let k = i64::from(v) - first;
+                if (k as u64) < 256 {
+                    h[k as usize] += 1;
+                } else if k < 0 {
+                    out[0] += 1;
+                } else {
+                    out[1] += 1;
+                }
+            };
+            let [h0, h1, h2, h3] = h;
+            let mut quads = row.chunks_exact(4);
+            for q in &mut quads {
+                count(h0, q[0]);
+                count(h1, q[1]);
+                count(h2, q[2]);
+                count(h3, q[3]);
+            }
+            for (j, &v) in quads.remainder().iter().enumerate() {
+                let hj: &mut [u32; 256] = match j {
+                    0 => h0,
+                    1 => h1,
+                    _ => h2,
+                };
+                count(hj, v);
+            }
+            return;
+        }
         for (j, &v) in row.iter().enumerate() {
             let k = i64::from(v) - first;
             if (k as u64) < bins as u64 {
