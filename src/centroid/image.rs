@@ -217,4 +217,41 @@ mod tests {
         let img = Image::new(2, 1, &[1.0f32, 2.0]).unwrap();
         assert_eq!(img.get(1, 0), 2.0);
     }
+
+    /// The u16 fast path (four fixed 256-bin arrays) counts exactly what the general f32 path
+    /// counts, bin by bin and out of range, for rows of every length mod 4; a histogram that
+    /// put one value in the wrong bin must fail.
+    #[test]
+    fn u16_histogram_matches_the_general_one() {
+        let mut state = 12345u64;
+        let mut next = || {
+            state = state
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (state >> 33) as u16
+        };
+        for len in [61usize, 62, 63, 64, 1, 2, 3] {
+            let row: Vec<u16> = (0..len).map(|_| 900 + next() % 300).collect();
+            // Bins [1000 − ½ + k) of one ADU: values below 1000 and above 1255 fall outside.
+            let origin = 999.5;
+            let (mut a, mut b) = (vec![0u32; 4 * 256], vec![0u32; 4 * 256]);
+            let (mut oa, mut ob) = ([0u32; 2], [0u32; 2]);
+            <u16 as Pixel>::histogram(&row, 256, origin, 1.0, &mut a, &mut oa);
+            histogram_f32(&row, 256, origin, 1.0, &mut b, &mut ob);
+            let merge = |h: &[u32]| -> Vec<u32> {
+                (0..256)
+                    .map(|k| (0..4).map(|j| h[j * 256 + k]).sum())
+                    .collect()
+            };
+            assert_eq!(merge(&a), merge(&b), "len {len}");
+            assert_eq!(oa, ob, "len {len}");
+            assert_eq!(a, b, "len {len}: the same sub-histogram per position");
+            let mut wrong = merge(&b);
+            if let Some(k) = wrong.iter().position(|&c| c > 0) {
+                wrong[k] -= 1;
+                wrong[(k + 1) % 256] += 1;
+                assert_ne!(merge(&a), wrong, "self-test");
+            }
+        }
+    }
 }
