@@ -511,10 +511,17 @@ fn split<T: Pixel>(
             }
         }
     }
-    // Steepest ascent: each pixel's parent is its highest neighbour, ties broken by index.
-    let key = |i: usize| (v[i], i);
-    let higher = |a: (f64, usize), b: (f64, usize)| a.0 > b.0 || (a.0 == b.0 && a.1 > b.1);
+    // Steepest ascent: each pixel's parent is its highest neighbour, ties broken by index. On
+    // a copy of the grid framed by a row and a column of NaN each side, so that every pixel
+    // has its eight neighbours without a bounds test (the frame's NaN are skipped like the
+    // component's own); its indices keep the grid's order, so the ties break alike.
     let n = bw * bh;
+    let pw = bw + 2;
+    let mut vp = vec![f64::NAN; pw * (bh + 2)];
+    for (y, line) in v.chunks(bw).enumerate() {
+        vp[(y + 1) * pw + 1..][..bw].copy_from_slice(line);
+    }
+    let offsets = NEIGHBOURS.map(|(dx, dy)| dy as isize * pw as isize + dx as isize);
     let mut up = vec![usize::MAX; n];
     let mut peaks = Vec::new();
     for i in 0..n {
@@ -522,17 +529,17 @@ fn split<T: Pixel>(
             continue;
         }
         let (x, y) = (i % bw, i / bw);
-        let mut best = i;
-        for (dx, dy) in NEIGHBOURS {
-            let (nx, ny) = (x as i64 + dx, y as i64 + dy);
-            if nx < 0 || ny < 0 || nx >= bw as i64 || ny >= bh as i64 {
-                continue;
-            }
-            let j = ny as usize * bw + nx as usize;
-            if !v[j].is_nan() && higher(key(j), key(best)) {
-                best = j;
+        let ip = (y + 1) * pw + x + 1;
+        let (mut best, mut best_v) = (ip, vp[ip]);
+        for o in offsets {
+            let j = ip.wrapping_add_signed(o);
+            let vj = vp[j];
+            // (vj, j) above (best_v, best); NaN compares false both ways.
+            if vj > best_v || (vj == best_v && j > best) {
+                (best, best_v) = (j, vj);
             }
         }
+        let best = (best / pw - 1) * bw + best % pw - 1;
         up[i] = best;
         if best == i {
             peaks.push(i);
