@@ -196,8 +196,8 @@ impl BackgroundMap {
     }
 
     /// Fills `level` and `noise` (each `width` long) with row `y` of the maps: per run of
-    /// columns between two tile centres (`column_runs`), a linear ramp (no allocation, vectorisable; inlined, so compiled for the caller's
-    /// features).
+    /// columns between two tile centres (`column_runs`), a linear ramp (no allocation,
+    /// vectorisable; inlined, so compiled for the caller's features).
     #[inline]
     pub fn row_into(&self, y: usize, level: &mut [f32], noise: &mut [f32]) {
         let (j0, fy) = locate(&self.centre_y, y as f64);
@@ -312,7 +312,8 @@ struct BandScratch {
 /// pixels over m₀ ± 8σ₀ (every other row of a tile of 16 rows or more: 2048 samples of a 64-px
 /// tile put the median's standard error at 1.25σ/√2048 = 0.03σ), clipped and read by
 /// [`clipped_stats`].
-/// Both passes walk the band's rows in order, every tile of a row in turn.
+/// The subsample walks the band's rows in order, every tile of a row in turn; the histograms
+/// go a tile at a time over the band's rows (the band is in L2, a tile's histograms in L1).
 fn band_stats<T: Pixel>(
     img: &Image<T>,
     tile: usize,
@@ -366,7 +367,7 @@ fn band_stats<T: Pixel>(
         }
         s.range.push(histogram_range::<T>(rough));
     }
-    // The histograms, row by row.
+    // The histograms.
     s.hist4.clear();
     s.hist4.resize(tx * 4 * HISTOGRAM_BINS, 0);
     s.out.clear();
