@@ -242,6 +242,49 @@ pub(super) trait Objective {
     fn normal(&mut self, p: &[f64]) -> (Vec<f64>, Vec<f64>);
 }
 
+/// The normal equations JᵀWJ and JᵀW·r summed a pixel at a time, for [`Objective::normal`]:
+/// the lower triangle accumulated, mirrored once at the end.
+pub(super) struct NormalEquations {
+    n: usize,
+    a: Vec<f64>,
+    b: Vec<f64>,
+}
+
+impl NormalEquations {
+    /// Zero equations in `n` parameters.
+    pub(super) fn new(n: usize) -> Self {
+        Self {
+            n,
+            a: vec![0.0; n * n],
+            b: vec![0.0; n],
+        }
+    }
+
+    /// Adds a pixel of weight `w`, residual `r` and model gradient `g`.
+    #[inline]
+    pub(super) fn add(&mut self, w: f64, r: f64, g: &[f64]) {
+        let n = self.n;
+        for (j, (&gj, bj)) in g[..n].iter().zip(&mut self.b).enumerate() {
+            let wg = w * gj;
+            *bj += wg * r;
+            for (a, &gk) in self.a[j * n..=j * n + j].iter_mut().zip(&g[..=j]) {
+                *a += wg * gk;
+            }
+        }
+    }
+
+    /// (JᵀWJ row-major, JᵀW·r).
+    pub(super) fn finish(mut self) -> (Vec<f64>, Vec<f64>) {
+        let n = self.n;
+        for j in 0..n {
+            for k in 0..j {
+                self.a[k * n + j] = self.a[j * n + k];
+            }
+        }
+        (self.a, self.b)
+    }
+}
+
 /// Levenberg–Marquardt from `p0` over `npix` pixels: two passes (the weights refreshed from
 /// the model before each), each of up to 100 steps with the damping λ ×10 on a refused trial
 /// (singular, not `valid`, or raising χ²) and ×0.1 on an accepted one, a pass ending when no
@@ -355,23 +398,12 @@ impl Objective for PixelObjective<'_, '_> {
     fn normal(&mut self, p: &[f64]) -> (Vec<f64>, Vec<f64>) {
         let (model, data, n) = (self.model, self.data, p.len());
         let g = &mut self.g;
-        let (mut a, mut b) = (vec![0.0; n * n], vec![0.0; n]);
+        let mut eq = NormalEquations::new(n);
         for (i, &wi) in self.weights.iter().enumerate() {
             let r = data.value[i] - model.eval(p, data.x[i], data.y[i], g);
-            for j in 0..n {
-                let wg = wi * g[j];
-                b[j] += wg * r;
-                for k in 0..=j {
-                    a[j * n + k] += wg * g[k];
-                }
-            }
+            eq.add(wi, r, g);
         }
-        for j in 0..n {
-            for k in 0..j {
-                a[k * n + j] = a[j * n + k];
-            }
-        }
-        (a, b)
+        eq.finish()
     }
 }
 

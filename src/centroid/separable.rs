@@ -13,7 +13,8 @@
 //! solution is the same to rounding; `tests` check it against [`fit::fit`] on noisy stamps.
 
 use crate::centroid::fit::{
-    levenberg_marquardt, AxisTable, FitModel, FitResult, Objective, Stamp, TRAIL_STEPS,
+    levenberg_marquardt, AxisTable, FitModel, FitResult, NormalEquations, Objective, Stamp,
+    TRAIL_STEPS,
 };
 
 /// The components' 1-D tables at the parameters they were last filled for.
@@ -238,7 +239,7 @@ impl Objective for TableObjective<'_, '_> {
         let (st, model, n) = (self.st, self.model, p.len());
         self.tables.fill(model, st, p);
         let (t, g) = (&self.tables, &mut self.g);
-        let (mut a, mut b) = (vec![0.0; n * n], vec![0.0; n]);
+        let mut eq = NormalEquations::new(n);
         for j in 0..st.h {
             for i in 0..st.w {
                 let k = j * st.w + i;
@@ -247,22 +248,10 @@ impl Objective for TableObjective<'_, '_> {
                     continue;
                 }
                 let r = v - t.eval(model, p, i, j, g);
-                let wi = self.weights[k];
-                for r_ in 0..n {
-                    let wg = wi * g[r_];
-                    b[r_] += wg * r;
-                    for c_ in 0..=r_ {
-                        a[r_ * n + c_] += wg * g[c_];
-                    }
-                }
+                eq.add(self.weights[k], r, g);
             }
         }
-        for r_ in 0..n {
-            for c_ in 0..r_ {
-                a[c_ * n + r_] = a[r_ * n + c_];
-            }
-        }
-        (a, b)
+        eq.finish()
     }
 }
 
