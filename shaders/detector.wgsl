@@ -25,9 +25,11 @@
 // Bindings: 0 params (uniform), 1 expected_e (band, f32), 2 frame_adu (band, packed u16 pairs),
 // 3 ptrs (the list's length, atomic, then band-local pair indices), 4 column_offset_adu (per
 // column bias offsets of the fixed pattern, f32), 5 bg_cdf (uniform: Poisson CDF of the
-// background mean, 64 entries, padded with 2.0): pixels without signal (most of a frame) invert
-// it by a 6-step binary search instead of a ~lambda-step loop; 6 columns (uniform: the column
-// offsets again, for UNIFORM_COLUMNS); 7 and 8 the band's signal and pattern as textures.
+// background mean, 64 entries, padded with 2.0, up to 64 tables of a ladder): pixels without
+// signal (most of a frame) invert it by its guide (binding 9) or, with SENSOR, by a 6-step
+// binary search instead of a ~lambda-step loop; 6 columns (uniform: the column
+// offsets again, for UNIFORM_COLUMNS); 7 and 8 the band's signal and pattern as textures; 9
+// the guide table of the background's table 0 (uniform, `background_guided`).
 
 struct DetectorParams {
     band_pixel0: u32,
@@ -120,6 +122,44 @@ fn background_inversion(u: f32, base: u32) -> f32 {
     if (u > bg_cdf(k + 1u)) { k = k + 2u; }
     if (u > bg_cdf(k)) { k = k + 1u; }
     return f32(k - base);
+}
+
+// The guide table of table 0 (model::detector::background_guide, which says why each step is
+// exact; the plain variant's search): BACKGROUND_GUIDE_LEN u32, 16 KiB of uniforms. Entry i,
+// for the 21-bit words m with m >> 9 == i: bits 22-27 the smallest k with table[k] >= i/G,
+// bits 0-21 the threshold T of the one table value inside the bucket (2^22 - 1 for none: the
+// count is k + (2m + 1 > T)), GUIDE_SEARCH when two or more lie inside (the tails only).
+const BACKGROUND_GUIDE_LEN: u32 = 4096u;
+const GUIDE_SEARCH: u32 = 0x80000000u;
+const GUIDE_THRESHOLD: u32 = 0x3FFFFFu;
+struct BackgroundGuide {
+    v: array<vec4<u32>, 1024>,
+}
+@group(0) @binding(9) var<uniform> bg_guide_block: BackgroundGuide;
+
+fn bg_guide(i: u32) -> u32 {
+    return bg_guide_block.v[i / 4u][i % 4u];
+}
+
+// Both pixels' counts of table 0 by its guide, from their 21-bit words `m` (uniforms `u`):
+// the same k as `background_inversion` (model::detector::guided_lower_bound mirrors this and
+// is tested against the bisection for every word), from one uniform gather a pixel where the
+// bisection made six; the step loop runs only while some lane's bucket holds two table
+// values (a few buckets of the tails).
+fn background_guided(m: vec2<u32>, u: vec2<f32>) -> vec2<f32> {
+    let g = vec2<u32>(bg_guide(m.x >> 9u), bg_guide(m.y >> 9u));
+    var k = (g >> vec2<u32>(22u)) & vec2<u32>(0x3Fu);
+    var go = (g & vec2<u32>(GUIDE_SEARCH)) != vec2<u32>(0u);
+    let above = (2u * m + 1u) > (g & vec2<u32>(GUIDE_THRESHOLD));
+    k = select(k, k + 1u, above & !go);
+    loop {
+        if (!any(go)) {
+            break;
+        }
+        go = go & (u > vec2<f32>(bg_cdf(k.x), bg_cdf(k.y)));
+        k = select(k, k + 1u, go);
+    }
+    return vec2<f32>(k);
 }
 
 const PURPOSE_PIXEL_PAIR: u32 = 1u;
@@ -241,22 +281,24 @@ fn poisson_inversion2(lambda: vec2<f32>, u: vec2<f32>) -> vec2<f32> {
 // pass's excess over the background) the second, with the pair's residual words `u_res`.
 // Without: the sequential inversion of the whole mean (compiled out where the tables exist:
 // lavapipe runs code no lane takes).
-fn shot_noise_pair(s: vec2<f32>, lambda: vec2<f32>, u_inv: vec2<f32>, u_res: vec2<f32>, pair: u32) -> vec2<f32> {
+fn shot_noise_pair(s: vec2<f32>, lambda: vec2<f32>, m_inv: vec2<u32>, u_inv: vec2<f32>, u_res: vec2<f32>, pair: u32) -> vec2<f32> {
     if (BACKGROUND_TABLES) {
         // Only a sensor's pattern makes a ladder (without one, T = 1 and j = 0): the plain
-        // variant keeps table 0's constant first index, which lavapipe loads without a
-        // gather (the ladder's arithmetic and gathers cost it time; BENCHMARKS.md).
-        var j = vec2<f32>(0.0);
+        // variant searches table 0 by its guide (the ladder's arithmetic and gathers cost
+        // lavapipe time; BENCHMARKS.md).
         var rest = s;
+        var n: vec2<f32>;
         if (SENSOR) {
             let top = f32(max(params.tables, 1u) - 1u);
-            j = clamp(floor(s * params.inv_table_step), vec2<f32>(0.0), vec2<f32>(top));
+            let j = clamp(floor(s * params.inv_table_step), vec2<f32>(0.0), vec2<f32>(top));
             rest = s - j * params.table_step_e;
+            n = vec2<f32>(
+                background_inversion(u_inv.x, u32(j.x) * 64u),
+                background_inversion(u_inv.y, u32(j.y) * 64u),
+            );
+        } else {
+            n = background_guided(m_inv, u_inv);
         }
-        let n = vec2<f32>(
-            background_inversion(u_inv.x, u32(j.x) * 64u),
-            background_inversion(u_inv.y, u32(j.y) * 64u),
-        );
         // A rest <= 0 (none, a dead pixel's -1) draws nothing: its inversion gives 0.
         return n + poisson_inversion2(max(rest, vec2<f32>(0.0)), u_res);
     }
@@ -310,17 +352,19 @@ fn uniform21(k: u32) -> f32 {
 // uniforms, and one Box-Muller pair `z` for their read noise. PTRS draws its own streams.
 struct PairDraw {
     inv: vec2<f32>,
+    inv_bits: vec2<u32>,
     res: vec2<f32>,
     z: vec2<f32>,
 }
 
 fn pair_draw(pair: u32) -> PairDraw {
-    var d = PairDraw(vec2<f32>(0.5), vec2<f32>(0.5), vec2<f32>(0.0));
+    var d = PairDraw(vec2<f32>(0.5), vec2<u32>(0u), vec2<f32>(0.5), vec2<f32>(0.0));
     var w = vec4<u32>(0u);
     if (params.flags != 0u) {
         w = philox4x32_10(vec4<u32>(pair, params.frame, PURPOSE_PIXEL_PAIR, 0u), key());
     }
     let top = w >> vec4<u32>(11u);
+    d.inv_bits = top.xy;
     d.inv = vec2<f32>(uniform21(top.x), uniform21(top.y));
     d.res = vec2<f32>(
         uniform21((w.x & 0x7FFu) | ((w.y & 0x3FFu) << 11u)),
@@ -409,7 +453,7 @@ fn digitise_pair(local_pair: u32, s: vec2<f32>, with_ptrs: bool) -> u32 {
                 shot_noise(lambda.y, d.inv.y, pair, 1u, true),
             );
         } else {
-            n = shot_noise_pair(s, lambda, d.inv, d.res, pair);
+            n = shot_noise_pair(s, lambda, d.inv_bits, d.inv, d.res, pair);
         }
     }
     let adu0 = digitise(s0, n.x, d.z.x, col0);

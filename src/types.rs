@@ -132,6 +132,13 @@ pub const FLAG_BACKGROUND_CDF: u32 = 4;
 pub const FLAG_BLOOMING: u32 = 8;
 /// Entries of the background CDF table (a 6-step binary search).
 pub const BACKGROUND_CDF_LEN: usize = 64;
+/// Buckets of the guide table of the background's CDF (`model::detector::background_guide`):
+/// 4,096 u32 entries, 16 KiB of uniforms. A power of two, so that a 21-bit uniform's bucket is
+/// its top 12 bits.
+pub const BACKGROUND_GUIDE_LEN: usize = 4096;
+/// Bit of a guide entry: two or more CDF values fall inside the bucket, so the search steps
+/// on through the table from the entry's k.
+pub const GUIDE_SEARCH: u32 = 1 << 31;
 /// Most tables in the ladder of background tables (`model::detector::set_background`):
 /// 64 × 64 f32, 16 KiB of uniforms (the smallest uniform binding an adapter may offer).
 pub const MAX_BACKGROUND_TABLES: usize = 64;

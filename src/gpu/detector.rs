@@ -10,8 +10,11 @@ use crate::gpu::pipeline::{fold_groups, uniform, Binding, GrowBuffer, Stage};
 pub use crate::gpu::plan::{extra_words, pair_texture_rows, PAIR_TEXTURE_WIDTH};
 use crate::gpu::plan::{BandDetector, SensorPlan};
 use crate::gpu::shaders::{self, DetectorVariant};
+use crate::model::detector::background_guide;
 use crate::model::sensor::FixedPattern;
-use crate::types::{BACKGROUND_CDF_LEN, FLAG_BACKGROUND_CDF, MAX_BACKGROUND_TABLES};
+use crate::types::{
+    BACKGROUND_CDF_LEN, BACKGROUND_GUIDE_LEN, FLAG_BACKGROUND_CDF, MAX_BACKGROUND_TABLES,
+};
 
 /// Invocations per detector workgroup (one pixel pair each).
 const WORKGROUP: u32 = 64;
@@ -158,6 +161,10 @@ pub struct DetectorPipeline {
     /// What `words` and the pattern texture hold.
     resident: Option<Resident>,
     cdf: GrowBuffer,
+    /// The guide table of the background's table 0 (a uniform block of
+    /// [`BACKGROUND_GUIDE_LEN`] u32), and the table it was written for.
+    guide: wgpu::Buffer,
+    guide_of: Option<Vec<f32>>,
     /// The column offsets as a uniform block ([`shaders::MAX_UNIFORM_COLUMNS`] f32), written
     /// with `words`.
     columns: wgpu::Buffer,
@@ -178,6 +185,13 @@ impl DetectorPipeline {
             words: GrowBuffer::new("starplate.detector.sensor_words", usage),
             resident: None,
             cdf: GrowBuffer::new("starplate.detector.bg_cdf", uniform_usage),
+            guide: ctx.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("starplate.detector.bg_guide"),
+                size: 4 * BACKGROUND_GUIDE_LEN as u64,
+                usage: uniform_usage,
+                mapped_at_creation: false,
+            }),
+            guide_of: None,
             columns: ctx.device.create_buffer(&wgpu::BufferDescriptor {
                 label: Some("starplate.detector.columns"),
                 size: 4 * u64::from(shaders::MAX_UNIFORM_COLUMNS),
@@ -214,6 +228,7 @@ impl DetectorPipeline {
             Uniform,
             TextureFloat,
             TextureUint,
+            Uniform,
         ];
         let src = shaders::detector(ctx.caps, key);
         // The five entry points compile side by side (a variant is compiled in a frame, the
@@ -357,6 +372,12 @@ impl DetectorPipeline {
         if let Some(t) = &table {
             ctx.queue.write_buffer(&cdf, 0, bytemuck::cast_slice(t));
             params.flags |= FLAG_BACKGROUND_CDF;
+            let t0 = &t[..BACKGROUND_CDF_LEN];
+            if self.guide_of.as_deref() != Some(t0) {
+                ctx.queue
+                    .write_buffer(&self.guide, 0, bytemuck::cast_slice(&background_guide(t0)));
+                self.guide_of = Some(t0.to_vec());
+            }
         }
         // lists: PTRS (1 + pairs), bloom (1 + 3·width), redo (1 + pairs).
         params.bloom0 = 1 + pairs;
@@ -371,6 +392,7 @@ impl DetectorPipeline {
         }
         let u = uniform(ctx, "starplate.detector.params", &params);
         let columns = self.columns.clone();
+        let guide = self.guide.clone();
         let (signal_tex, signal_view, _) = self.signal.get(ctx, pair_texture_rows(pairs));
         let resources = || {
             let mut r: Vec<wgpu::BindingResource> =
@@ -380,6 +402,7 @@ impl DetectorPipeline {
                     .collect();
             r.push(wgpu::BindingResource::TextureView(&signal_view));
             r.push(wgpu::BindingResource::TextureView(&pattern_view));
+            r.push(guide.as_entire_binding());
             r
         };
         let v = self.variant(ctx, band.variant)?;

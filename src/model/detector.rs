@@ -17,7 +17,8 @@ pub use crate::model::poisson::PTRS_MAX_ATTEMPTS;
 use crate::model::poisson::{poisson_inversion, poisson_ptrs, PTRS_MIN_MEAN_E};
 use crate::model::rng::{box_muller, draw, Counter, Purpose};
 use crate::types::{
-    DetectorParams, BACKGROUND_CDF_LEN, FLAG_READ_NOISE, FLAG_SHOT_NOISE, MAX_BACKGROUND_TABLES,
+    DetectorParams, BACKGROUND_CDF_LEN, BACKGROUND_GUIDE_LEN, FLAG_READ_NOISE, FLAG_SHOT_NOISE,
+    GUIDE_SEARCH, MAX_BACKGROUND_TABLES,
 };
 
 /// The detector's settings, in physical units. [`Detector::params`] turns them into the GPU's
@@ -177,6 +178,78 @@ pub fn background_cdf(lambda: f64) -> Option<Vec<f32>> {
         *last = 2.0;
     }
     Some(v)
+}
+
+/// The guide table of a background table `table` (C. Chen and H. Asau, "On generating random
+/// variates from an empirical distribution", AIIE Transactions 6, 1974; L. Devroye,
+/// *Non-Uniform Random Variate Generation*, 1986, §III.2.4), which the GPU's plain variant
+/// searches instead of bisecting the table: one uniform gather a pixel where the bisection
+/// made six (dependent), and lavapipe loads a gathered uniform lane by lane (BENCHMARKS.md).
+///
+/// The uniform of a pixel is u = (2m + 1)/2²² for its 21-bit word m (`uniform21`). Entry i
+/// covers the words m with ⌊m/2⁹⌋ = i, i.e. u in [i/G, (i+1)/G), G = [`BACKGROUND_GUIDE_LEN`],
+/// and holds, for k_i = the smallest k with table[k] ≥ i/G:
+/// - bits 22–27: k_i. Every k < k_i has table[k] < i/G ≤ u, so the answer (the smallest k
+///   with u ≤ table[k], [`table_lower_bound`]) is at least k_i;
+/// - bits 0–21: T = ⌊table[k_i]·2²²⌋ when table[k_i] < (i+1)/G (a table value inside the
+///   bucket), else 2²² − 1. Since 2m + 1 is an integer, u > table[k_i] ⟺ 2m + 1 > T, so with
+///   one table value in the bucket the answer is k_i + [2m + 1 > T], and with none it is k_i;
+/// - [`GUIDE_SEARCH`]: table[k_i + 1] < (i+1)/G too (two or more values inside, the tails
+///   only): the search steps on from k_i through the table ([`guided_lower_bound`]).
+///
+/// Every comparison is exact (power-of-two fractions, integers below 2²⁴).
+pub fn background_guide(table: &[f32]) -> Vec<u32> {
+    let g = BACKGROUND_GUIDE_LEN as f64;
+    let mut k = 0usize;
+    (0..BACKGROUND_GUIDE_LEN)
+        .map(|i| {
+            let (lo, hi) = (i as f64 / g, (i + 1) as f64 / g);
+            while k + 1 < table.len() && f64::from(table[k]) < lo {
+                k += 1;
+            }
+            let t = f64::from(table[k]);
+            let threshold = if t < hi {
+                (t * GUIDE_SCALE).floor() as u32
+            } else {
+                GUIDE_NONE
+            };
+            let search = k + 1 < table.len() && f64::from(table[k + 1]) < hi;
+            threshold | (k as u32) << 22 | if search { GUIDE_SEARCH } else { 0 }
+        })
+        .collect()
+}
+
+/// 2²²: a 21-bit word m's uniform is (2m + 1)/2²².
+const GUIDE_SCALE: f64 = 4_194_304.0;
+/// A guide entry's threshold when no table value falls inside its bucket: 2²² − 1, which no
+/// 2m + 1 exceeds.
+const GUIDE_NONE: u32 = (1 << 22) - 1;
+
+/// The count of `table`'s entries below `u`: the smallest k with u ≤ table[k] of a monotone
+/// table, which the shader's bisection (`background_inversion`) computes.
+pub fn table_lower_bound(table: &[f32], u: f32) -> u32 {
+    table.iter().filter(|&&c| u > c).count() as u32
+}
+
+/// The shader's guided search (`background_guided`, `shaders/detector.wgsl`), operation for
+/// operation, for the 21-bit word `m` (its uniform `uniform21_f32(m)`).
+pub fn guided_lower_bound(table: &[f32], guide: &[u32], m: u32) -> u32 {
+    let g = guide[(m >> 9) as usize];
+    let mut k = (g >> 22) & 0x3F;
+    if g & GUIDE_SEARCH != 0 {
+        let u = uniform21_f32(m);
+        while u > table[k as usize] {
+            k += 1;
+        }
+    } else if 2 * m + 1 > g & GUIDE_NONE {
+        k += 1;
+    }
+    k
+}
+
+/// A 21-bit word's uniform in f32, as the shader computes it (`uniform21`: exact).
+pub fn uniform21_f32(m: u32) -> f32 {
+    (m as f32 + 0.5) * (1.0 / 2_097_152.0)
 }
 
 /// A signal below this marks a dead pixel (the sensor pass writes −1): no charge.
@@ -369,6 +442,46 @@ mod tests {
             bit_depth: 12,
             shot_noise: false,
             read_noise: false,
+        }
+    }
+
+    #[test]
+    fn the_guided_search_finds_the_bisections_count_for_every_uniform() {
+        // Means across the tables' range (the table stops existing near 30 e⁻), each searched
+        // for all 2²¹ words the shader can draw: exactly the bisection's count, or the frames
+        // would change.
+        for lambda in [0.013, 0.4, 1.0, 2.7, 6.5, 11.0, 17.3, 24.0, 29.5] {
+            let t = background_cdf(lambda).unwrap();
+            let guide = background_guide(&t);
+            assert_eq!(guide.len(), BACKGROUND_GUIDE_LEN);
+            let searching = guide.iter().filter(|&&g| g & GUIDE_SEARCH != 0).count();
+            assert!(searching < 16, "λ {lambda}: {searching} buckets search");
+            let bisect = |m: u32| table_lower_bound(&t, uniform21_f32(m));
+            for m in 0..1u32 << 21 {
+                assert_eq!(
+                    guided_lower_bound(&t, &guide, m),
+                    bisect(m),
+                    "λ {lambda}, m {m}"
+                );
+            }
+            // Self-tests: a guide whose entries never search, or whose thresholds are two
+            // higher (one would miss when no odd 2m + 1 lies between), gets uniforms wrong.
+            let raised = |g: u32| match g & GUIDE_NONE {
+                GUIDE_NONE => g,
+                t => (g & !GUIDE_NONE) | (t + 2).min(GUIDE_NONE),
+            };
+            for broken in [
+                guide.iter().map(|g| g & !GUIDE_SEARCH).collect::<Vec<_>>(),
+                guide.iter().map(|&g| raised(g)).collect(),
+            ] {
+                let wrong = (0..1u32 << 21)
+                    .filter(|&m| guided_lower_bound(&t, &broken, m) != bisect(m))
+                    .count();
+                assert!(
+                    wrong > 0,
+                    "λ {lambda}: a broken guide passed ({searching} searching)"
+                );
+            }
         }
     }
 
