@@ -67,7 +67,9 @@ struct DetectorParams {
 @group(0) @binding(0) var<uniform> params: DetectorParams;
 // The star signal (e-); the sensor's entry points write into it (sensor.wgsl).
 @group(0) @binding(1) var<storage, read_write> expected_e: array<vec2<f32>>;
-@group(0) @binding(2) var<storage, read_write> frame_adu: array<u32>;
+// Two pairs' words a vec2 (the main pass stores both at once; lavapipe pays per store);
+// word p is frame_adu[p / 2][p % 2]. The host pads the buffer to whole vec2s.
+@group(0) @binding(2) var<storage, read_write> frame_adu: array<vec2<u32>>;
 // The PTRS list at 0 (its length, then band-local pair indices), and the sensor's lists.
 @group(0) @binding(3) var<storage, read_write> lists: array<atomic<u32>>;
 // Per column bias offset, ADU, as f32 bits (zeros without a fixed pattern), then with SENSOR
@@ -82,16 +84,18 @@ struct ColumnOffsets {
 }
 @group(0) @binding(6) var<uniform> columns: ColumnOffsets;
 
-// The main pass reads a band's signal and pattern as textures of pixel pairs, PAIR_TEXTURE_WIDTH
-// pairs a row (gpu::detector copies them there): lavapipe vectorises `textureLoad`, where a
-// storage load runs lane by lane (BENCHMARKS.md).
-// The other entry points, which read only listed pairs or change the signal, use the buffers.
+// The main and PTRS passes read a band's signal and pattern as textures of pixel pairs,
+// PAIR_TEXTURE_WIDTH pairs a row, two pairs a texel (gpu::detector copies them there):
+// lavapipe vectorises `textureLoad`, where a storage load runs lane by lane (BENCHMARKS.md).
+// The other entry points, which change the signal or read it after, use the buffers.
 const PAIR_TEXTURE_WIDTH: u32 = 2048u;
-@group(0) @binding(7) var signal_pairs: texture_2d<f32>;
-@group(0) @binding(8) var pattern_pairs: texture_2d<u32>;
+const QUAD_TEXTURE_WIDTH: u32 = PAIR_TEXTURE_WIDTH / 2u;
+@group(0) @binding(7) var signal_quads: texture_2d<f32>;
+@group(0) @binding(8) var pattern_quads: texture_2d<u32>;
 
-fn pair_texel(local_pair: u32) -> vec2<u32> {
-    return vec2<u32>(local_pair % PAIR_TEXTURE_WIDTH, local_pair / PAIR_TEXTURE_WIDTH);
+// The texel of band-local pairs 2q and 2q + 1.
+fn quad_texel(quad: u32) -> vec2<u32> {
+    return vec2<u32>(quad % QUAD_TEXTURE_WIDTH, quad / QUAD_TEXTURE_WIDTH);
 }
 
 fn column_offset_adu(c: u32) -> f32 {
@@ -398,10 +402,13 @@ fn pair_excess_from(local_pair: u32, from_textures: bool) -> vec2<f32> {
     var v: vec2<f32>;
     var pat: vec2<u32>;
     if (from_textures) {
-        let t = pair_texel(local_pair);
-        v = textureLoad(signal_pairs, t, 0).xy;
+        let t = quad_texel(local_pair / 2u);
+        let odd = (local_pair & 1u) != 0u;
+        let v4 = textureLoad(signal_quads, t, 0);
+        v = select(v4.xy, v4.zw, odd);
         if (SENSOR) {
-            pat = textureLoad(pattern_pairs, t, 0).xy;
+            let p4 = textureLoad(pattern_quads, t, 0);
+            pat = select(p4.xy, p4.zw, odd);
         }
     } else {
         v = expected_e[local_pair];
@@ -409,6 +416,12 @@ fn pair_excess_from(local_pair: u32, from_textures: bool) -> vec2<f32> {
             pat = sensor_words[params.pattern0 + local_pair];
         }
     }
+    return excess_pair(local_pair, v, pat);
+}
+
+// The excesses of pair `local_pair`'s two pixels of signal `v` and pattern words `pat` (unread
+// without SENSOR).
+fn excess_pair(local_pair: u32, v: vec2<f32>, pat: vec2<u32>) -> vec2<f32> {
     var s = vec2<f32>(v.x, 0.0);
     if (SENSOR) {
         s.x = excess_of(v.x, pat.x);
@@ -464,7 +477,16 @@ fn digitise_pair(local_pair: u32, s: vec2<f32>, with_ptrs: bool) -> u32 {
     return adu0 | (adu1 << 16u);
 }
 
+// Whether pair excesses `s` go to the PTRS pass: a mean of 30 e- or more with shot noise, or
+// (blooming) a pixel above full well, which that pass lists for its column.
+fn listed(s: vec2<f32>) -> bool {
+    let ptrs_needed = (params.flags & (FLAG_SHOT_NOISE | FLAG_BLOOMING)) != 0u;
+    return ptrs_needed && lambda_of(max(s.x, s.y)) >= PTRS_MIN_MEAN_E;
+}
+
 // MAIN_WORKGROUP invocations (gpu::detector::MAIN_WORKGROUP): lavapipe pays per workgroup.
+// Each takes two pairs, 2q and 2q + 1: one texel of each texture and one 8-byte store (lavapipe
+// pays per invocation and per access; BENCHMARKS.md).
 const MAIN_WORKGROUP: u32 = 256u;
 @compute @workgroup_size(MAIN_WORKGROUP, 1, 1)
 fn main(
@@ -472,21 +494,44 @@ fn main(
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_index) li: u32,
 ) {
-    let local_pair = (wg.y * nwg.x + wg.x) * MAIN_WORKGROUP + li;
+    let quad = (wg.y * nwg.x + wg.x) * MAIN_WORKGROUP + li;
+    let p0 = 2u * quad;
     let n_pairs = (params.band_pixels + 1u) / 2u;
-    if (local_pair >= n_pairs) {
+    if (p0 >= n_pairs) {
         return;
     }
-    let s = pair_excess_from(local_pair, true);
-    let lambda_max = lambda_of(max(s.x, s.y));
-    // Blooming: a pixel above full well must reach the PTRS pass, which lists its column.
-    let ptrs_needed = (params.flags & (FLAG_SHOT_NOISE | FLAG_BLOOMING)) != 0u;
-    if (ptrs_needed && lambda_max >= PTRS_MIN_MEAN_E) {
-        let slot = atomicAdd(&lists[0], 1u);
-        atomicStore(&lists[1u + slot], local_pair);
-        return;
+    let t = quad_texel(quad);
+    let v = textureLoad(signal_quads, t, 0);
+    var pat = vec4<u32>(0u);
+    if (SENSOR) {
+        pat = textureLoad(pattern_quads, t, 0);
     }
-    frame_adu[local_pair] = digitise_pair(local_pair, s, false);
+    let s0 = excess_pair(p0, v.xy, pat.xy);
+    // Past the band's last pair (an odd count): nothing, its word past the read-back range.
+    var s1 = vec2<f32>(0.0);
+    if (p0 + 1u < n_pairs) {
+        s1 = excess_pair(p0 + 1u, v.zw, pat.zw);
+    }
+    let list0 = listed(s0);
+    let list1 = listed(s1);
+    let n_listed = u32(list0) + u32(list1);
+    if (n_listed > 0u) {
+        var slot = atomicAdd(&lists[0], n_listed);
+        if (list0) {
+            atomicStore(&lists[1u + slot], p0);
+            slot = slot + 1u;
+        }
+        if (list1) {
+            atomicStore(&lists[1u + slot], p0 + 1u);
+        }
+    }
+    // A listed pair's word is the PTRS pass's to write (it runs after this pass); here it is
+    // digitised without signal, so that the inversion stays short (lavapipe runs a loop while
+    // any lane does).
+    frame_adu[quad] = vec2<u32>(
+        digitise_pair(p0, select(s0, vec2<f32>(0.0), list0), false),
+        digitise_pair(p0 + 1u, select(s1, vec2<f32>(0.0), list1), false),
+    );
 }
 
 // Grid-stride over the listed pairs (a fixed dispatch; the list's length is only known here).
@@ -515,7 +560,7 @@ fn ptrs(
             }
             continue;
         }
-        frame_adu[local_pair] = digitise_pair(local_pair, s, true);
+        frame_adu[local_pair / 2u][local_pair % 2u] = digitise_pair(local_pair, s, true);
     }
 }
 
@@ -538,6 +583,6 @@ fn redo(
         if (!all) {
             local_pair = atomicLoad(&lists[params.redo0 + 1u + i]);
         }
-        frame_adu[local_pair] = digitise_pair(local_pair, pair_excess(local_pair), true);
+        frame_adu[local_pair / 2u][local_pair % 2u] = digitise_pair(local_pair, pair_excess(local_pair), true);
     }
 }

@@ -26,7 +26,8 @@ pub const MAIN_WORKGROUP: u32 = 256;
 /// Workgroups of the PTRS, redo and blooming passes (grid-stride loops over their lists).
 const PTRS_GROUPS: u32 = 64;
 
-/// A `PAIR_TEXTURE_WIDTH`-wide 2-D texture of two 32-bit channels that grows on demand.
+/// A 2-D texture of four 32-bit channels, two pixel pairs a texel, `PAIR_TEXTURE_WIDTH` pairs
+/// a row, that grows on demand.
 struct PairTexture {
     label: &'static str,
     format: wgpu::TextureFormat,
@@ -52,7 +53,7 @@ impl PairTexture {
             let texture = ctx.device.create_texture(&wgpu::TextureDescriptor {
                 label: Some(self.label),
                 size: wgpu::Extent3d {
-                    width: PAIR_TEXTURE_WIDTH,
+                    width: PAIR_TEXTURE_WIDTH / 2,
                     height: rows,
                     depth_or_array_layers: 1,
                 },
@@ -71,8 +72,9 @@ impl PairTexture {
     }
 }
 
-/// Records copies of `pairs` pixel pairs (8 bytes each, from offset 0 of `buffer`) into the
-/// rows of `texture`: the whole rows in one copy, the last partial row in another.
+/// Records copies of `pairs` pixel pairs (8 bytes each, from offset 0 of `buffer`, which holds
+/// whole texels: a multiple of 16 bytes) into the rows of `texture`: the whole rows in one
+/// copy, the last partial row in another.
 fn copy_pairs_to_texture(
     encoder: &mut wgpu::CommandEncoder,
     buffer: &wgpu::Buffer,
@@ -106,10 +108,10 @@ fn copy_pairs_to_texture(
         );
     };
     if full > 0 {
-        copy(encoder, 0, PAIR_TEXTURE_WIDTH, full);
+        copy(encoder, 0, PAIR_TEXTURE_WIDTH / 2, full);
     }
     if rest > 0 {
-        copy(encoder, full, rest, 1);
+        copy(encoder, full, rest.div_ceil(2), 1);
     }
 }
 
@@ -198,8 +200,14 @@ impl DetectorPipeline {
                 usage: uniform_usage,
                 mapped_at_creation: false,
             }),
-            signal: PairTexture::new("starplate.detector.signal", wgpu::TextureFormat::Rg32Float),
-            pattern: PairTexture::new("starplate.detector.pattern", wgpu::TextureFormat::Rg32Uint),
+            signal: PairTexture::new(
+                "starplate.detector.signal",
+                wgpu::TextureFormat::Rgba32Float,
+            ),
+            pattern: PairTexture::new(
+                "starplate.detector.pattern",
+                wgpu::TextureFormat::Rgba32Uint,
+            ),
         };
         // The plain variant a frame with a background uses (compiled now so that a shader
         // error shows at once).
@@ -344,7 +352,7 @@ impl DetectorPipeline {
                         rows_per_image: Some(pattern_rows),
                     },
                     wgpu::Extent3d {
-                        width: PAIR_TEXTURE_WIDTH,
+                        width: PAIR_TEXTURE_WIDTH / 2,
                         height: pattern_rows,
                         depth_or_array_layers: 1,
                     },
@@ -417,8 +425,9 @@ impl DetectorPipeline {
                 [params.n_deposits.div_ceil(WORKGROUP), 1, 1],
             );
         }
+        // Two pairs a main invocation.
         let groups = fold_groups(
-            pairs.div_ceil(MAIN_WORKGROUP),
+            pairs.div_ceil(2 * MAIN_WORKGROUP),
             ctx.limits.max_compute_workgroups_per_dimension,
         );
         copy_pairs_to_texture(encoder, expected_e, &signal_tex, pairs);

@@ -206,8 +206,9 @@ impl GpuRenderer {
             let px0 = (band.row0 * w) as usize;
             let exp_bytes = u64::from(band_pixels) * 4;
             let pairs_bytes = u64::from(band_pixels.div_ceil(2)) * 4;
-            self.expected.get(&self.ctx, exp_bytes);
-            self.frame.get(&self.ctx, pairs_bytes);
+            // Whole texels of the detector's textures (16 bytes) and whole vec2 words.
+            self.expected.get(&self.ctx, exp_bytes.next_multiple_of(16));
+            self.frame.get(&self.ctx, pairs_bytes.next_multiple_of(8));
             if opts.poison {
                 self.poison(exp_bytes, pairs_bytes);
             }
