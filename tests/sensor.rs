@@ -74,6 +74,50 @@ fn noiseless_with(defects: Defects, full_well_e: f64) -> Detector {
 }
 
 #[test]
+fn frames_read_back_in_place_equal_frames_read_back_through_staging() {
+    // On a CPU adapter the renderer maps the detector's own buffers (`GpuContext::
+    // map_storage`); elsewhere, or when not allowed, it copies them to staging buffers first.
+    // Both readbacks of the same frames must give the same bytes: a plain frame with and
+    // without its expected image, and a frame with every defect (its expected image copied
+    // out before the sensor terms change the band in place).
+    let Some(mut mapped) = gpu() else { return };
+    let cpu_adapter = mapped.ctx.info.device_type == wgpu::DeviceType::Cpu;
+    assert!(
+        mapped.ctx.map_storage || !cpu_adapter,
+        "a CPU adapter reads back in place"
+    );
+    let ctx = starplate::gpu::GpuContext::with_options(mapped.ctx.backend(), true, false).unwrap();
+    assert!(!ctx.map_storage);
+    let mut staged = starplate::gpu::GpuRenderer::new(ctx).unwrap();
+    let stars = random_stars(23, 60, 160, 128);
+    let plain = Detector {
+        defects: Defects::default(),
+        ..noisy_with_every_defect()
+    };
+    for (det, want_expected) in [
+        (plain, true),
+        (plain, false),
+        (noisy_with_every_defect(), true),
+    ] {
+        let s = spec(&stars, det, 4, 2);
+        let opts = RenderOptions {
+            want_expected,
+            poison: true,
+        };
+        let (a, b) = (
+            mapped.render(&s, &opts).unwrap(),
+            staged.render(&s, &opts).unwrap(),
+        );
+        assert_eq!(a.adu, b.adu, "frames (expected image: {want_expected})");
+        assert_eq!(a.expected_e.is_some(), want_expected);
+        assert_eq!(a.expected_e, b.expected_e, "expected images");
+        // Self-test: a different seed must not read back the same frame.
+        let other = staged.render(&spec(&stars, det, 5, 2), &opts).unwrap();
+        assert_ne!(a.adu, other.adu);
+    }
+}
+
+#[test]
 fn gpu_sensor_pass_matches_the_cpu_twin_noiseless() {
     let Some(mut g) = gpu() else { return };
     let stars = random_stars(21, 80, 160, 128);

@@ -40,6 +40,11 @@ pub struct GpuContext {
     pub limits: wgpu::Limits,
     /// What the shaders may use on this device.
     pub caps: ShaderCaps,
+    /// Storage buffers may be mapped for reading (`wgpu::Features::MAPPABLE_PRIMARY_BUFFERS`),
+    /// asked for only where the adapter is the CPU (lavapipe), whose buffers are host memory
+    /// anyway: the renderer then reads a band's frame from the detector's own buffer instead
+    /// of copying it into a staging buffer first (on a discrete GPU that would be slow).
+    pub map_storage: bool,
     /// Set once the device is lost (driver reset, `destroy`), with wgpu's reason, and for
     /// errors outside any error scope: read by [`GpuContext::fault`].
     fault: Arc<Mutex<Option<String>>>,
@@ -82,10 +87,24 @@ impl GpuContext {
     /// As [`GpuContext::new`]; `allow_int64` false keeps u64 out of the shaders even where the
     /// adapter has it (tests compare the two variants bit for bit).
     pub fn with_int64(backend: GpuBackend, allow_int64: bool) -> Result<Self> {
-        pollster::block_on(Self::new_async(backend, allow_int64))
+        Self::with_options(backend, allow_int64, true)
     }
 
-    async fn new_async(backend: GpuBackend, allow_int64: bool) -> Result<Self> {
+    /// As [`GpuContext::with_int64`]; `allow_map_storage` false keeps the staging-buffer
+    /// readback even on a CPU adapter (tests compare the two readbacks bit for bit).
+    pub fn with_options(
+        backend: GpuBackend,
+        allow_int64: bool,
+        allow_map_storage: bool,
+    ) -> Result<Self> {
+        pollster::block_on(Self::new_async(backend, allow_int64, allow_map_storage))
+    }
+
+    async fn new_async(
+        backend: GpuBackend,
+        allow_int64: bool,
+        allow_map_storage: bool,
+    ) -> Result<Self> {
         quiet_device_select();
         let backends = match backend {
             GpuBackend::Auto => wgpu::Backends::VULKAN | wgpu::Backends::GL,
@@ -133,11 +152,20 @@ impl GpuContext {
         };
         // u64 makes Philox's 32x32 -> 64-bit products one instruction (BENCHMARKS.md); the
         // shaders fall back to 16-bit halves without it.
-        let features = if allow_int64 && adapter.features().contains(wgpu::Features::SHADER_INT64) {
-            wgpu::Features::SHADER_INT64
-        } else {
-            wgpu::Features::empty()
-        };
+        let mut features =
+            if allow_int64 && adapter.features().contains(wgpu::Features::SHADER_INT64) {
+                wgpu::Features::SHADER_INT64
+            } else {
+                wgpu::Features::empty()
+            };
+        if allow_map_storage
+            && info.device_type == wgpu::DeviceType::Cpu
+            && adapter
+                .features()
+                .contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS)
+        {
+            features |= wgpu::Features::MAPPABLE_PRIMARY_BUFFERS;
+        }
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("starplate.device"),
@@ -183,6 +211,7 @@ impl GpuContext {
             caps: ShaderCaps {
                 int64: features.contains(wgpu::Features::SHADER_INT64),
             },
+            map_storage: features.contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS),
         })
     }
 

@@ -60,6 +60,12 @@ impl GpuRenderer {
             .limits
             .max_storage_buffer_binding_size
             .min(ctx.limits.max_buffer_size);
+        // Read back in place where the device allows it (`GpuContext::map_storage`).
+        let mapped = if ctx.map_storage {
+            U::MAP_READ
+        } else {
+            U::empty()
+        };
         Ok(Self {
             ctx,
             star,
@@ -67,11 +73,11 @@ impl GpuRenderer {
             detector,
             expected: GrowBuffer::new(
                 "starplate.expected_e",
-                U::STORAGE | U::COPY_SRC | U::COPY_DST,
+                U::STORAGE | U::COPY_SRC | U::COPY_DST | mapped,
             ),
             frame: GrowBuffer::new(
                 "starplate.frame_adu",
-                U::STORAGE | U::COPY_SRC | U::COPY_DST,
+                U::STORAGE | U::COPY_SRC | U::COPY_DST | mapped,
             ),
             readback_frame: GrowBuffer::new("starplate.readback.frame", U::MAP_READ | U::COPY_DST),
             readback_expected: GrowBuffer::new(
@@ -316,17 +322,27 @@ impl GpuRenderer {
         adu: &mut [u16],
         expected: Option<&mut [f32]>,
     ) -> Result<()> {
+        // With `map_storage` the band's own buffers are mapped (the detector's submission has
+        // completed); else they are copied to staging buffers first.
+        let in_place = self.ctx.map_storage;
         let mut enc = self.encoder("starplate.readback");
         let src = self.frame.get(&self.ctx, 0).clone();
-        let dst = self.readback_frame.get(&self.ctx, pairs_bytes).clone();
-        enc.copy_buffer_to_buffer(&src, 0, &dst, 0, pairs_bytes);
+        let dst = if in_place {
+            src
+        } else {
+            let dst = self.readback_frame.get(&self.ctx, pairs_bytes).clone();
+            enc.copy_buffer_to_buffer(&src, 0, &dst, 0, pairs_bytes);
+            dst
+        };
         let dst_exp = match expected {
+            Some(_) if expected_copied => {
+                Some(self.readback_expected.get(&self.ctx, exp_bytes).clone())
+            }
+            Some(_) if in_place => Some(self.expected.get(&self.ctx, 0).clone()),
             Some(_) => {
                 let d = self.readback_expected.get(&self.ctx, exp_bytes).clone();
-                if !expected_copied {
-                    let src = self.expected.get(&self.ctx, 0).clone();
-                    enc.copy_buffer_to_buffer(&src, 0, &d, 0, exp_bytes);
-                }
+                let src = self.expected.get(&self.ctx, 0).clone();
+                enc.copy_buffer_to_buffer(&src, 0, &d, 0, exp_bytes);
                 Some(d)
             }
             None => None,
