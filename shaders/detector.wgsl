@@ -545,7 +545,9 @@ fn ptrs(
     let fw = params.full_well_e - params.background_e;
     for (var i = gid.x; i < n; i = i + stride) {
         let local_pair = atomicLoad(&lists[1u + i]);
-        let s = pair_excess(local_pair);
+        // From the textures, as the main pass: the star pass may have written only those
+        // (gpu::renderer); with SENSOR they were copied after the deposits, as the buffer is.
+        let s = pair_excess_from(local_pair, true);
         if (SENSOR && (params.flags & FLAG_BLOOMING) != 0u && max(s.x, s.y) > fw) {
             // Left for `redo`, after the blooming walk of its column(s).
             let p0 = 2u * local_pair;

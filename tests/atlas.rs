@@ -263,6 +263,39 @@ fn gpu_star_pass_matches_the_f64_twin() {
     assert!(common::compare_images(W as usize, &want, &other, 2e-5).is_err());
 }
 
+/// Without an expected image the atlas pass writes the detector's signal texture directly
+/// (gpu::renderer); with it, the band's buffer, which the detector copies. The frames are the
+/// same bytes, a frame of other stars after them too (the tiles of the first are zeroed).
+/// Noise on, so that the star cores go through the PTRS pass, which reads the texture too.
+#[test]
+fn the_direct_atlas_pass_gives_the_buffered_frames() {
+    let Some(mut g) = common::gpu() else { return };
+    let a = spec().build_cpu().unwrap();
+    let detector = Config::default().detector();
+    for seed in [6, 7] {
+        let stars = common::random_stars(seed, 30, W, H);
+        let spec = FrameSpec {
+            detector,
+            seed,
+            ..through(&a, &stars)
+        };
+        let direct = RenderOptions {
+            want_expected: false,
+            poison: true,
+        };
+        let got = g.render(&spec, &direct).unwrap().adu;
+        let want = g.render(&spec, &EXPECTED).unwrap().adu;
+        assert_eq!(got, want, "seed {seed}");
+        // Twice direct: the second's zeroing has nothing to do, and the frame is the same.
+        g.render(&spec, &direct).unwrap();
+        assert_eq!(
+            g.render(&spec, &direct).unwrap().adu,
+            want,
+            "seed {seed}, again"
+        );
+    }
+}
+
 /// Bands and chunks: with one binding capped at 4 KiB, the frame is drawn in bands of 16 rows
 /// and its 40 stars in chunks whose stamps fit 4 KiB (64 B a 4×4 block), each chunk uploaded
 /// and stamped again for every band. The image equals the one-band, one-chunk frame to f32

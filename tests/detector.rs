@@ -314,3 +314,55 @@ fn full_well_clips_and_adc_saturates_on_the_gpu() {
         assert!(adu.iter().all(|&a| a == want), "{bg} e⁻ gave {:?}", adu);
     }
 }
+
+#[test]
+fn frames_from_the_direct_star_pass_equal_frames_through_the_band_buffer() {
+    // Without an expected image, a one-band, one-chunk frame of a width divisible by 4 has
+    // its star pass write the detector's signal texture directly; the texture's other texels
+    // are kept zero between frames (the tiles an earlier frame wrote and this one does not
+    // are zeroed, gpu::renderer). With the expected image asked for, the same frame goes
+    // through the band's buffer and its copy. Both must give the same bytes in every order
+    // of frames: after a fresh texture, after a frame of other stars (the zeroing), after a
+    // buffered frame (a full clear) and after a frame of another size (a full clear).
+    let Some(mut direct) = gpu() else { return };
+    let mut buffered = gpu().expect("a second renderer on the same adapter");
+    let with_expected = RenderOptions {
+        want_expected: true,
+        poison: true,
+    };
+    let many = random_stars(31, 300, 256, 192);
+    let few = random_stars(32, 40, 256, 192);
+    let wide = random_stars(33, 200, 260, 192);
+    fn frame(stars: &[StarOnDetector], w: u32, seed: u64) -> FrameSpec<'_> {
+        FrameSpec {
+            psf_atlas: None,
+            width_px: w,
+            height_px: 192,
+            ..scene_spec(stars, seed, 3)
+        }
+    }
+    let cases: [(&[StarOnDetector], u32, bool); 7] = [
+        (&many, 256, false),
+        (&few, 256, false),
+        (&many, 256, false),
+        (&few, 256, true),
+        (&few, 256, false),
+        (&wide, 260, false),
+        (&many, 256, false),
+    ];
+    let mut last = Vec::new();
+    for (i, &(stars, w, through_buffer)) in cases.iter().enumerate() {
+        let spec = frame(stars, w, 40 + i as u64);
+        let opts = if through_buffer {
+            with_expected
+        } else {
+            POISONED
+        };
+        let got = direct.render(&spec, &opts).unwrap().adu;
+        let want = buffered.render(&spec, &with_expected).unwrap().adu;
+        assert_eq!(got, want, "case {i}");
+        // Self-test: the frames differ from case to case (stale signal would show).
+        assert_ne!(got, last, "case {i}");
+        last = got;
+    }
+}

@@ -58,6 +58,25 @@ fn store_block(b: Block, accumulate: bool) {
     }
 }
 
+// The detector's texture of the band's signal (gpu::detector: QUAD_TEXTURE_WIDTH texels a row,
+// four pixels a texel), which `main_quads` writes instead of the band's buffer where the host
+// allows it (gpu::renderer: one chunk, a width that is a multiple of 4, so that each block row
+// is one texel).
+const QUAD_TEXTURE_WIDTH: u32 = 1024u;
+@group(0) @binding(7) var signal_quads_out: texture_storage_2d<rgba32float, write>;
+
+// Stores the block into `signal_quads_out`, a texel a row.
+fn store_block_quads(b: Block) {
+    let band_end = min(params.band_row0 + params.band_rows, params.height_px);
+    for (var r = 0u; r < BLOCK; r = r + 1u) {
+        let row = b.row0 + r;
+        if (b.col0 < params.width_px && row < band_end) {
+            let q = ((row - params.band_row0) * params.width_px + b.col0) / 4u;
+            textureStore(signal_quads_out, vec2<u32>(q % QUAD_TEXTURE_WIDTH, q / QUAD_TEXTURE_WIDTH), b.acc[r]);
+        }
+    }
+}
+
 fn tile_pass(wg: vec3<u32>, nwg: vec3<u32>, lid: vec3<u32>, accumulate: bool) {
     let tile = active_tile(wg, nwg);
     if (tile == NO_TILE) {
@@ -84,4 +103,33 @@ fn accumulate(
     @builtin(local_invocation_id) lid: vec3<u32>,
 ) {
     tile_pass(wg, nwg, lid, true);
+}
+
+// The only chunk, into the detector's signal texture.
+@compute @workgroup_size(4, 4, 1)
+fn main_quads(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let tile = active_tile(wg, nwg);
+    if (tile == NO_TILE) {
+        return;
+    }
+    store_block_quads(render_block(tile, lid));
+}
+
+// Zeros over the listed tiles of the detector's signal texture: the tiles an earlier frame
+// wrote that this one does not (gpu::renderer keeps the texture's other texels zero).
+@compute @workgroup_size(4, 4, 1)
+fn zero_quads(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let tile = active_tile(wg, nwg);
+    if (tile == NO_TILE) {
+        return;
+    }
+    store_block_quads(block_of(tile, lid));
 }

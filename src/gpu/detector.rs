@@ -31,14 +31,16 @@ const PTRS_GROUPS: u32 = 64;
 struct PairTexture {
     label: &'static str,
     format: wgpu::TextureFormat,
+    usage: wgpu::TextureUsages,
     texture: Option<(wgpu::Texture, wgpu::TextureView)>,
 }
 
 impl PairTexture {
-    fn new(label: &'static str, format: wgpu::TextureFormat) -> Self {
+    fn new(label: &'static str, format: wgpu::TextureFormat, usage: wgpu::TextureUsages) -> Self {
         Self {
             label,
             format,
+            usage: usage | wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
             texture: None,
         }
     }
@@ -61,7 +63,7 @@ impl PairTexture {
                 sample_count: 1,
                 dimension: wgpu::TextureDimension::D2,
                 format: self.format,
-                usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+                usage: self.usage,
                 view_formats: &[],
             });
             let view = texture.create_view(&wgpu::TextureViewDescriptor::default());
@@ -113,6 +115,17 @@ fn copy_pairs_to_texture(
     if rest > 0 {
         copy(encoder, full, rest.div_ceil(2), 1);
     }
+}
+
+/// A band's buffers for [`DetectorPipeline::encode`].
+pub struct BandIo<'a> {
+    /// The band's star signal, f32 a pixel.
+    pub expected_e: &'a wgpu::Buffer,
+    /// The band's codes, two u16 a word.
+    pub frame_adu: &'a wgpu::Buffer,
+    /// The star pass wrote the signal texture itself ([`DetectorPipeline::signal_target`]):
+    /// no copy from `expected_e`.
+    pub signal_written: bool,
 }
 
 /// One variant's entry points.
@@ -200,13 +213,16 @@ impl DetectorPipeline {
                 usage: uniform_usage,
                 mapped_at_creation: false,
             }),
+            // A star pass may write the signal itself (`signal_target`); a render pass clears it.
             signal: PairTexture::new(
                 "starplate.detector.signal",
                 wgpu::TextureFormat::Rgba32Float,
+                wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::RENDER_ATTACHMENT,
             ),
             pattern: PairTexture::new(
                 "starplate.detector.pattern",
                 wgpu::TextureFormat::Rgba32Uint,
+                wgpu::TextureUsages::empty(),
             ),
         };
         // The plain variant a frame with a background uses (compiled now so that a shader
@@ -258,18 +274,56 @@ impl DetectorPipeline {
         Ok(&self.variants.last().expect("pushed").1)
     }
 
-    /// Records the pass over one band of the plan: `expected_e` (f32 per pixel, the star
-    /// signal; changed in place by the sensor terms) → `frame_adu` (u16 pairs). `frame_sensor`:
-    /// the frame's sensor terms (pattern and deposits), when `band.sensor` has numbers.
+    /// The signal texture, at least tall enough for `band_pixels`, for a star pass to write
+    /// directly (then [`Self::encode`] with `signal_written`), and whether it was (re)created.
+    pub fn signal_target(
+        &mut self,
+        ctx: &GpuContext,
+        band_pixels: u32,
+    ) -> (wgpu::TextureView, bool) {
+        let (_, view, created) = self
+            .signal
+            .get(ctx, pair_texture_rows(band_pixels.div_ceil(2)));
+        (view, created)
+    }
+
+    /// Records a clear of the signal texture `view` to zeros (a render pass's clear).
+    pub fn clear_signal(encoder: &mut wgpu::CommandEncoder, view: &wgpu::TextureView) {
+        encoder.begin_render_pass(&wgpu::RenderPassDescriptor {
+            label: Some("starplate.detector.signal_clear"),
+            color_attachments: &[Some(wgpu::RenderPassColorAttachment {
+                view,
+                depth_slice: None,
+                resolve_target: None,
+                ops: wgpu::Operations {
+                    load: wgpu::LoadOp::Clear(wgpu::Color::TRANSPARENT),
+                    store: wgpu::StoreOp::Store,
+                },
+            })],
+            depth_stencil_attachment: None,
+            timestamp_writes: None,
+            occlusion_query_set: None,
+            multiview_mask: None,
+        });
+    }
+
+    /// Records the pass over one band of the plan: `io.expected_e` (f32 per pixel, the star
+    /// signal; changed in place by the sensor terms) → `io.frame_adu` (u16 pairs).
+    /// `frame_sensor`: the frame's sensor terms (pattern and deposits), when `band.sensor` has
+    /// numbers.
     pub fn encode(
         &mut self,
         ctx: &GpuContext,
         encoder: &mut wgpu::CommandEncoder,
         band: &BandDetector,
         frame_sensor: Option<&SensorPlan>,
-        expected_e: &wgpu::Buffer,
-        frame_adu: &wgpu::Buffer,
+        io: BandIo,
     ) -> Result<()> {
+        let BandIo {
+            expected_e,
+            frame_adu,
+            signal_written,
+        } = io;
         let mut params = band.params;
         let width = params.width_px;
         let n = params.band_pixels;
@@ -430,7 +484,9 @@ impl DetectorPipeline {
             pairs.div_ceil(2 * MAIN_WORKGROUP),
             ctx.limits.max_compute_workgroups_per_dimension,
         );
-        copy_pairs_to_texture(encoder, expected_e, &signal_tex, pairs);
+        if !signal_written {
+            copy_pairs_to_texture(encoder, expected_e, &signal_tex, pairs);
+        }
         run(&v.main, encoder, groups);
         run(&v.ptrs, encoder, [PTRS_GROUPS, 1, 1]);
         if blooming {

@@ -18,6 +18,8 @@ pub enum Binding {
     TextureFloat,
     /// `texture_2d<u32>` read by `textureLoad`.
     TextureUint,
+    /// `texture_storage_2d<rgba32float, write>` written by `textureStore`.
+    StorageTextureRgba32Float,
 }
 
 /// A compiled compute stage and its bind-group layout.
@@ -88,6 +90,11 @@ impl Stage {
                             texture(wgpu::TextureSampleType::Float { filterable: false })
                         }
                         Binding::TextureUint => texture(wgpu::TextureSampleType::Uint),
+                        Binding::StorageTextureRgba32Float => wgpu::BindingType::StorageTexture {
+                            access: wgpu::StorageTextureAccess::WriteOnly,
+                            format: wgpu::TextureFormat::Rgba32Float,
+                            view_dimension: wgpu::TextureViewDimension::D2,
+                        },
                     },
                     count: None,
                 }

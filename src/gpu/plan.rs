@@ -104,6 +104,14 @@ impl StarChunks {
         self.len() == 0
     }
 
+    /// The tile lists of chunk `chunk`.
+    pub fn bins(&self, chunk: usize) -> &TileBins {
+        match self {
+            Self::Gaussian { bins, .. } => &bins[chunk],
+            Self::Atlas(p) => &p[chunk].bins,
+        }
+    }
+
     /// Every star's box and charge for the blooming bound: Gaussian stars with their column
     /// shares (the erf of their σ), atlas stars with a share of 1.
     fn charge_sources(&self) -> Vec<sensor::ChargeSource> {

@@ -10,12 +10,34 @@ use std::time::Instant;
 use crate::error::{Error, Result};
 use crate::frame::{FrameSpec, RenderOptions, RenderedFrame, StageTimings};
 use crate::gpu::context::GpuContext;
-use crate::gpu::detector::{extra_words, DetectorPipeline};
+use crate::gpu::detector::{extra_words, BandIo, DetectorPipeline};
 use crate::gpu::pipeline::{read_back, GrowBuffer};
 use crate::gpu::plan::{Band, DeviceBudget, FramePlan, StarChunks};
 use crate::gpu::star::StarPipeline;
 use crate::gpu::star_atlas::StarAtlasPipeline;
-use crate::gpu::star_pass::StarPass;
+use crate::gpu::star_pass::{BandTarget, StarPass};
+
+/// What the detector's signal texture holds after a star pass wrote it directly: zeros but in
+/// `tiles` (sorted frame tile indices) of a band of `geometry` (width, height, tiles a row,
+/// the band's first row and rows), which decide where a tile's texels are.
+struct SignalTiles {
+    geometry: [u32; 5],
+    tiles: Vec<u32>,
+}
+
+/// The tiles of sorted `old` that are not in sorted `new`.
+fn tiles_left(old: &[u32], new: &[u32]) -> Vec<u32> {
+    let mut j = 0;
+    old.iter()
+        .copied()
+        .filter(|&t| {
+            while j < new.len() && new[j] < t {
+                j += 1;
+            }
+            j == new.len() || new[j] != t
+        })
+        .collect()
+}
 
 /// Renders frames on one GPU device.
 pub struct GpuRenderer {
@@ -29,6 +51,8 @@ pub struct GpuRenderer {
     readback_frame: GrowBuffer,
     readback_expected: GrowBuffer,
     max_band_bytes: u64,
+    /// The signal texture's content, where known (`None`: anything, e.g. a band's copy).
+    signal_tiles: Option<SignalTiles>,
     /// Fault injection: the next frame submits one invalid command (tests).
     inject_validation_error: bool,
 }
@@ -85,6 +109,7 @@ impl GpuRenderer {
                 U::MAP_READ | U::COPY_DST,
             ),
             max_band_bytes,
+            signal_tiles: None,
             inject_validation_error: false,
         })
     }
@@ -218,11 +243,27 @@ impl GpuRenderer {
             if opts.poison {
                 self.poison(exp_bytes, pairs_bytes);
             }
+            // The star pass writes the detector's signal texture itself where nothing else
+            // needs the band's image: one chunk in one band (the texture's zeros are kept
+            // between frames of one geometry), no sensor terms (they change the image in
+            // place), no expected image asked for, a width that is a multiple of 4 (a block's
+            // row is one texel). Else it writes the buffer, which the detector copies.
+            let direct = plan.stars.len() == 1
+                && plan.bands.len() == 1
+                && band.detector.sensor.is_none()
+                && expected.is_none()
+                && w % 4 == 0;
             let ts = Instant::now();
-            self.draw_stars(&plan, band, exp_bytes)?;
+            if direct {
+                self.draw_stars_direct(&plan, band)?;
+            } else {
+                self.signal_tiles = None;
+                self.draw_stars(&plan, band, exp_bytes)?;
+            }
             t.star_pass_ms += ms_since(ts);
             let td = Instant::now();
-            let expected_copied = self.detect(&plan, band, exp_bytes, expected.is_some())?;
+            let expected_copied =
+                self.detect(&plan, band, exp_bytes, expected.is_some(), direct)?;
             t.detector_pass_ms += ms_since(td);
             let tr = Instant::now();
             let band_px = px0..px0 + band_pixels as usize;
@@ -245,6 +286,50 @@ impl GpuRenderer {
         })
     }
 
+    /// Star pass over `band` (one chunk) into the detector's signal texture: first zeros over
+    /// the tiles an earlier frame of the same geometry wrote and this one does not (the rest
+    /// of the texture is zeros already), or a clear of the whole texture where its content is
+    /// not known.
+    fn draw_stars_direct(&mut self, plan: &FramePlan, band: &Band) -> Result<()> {
+        let (view, created) = self
+            .detector
+            .signal_target(&self.ctx, band.pixels(plan.width_px));
+        let bins = plan.stars.bins(0);
+        let tiles = &bins.active[bins.active_in_rows(band.row0, band.rows)];
+        let geometry = [
+            plan.width_px,
+            plan.height_px,
+            bins.tiles_x,
+            band.row0,
+            band.rows,
+        ];
+        let mut enc = self.encoder("starplate.star.direct");
+        // A new texture is not zeros either: wgpu counts a storage binding as initialising it.
+        match self.signal_tiles.take() {
+            Some(old) if !created && old.geometry == geometry => {
+                let left = tiles_left(&old.tiles, tiles);
+                let dims = (plan.width_px, plan.height_px, bins.tiles_x);
+                self.star
+                    .zero_tiles(&self.ctx, &mut enc, &view, &left, dims, band);
+            }
+            _ => DetectorPipeline::clear_signal(&mut enc, &view),
+        }
+        star_pass(&mut self.star, &mut self.star_atlas, plan).encode_band(
+            &self.ctx,
+            &mut enc,
+            plan,
+            band,
+            0,
+            BandTarget::Quads(&view),
+        )?;
+        self.submit_wait(enc)?;
+        self.signal_tiles = Some(SignalTiles {
+            geometry,
+            tiles: tiles.to_vec(),
+        });
+        Ok(())
+    }
+
     /// Star pass over `band`: each chunk of stars in turn, the later ones accumulating; the
     /// first clears the band (tiles no star touches get no workgroup: they are these zeros).
     fn draw_stars(&mut self, plan: &FramePlan, band: &Band, exp_bytes: u64) -> Result<()> {
@@ -263,7 +348,7 @@ impl GpuRenderer {
                 plan,
                 band,
                 chunk,
-                &expected_e,
+                BandTarget::Buffer(&expected_e),
             )?;
             self.submit_wait(enc)?;
         }
@@ -279,6 +364,7 @@ impl GpuRenderer {
         band: &Band,
         exp_bytes: u64,
         want_expected: bool,
+        signal_written: bool,
     ) -> Result<bool> {
         let mut enc = self.encoder("starplate.detector");
         let expected_copied = band.detector.sensor.is_some() && want_expected;
@@ -294,8 +380,11 @@ impl GpuRenderer {
             &mut enc,
             &band.detector,
             plan.sensor.as_ref(),
-            &expected_buf,
-            &frame_buf,
+            BandIo {
+                expected_e: &expected_buf,
+                frame_adu: &frame_buf,
+                signal_written,
+            },
         )?;
         self.submit_wait(enc)?;
         Ok(expected_copied)

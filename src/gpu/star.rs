@@ -7,7 +7,7 @@ use crate::gpu::pipeline;
 use crate::gpu::pipeline::{uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::plan::{Band, FramePlan, StarChunks};
 use crate::gpu::shaders;
-use crate::gpu::star_pass::StarPass;
+use crate::gpu::star_pass::{BandTarget, StarPass};
 use crate::tiling::TileBins;
 use crate::types::{GpuStar, StarParams};
 
@@ -16,6 +16,11 @@ pub struct StarPipeline {
     stage: Stage,
     /// Entry point `accumulate`: later chunks add to the band.
     accumulate: Stage,
+    /// Entry point `main_quads`: the only chunk, into the detector's signal texture.
+    quads: Stage,
+    /// Entry point `zero_quads`: zeros over listed tiles of that texture.
+    zero: Stage,
+    zero_tiles: GrowBuffer,
     stars: GrowBuffer,
     tile_offsets: GrowBuffer,
     tile_stars: GrowBuffer,
@@ -29,8 +34,8 @@ pub struct StarBuffers<'a> {
     pub tile_offsets: &'a wgpu::Buffer,
     /// CSR tile entries.
     pub tile_stars: &'a wgpu::Buffer,
-    /// The band's expected-electron image (f32).
-    pub expected_e: &'a wgpu::Buffer,
+    /// Where the band goes.
+    pub target: BandTarget<'a>,
 }
 
 impl StarPipeline {
@@ -45,9 +50,24 @@ impl StarPipeline {
             StorageReadWrite,
         ];
         let src = shaders::star();
+        let quad_bindings = [
+            (0, Uniform),
+            (1, StorageRead),
+            (2, StorageRead),
+            (3, StorageRead),
+            (7, StorageTextureRgba32Float),
+        ];
+        let zero_bindings = [
+            (0, Uniform),
+            (2, StorageRead),
+            (7, StorageTextureRgba32Float),
+        ];
         use wgpu::BufferUsages as U;
         Ok(Self {
             stage: Stage::new(ctx, &src, &bindings)?,
+            quads: Stage::with_bindings(ctx, &src, &quad_bindings, "main_quads")?,
+            zero: Stage::with_bindings(ctx, &src, &zero_bindings, "zero_quads")?,
+            zero_tiles: GrowBuffer::new("starplate.star.zero_tiles", U::STORAGE | U::COPY_DST),
             accumulate: Stage::with_entry(ctx, &src, &bindings, "accumulate")?,
             stars: GrowBuffer::new("starplate.star.stars", U::STORAGE | U::COPY_DST),
             tile_offsets: GrowBuffer::new("starplate.star.tile_offsets", U::STORAGE | U::COPY_DST),
@@ -84,16 +104,26 @@ impl StarPipeline {
         params: &StarParams,
         b: &StarBuffers,
     ) {
-        let stage = if params.accumulate != 0 {
-            &self.accumulate
-        } else {
-            &self.stage
-        };
         let u = uniform(ctx, "starplate.star.params", params);
-        let bg = stage.bind(
-            ctx,
-            &[&u, b.stars, b.tile_offsets, b.tile_stars, b.expected_e],
-        );
+        let mut resources: Vec<wgpu::BindingResource> = [&u, b.stars, b.tile_offsets, b.tile_stars]
+            .iter()
+            .map(|b| b.as_entire_binding())
+            .collect();
+        let stage = match b.target {
+            BandTarget::Buffer(e) => {
+                resources.push(e.as_entire_binding());
+                if params.accumulate != 0 {
+                    &self.accumulate
+                } else {
+                    &self.stage
+                }
+            }
+            BandTarget::Quads(view) => {
+                resources.push(wgpu::BindingResource::TextureView(view));
+                &self.quads
+            }
+        };
+        let bg = stage.bind_resources(ctx, resources);
         if params.active_count == 0 {
             return;
         }
@@ -102,6 +132,51 @@ impl StarPipeline {
             ctx.limits.max_compute_workgroups_per_dimension,
         );
         stage.dispatch(encoder, &bg, groups);
+    }
+}
+
+impl StarPipeline {
+    /// Records zeros over `tiles` (frame tile indices, of a frame `width_px` × `height_px`
+    /// with `tiles_x` tiles a row) of band `band` in the detector's signal texture `view`.
+    pub fn zero_tiles(
+        &mut self,
+        ctx: &GpuContext,
+        encoder: &mut wgpu::CommandEncoder,
+        view: &wgpu::TextureView,
+        tiles: &[u32],
+        (width_px, height_px, tiles_x): (u32, u32, u32),
+        band: &Band,
+    ) {
+        if tiles.is_empty() {
+            return;
+        }
+        let list = self.zero_tiles.get(ctx, 4 * tiles.len() as u64).clone();
+        ctx.queue
+            .write_buffer(&list, 0, bytemuck::cast_slice(tiles));
+        let params = StarParams {
+            width_px,
+            height_px,
+            band_row0: band.row0,
+            band_rows: band.rows,
+            tiles_x,
+            accumulate: 0,
+            active_at: 0,
+            active_count: tiles.len() as u32,
+        };
+        let u = uniform(ctx, "starplate.star.zero_params", &params);
+        let bg = self.zero.bind_resources(
+            ctx,
+            vec![
+                u.as_entire_binding(),
+                list.as_entire_binding(),
+                wgpu::BindingResource::TextureView(view),
+            ],
+        );
+        let groups = pipeline::fold_groups(
+            params.active_count,
+            ctx.limits.max_compute_workgroups_per_dimension,
+        );
+        self.zero.dispatch(encoder, &bg, groups);
     }
 }
 
@@ -127,7 +202,7 @@ impl StarPass for StarPipeline {
         plan: &FramePlan,
         band: &Band,
         chunk: usize,
-        expected_e: &wgpu::Buffer,
+        target: BandTarget,
     ) -> Result<()> {
         let StarChunks::Gaussian {
             stars,
@@ -161,7 +236,7 @@ impl StarPass for StarPipeline {
             stars: &s,
             tile_offsets: &o,
             tile_stars: &t,
-            expected_e,
+            target,
         };
         self.encode(ctx, encoder, &params, &buffers);
         Ok(())

@@ -8,7 +8,7 @@ use crate::gpu::pipeline;
 use crate::gpu::pipeline::{uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::plan::{Band, FramePlan, StarChunks};
 use crate::gpu::shaders;
-use crate::gpu::star_pass::StarPass;
+use crate::gpu::star_pass::{BandTarget, StarPass};
 use crate::optics::atlas::Atlas;
 use crate::tiling::PreparedStars;
 use crate::types::{AtlasParams, TILE_PX};
@@ -19,6 +19,8 @@ pub struct StarAtlasPipeline {
     stage: Stage,
     /// Entry point `accumulate`: later chunks add to the band.
     accumulate: Stage,
+    /// Entry point `main_quads`: the only chunk, into the detector's signal texture.
+    quads: Stage,
     stamp: Stage,
     table: Option<(u64, wgpu::Buffer)>,
     stars: GrowBuffer,
@@ -69,6 +71,14 @@ impl StarAtlasPipeline {
         ];
         let stage = Stage::with_bindings(ctx, &src, &tile_bindings, "main")?;
         let accumulate = Stage::with_bindings(ctx, &src, &tile_bindings, "accumulate")?;
+        let quad_bindings = [
+            (0, Uniform),
+            (1, StorageRead),
+            (2, StorageRead),
+            (5, StorageReadWrite),
+            (7, StorageTextureRgba32Float),
+        ];
+        let quads = Stage::with_bindings(ctx, &src, &quad_bindings, "main_quads")?;
         let stamp = Stage::with_bindings(
             ctx,
             &src,
@@ -84,6 +94,7 @@ impl StarAtlasPipeline {
         Ok(Self {
             stage,
             accumulate,
+            quads,
             stamp,
             table: None,
             stars: GrowBuffer::new("starplate.star_atlas.stars", U::STORAGE | U::COPY_DST),
@@ -166,7 +177,7 @@ impl StarAtlasPipeline {
         params: &AtlasParams,
         up: &Uploaded,
         table: &wgpu::Buffer,
-        expected_e: &wgpu::Buffer,
+        target: BandTarget,
         stamps: bool,
     ) {
         let params = AtlasParams {
@@ -187,12 +198,29 @@ impl StarAtlasPipeline {
         if params.active_count == 0 {
             return;
         }
-        let stage = if params.accumulate != 0 {
-            &self.accumulate
-        } else {
-            &self.stage
+        // `main` and `accumulate` bind the image (4) before the stamps (5), `main_quads` the
+        // texture (7) after them.
+        let (stage, bg) = match target {
+            BandTarget::Buffer(e) => {
+                let stage = if params.accumulate != 0 {
+                    &self.accumulate
+                } else {
+                    &self.stage
+                };
+                (
+                    stage,
+                    stage.bind(ctx, &[&u, &up.stars, &up.tiles, e, &up.stamps]),
+                )
+            }
+            BandTarget::Quads(view) => {
+                let mut r: Vec<wgpu::BindingResource> = [&u, &up.stars, &up.tiles, &up.stamps]
+                    .iter()
+                    .map(|b| b.as_entire_binding())
+                    .collect();
+                r.push(wgpu::BindingResource::TextureView(view));
+                (&self.quads, self.quads.bind_resources(ctx, r))
+            }
         };
-        let bg = stage.bind(ctx, &[&u, &up.stars, &up.tiles, expected_e, &up.stamps]);
         let groups = pipeline::fold_groups(
             params.active_count,
             ctx.limits.max_compute_workgroups_per_dimension,
@@ -253,7 +281,7 @@ impl StarPass for StarAtlasPipeline {
         plan: &FramePlan,
         band: &Band,
         chunk: usize,
-        expected_e: &wgpu::Buffer,
+        target: BandTarget,
     ) -> Result<()> {
         let StarChunks::Atlas(prepared) = &plan.stars else {
             return Ok(());
@@ -281,7 +309,7 @@ impl StarPass for StarAtlasPipeline {
             Some(up) => (up, band.row0 == 0),
             None => (self.upload(ctx, c), true),
         };
-        self.encode(ctx, encoder, &params, &up, &table, expected_e, stamps);
+        self.encode(ctx, encoder, &params, &up, &table, target, stamps);
         Ok(())
     }
 }

@@ -8,14 +8,24 @@ use crate::frame::FrameSpec;
 use crate::gpu::context::GpuContext;
 use crate::gpu::plan::{Band, FramePlan};
 
+/// Where a star pass writes a band.
+#[derive(Clone, Copy)]
+pub enum BandTarget<'a> {
+    /// The band's f32 image (the caller cleared it before the first chunk; later chunks add).
+    Buffer(&'a wgpu::Buffer),
+    /// The detector's signal texture (`gpu::detector`: four pixels a texel), whose texels
+    /// outside the band's active tiles the caller keeps zero: the frame's only chunk, a width
+    /// that is a multiple of 4.
+    Quads(&'a wgpu::TextureView),
+}
+
 /// A star pass.
 pub trait StarPass {
     /// Uploads what every band of the frame reads: the atlas's table, and the stars with
     /// their tile lists when they are one chunk (more chunks are uploaded band by band).
     fn prepare(&mut self, ctx: &GpuContext, spec: &FrameSpec, plan: &FramePlan) -> Result<()>;
 
-    /// Records chunk `chunk` of the frame's stars over `band` into `encoder`, into the band's
-    /// image `expected_e` (the caller cleared it before the first chunk; later chunks add).
+    /// Records chunk `chunk` of the frame's stars over `band` into `encoder`, into `target`.
     fn encode_band(
         &mut self,
         ctx: &GpuContext,
@@ -23,6 +33,6 @@ pub trait StarPass {
         plan: &FramePlan,
         band: &Band,
         chunk: usize,
-        expected_e: &wgpu::Buffer,
+        target: BandTarget,
     ) -> Result<()>;
 }
