@@ -5,12 +5,14 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 ICD=/usr/share/vulkan/icd.d/lvp_icd.x86_64.json
-if [ ! -f "$ICD" ] || ! ldconfig -p | grep -q libvulkan.so.1; then
-  echo "== installing Mesa lavapipe (mesa-vulkan-drivers, libvulkan1)"
+# Mesa's llvmpipe through EGL as well, for the GPU tests' second run on wgpu's GL backend.
+if [ ! -f "$ICD" ] || ! ldconfig -p | grep -q libvulkan.so.1 || ! ldconfig -p | grep -q libEGL_mesa.so.0; then
+  echo "== installing Mesa lavapipe and llvmpipe (mesa-vulkan-drivers, libvulkan1, libegl1, libegl-mesa0, libgl1-mesa-dri)"
   SUDO=""
   if [ "$(id -u)" -ne 0 ]; then SUDO=sudo; fi
   $SUDO apt-get update -qq
-  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq mesa-vulkan-drivers libvulkan1 >/dev/null
+  DEBIAN_FRONTEND=noninteractive $SUDO apt-get install -y -qq mesa-vulkan-drivers libvulkan1 \
+    libegl1 libegl-mesa0 libgl1-mesa-dri >/dev/null
 fi
 
 # Pin the Vulkan loader to lavapipe so every machine tests the same driver, and make the CLI
@@ -28,6 +30,14 @@ log=$(mktemp)
 set +e
 cargo test --release --lib --bins --tests --no-fail-fast 2>&1 | tee "$log"
 status=${PIPESTATUS[0]}
+# The GPU frame tests again on wgpu's GL backend (llvmpipe through EGL): a downlevel adapter,
+# which takes the paths a Vulkan adapter does not (no storage mapping, no direct signal
+# texture, 32-bit Philox words where it lacks u64).
+echo "== cargo test --release, GPU frame tests on the GL backend"
+STARPLATE_TEST_BACKEND=gl cargo test --release --no-fail-fast \
+  --test detector --test star_pass --test sensor --test atlas 2>&1 | tee -a "$log"
+gl_status=${PIPESTATUS[0]}
+if [ "$gl_status" -ne 0 ]; then status=$gl_status; fi
 set -e
 echo "== benches compile"
 cargo build --release --benches

@@ -81,10 +81,13 @@ fn frames_read_back_in_place_equal_frames_read_back_through_staging() {
     // without its expected image, and a frame with every defect (its expected image copied
     // out before the sensor terms change the band in place).
     let Some(mut mapped) = gpu() else { return };
-    let cpu_adapter = mapped.ctx.info.device_type == wgpu::DeviceType::Cpu;
+    // lavapipe (a CPU adapter through Vulkan) maps storage buffers; llvmpipe through wgpu's
+    // GL backend cannot, and then both renderers stage.
+    let lavapipe = mapped.ctx.info.device_type == wgpu::DeviceType::Cpu
+        && mapped.ctx.info.backend == wgpu::Backend::Vulkan;
     assert!(
-        mapped.ctx.map_storage || !cpu_adapter,
-        "a CPU adapter reads back in place"
+        mapped.ctx.map_storage || !lavapipe,
+        "lavapipe reads back in place"
     );
     let ctx = starplate::gpu::GpuContext::with_options(mapped.ctx.backend(), true, false).unwrap();
     assert!(!ctx.map_storage);

@@ -45,6 +45,10 @@ pub struct GpuContext {
     /// anyway: the renderer then reads a band's frame from the detector's own buffer instead
     /// of copying it into a staging buffer first (on a discrete GPU that would be slow).
     pub map_storage: bool,
+    /// `Rgba32Float` textures may be storage-written and render-pass cleared, so that the
+    /// star pass can write the detector's signal texture itself (`gpu::renderer`); not on
+    /// downlevel adapters (wgpu's GL backend).
+    pub signal_storage: bool,
     /// Set once the device is lost (driver reset, `destroy`), with wgpu's reason, and for
     /// errors outside any error scope: read by [`GpuContext::fault`].
     fault: Arc<Mutex<Option<String>>>,
@@ -166,6 +170,12 @@ impl GpuContext {
         {
             features |= wgpu::Features::MAPPABLE_PRIMARY_BUFFERS;
         }
+        let signal_storage = adapter
+            .get_texture_format_features(wgpu::TextureFormat::Rgba32Float)
+            .allowed_usages
+            .contains(
+                wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::RENDER_ATTACHMENT,
+            );
         let (device, queue) = adapter
             .request_device(&wgpu::DeviceDescriptor {
                 label: Some("starplate.device"),
@@ -212,6 +222,7 @@ impl GpuContext {
                 int64: features.contains(wgpu::Features::SHADER_INT64),
             },
             map_storage: features.contains(wgpu::Features::MAPPABLE_PRIMARY_BUFFERS),
+            signal_storage,
         })
     }
 

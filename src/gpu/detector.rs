@@ -217,7 +217,11 @@ impl DetectorPipeline {
             signal: PairTexture::new(
                 "starplate.detector.signal",
                 wgpu::TextureFormat::Rgba32Float,
-                wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::RENDER_ATTACHMENT,
+                if ctx.signal_storage {
+                    wgpu::TextureUsages::STORAGE_BINDING | wgpu::TextureUsages::RENDER_ATTACHMENT
+                } else {
+                    wgpu::TextureUsages::empty()
+                },
             ),
             pattern: PairTexture::new(
                 "starplate.detector.pattern",

@@ -247,8 +247,10 @@ impl GpuRenderer {
             // needs the band's image: one chunk in one band (the texture's zeros are kept
             // between frames of one geometry), no sensor terms (they change the image in
             // place), no expected image asked for, a width that is a multiple of 4 (a block's
-            // row is one texel). Else it writes the buffer, which the detector copies.
-            let direct = plan.stars.len() == 1
+            // row is one texel), where the adapter can (`GpuContext::signal_storage`). Else it
+            // writes the buffer, which the detector copies.
+            let direct = self.ctx.signal_storage
+                && plan.stars.len() == 1
                 && plan.bands.len() == 1
                 && band.detector.sensor.is_none()
                 && expected.is_none()

@@ -7,7 +7,7 @@ use crate::gpu::pipeline;
 use crate::gpu::pipeline::{uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::plan::{Band, FramePlan, StarChunks};
 use crate::gpu::shaders;
-use crate::gpu::star_pass::{BandTarget, StarPass};
+use crate::gpu::star_pass::{no_quads, BandTarget, StarPass};
 use crate::tiling::TileBins;
 use crate::types::{GpuStar, StarParams};
 
@@ -16,10 +16,10 @@ pub struct StarPipeline {
     stage: Stage,
     /// Entry point `accumulate`: later chunks add to the band.
     accumulate: Stage,
-    /// Entry point `main_quads`: the only chunk, into the detector's signal texture.
-    quads: Stage,
-    /// Entry point `zero_quads`: zeros over listed tiles of that texture.
-    zero: Stage,
+    /// Entry points `main_quads` (the only chunk, into the detector's signal texture) and
+    /// `zero_quads` (zeros over listed tiles of that texture), where the adapter allows
+    /// (`GpuContext::signal_storage`).
+    quads: Option<(Stage, Stage)>,
     zero_tiles: GrowBuffer,
     stars: GrowBuffer,
     tile_offsets: GrowBuffer,
@@ -65,8 +65,14 @@ impl StarPipeline {
         use wgpu::BufferUsages as U;
         Ok(Self {
             stage: Stage::new(ctx, &src, &bindings)?,
-            quads: Stage::with_bindings(ctx, &src, &quad_bindings, "main_quads")?,
-            zero: Stage::with_bindings(ctx, &src, &zero_bindings, "zero_quads")?,
+            quads: if ctx.signal_storage {
+                Some((
+                    Stage::with_bindings(ctx, &src, &quad_bindings, "main_quads")?,
+                    Stage::with_bindings(ctx, &src, &zero_bindings, "zero_quads")?,
+                ))
+            } else {
+                None
+            },
             zero_tiles: GrowBuffer::new("starplate.star.zero_tiles", U::STORAGE | U::COPY_DST),
             accumulate: Stage::with_entry(ctx, &src, &bindings, "accumulate")?,
             stars: GrowBuffer::new("starplate.star.stars", U::STORAGE | U::COPY_DST),
@@ -120,7 +126,7 @@ impl StarPipeline {
             }
             BandTarget::Quads(view) => {
                 resources.push(wgpu::BindingResource::TextureView(view));
-                &self.quads
+                &self.quads.as_ref().expect("checked by encode_band").0
             }
         };
         let bg = stage.bind_resources(ctx, resources);
@@ -164,7 +170,10 @@ impl StarPipeline {
             active_count: tiles.len() as u32,
         };
         let u = uniform(ctx, "starplate.star.zero_params", &params);
-        let bg = self.zero.bind_resources(
+        let Some((_, zero)) = &self.quads else {
+            return;
+        };
+        let bg = zero.bind_resources(
             ctx,
             vec![
                 u.as_entire_binding(),
@@ -176,7 +185,7 @@ impl StarPipeline {
             params.active_count,
             ctx.limits.max_compute_workgroups_per_dimension,
         );
-        self.zero.dispatch(encoder, &bg, groups);
+        zero.dispatch(encoder, &bg, groups);
     }
 }
 
@@ -212,6 +221,9 @@ impl StarPass for StarPipeline {
         else {
             return Ok(());
         };
+        if matches!(target, BandTarget::Quads(_)) && self.quads.is_none() {
+            return Err(no_quads());
+        }
         let bin = &bins[chunk];
         if chunks.len() > 1 {
             self.upload(ctx, &stars[chunks[chunk].clone()], bin);

@@ -8,7 +8,7 @@ use crate::gpu::pipeline;
 use crate::gpu::pipeline::{uniform, Binding, GrowBuffer, Stage};
 use crate::gpu::plan::{Band, FramePlan, StarChunks};
 use crate::gpu::shaders;
-use crate::gpu::star_pass::{BandTarget, StarPass};
+use crate::gpu::star_pass::{no_quads, BandTarget, StarPass};
 use crate::optics::atlas::Atlas;
 use crate::tiling::PreparedStars;
 use crate::types::{AtlasParams, TILE_PX};
@@ -19,8 +19,9 @@ pub struct StarAtlasPipeline {
     stage: Stage,
     /// Entry point `accumulate`: later chunks add to the band.
     accumulate: Stage,
-    /// Entry point `main_quads`: the only chunk, into the detector's signal texture.
-    quads: Stage,
+    /// Entry point `main_quads`: the only chunk, into the detector's signal texture, where
+    /// the adapter allows (`GpuContext::signal_storage`).
+    quads: Option<Stage>,
     stamp: Stage,
     table: Option<(u64, wgpu::Buffer)>,
     stars: GrowBuffer,
@@ -78,7 +79,16 @@ impl StarAtlasPipeline {
             (5, StorageReadWrite),
             (7, StorageTextureRgba32Float),
         ];
-        let quads = Stage::with_bindings(ctx, &src, &quad_bindings, "main_quads")?;
+        let quads = if ctx.signal_storage {
+            Some(Stage::with_bindings(
+                ctx,
+                &src,
+                &quad_bindings,
+                "main_quads",
+            )?)
+        } else {
+            None
+        };
         let stamp = Stage::with_bindings(
             ctx,
             &src,
@@ -218,7 +228,8 @@ impl StarAtlasPipeline {
                     .map(|b| b.as_entire_binding())
                     .collect();
                 r.push(wgpu::BindingResource::TextureView(view));
-                (&self.quads, self.quads.bind_resources(ctx, r))
+                let quads = self.quads.as_ref().expect("checked by encode_band");
+                (quads, quads.bind_resources(ctx, r))
             }
         };
         let groups = pipeline::fold_groups(
@@ -292,6 +303,9 @@ impl StarPass for StarAtlasPipeline {
                 message: "the atlas star pass was not prepared for this frame".into(),
             });
         };
+        if matches!(target, BandTarget::Quads(_)) && self.quads.is_none() {
+            return Err(no_quads());
+        }
         let c = &prepared[chunk];
         let active = c.bins.active_in_rows(band.row0, band.rows);
         let params = AtlasParams {

@@ -3,7 +3,7 @@
 //! buffers (reused across frames, grown as needed) and keeps a one-chunk frame's stars resident
 //! for all its bands.
 
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::frame::FrameSpec;
 use crate::gpu::context::GpuContext;
 use crate::gpu::plan::{Band, FramePlan};
@@ -17,6 +17,14 @@ pub enum BandTarget<'a> {
     /// outside the band's active tiles the caller keeps zero: the frame's only chunk, a width
     /// that is a multiple of 4.
     Quads(&'a wgpu::TextureView),
+}
+
+/// The error of a direct write on an adapter without it (the renderer asks first).
+pub fn no_quads() -> Error {
+    Error::Gpu {
+        frame: 0,
+        message: "this adapter cannot write the signal texture from the star pass".into(),
+    }
 }
 
 /// A star pass.
