@@ -41,7 +41,17 @@ struct Star {
 }
 
 @group(0) @binding(0) var<uniform> params: StarParams;
-@group(0) @binding(1) var<storage, read> stars: array<Star>;
+// Read as two vec4 words a star (`star_at`): lavapipe pays per storage access, and a struct
+// load is one access a member.
+@group(0) @binding(1) var<storage, read> stars: array<vec4<u32>>;
+
+// Star `i` of `stars` (the host's `GpuStar`, 32 bytes: four i32 then four f32).
+fn star_at(i: u32) -> Star {
+    let a = stars[2u * i];
+    let b = bitcast<vec4<f32>>(stars[2u * i + 1u]);
+    let box = bitcast<vec4<i32>>(a);
+    return Star(box.x, box.y, box.z, box.w, b.x, b.y, b.z, b.w);
+}
 @group(0) @binding(2) var<storage, read> tile_offsets: array<u32>;
 @group(0) @binding(3) var<storage, read> tile_stars: array<u32>;
 @group(0) @binding(4) var<storage, read_write> expected_e: array<f32>;
@@ -102,7 +112,7 @@ fn render_block(tile: u32, lid: vec3<u32>) -> Block {
     var b = block_of(tile, lid);
     let end = tile_offsets[tile + 1u];
     for (var entry = tile_offsets[tile]; entry < end; entry = entry + 1u) {
-        let s = stars[tile_stars[entry]];
+        let s = star_at(tile_stars[entry]);
         let fx = pixel_fractions4(i32(b.col0) - s.box_x0, s.box_x1 - s.box_x0, s.dx_px, s.inv_sigma_sqrt2_per_px);
         let fy = s.electrons_e * pixel_fractions4(i32(b.row0) - s.box_y0, s.box_y1 - s.box_y0, s.dy_px, s.inv_sigma_sqrt2_per_px);
         for (var r = 0; r < 4; r = r + 1) {
