@@ -5,12 +5,13 @@
 // Per pixel: lambda = signal + uniform background (e-); n ~ Poisson(lambda) (exact inversion for
 // lambda < 30, exact transformed rejection PTRS above, Hoermann 1993); n = min(n, full well);
 // e = n + read_noise * N(0,1); adu = clamp(round(e / gain + bias), 0, 2^bits - 1).
-// Work: one invocation per pixel *pair* (global pixels 2p and 2p+1), so that two u16 codes pack
-// into one u32 and readback moves 2 bytes a pixel. Random draws are keyed by (seed; pair, frame,
-// purpose, draw), independent of how the frame is split into bands.
+// Work: the codes of a pixel *pair* (global pixels 2p and 2p+1) pack into one u32, so that
+// readback moves 2 bytes a pixel; `main` takes two pairs an invocation. Random draws are keyed
+// by (seed; pair, frame, purpose, draw), independent of how the frame is split into bands.
 // Entry points: `main` digitises every pair whose pixels both have lambda < 30 (inversion
-// only) and appends the others to a list; `ptrs` then digitises the listed pairs with PTRS
-// (and `redo`, after the sensor's `deposit` and `bloom_columns`, the pairs a bloom changed).
+// only) and appends the others to a list (their words placeholders); `ptrs` then digitises
+// the listed pairs with PTRS (and `redo`, after the sensor's `deposit` and `bloom_columns`, the
+// pairs a bloom changed).
 // lavapipe runs both sides of every branch under a lane mask, so PTRS code in the main pass
 // would cost every pixel (BENCHMARKS.md has the figures); the list holds only star cores (~1 %).
 // Results do not depend on the list's order: every draw is keyed by its pixel pair.
@@ -396,8 +397,8 @@ fn row_of(p: u32) -> u32 {
 }
 
 // The excesses of pair `local_pair`'s two pixels (the second 0 past the band's end): one
-// 8-byte load of the signal and one of the pattern a pair (lavapipe pays per access), from the
-// buffers or, `from_textures`, from their texture copies.
+// 8-byte load of the signal and one of the pattern a pair from the buffers or, `from_textures`,
+// one 16-byte texel of each texture copy (lavapipe pays per access).
 fn pair_excess_from(local_pair: u32, from_textures: bool) -> vec2<f32> {
     var v: vec2<f32>;
     var pat: vec2<u32>;
@@ -513,7 +514,9 @@ fn main(
         s1 = excess_pair(p0 + 1u, v.zw, pat.zw);
     }
     let list0 = listed(s0);
-    let list1 = listed(s1);
+    // (The pair past the end is never listed: with a background of 30 e- or more it would be,
+    // and overrun the list.)
+    let list1 = p0 + 1u < n_pairs && listed(s1);
     let n_listed = u32(list0) + u32(list1);
     if (n_listed > 0u) {
         var slot = atomicAdd(&lists[0], n_listed);
@@ -525,13 +528,17 @@ fn main(
             atomicStore(&lists[1u + slot], p0 + 1u);
         }
     }
-    // A listed pair's word is the PTRS pass's to write (it runs after this pass); here it is
-    // digitised without signal, so that the inversion stays short (lavapipe runs a loop while
-    // any lane does).
-    frame_adu[quad] = vec2<u32>(
-        digitise_pair(p0, select(s0, vec2<f32>(0.0), list0), false),
-        digitise_pair(p0 + 1u, select(s1, vec2<f32>(0.0), list1), false),
-    );
+    // A listed pair's word is the PTRS pass's to write (it runs after this pass). With one
+    // pair listed, the other's word is stored with a placeholder for it, digitised without
+    // signal so that the inversion stays short: the background is then below 30 e- (lavapipe
+    // runs a loop while any active lane does). With both listed the invocation stores nothing
+    // and its lanes sit out the loops.
+    if (n_listed < 2u) {
+        frame_adu[quad] = vec2<u32>(
+            digitise_pair(p0, select(s0, vec2<f32>(0.0), list0), false),
+            digitise_pair(p0 + 1u, select(s1, vec2<f32>(0.0), list1), false),
+        );
+    }
 }
 
 // Grid-stride over the listed pairs (a fixed dispatch; the list's length is only known here).

@@ -15,7 +15,8 @@
 // workgroup memory needs barriers, which cost lavapipe many times the whole pass
 // (BENCHMARKS.md "Shader design figures").
 // Bindings: 0 params (uniform), 1 stars, 2 tile_offsets (the CSR offsets, then from
-// params.active_at the band's active tiles), 3 tile_stars, 4 expected_e (band).
+// params.active_at the band's active tiles), 3 tile_stars, 4 expected_e (band); 7 the
+// detector's signal texture (`main_quads`; common/tile_pass.wgsl).
 
 struct StarParams {
     width_px: u32,

@@ -130,7 +130,8 @@ pub const FLAG_READ_NOISE: u32 = 2;
 pub const FLAG_BACKGROUND_CDF: u32 = 4;
 /// `DetectorParams::flags` bit: blooming (the fused sensor terms' column walk).
 pub const FLAG_BLOOMING: u32 = 8;
-/// Entries of the background CDF table (a 6-step binary search).
+/// Entries of the background CDF table (searched by its guide in the plain shader variant, by a
+/// 6-step binary search with the sensor's ladder).
 pub const BACKGROUND_CDF_LEN: usize = 64;
 /// Buckets of the guide table of the background's CDF (`model::detector::background_guide`):
 /// 4,096 u32 entries, 16 KiB of uniforms. A power of two, so that a 21-bit uniform's bucket is

@@ -228,6 +228,46 @@ fn gpu_and_cpu_draw_the_same_noise_with_every_defect() {
     assert!(differ * 500 <= a.len(), "{differ} differ");
 }
 
+/// A background of 30 e⁻ and more puts every pixel pair on the PTRS list, and without a
+/// table (a mean past ~30 e⁻ has none) the main pass must not invert it pixel by pixel. An
+/// odd count of pairs a band (161 × 17 px: 1,369 pairs), every defect with blooming: GPU and
+/// CPU twin agree as above (the pass that takes two pairs an invocation once listed a pair
+/// past the band's end there, which overran the list into the bloom list's count).
+#[test]
+fn a_bright_background_with_an_odd_pair_count_matches_the_cpu_twin() {
+    let Some(mut g) = gpu() else { return };
+    let (w, h) = (161u32, 17u32);
+    assert_eq!((w * h).div_ceil(2) % 2, 1, "an odd count of pairs");
+    let stars = random_stars(24, 30, w, h);
+    for sky_e in [45.0, 120.0] {
+        // A low full well: star cores bloom (the bloom list is the one the overrun hit).
+        let det = Detector {
+            sky_e,
+            full_well_e: 4e3,
+            ..noisy_with_every_defect()
+        };
+        let s = FrameSpec {
+            width_px: w,
+            height_px: h,
+            ..spec(&stars, det, 7, 1)
+        };
+        let a = g.render(&s, &POISONED).unwrap().adu;
+        let c = render_cpu(&s, &POISONED).adu;
+        let differ = a.iter().zip(&c).filter(|(x, y)| x != y).count();
+        eprintln!("sky {sky_e}: {differ} of {} codes differ", a.len());
+        // At most one code: f32 and f64 flip a comparison rarely (0 of 2,737 measured at both
+        // skies), and the overrun this test guards against left two pairs undigitised.
+        assert!(differ <= 1, "sky {sky_e}: {differ} of {} differ", a.len());
+        // Self-test: another seed differs in most codes.
+        let other = FrameSpec {
+            seed: 8,
+            ..s.clone()
+        };
+        let other = render_cpu(&other, &POISONED).adu;
+        assert!(a.iter().zip(&other).filter(|(x, y)| x != y).count() * 2 > a.len());
+    }
+}
+
 /// Frames wider than `MAX_UNIFORM_COLUMNS` read their column offsets from storage instead of
 /// the uniform block: a 4,100 × 24 frame with every defect, noiseless and noisy, against the
 /// CPU twin as in the tests above (and the column offsets visibly there: the self-test of

@@ -8,7 +8,10 @@
 // so an empty tile is exact zeros without a workgroup: the empty tiles' stores were a large
 // share of lavapipe's pass, BENCHMARKS.md "Shader design figures"), each invocation a 4x4
 // pixel block. Entry points:
-// `main` for the first chunk of stars (overwrites its tiles), `accumulate` for later chunks.
+// `main` for the first chunk of stars (overwrites its tiles), `accumulate` for later chunks;
+// `main_quads` for a frame's only chunk into the detector's signal texture instead (the host
+// keeps the texture's other texels zero, with `zero_quads` over the tiles the last frame
+// wrote and this one does not; gpu::renderer).
 
 // The tile of this workgroup's slot in the band's active list, or NO_TILE past its end.
 const NO_TILE: u32 = 0xffffffffu;

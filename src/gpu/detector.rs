@@ -16,7 +16,7 @@ use crate::types::{
     BACKGROUND_CDF_LEN, BACKGROUND_GUIDE_LEN, FLAG_BACKGROUND_CDF, MAX_BACKGROUND_TABLES,
 };
 
-/// Invocations per detector workgroup (one pixel pair each).
+/// Invocations per workgroup of the deposit pass (one deposit each).
 const WORKGROUP: u32 = 64;
 
 /// Invocations per workgroup of the main pass (`MAIN_WORKGROUP` in `detector.wgsl`): fewer,

@@ -292,12 +292,11 @@ pub fn read_back(
     rx.recv()
         .map_err(|e| gpu_err(e.to_string()))?
         .map_err(|e| gpu_err(format!("map failed: {e}")))?;
-    {
-        let view = slice
-            .get_mapped_range()
-            .map_err(|e| gpu_err(e.to_string()))?;
-        out.copy_from_slice(&view[..out.len()]);
-    }
+    // Unmapped whether or not the view could be had (the renderer may map its frame buffer
+    // itself, which the next band and frame write again).
+    let copied = slice
+        .get_mapped_range()
+        .map(|view| out.copy_from_slice(&view[..out.len()]));
     buffer.unmap();
-    Ok(())
+    copied.map_err(|e| gpu_err(e.to_string()))
 }

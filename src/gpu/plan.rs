@@ -30,8 +30,9 @@ pub fn extra_words(width: u32, deposits: usize) -> u64 {
 }
 
 /// Pixel pairs a row of the detector's pair textures (`PAIR_TEXTURE_WIDTH` in
-/// `detector.wgsl`): the main pass reads a band's signal and pattern with `textureLoad`, which
-/// lavapipe vectorises, where its storage loads go lane by lane (BENCHMARKS.md).
+/// `detector.wgsl`, two pairs a texel): the main and PTRS passes read a band's signal and
+/// pattern with `textureLoad`, which lavapipe vectorises, where its storage loads go lane by
+/// lane (BENCHMARKS.md).
 pub const PAIR_TEXTURE_WIDTH: u32 = 2048;
 
 /// Texture rows holding `pairs` pixel pairs.

@@ -199,6 +199,10 @@ impl GpuRenderer {
         let result = self.render_inner(spec, opts);
         let val = pollster::block_on(scope_val.pop());
         let oom = pollster::block_on(scope_oom.pop());
+        // A failed frame may not have run the direct star pass it recorded.
+        if result.is_err() || val.is_some() || oom.is_some() || self.ctx.fault().is_some() {
+            self.signal_tiles = None;
+        }
         // A loss during the frame: its reason first (the scopes then hold its aftermath,
         // "invalid buffer" and the like).
         if let Some(m) = self.ctx.fault() {
