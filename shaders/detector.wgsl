@@ -27,10 +27,10 @@
 // 3 ptrs (the list's length, atomic, then band-local pair indices), 4 column_offset_adu (per
 // column bias offsets of the fixed pattern, f32), 5 bg_cdf (uniform: Poisson CDF of the
 // background mean, 64 entries, padded with 2.0, up to 64 tables of a ladder): pixels without
-// signal (most of a frame) invert it by its guide (binding 9) or, with SENSOR, by a 6-step
-// binary search instead of a ~lambda-step loop; 6 columns (uniform: the column
+// signal (most of a frame) invert it by its guide (binding 9; with SENSOR, each ladder
+// table's) instead of a ~lambda-step loop; 6 columns (uniform: the column
 // offsets again, for UNIFORM_COLUMNS); 7 and 8 the band's signal and pattern as textures; 9
-// the guide table of the background's table 0 (uniform, `background_guided`).
+// the guide tables of the background's tables (uniform, `background_guided`, `ladder_guided`).
 
 struct DetectorParams {
     band_pixel0: u32,
@@ -116,21 +116,9 @@ fn bg_cdf(i: u32) -> f32 {
     return bg_cdf_block.v[i / 4u][i % 4u];
 }
 
-// The smallest k with u <= table[k] of the table at `base`: the count of entries below u (the
-// table is monotone).
-fn background_inversion(u: f32, base: u32) -> f32 {
-    var k = base;
-    if (u > bg_cdf(k + 31u)) { k = k + 32u; }
-    if (u > bg_cdf(k + 15u)) { k = k + 16u; }
-    if (u > bg_cdf(k + 7u)) { k = k + 8u; }
-    if (u > bg_cdf(k + 3u)) { k = k + 4u; }
-    if (u > bg_cdf(k + 1u)) { k = k + 2u; }
-    if (u > bg_cdf(k)) { k = k + 1u; }
-    return f32(k - base);
-}
-
-// The guide table of table 0 (model::detector::background_guide, which says why each step is
-// exact; the plain variant's search): BACKGROUND_GUIDE_LEN u32, 16 KiB of uniforms. Entry i,
+// The guide tables (model::detector::background_guide, which says why each step is exact):
+// for the plain variant, table 0's, BACKGROUND_GUIDE_LEN u32, 16 KiB of uniforms; for the
+// sensor variant, each ladder table's 64 (ladder_guided). Entry i,
 // for the 21-bit words m with m >> 9 == i: bits 22-27 the smallest k with table[k] >= i/G,
 // bits 0-21 the threshold T of the one table value inside the bucket (2^22 - 1 for none: the
 // count is k + (2m + 1 > T)), GUIDE_SEARCH when two or more lie inside (the tails only).
@@ -147,12 +135,24 @@ fn bg_guide(i: u32) -> u32 {
 }
 
 // Both pixels' counts of table 0 by its guide, from their 21-bit words `m` (uniforms `u`):
-// the same k as `background_inversion` (model::detector::guided_lower_bound mirrors this and
-// is tested against the bisection for every word), from one uniform gather a pixel where the
-// bisection made six; the step loop runs only while some lane's bucket holds two table
+// the smallest k with u <= table[k], the count of entries below u, as the 6-step bisection
+// this replaced (model::detector::guided_lower_bound mirrors this and is tested against that
+// count for every word), from one uniform gather a pixel where the bisection made six; the step loop runs only while some lane's bucket holds two table
 // values (a few buckets of the tails).
 fn background_guided(m: vec2<u32>, u: vec2<f32>) -> vec2<f32> {
-    let g = vec2<u32>(bg_guide(m.x >> 9u), bg_guide(m.y >> 9u));
+    return guided(vec2<u32>(0u), m >> vec2<u32>(9u), m, u);
+}
+
+// The sensor variant's: each pixel's table j of the ladder by its 64-bucket guide at j * 64
+// (model::detector::ladder_guides; the same steps).
+fn ladder_guided(j: vec2<u32>, m: vec2<u32>, u: vec2<f32>) -> vec2<f32> {
+    let base = j * 64u;
+    return guided(base, base + (m >> vec2<u32>(15u)), m, u);
+}
+
+// The guided search of both pixels: guide entries `entry`, their tables at `table0`.
+fn guided(table0: vec2<u32>, entry: vec2<u32>, m: vec2<u32>, u: vec2<f32>) -> vec2<f32> {
+    let g = vec2<u32>(bg_guide(entry.x), bg_guide(entry.y));
     var k = (g >> vec2<u32>(22u)) & vec2<u32>(0x3Fu);
     var go = (g & vec2<u32>(GUIDE_SEARCH)) != vec2<u32>(0u);
     let above = (2u * m + 1u) > (g & vec2<u32>(GUIDE_THRESHOLD));
@@ -161,7 +161,7 @@ fn background_guided(m: vec2<u32>, u: vec2<f32>) -> vec2<f32> {
         if (!any(go)) {
             break;
         }
-        go = go & (u > vec2<f32>(bg_cdf(k.x), bg_cdf(k.y)));
+        go = go & (u > vec2<f32>(bg_cdf(table0.x + k.x), bg_cdf(table0.y + k.y)));
         k = select(k, k + 1u, go);
     }
     return vec2<f32>(k);
@@ -297,10 +297,7 @@ fn shot_noise_pair(s: vec2<f32>, lambda: vec2<f32>, m_inv: vec2<u32>, u_inv: vec
             let top = f32(max(params.tables, 1u) - 1u);
             let j = clamp(floor(s * params.inv_table_step), vec2<f32>(0.0), vec2<f32>(top));
             rest = s - j * params.table_step_e;
-            n = vec2<f32>(
-                background_inversion(u_inv.x, u32(j.x) * 64u),
-                background_inversion(u_inv.y, u32(j.y) * 64u),
-            );
+            n = ladder_guided(vec2<u32>(j), m_inv, u_inv);
         } else {
             n = background_guided(m_inv, u_inv);
         }

@@ -130,8 +130,8 @@ pub const FLAG_READ_NOISE: u32 = 2;
 pub const FLAG_BACKGROUND_CDF: u32 = 4;
 /// `DetectorParams::flags` bit: blooming (the fused sensor terms' column walk).
 pub const FLAG_BLOOMING: u32 = 8;
-/// Entries of the background CDF table (searched by its guide in the plain shader variant, by a
-/// 6-step binary search with the sensor's ladder).
+/// Entries of the background CDF table (searched by its guide: `model::detector::
+/// background_guide`, `ladder_guides`).
 pub const BACKGROUND_CDF_LEN: usize = 64;
 /// Buckets of the guide table of the background's CDF (`model::detector::background_guide`):
 /// 4,096 u32 entries, 16 KiB of uniforms. A power of two, so that a 21-bit uniform's bucket is
@@ -140,6 +140,9 @@ pub const BACKGROUND_GUIDE_LEN: usize = 4096;
 /// Bit of a guide entry: two or more CDF values fall inside the bucket, so the search steps
 /// on through the table from the entry's k.
 pub const GUIDE_SEARCH: u32 = 1 << 31;
+/// Buckets of each ladder table's guide (`model::detector::ladder_guides`): 64 tables × 64
+/// u32, the same 16 KiB.
+pub const LADDER_GUIDE_LEN: usize = 64;
 /// Most tables in the ladder of background tables (`model::detector::set_background`):
 /// 64 × 64 f32, 16 KiB of uniforms (the smallest uniform binding an adapter may offer).
 pub const MAX_BACKGROUND_TABLES: usize = 64;

@@ -10,7 +10,7 @@ use crate::gpu::pipeline::{fold_groups, uniform, Binding, GrowBuffer, Stage};
 pub use crate::gpu::plan::{extra_words, pair_texture_rows, PAIR_TEXTURE_WIDTH};
 use crate::gpu::plan::{BandDetector, SensorPlan};
 use crate::gpu::shaders::{self, DetectorVariant};
-use crate::model::detector::background_guide;
+use crate::model::detector::{background_guide, ladder_guides};
 use crate::model::sensor::FixedPattern;
 use crate::types::{
     BACKGROUND_CDF_LEN, BACKGROUND_GUIDE_LEN, FLAG_BACKGROUND_CDF, MAX_BACKGROUND_TABLES,
@@ -177,9 +177,10 @@ pub struct DetectorPipeline {
     resident: Option<Resident>,
     cdf: GrowBuffer,
     /// The guide table of the background's table 0 (a uniform block of
-    /// [`BACKGROUND_GUIDE_LEN`] u32), and the table it was written for.
+    /// [`BACKGROUND_GUIDE_LEN`] u32) or, for the sensor variant, of each table of its ladder
+    /// (`ladder_guides`), and the tables it was written for (with whether they are a ladder).
     guide: wgpu::Buffer,
-    guide_of: Option<Vec<f32>>,
+    guide_of: Option<(bool, Vec<f32>)>,
     /// The column offsets as a uniform block ([`shaders::MAX_UNIFORM_COLUMNS`] f32), written
     /// with `words`.
     columns: wgpu::Buffer,
@@ -438,11 +439,25 @@ impl DetectorPipeline {
         if let Some(t) = &table {
             ctx.queue.write_buffer(&cdf, 0, bytemuck::cast_slice(t));
             params.flags |= FLAG_BACKGROUND_CDF;
-            let t0 = &t[..BACKGROUND_CDF_LEN];
-            if self.guide_of.as_deref() != Some(t0) {
+            let ladder = band.variant.sensor;
+            let of = if ladder {
+                &t[..]
+            } else {
+                &t[..BACKGROUND_CDF_LEN]
+            };
+            if self
+                .guide_of
+                .as_ref()
+                .is_none_or(|(l, g)| *l != ladder || g[..] != *of)
+            {
+                let guide = if ladder {
+                    ladder_guides(of)
+                } else {
+                    background_guide(of)
+                };
                 ctx.queue
-                    .write_buffer(&self.guide, 0, bytemuck::cast_slice(&background_guide(t0)));
-                self.guide_of = Some(t0.to_vec());
+                    .write_buffer(&self.guide, 0, bytemuck::cast_slice(&guide));
+                self.guide_of = Some((ladder, of.to_vec()));
             }
         }
         // lists: PTRS (1 + pairs), bloom (1 + 3·width), redo (1 + pairs).

@@ -18,7 +18,7 @@ use crate::model::poisson::{poisson_inversion, poisson_ptrs, PTRS_MIN_MEAN_E};
 use crate::model::rng::{box_muller, draw, Counter, Purpose};
 use crate::types::{
     DetectorParams, BACKGROUND_CDF_LEN, BACKGROUND_GUIDE_LEN, FLAG_READ_NOISE, FLAG_SHOT_NOISE,
-    GUIDE_SEARCH, MAX_BACKGROUND_TABLES,
+    GUIDE_SEARCH, LADDER_GUIDE_LEN, MAX_BACKGROUND_TABLES,
 };
 
 /// The detector's settings, in physical units. [`Detector::params`] turns them into the GPU's
@@ -199,9 +199,27 @@ pub fn background_cdf(lambda: f64) -> Option<Vec<f32>> {
 ///
 /// Every comparison is exact (power-of-two fractions, integers below 2²⁴).
 pub fn background_guide(table: &[f32]) -> Vec<u32> {
-    let g = BACKGROUND_GUIDE_LEN as f64;
+    guide_of(table, BACKGROUND_GUIDE_LEN)
+}
+
+/// The guides of a ladder of tables (`background_tables`, table j at j·64), one of
+/// [`LADDER_GUIDE_LEN`] entries a table (table j's at j·64; 64 × 64 u32, the same 16 KiB of
+/// uniforms), built as [`background_guide`]'s with buckets of 2¹⁵ words: the sensor
+/// variant's search (a pixel's table from its excess). With 64 buckets more of them hold two
+/// table values (~3 % of uniforms at 11 e⁻), but a search still gathers ~2 entries where the
+/// bisection gathered six.
+pub fn ladder_guides(tables: &[f32]) -> Vec<u32> {
+    tables
+        .chunks(BACKGROUND_CDF_LEN)
+        .flat_map(|t| guide_of(t, LADDER_GUIDE_LEN))
+        .collect()
+}
+
+/// The guide of `table` with `len` buckets (a power of two ≤ 2²¹).
+fn guide_of(table: &[f32], len: usize) -> Vec<u32> {
+    let g = len as f64;
     let mut k = 0usize;
-    (0..BACKGROUND_GUIDE_LEN)
+    (0..len)
         .map(|i| {
             let (lo, hi) = (i as f64 / g, (i + 1) as f64 / g);
             while k + 1 < table.len() && f64::from(table[k]) < lo {
@@ -226,15 +244,17 @@ const GUIDE_SCALE: f64 = 4_194_304.0;
 const GUIDE_NONE: u32 = (1 << 22) - 1;
 
 /// The count of `table`'s entries below `u`: the smallest k with u ≤ table[k] of a monotone
-/// table, which the shader's bisection (`background_inversion`) computes.
+/// table, which the shader's guided search finds (and its 6-step bisection did before).
 pub fn table_lower_bound(table: &[f32], u: f32) -> u32 {
     table.iter().filter(|&&c| u > c).count() as u32
 }
 
 /// The shader's guided search (`background_guided`, `shaders/detector.wgsl`), operation for
-/// operation, for the 21-bit word `m` (its uniform `uniform21_f32(m)`).
+/// operation, for the 21-bit word `m` (its uniform `uniform21_f32(m)`) and a guide of any
+/// power-of-two length (`background_guide`'s or one of `ladder_guides`).
 pub fn guided_lower_bound(table: &[f32], guide: &[u32], m: u32) -> u32 {
-    let g = guide[(m >> 9) as usize];
+    let shift = 21 - guide.len().trailing_zeros();
+    let g = guide[(m >> shift) as usize];
     let mut k = (g >> 22) & 0x3F;
     if g & GUIDE_SEARCH != 0 {
         let u = uniform21_f32(m);
@@ -443,6 +463,44 @@ mod tests {
             shot_noise: false,
             read_noise: false,
         }
+    }
+
+    #[test]
+    fn the_ladder_guides_find_the_bisections_count_for_every_uniform() {
+        // A sensor's ladder: the default detector's 11 e⁻ background and a 6 e⁻ spread, 64
+        // tables; each table's 64-bucket guide against the bisection for all 2²¹ words.
+        let mut p = Detector {
+            sky_e: 7.0,
+            dark_e: 4.0,
+            ..quiet()
+        }
+        .params(1, 0, 4, 0, 4);
+        set_background(&mut p, 11.0, 6.0);
+        assert_eq!(p.tables as usize, MAX_BACKGROUND_TABLES);
+        let tables = background_tables(&p).unwrap();
+        let guides = ladder_guides(&tables);
+        assert_eq!(guides.len(), MAX_BACKGROUND_TABLES * LADDER_GUIDE_LEN);
+        for (t, guide) in tables
+            .chunks(BACKGROUND_CDF_LEN)
+            .zip(guides.chunks(LADDER_GUIDE_LEN))
+        {
+            for m in 0..1u32 << 21 {
+                assert_eq!(
+                    guided_lower_bound(t, guide, m),
+                    table_lower_bound(t, uniform21_f32(m)),
+                    "m {m}"
+                );
+            }
+        }
+        // Self-test: table 40's guide serving table 0 gets uniforms wrong.
+        let (t0, g40) = (
+            &tables[..BACKGROUND_CDF_LEN],
+            &guides[40 * LADDER_GUIDE_LEN..][..LADDER_GUIDE_LEN],
+        );
+        let wrong = (0..1u32 << 21)
+            .filter(|&m| guided_lower_bound(t0, g40, m) != table_lower_bound(t0, uniform21_f32(m)))
+            .count();
+        assert!(wrong > 0);
     }
 
     #[test]
