@@ -123,7 +123,10 @@ fn main_quads(
 }
 
 // Zeros over the listed tiles of the detector's signal texture: the tiles an earlier frame
-// wrote that this one does not (gpu::renderer keeps the texture's other texels zero).
+// wrote that this one does not (gpu::renderer keeps the texture's other texels zero). Not
+// `main_quads` with a flag, as `tile_pass` takes one: this entry point binds only the params,
+// the tile list and the texture, and naga counts the resources of a branch a literal rules
+// out as used.
 @compute @workgroup_size(4, 4, 1)
 fn zero_quads(
     @builtin(workgroup_id) wg: vec3<u32>,
