@@ -117,8 +117,63 @@ struct WindowInput<'a, T: Pixel> {
     exclude: &'a [u32],
     /// Half-side, px.
     r: i64,
-    /// 2σ_w².
-    two_sw2: f64,
+    /// 1/(2σ_w²).
+    inv_two_sw2: f64,
+    /// exp(−2/(2σ_w²)) = exp(−1/σ_w²): the ratio of successive steps of the window's
+    /// one-pixel ratios ([`gaussian_weights`]).
+    q: f64,
+}
+
+thread_local! {
+    /// Each thread's IWC buffers (a star's windows are small; allocating them a call cost
+    /// more than the sums).
+    static SCRATCH: std::cell::RefCell<WindowScratch> = std::cell::RefCell::default();
+}
+
+/// Buffers of one IWC: the window's column and row weights, the box of heights (and its
+/// bounds [x0, x1, y0, y1]), the column sums.
+#[derive(Default)]
+struct WindowScratch {
+    gx: Vec<f64>,
+    gy: Vec<f64>,
+    bounds: Option<[i64; 4]>,
+    heights: Vec<f64>,
+    variances: Vec<f64>,
+    variances_ready: bool,
+    valid: usize,
+    col: Vec<f64>,
+    col_dy: Vec<f64>,
+    col_v: Vec<f64>,
+    col_v_dy2: Vec<f64>,
+    col_dy2: Vec<f64>,
+}
+
+/// out[i] = exp(−a·(v₀ + i − c)²) for the pixels v₀ = `lo`..=`hi`, by a recurrence from the
+/// pixel `mid` (the one nearest c, clamped into the range), where it is exact: the ratio of
+/// neighbours g(v + 1)/g(v) = exp(−a(2(v − c) + 1)) changes by the constant factor
+/// q = exp(−2a) a pixel, so the range costs three exp instead of one a pixel. Each step adds at
+/// most 1.5 ulp of relative error (one product for the ratio, one for the value, plus q's
+/// own); at most ⌈3σ_w⌉ steps each side: ≲ 2e-14 relative at σ_w ≤ 3 px.
+fn gaussian_weights(lo: i64, hi: i64, mid: i64, c: f64, a: f64, q: f64, out: &mut Vec<f64>) {
+    let n = (hi - lo + 1) as usize;
+    out.clear();
+    out.resize(n, 0.0);
+    let m = mid.clamp(lo, hi);
+    let u = m as f64 - c;
+    let k = (m - lo) as usize;
+    out[k] = (-a * u * u).exp();
+    // Rightwards: g(m + j + 1) = g(m + j)·exp(−a(2(u + j) + 1)).
+    let mut ratio = (-a * (2.0 * u + 1.0)).exp();
+    for i in k + 1..n {
+        out[i] = out[i - 1] * ratio;
+        ratio *= q;
+    }
+    // Leftwards: g(m − j − 1) = g(m − j)·exp(−a(1 − 2(u − j))).
+    let mut ratio = (-a * (1.0 - 2.0 * u)).exp();
+    for i in (0..k).rev() {
+        out[i] = out[i + 1] * ratio;
+        ratio *= q;
+    }
 }
 
 impl<T: Pixel> WindowInput<'_, T> {
@@ -126,10 +181,13 @@ impl<T: Pixel> WindowInput<'_, T> {
     /// by the frame's edge. `FULL` false sums only Σgs, Σgs·dx, Σgs·dy (what a step needs);
     /// true also the pixel count, the propagated variances and the second moment, with the
     /// first three summed by the same operations in the same order (the same bits).
+    ///
+    /// The window is separable, g = gₓ(x)·g_y(y): the box's columns are summed with g_y
+    /// first, then the columns with gₓ, so a pixel costs two multiply–adds.
     fn sums<const FULL: bool>(
         &self,
         (cx, cy): (f64, f64),
-        gx: &mut Vec<f64>,
+        scratch: &mut WindowScratch,
     ) -> Option<(WindowSums, bool)> {
         let img = self.img;
         let (w, h) = (img.width() as i64, img.height() as i64);
@@ -145,39 +203,137 @@ impl<T: Pixel> WindowInput<'_, T> {
             return None;
         }
         let edge = ix - r < 0 || iy - r < 0 || ix + r >= w || iy + r >= h;
-        let mut t = WindowSums::default();
-        // The window is separable: one exp per column and per row.
-        gx.clear();
-        gx.extend((x0..=x1).map(|x| (-(x as f64 - cx).powi(2) / self.two_sw2).exp()));
-        for y in y0..=y1 {
-            let dy = y as f64 - cy;
-            let gy = (-(dy * dy) / self.two_sw2).exp();
-            let row = &img.row(y as usize)[x0 as usize..=x1 as usize];
-            for (i, v) in row.iter().enumerate() {
-                let raw = f64::from(v.value());
-                let x = x0 + i as i64;
-                if !raw.is_finite()
-                    || (!self.exclude.is_empty()
-                        && self.exclude.binary_search(&((y * w + x) as u32)).is_ok())
-                {
-                    continue;
-                }
-                let s = raw - self.level;
-                let dx = x as f64 - cx;
-                let g = gx[i] * gy;
-                t.s0 += g * s;
-                t.sx += g * s * dx;
-                t.sy += g * s * dy;
-                if FULL {
-                    t.n += 1;
-                    let v = pixel_variance(s, self.noise, self.gain) * g * g;
-                    t.vx += v * dx * dx;
-                    t.vy += v * dy * dy;
-                    t.m2 += g * s * (dx * dx + dy * dy);
-                }
+        let nx = (x1 - x0 + 1) as usize;
+        let bounds = [x0, x1, y0, y1];
+        if scratch.bounds != Some(bounds) {
+            self.fill_box(bounds, scratch);
+        }
+        if FULL {
+            self.variances(scratch);
+        }
+        let WindowScratch {
+            gx,
+            gy,
+            heights,
+            variances,
+            valid,
+            col,
+            col_dy,
+            col_v,
+            col_v_dy2,
+            col_dy2,
+            ..
+        } = scratch;
+        gaussian_weights(x0, x1, ix, cx, self.inv_two_sw2, self.q, gx);
+        gaussian_weights(y0, y1, iy, cy, self.inv_two_sw2, self.q, gy);
+        // Columns first: col[i] = Σ_y g_y·s, col_dy[i] = Σ_y g_y·dy·s (independent sums, one a
+        // column, so the rows' additions do not wait on each other), then the columns with gₓ.
+        col.clear();
+        col.resize(nx, 0.0);
+        col_dy.clear();
+        col_dy.resize(nx, 0.0);
+        for (j, line) in heights.chunks_exact(nx).enumerate() {
+            let g = gy[j];
+            let gd = g * ((y0 + j as i64) as f64 - cy);
+            for ((c, cd), &s) in col.iter_mut().zip(col_dy.iter_mut()).zip(line) {
+                *c += g * s;
+                *cd += gd * s;
             }
         }
+        let mut t = WindowSums::default();
+        for (i, ((&c, &cd), &g)) in col.iter().zip(col_dy.iter()).zip(&gx[..nx]).enumerate() {
+            let dx = (x0 + i as i64) as f64 - cx;
+            t.s0 += g * c;
+            t.sx += g * dx * c;
+            t.sy += g * cd;
+        }
+        if FULL {
+            // The same by columns: Σ_y g_y²·v, Σ_y g_y²·dy²·v and Σ_y g_y·dy²·s.
+            for c in [&mut *col_v, &mut *col_v_dy2, &mut *col_dy2] {
+                c.clear();
+                c.resize(nx, 0.0);
+            }
+            for (j, (line, vline)) in heights
+                .chunks_exact(nx)
+                .zip(variances.chunks_exact(nx))
+                .enumerate()
+            {
+                let g = gy[j];
+                let dy = (y0 + j as i64) as f64 - cy;
+                let (g2, g2dy2, gdy2) = (g * g, g * g * dy * dy, g * dy * dy);
+                for (i, (&s, &v)) in line.iter().zip(vline).enumerate() {
+                    col_v[i] += g2 * v;
+                    col_v_dy2[i] += g2dy2 * v;
+                    col_dy2[i] += gdy2 * s;
+                }
+            }
+            for i in 0..nx {
+                let (g, dx) = (gx[i], (x0 + i as i64) as f64 - cx);
+                let (g2, dx2) = (g * g, dx * dx);
+                t.vx += g2 * dx2 * col_v[i];
+                t.vy += g2 * col_v_dy2[i];
+                t.m2 += g * dx2 * col[i] + g * col_dy2[i];
+            }
+            t.n = *valid;
+        }
         Some((t, edge))
+    }
+
+    /// The heights above the level of the box [x0, x1] × [y0, y1], row-major, with the
+    /// missing pixels (NaN, ±∞) and the excluded ones as 0 (which leaves them out of the
+    /// sums), the pixels' variances (0 for those) and the count of the others. The box stays while the window's centre pixel does (a step moves it rarely).
+    fn fill_box(&self, [x0, x1, y0, y1]: [i64; 4], scratch: &mut WindowScratch) {
+        let w = self.img.width() as i64;
+        let nx = (x1 - x0 + 1) as usize;
+        let n = nx * (y1 - y0 + 1) as usize;
+        scratch.heights.resize(n, 0.0);
+        scratch.variances.resize(n, 0.0);
+        let mut valid = 0;
+        for (j, y) in (y0..=y1).enumerate() {
+            let row = &self.img.row(y as usize)[x0 as usize..=x1 as usize];
+            let heights = &mut scratch.heights[j * nx..(j + 1) * nx];
+            let variances = &mut scratch.variances[j * nx..(j + 1) * nx];
+            // A kept pixel's variance is NaN until `variances` fills it in; the others' are 0.
+            for ((h, var), v) in heights.iter_mut().zip(variances.iter_mut()).zip(row) {
+                let raw = f64::from(v.value());
+                // Branch-free: NaN and ±∞ (|raw| not below ∞) count as zero.
+                let kept = raw.abs() < f64::INFINITY;
+                *h = if kept { raw - self.level } else { 0.0 };
+                *var = if kept { f64::NAN } else { 0.0 };
+                valid += usize::from(kept);
+            }
+            // The excluded pixels of this row (the list is sorted by flat index).
+            let first = (y * w + x0) as u32;
+            let lo = self.exclude.partition_point(|&e| e < first);
+            let hi = lo + self.exclude[lo..].partition_point(|&e| e < first + nx as u32);
+            for &e in &self.exclude[lo..hi] {
+                let i = (e - first) as usize;
+                if variances[i] != 0.0 {
+                    valid -= 1;
+                }
+                heights[i] = 0.0;
+                variances[i] = 0.0;
+            }
+        }
+        scratch.valid = valid;
+        scratch.bounds = Some([x0, x1, y0, y1]);
+        scratch.variances_ready = false;
+    }
+
+    /// The variances of the box's pixels kept (0 for the others), once a box.
+    fn variances(&self, scratch: &mut WindowScratch) {
+        if scratch.variances_ready {
+            return;
+        }
+        // `pixel_variance`, with the gain's reciprocal taken once (a division a pixel cost
+        // as much as the rest of the sums).
+        let (n2, inv_gain) = (self.noise * self.noise, self.gain.map_or(0.0, |g| 1.0 / g));
+        for (v, &h) in scratch.variances.iter_mut().zip(&scratch.heights) {
+            if v.is_nan() {
+                *v = n2 + h.max(0.0) * inv_gain;
+            }
+        }
+        scratch.variances_ready = true;
     }
 }
 
@@ -204,83 +360,254 @@ pub fn iwc<T: Pixel>(
         gain,
         exclude,
         r: (3.0 * p.window_sigma_px).ceil().max(2.0) as i64,
-        two_sw2: 2.0 * sw2,
+        inv_two_sw2: 1.0 / (2.0 * sw2),
+        q: (-1.0 / sw2).exp(),
     };
     let mut flags = FLAG_NOT_CONVERGED;
-    let mut gx: Vec<f64> = Vec::with_capacity(2 * input.r as usize + 1);
-    let mut est = MomentEstimate {
-        x_px: cx,
-        y_px: cy,
-        sum_adu: 0.0,
-        pixels: 0,
-        sigma_x_px: f64::NAN,
-        sigma_y_px: f64::NAN,
-        width_px: f64::NAN,
-        flags: 0,
-    };
-    // The estimate of the window around c, from its complete sums.
-    let complete = |c: (f64, f64), gx: &mut Vec<f64>| -> MomentEstimate {
-        let (t, _) = input
-            .sums::<true>(c, gx)
-            .expect("a window that held a step holds its sums");
-        let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
-        // The step's derivative with respect to each pixel value is k·g·(x − c)/Σgs.
-        MomentEstimate {
-            x_px: c.0 + k * mx,
-            y_px: c.1 + k * my,
-            // The flux from the windowed sum: Σg·s = F·σ_w²/(σ_w² + σ_p²) for a Gaussian, so
-            // F = k·Σg·s. Weighted by the window (Σg = 2πσ_w², 14 px at σ_w = 1.5 px) it feels
-            // an error of the background 9× less than the box's plain sum (121 px), which
-            // read an SNR-10 star's flux 8 % low on the benchmark's crowded frames.
-            sum_adu: k * t.s0,
-            pixels: t.n,
-            sigma_x_px: k * t.vx.sqrt() / t.s0,
-            sigma_y_px: k * t.vy.sqrt() / t.s0,
-            // Windowed second moment: σ_m² = σ_w²σ_p²/(σ_w² + σ_p²) → σ_p² = σ_w²σ_m²/(σ_w² − σ_m²).
-            width_px: {
-                let sm2 = t.m2 / (2.0 * t.s0);
-                if sm2 < sw2 {
-                    (sw2 * sm2 / (sw2 - sm2) - 1.0 / 12.0).max(0.0).sqrt()
-                } else {
-                    f64::NAN
-                }
-            },
+    SCRATCH.with_borrow_mut(|gx| {
+        gx.bounds = None;
+        let mut est = MomentEstimate {
+            x_px: cx,
+            y_px: cy,
+            sum_adu: 0.0,
+            pixels: 0,
+            sigma_x_px: f64::NAN,
+            sigma_y_px: f64::NAN,
+            width_px: f64::NAN,
             flags: 0,
-        }
-    };
-    // Each step needs only the window's first three sums; the uncertainties, the count and
-    // the width are summed (to the same bits) only for the iterate returned: the one whose
-    // step converges, the last, or the one before a window that holds no flux.
-    let mut previous: Option<(f64, f64)> = None;
-    for it in 0..p.max_iterations {
-        let Some((t, edge)) = input.sums::<false>((cx, cy), &mut gx) else {
-            if let Some(c) = previous {
-                est = complete(c, &mut gx);
-            }
-            break;
         };
-        if edge {
-            flags |= FLAG_EDGE;
-        }
-        if t.s0.is_nan() || t.s0 <= 0.0 {
-            if let Some(c) = previous {
-                est = complete(c, &mut gx);
+        // The estimate of the window around c, from its complete sums.
+        let complete = |c: (f64, f64), gx: &mut WindowScratch| -> MomentEstimate {
+            let (t, _) = input
+                .sums::<true>(c, gx)
+                .expect("a window that held a step holds its sums");
+            let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
+            // The step's derivative with respect to each pixel value is k·g·(x − c)/Σgs.
+            MomentEstimate {
+                x_px: c.0 + k * mx,
+                y_px: c.1 + k * my,
+                // The flux from the windowed sum: Σg·s = F·σ_w²/(σ_w² + σ_p²) for a Gaussian, so
+                // F = k·Σg·s. Weighted by the window (Σg = 2πσ_w², 14 px at σ_w = 1.5 px) it feels
+                // an error of the background 9× less than the box's plain sum (121 px), which
+                // read an SNR-10 star's flux 8 % low on the benchmark's crowded frames.
+                sum_adu: k * t.s0,
+                pixels: t.n,
+                sigma_x_px: k * t.vx.sqrt() / t.s0,
+                sigma_y_px: k * t.vy.sqrt() / t.s0,
+                // Windowed second moment: σ_m² = σ_w²σ_p²/(σ_w² + σ_p²) → σ_p² = σ_w²σ_m²/(σ_w² − σ_m²).
+                width_px: {
+                    let sm2 = t.m2 / (2.0 * t.s0);
+                    if sm2 < sw2 {
+                        (sw2 * sm2 / (sw2 - sm2) - 1.0 / 12.0).max(0.0).sqrt()
+                    } else {
+                        f64::NAN
+                    }
+                },
+                flags: 0,
             }
-            break;
-        }
-        let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
-        let step = (k * mx).hypot(k * my);
-        if step < p.tolerance_px || it + 1 == p.max_iterations {
-            est = complete((cx, cy), &mut gx);
-            if step < p.tolerance_px {
-                flags &= !FLAG_NOT_CONVERGED;
+        };
+        // Each step needs only the window's first three sums; the uncertainties, the count and
+        // the width are summed (to the same bits) only for the iterate returned: the one whose
+        // step converges, the last, or the one before a window that holds no flux.
+        let mut previous: Option<(f64, f64)> = None;
+        for it in 0..p.max_iterations {
+            let Some((t, edge)) = input.sums::<false>((cx, cy), gx) else {
+                if let Some(c) = previous {
+                    est = complete(c, gx);
+                }
+                break;
+            };
+            if edge {
+                flags |= FLAG_EDGE;
             }
-            break;
+            if t.s0.is_nan() || t.s0 <= 0.0 {
+                if let Some(c) = previous {
+                    est = complete(c, gx);
+                }
+                break;
+            }
+            let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
+            let step = (k * mx).hypot(k * my);
+            if step < p.tolerance_px || it + 1 == p.max_iterations {
+                est = complete((cx, cy), gx);
+                if step < p.tolerance_px {
+                    flags &= !FLAG_NOT_CONVERGED;
+                }
+                break;
+            }
+            previous = Some((cx, cy));
+            cx += k * mx;
+            cy += k * my;
         }
-        previous = Some((cx, cy));
-        cx += k * mx;
-        cy += k * my;
+        est.flags = flags;
+        est
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The sums of one window pixel by pixel in f64, as the definition reads: the twin of
+    /// [`WindowInput::sums`] (which sums by columns, with weights from a recurrence).
+    fn direct<T: Pixel>(input: &WindowInput<T>, (cx, cy): (f64, f64)) -> WindowSums {
+        let img = input.img;
+        let (w, h) = (img.width() as i64, img.height() as i64);
+        let (ix, iy) = (cx.round() as i64, cy.round() as i64);
+        let r = input.r;
+        let mut t = WindowSums::default();
+        for y in (iy - r).max(0)..=(iy + r).min(h - 1) {
+            for x in (ix - r).max(0)..=(ix + r).min(w - 1) {
+                let raw = f64::from(img.get(x as usize, y as usize));
+                if !raw.is_finite() || input.exclude.contains(&((y * w + x) as u32)) {
+                    continue;
+                }
+                let s = raw - input.level;
+                let (dx, dy) = (x as f64 - cx, y as f64 - cy);
+                let g = (-(dx * dx + dy * dy) * input.inv_two_sw2).exp();
+                t.s0 += g * s;
+                t.sx += g * s * dx;
+                t.sy += g * s * dy;
+                t.n += 1;
+                let v = pixel_variance(s, input.noise, input.gain) * g * g;
+                t.vx += v * dx * dx;
+                t.vy += v * dy * dy;
+                t.m2 += g * s * (dx * dx + dy * dy);
+            }
+        }
+        t
     }
-    est.flags = flags;
-    est
+
+    #[test]
+    fn the_weights_recurrence_matches_exp() {
+        let mut out = Vec::new();
+        let mut worst = 0f64;
+        for &sw in &[0.75f64, 1.5, 2.25, 3.0, 4.5] {
+            let a = 1.0 / (2.0 * sw * sw);
+            let q = (-2.0 * a).exp();
+            let r = (3.0 * sw).ceil() as i64;
+            for k in 0..40 {
+                let c = 50.0 + k as f64 * 0.037 - 0.7;
+                let m = c.round() as i64;
+                // Whole windows, and windows cut by an edge on either side.
+                for (lo, hi) in [
+                    (m - r, m + r),
+                    (m - 1, m + r),
+                    (m - r, m + 2),
+                    (m + 1, m + r),
+                ] {
+                    gaussian_weights(lo, hi, m, c, a, q, &mut out);
+                    assert_eq!(out.len(), (hi - lo + 1) as usize);
+                    for (i, &g) in out.iter().enumerate() {
+                        let d = (lo + i as i64) as f64 - c;
+                        let e = (-a * d * d).exp();
+                        worst = worst.max((g - e).abs() / e);
+                    }
+                }
+            }
+        }
+        // ≤ 1.5 ulp a step, ≤ ⌈3σ_w⌉ = 14 steps: 14·15/2 · 1.5 · 1.1e-16 ≈ 2e-14.
+        assert!(worst < 2e-14, "relative error {worst:e}");
+        // Must fail: the leftward ratio with the rightward sign.
+        let (a, c) = (1.0 / (2.0 * 1.5f64.powi(2)), 50.3);
+        gaussian_weights(45, 55, 50, c, a, (-2.0 * a).exp(), &mut out);
+        let wrong =
+            out[0] * (-a * (2.0 * (50.0 - c) + 1.0)).exp() / (-a * (1.0 - 2.0 * (50.0 - c))).exp();
+        let e = (-a * (45.0 - c) * (45.0 - c)).exp();
+        assert!((wrong - e).abs() / e > 1e-3);
+    }
+
+    #[test]
+    fn the_column_sums_match_the_per_pixel_sums() {
+        // A 40 × 30 frame: a star, a NaN, an infinity, a background of 100.
+        let (w, h) = (40usize, 30usize);
+        let mut px = vec![0f32; w * h];
+        for y in 0..h {
+            for x in 0..w {
+                let (dx, dy) = (x as f64 - 20.3, y as f64 - 14.6);
+                px[y * w + x] = (100.0
+                    + 500.0 * (-(dx * dx + dy * dy) / 3.0).exp()
+                    + 3.0 * ((x * 7 + y * 13) % 5) as f64) as f32;
+            }
+        }
+        px[15 * w + 21] = f32::NAN;
+        px[12 * w + 18] = f32::INFINITY;
+        let img = Image::new(w, h, &px).unwrap();
+        let exclude: Vec<u32> = vec![
+            (13 * w + 22) as u32,
+            (16 * w + 19) as u32,
+            (17 * w + 23) as u32,
+        ];
+        let mut scratch = WindowScratch::default();
+        for (gain, excl) in [(Some(4.0), &exclude[..]), (None, &[][..])] {
+            for &sw in &[1.5, 2.2] {
+                let sw2: f64 = sw * sw;
+                let input = WindowInput {
+                    img: &img,
+                    level: 100.0,
+                    noise: 2.5,
+                    gain,
+                    exclude: excl,
+                    r: (3.0 * sw).ceil() as i64,
+                    inv_two_sw2: 1.0 / (2.0 * sw2),
+                    q: (-1.0 / sw2).exp(),
+                };
+                // Centres inside, and near the corner (the window cut by two edges).
+                for c in [
+                    (20.3, 14.6),
+                    (19.6, 15.4),
+                    (21.2, 13.9),
+                    (1.2, 0.7),
+                    (38.6, 28.9),
+                ] {
+                    scratch.bounds = None;
+                    let (t, edge) = input.sums::<true>(c, &mut scratch).unwrap();
+                    let (s, _) = input.sums::<false>(c, &mut scratch).unwrap();
+                    let d = direct(&input, c);
+                    assert_eq!(edge, c.0 < 10.0 || c.0 > 30.0);
+                    assert_eq!(t.n, d.n, "count at {c:?}");
+                    for (name, a, b) in [
+                        ("s0", t.s0, d.s0),
+                        ("sx", t.sx, d.sx),
+                        ("sy", t.sy, d.sy),
+                        ("vx", t.vx, d.vx),
+                        ("vy", t.vy, d.vy),
+                        ("m2", t.m2, d.m2),
+                        ("s0 (steps)", s.s0, d.s0),
+                        ("sx (steps)", s.sx, d.sx),
+                        ("sy (steps)", s.sy, d.sy),
+                    ] {
+                        // Sums of ~100 terms of either sign in another order, weights within
+                        // 2e-14: 1e-12 of the sum of the terms' magnitudes is ample.
+                        let scale = d.s0.abs() * 10.0 + d.vx.abs() + d.vy.abs() + 1.0;
+                        assert!(
+                            (a - b).abs() <= 1e-12 * scale,
+                            "{name} at {c:?}: {a} vs {b}"
+                        );
+                    }
+                }
+            }
+        }
+        // Must fail: the per-pixel sums without the exclusions differ.
+        let input = WindowInput {
+            img: &img,
+            level: 100.0,
+            noise: 2.5,
+            gain: Some(4.0),
+            exclude: &exclude,
+            r: 5,
+            inv_two_sw2: 1.0 / 4.5,
+            q: (-1.0 / 2.25f64).exp(),
+        };
+        scratch.bounds = None;
+        let (t, _) = input.sums::<true>((20.3, 14.6), &mut scratch).unwrap();
+        let d = direct(
+            &WindowInput {
+                exclude: &[],
+                ..input
+            },
+            (20.3, 14.6),
+        );
+        assert!((t.s0 - d.s0).abs() > 1.0 && t.n != d.n);
+    }
 }
