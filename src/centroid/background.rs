@@ -457,14 +457,18 @@ fn clipped_stats(
     merged.extend(
         (0..HISTOGRAM_BINS).map(|k| (0..4).map(|j| hist4[j * HISTOGRAM_BINS + k]).sum::<u32>()),
     );
-    let total = f64::from(below + above) + merged.iter().map(|&c| f64::from(c)).sum::<f64>();
+    // Counts summed as integers (exact, so the same values as f64 sums below 2⁵³, without a
+    // chain of dependent f64 additions).
+    let total = (u64::from(below)
+        + u64::from(above)
+        + merged.iter().map(|&c| u64::from(c)).sum::<u64>()) as f64;
     // cum[k] = number of values below bin edge k (values below the range sit below edge 0).
     cum.clear();
-    let mut running = f64::from(below);
-    cum.push(running);
+    let mut running = u64::from(below);
+    cum.push(running as f64);
     for &c in merged.iter() {
-        running += f64::from(c);
-        cum.push(running);
+        running += u64::from(c);
+        cum.push(running as f64);
     }
     let hist = Histogram {
         origin,
@@ -489,7 +493,7 @@ fn clipped_stats(
         // or a clip; bisect until [a, b] holds no knot, then solve the line exactly (~10
         // evaluations where 24 bisection steps took 24 and left an error of 1.5e-5 bins).
         let within = |r: f64| hist.cdf((m + r).min(hi)) - hist.cdf((m - r).max(lo));
-        let bin = |v: f64| ((v - origin) / delta).floor();
+        let bin = |v: f64| floor_cmp((v - origin) / delta);
         let one_line = |a: f64, b: f64| {
             bin(m + a) == bin(m + b)
                 && bin(m - a) == bin(m - b)
@@ -528,6 +532,25 @@ fn clipped_stats(
         hi = stats.level + p.clip_sigma * stats.noise;
     }
     stats
+}
+
+/// ⌊x⌋ for comparisons: equal to `f64::floor` except that it may give +0 for −0 (equal under
+/// `==`). Inline, where `floor` is a call into libm on x86-64's baseline (no SSE4.1), and a
+/// tile's MAD search takes four a step.
+#[inline(always)]
+fn floor_cmp(x: f64) -> f64 {
+    if x.abs() < 4.0e15 {
+        // |x| < 2⁵²: the truncation is exact, and one below it where x is a negative
+        // non-integer.
+        let t = x as i64 as f64;
+        if t > x {
+            t - 1.0
+        } else {
+            t
+        }
+    } else {
+        x.floor()
+    }
 }
 
 /// A tile's histogram with values spread uniformly inside each bin.
@@ -585,6 +608,33 @@ mod tests {
                 (level + sigma * z) as f32
             })
             .collect()
+    }
+
+    #[test]
+    fn floor_cmp_is_floor_under_equality() {
+        let mut xs = vec![
+            0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.5e15, -2.5e15, 4.1e15, -4.1e15, 1e300,
+        ];
+        for i in -2000..2000 {
+            let x = f64::from(i) * 0.37;
+            xs.extend([
+                x,
+                x.next_up(),
+                x.next_down(),
+                f64::from(i),
+                f64::from(i).next_down(),
+            ]);
+        }
+        for x in xs {
+            assert!(
+                floor_cmp(x) == x.floor(),
+                "{x}: {} vs {}",
+                floor_cmp(x),
+                x.floor()
+            );
+        }
+        // Must fail: plain truncation is not floor for a negative non-integer.
+        assert!((-0.5f64) as i64 as f64 != (-0.5f64).floor());
     }
 
     #[test]
