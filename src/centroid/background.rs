@@ -285,7 +285,17 @@ fn locate(centres: &[f64], x: f64) -> (usize, f64) {
     if x >= centres[n - 1] {
         return (n - 1, 0.0);
     }
-    let i = centres.partition_point(|&c| c <= x) - 1;
+    // The last centre at or below x (centres[0] ≤ x < centres[n − 1] here): guessed from the
+    // first spacing (the centres are evenly spaced but for the last, partial tile's), then
+    // corrected, which gives the bisection's index without its unpredictable branches.
+    let guess = ((x - centres[0]) / (centres[1] - centres[0])) as usize;
+    let mut i = guess.min(n - 2);
+    while i > 0 && centres[i] > x {
+        i -= 1;
+    }
+    while centres[i + 1] <= x {
+        i += 1;
+    }
     (i, (x - centres[i]) / (centres[i + 1] - centres[i]))
 }
 
@@ -608,6 +618,35 @@ mod tests {
                 (level + sigma * z) as f32
             })
             .collect()
+    }
+
+    #[test]
+    fn locate_finds_the_bisections_centre() {
+        // Even spacing with a partial last tile, and uneven centres.
+        for centres in [
+            (0..33)
+                .map(|k| 32.0 + 64.0 * f64::from(k))
+                .chain([2100.5])
+                .collect::<Vec<f64>>(),
+            vec![3.0, 4.0, 10.0, 10.5, 40.0, 41.0],
+            vec![5.0, 9.0],
+        ] {
+            let n = centres.len();
+            let mut x = centres[0] - 3.0;
+            while x < centres[n - 1] + 3.0 {
+                let (i, f) = locate(&centres, x);
+                let want = if x <= centres[0] {
+                    (0, 0.0)
+                } else if x >= centres[n - 1] {
+                    (n - 1, 0.0)
+                } else {
+                    let i = centres.partition_point(|&c| c <= x) - 1;
+                    (i, (x - centres[i]) / (centres[i + 1] - centres[i]))
+                };
+                assert_eq!((i, f.to_bits()), (want.0, want.1.to_bits()), "x {x}");
+                x += 0.25;
+            }
+        }
     }
 
     #[test]
