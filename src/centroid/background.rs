@@ -285,7 +285,7 @@ fn locate(centres: &[f64], x: f64) -> (usize, f64) {
     if x >= centres[n - 1] {
         return (n - 1, 0.0);
     }
-    // The last centre at or below x (centres[0] ≤ x < centres[n − 1] here): guessed from the
+    // The last centre at or below x (centres[0] < x < centres[n − 1] here): guessed from the
     // first spacing (the centres are evenly spaced but for the last, partial tile's), then
     // corrected, which gives the bisection's index without its unpredictable branches.
     let guess = ((x - centres[0]) / (centres[1] - centres[0])) as usize;
@@ -649,8 +649,9 @@ mod tests {
         }
     }
 
-    #[test]
-    fn floor_cmp_is_floor_under_equality() {
+    /// Whether `f` equals `f64::floor` under `==` on ±0, halves, integers and their
+    /// neighbours, and values past 2⁵².
+    fn floors_alike(f: impl Fn(f64) -> f64) -> bool {
         let mut xs = vec![
             0.0, -0.0, 0.5, -0.5, 1.0, -1.0, 2.5e15, -2.5e15, 4.1e15, -4.1e15, 1e300,
         ];
@@ -664,16 +665,14 @@ mod tests {
                 f64::from(i).next_down(),
             ]);
         }
-        for x in xs {
-            assert!(
-                floor_cmp(x) == x.floor(),
-                "{x}: {} vs {}",
-                floor_cmp(x),
-                x.floor()
-            );
-        }
-        // Must fail: plain truncation is not floor for a negative non-integer.
-        assert!((-0.5f64) as i64 as f64 != (-0.5f64).floor());
+        xs.into_iter().all(|x| f(x) == x.floor())
+    }
+
+    #[test]
+    fn floor_cmp_is_floor_under_equality() {
+        assert!(floors_alike(floor_cmp));
+        // Must fail: plain truncation (wrong for negative non-integers).
+        assert!(!floors_alike(|x| x as i64 as f64));
     }
 
     #[test]

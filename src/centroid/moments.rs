@@ -130,8 +130,10 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<WindowScratch> = std::cell::RefCell::default();
 }
 
-/// Buffers of one IWC: the window's column and row weights, the box of heights (and its
-/// bounds [x0, x1, y0, y1]), the column sums.
+/// A thread's IWC buffers, reused from call to call (each `iwc` starts by dropping the box):
+/// the window's column and row weights, the box of heights (its bounds [x0, x1, y0, y1], its
+/// pixels' variances, whether they are filled, the count of the pixels kept) and the column
+/// sums.
 #[derive(Default)]
 struct WindowScratch {
     gx: Vec<f64>,
@@ -151,9 +153,11 @@ struct WindowScratch {
 /// out[i] = exp(−a·(v₀ + i − c)²) for the pixels v₀ = `lo`..=`hi`, by a recurrence from the
 /// pixel `mid` (the one nearest c, clamped into the range), where it is exact: the ratio of
 /// neighbours g(v + 1)/g(v) = exp(−a(2(v − c) + 1)) changes by the constant factor
-/// q = exp(−2a) a pixel, so the range costs three exp instead of one a pixel. Each step adds at
-/// most 1.5 ulp of relative error (one product for the ratio, one for the value, plus q's
-/// own); at most ⌈3σ_w⌉ steps each side: ≲ 2e-14 relative at σ_w ≤ 3 px.
+/// q = exp(−2a) a pixel, so the range costs three exp instead of one a pixel. The ratio after
+/// j steps carries ~j rounding errors (its products and qʲ's), the value after j steps their
+/// sum, ~j²/2 ulp: with r = max(⌈3σ_w⌉, 2) steps at most each side, ≲ 2e-14 relative at
+/// σ_w ≤ 3 px (r = 9) and ≲ 6e-13 at the widest window, 24 px (r = 72). The ratios are
+/// exp(−a·t), t ≥ 0, times powers of q < 1: never above 1, so nothing overflows.
 fn gaussian_weights(lo: i64, hi: i64, mid: i64, c: f64, a: f64, q: f64, out: &mut Vec<f64>) {
     let n = (hi - lo + 1) as usize;
     out.clear();
@@ -281,7 +285,9 @@ impl<T: Pixel> WindowInput<'_, T> {
 
     /// The heights above the level of the box [x0, x1] × [y0, y1], row-major, with the
     /// missing pixels (NaN, ±∞) and the excluded ones as 0 (which leaves them out of the
-    /// sums), the pixels' variances (0 for those) and the count of the others. The box stays while the window's centre pixel does (a step moves it rarely).
+    /// sums), their variances 0 (the others' filled by [`Self::variances`] when needed) and the
+    /// count of the others. The box is kept while the window's bounds are (a step rarely moves
+    /// its centre pixel).
     fn fill_box(&self, [x0, x1, y0, y1]: [i64; 4], scratch: &mut WindowScratch) {
         let w = self.img.width() as i64;
         let nx = (x1 - x0 + 1) as usize;
@@ -364,8 +370,8 @@ pub fn iwc<T: Pixel>(
         q: (-1.0 / sw2).exp(),
     };
     let mut flags = FLAG_NOT_CONVERGED;
-    SCRATCH.with_borrow_mut(|gx| {
-        gx.bounds = None;
+    SCRATCH.with_borrow_mut(|scratch| {
+        scratch.bounds = None;
         let mut est = MomentEstimate {
             x_px: cx,
             y_px: cy,
@@ -377,9 +383,9 @@ pub fn iwc<T: Pixel>(
             flags: 0,
         };
         // The estimate of the window around c, from its complete sums.
-        let complete = |c: (f64, f64), gx: &mut WindowScratch| -> MomentEstimate {
+        let complete = |c: (f64, f64), scratch: &mut WindowScratch| -> MomentEstimate {
             let (t, _) = input
-                .sums::<true>(c, gx)
+                .sums::<true>(c, scratch)
                 .expect("a window that held a step holds its sums");
             let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
             // The step's derivative with respect to each pixel value is k·g·(x − c)/Σgs.
@@ -411,9 +417,9 @@ pub fn iwc<T: Pixel>(
         // step converges, the last, or the one before a window that holds no flux.
         let mut previous: Option<(f64, f64)> = None;
         for it in 0..p.max_iterations {
-            let Some((t, edge)) = input.sums::<false>((cx, cy), gx) else {
+            let Some((t, edge)) = input.sums::<false>((cx, cy), scratch) else {
                 if let Some(c) = previous {
-                    est = complete(c, gx);
+                    est = complete(c, scratch);
                 }
                 break;
             };
@@ -422,14 +428,14 @@ pub fn iwc<T: Pixel>(
             }
             if t.s0.is_nan() || t.s0 <= 0.0 {
                 if let Some(c) = previous {
-                    est = complete(c, gx);
+                    est = complete(c, scratch);
                 }
                 break;
             }
             let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
             let step = (k * mx).hypot(k * my);
             if step < p.tolerance_px || it + 1 == p.max_iterations {
-                est = complete((cx, cy), gx);
+                est = complete((cx, cy), scratch);
                 if step < p.tolerance_px {
                     flags &= !FLAG_NOT_CONVERGED;
                 }
@@ -478,8 +484,9 @@ mod tests {
         t
     }
 
-    #[test]
-    fn the_weights_recurrence_matches_exp() {
+    /// The largest relative error of `weights` against exp over window widths 0.75–4.5 px,
+    /// whole windows and windows cut on either side.
+    fn worst_weight_error(weights: impl Fn(i64, i64, i64, f64, f64, f64, &mut Vec<f64>)) -> f64 {
         let mut out = Vec::new();
         let mut worst = 0f64;
         for &sw in &[0.75f64, 1.5, 2.25, 3.0, 4.5] {
@@ -489,14 +496,13 @@ mod tests {
             for k in 0..40 {
                 let c = 50.0 + k as f64 * 0.037 - 0.7;
                 let m = c.round() as i64;
-                // Whole windows, and windows cut by an edge on either side.
                 for (lo, hi) in [
                     (m - r, m + r),
                     (m - 1, m + r),
                     (m - r, m + 2),
                     (m + 1, m + r),
                 ] {
-                    gaussian_weights(lo, hi, m, c, a, q, &mut out);
+                    weights(lo, hi, m, c, a, q, &mut out);
                     assert_eq!(out.len(), (hi - lo + 1) as usize);
                     for (i, &g) in out.iter().enumerate() {
                         let d = (lo + i as i64) as f64 - c;
@@ -506,15 +512,20 @@ mod tests {
                 }
             }
         }
-        // ≤ 1.5 ulp a step, ≤ ⌈3σ_w⌉ = 14 steps: 14·15/2 · 1.5 · 1.1e-16 ≈ 2e-14.
+        worst
+    }
+
+    #[test]
+    fn the_weights_recurrence_matches_exp() {
+        // ~j²/2 ulp after j steps, j ≤ ⌈3 · 4.5⌉ = 14: 14²/2 · 1.1e-16 ≈ 1.1e-14 (and q's own
+        // error j times): 2e-14.
+        let worst = worst_weight_error(gaussian_weights);
         assert!(worst < 2e-14, "relative error {worst:e}");
-        // Must fail: the leftward ratio with the rightward sign.
-        let (a, c) = (1.0 / (2.0 * 1.5f64.powi(2)), 50.3);
-        gaussian_weights(45, 55, 50, c, a, (-2.0 * a).exp(), &mut out);
-        let wrong =
-            out[0] * (-a * (2.0 * (50.0 - c) + 1.0)).exp() / (-a * (1.0 - 2.0 * (50.0 - c))).exp();
-        let e = (-a * (45.0 - c) * (45.0 - c)).exp();
-        assert!((wrong - e).abs() / e > 1e-3);
+        // Must fail: the ratio's factor a factor of two off (q = exp(−a)).
+        let wrong = worst_weight_error(|lo, hi, m, c, a, _q, out| {
+            gaussian_weights(lo, hi, m, c, a, (-a).exp(), out)
+        });
+        assert!(wrong > 1e-3, "{wrong:e}");
     }
 
     #[test]
