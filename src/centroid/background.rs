@@ -502,29 +502,39 @@ fn clipped_stats(
         // piecewise linear (the histogram's cdf is), with knots where m ± r crosses a bin edge
         // or a clip; bisect until [a, b] holds no knot, then solve the line exactly (~10
         // evaluations where 24 bisection steps took 24 and left an error of 1.5e-5 bins).
-        let within = |r: f64| hist.cdf((m + r).min(hi)) - hist.cdf((m - r).max(lo));
-        let bin = |v: f64| floor_cmp((v - origin) / delta);
-        let one_line = |a: f64, b: f64| {
-            bin(m + a) == bin(m + b)
-                && bin(m - a) == bin(m - b)
+        //
+        // A probe at r gives W(r) and the bins of m ± r from one division each side (the bin
+        // test and the cdf share the quotient; the clipped side's cdf is f_lo or f_hi): the
+        // same values as cdf((m + r).min(hi)) − cdf((m − r).max(lo)) and ⌊(m ± r − origin)/Δ⌋.
+        let probe = |r: f64| {
+            let (vp, vm) = (m + r, m - r);
+            let (tp, tm) = ((vp - origin) / delta, (vm - origin) / delta);
+            let up = if vp < hi { hist.cdf_of(vp, tp) } else { f_hi };
+            let down = if vm > lo { hist.cdf_of(vm, tm) } else { f_lo };
+            (up - down, floor_cmp(tp), floor_cmp(tm))
+        };
+        let one_line = |a: f64, b: f64, ba: (f64, f64), bb: (f64, f64)| {
+            ba.0 == bb.0
+                && ba.1 == bb.1
                 && !(m + a < hi && hi < m + b)
                 && !(m - b < lo && lo < m - a)
         };
         let target = 0.5 * count;
         let (mut a, mut b) = (0.0, half * delta * 2.0);
-        let (mut wa, mut wb) = (within(a), within(b));
+        let ((mut wa, pa, ma), (mut wb, pb, mb)) = (probe(a), probe(b));
+        let (mut bins_a, mut bins_b) = ((pa, ma), (pb, mb));
         let mut mad = 0.5 * (a + b);
         for _ in 0..40 {
-            if wb > wa && one_line(a, b) {
+            if wb > wa && one_line(a, b, bins_a, bins_b) {
                 mad = a + (target - wa) * (b - a) / (wb - wa);
                 break;
             }
             let c = 0.5 * (a + b);
-            let wc = within(c);
+            let (wc, pc, mc) = probe(c);
             if wc < target {
-                (a, wa) = (c, wc);
+                (a, wa, bins_a) = (c, wc, (pc, mc));
             } else {
-                (b, wb) = (c, wc);
+                (b, wb, bins_b) = (c, wc, (pc, mc));
             }
             mad = 0.5 * (a + b);
         }
@@ -574,10 +584,15 @@ struct Histogram<'a> {
 impl Histogram<'_> {
     /// Number of values below `v`.
     fn cdf(&self, v: f64) -> f64 {
+        self.cdf_of(v, (v - self.origin) / self.delta)
+    }
+
+    /// [`Self::cdf`] of `v` given its position in bins, t = (v − origin)/Δ.
+    #[inline]
+    fn cdf_of(&self, v: f64, t: f64) -> f64 {
         if v == f64::INFINITY {
             return self.total;
         }
-        let t = (v - self.origin) / self.delta;
         if t < 0.0 {
             return 0.0;
         }
