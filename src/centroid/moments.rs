@@ -529,6 +529,56 @@ mod tests {
     }
 
     #[test]
+    fn the_thread_local_box_never_serves_another_call() {
+        // Two frames with a star at the same place but of other heights, and a second call
+        // with the same window bounds: it must read its own frame, as on a fresh thread.
+        let (w, h) = (32usize, 32usize);
+        let frame = |amp: f64| -> Vec<f32> {
+            (0..w * h)
+                .map(|i| {
+                    let (dx, dy) = ((i % w) as f64 - 15.3, (i / w) as f64 - 16.1);
+                    (100.0 + amp * (-(dx * dx + dy * dy) / 2.0).exp()) as f32
+                })
+                .collect()
+        };
+        let (a, b) = (frame(800.0), frame(300.0));
+        let bg = BackgroundMap::uniform(w, h, 100.0, 2.0);
+        let p = IwcParams {
+            window_sigma_px: 1.5,
+            psf_sigma_px: 1.0,
+            tolerance_px: 1e-6,
+            max_iterations: 60,
+        };
+        let run = |d: &[f32], exclude: &[u32]| {
+            let img = Image::new(w, h, d).unwrap();
+            iwc(&img, &bg, (15.0, 16.0), &p, Some(4.0), exclude)
+        };
+        let bits = |e: &MomentEstimate| {
+            [
+                e.x_px,
+                e.y_px,
+                e.sum_adu,
+                e.sigma_x_px,
+                e.sigma_y_px,
+                e.width_px,
+            ]
+            .map(f64::to_bits)
+        };
+        let ea = run(&a, &[]);
+        let eb = run(&b, &[]);
+        let excl = [(16 * w + 15) as u32];
+        let ec = run(&b, &excl);
+        let fresh =
+            std::thread::scope(|sc| sc.spawn(|| (run(&b, &[]), run(&b, &excl))).join().unwrap());
+        assert_eq!(bits(&eb), bits(&fresh.0));
+        assert_eq!(bits(&ec), bits(&fresh.1));
+        assert_eq!(eb.pixels, fresh.0.pixels);
+        assert_eq!(ec.pixels + 1, eb.pixels);
+        // Must fail: the frames' estimates differ (a stale box would have given `a`'s).
+        assert!((ea.sum_adu - eb.sum_adu).abs() > 100.0);
+    }
+
+    #[test]
     fn the_column_sums_match_the_per_pixel_sums() {
         // A 40 × 30 frame: a star, a NaN, an infinity, a background of 100.
         let (w, h) = (40usize, 30usize);
