@@ -511,18 +511,14 @@ fn clipped_stats(
             let (tp, tm) = ((vp - origin) / delta, (vm - origin) / delta);
             let up = if vp < hi { hist.cdf_of(vp, tp) } else { f_hi };
             let down = if vm > lo { hist.cdf_of(vm, tm) } else { f_lo };
-            (up - down, floor_cmp(tp), floor_cmp(tm))
+            (up - down, (floor_cmp(tp), floor_cmp(tm)))
         };
-        let one_line = |a: f64, b: f64, ba: (f64, f64), bb: (f64, f64)| {
-            ba.0 == bb.0
-                && ba.1 == bb.1
-                && !(m + a < hi && hi < m + b)
-                && !(m - b < lo && lo < m - a)
+        let one_line = |a: f64, b: f64, bins_a: (f64, f64), bins_b: (f64, f64)| {
+            bins_a == bins_b && !(m + a < hi && hi < m + b) && !(m - b < lo && lo < m - a)
         };
         let target = 0.5 * count;
         let (mut a, mut b) = (0.0, half * delta * 2.0);
-        let ((mut wa, pa, ma), (mut wb, pb, mb)) = (probe(a), probe(b));
-        let (mut bins_a, mut bins_b) = ((pa, ma), (pb, mb));
+        let ((mut wa, mut bins_a), (mut wb, mut bins_b)) = (probe(a), probe(b));
         let mut mad = 0.5 * (a + b);
         for _ in 0..40 {
             if wb > wa && one_line(a, b, bins_a, bins_b) {
@@ -530,11 +526,11 @@ fn clipped_stats(
                 break;
             }
             let c = 0.5 * (a + b);
-            let (wc, pc, mc) = probe(c);
+            let (wc, bins_c) = probe(c);
             if wc < target {
-                (a, wa, bins_a) = (c, wc, (pc, mc));
+                (a, wa, bins_a) = (c, wc, bins_c);
             } else {
-                (b, wb, bins_b) = (c, wc, (pc, mc));
+                (b, wb, bins_b) = (c, wc, bins_c);
             }
             mad = 0.5 * (a + b);
         }
@@ -556,7 +552,7 @@ fn clipped_stats(
 
 /// ⌊x⌋ for comparisons: equal to `f64::floor` except that it may give +0 for −0 (equal under
 /// `==`). Inline, where `floor` is a call into libm on x86-64's baseline (no SSE4.1), and a
-/// tile's MAD search takes four a step.
+/// tile's MAD search takes two a probe.
 #[inline(always)]
 fn floor_cmp(x: f64) -> f64 {
     if x.abs() < 4.0e15 {

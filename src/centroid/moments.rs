@@ -150,6 +150,12 @@ struct WindowScratch {
     col_dy2: Vec<f64>,
 }
 
+/// `v` as `n` zeros.
+fn zeroed(v: &mut Vec<f64>, n: usize) {
+    v.clear();
+    v.resize(n, 0.0);
+}
+
 /// out[i] = exp(−a·(v₀ + i − c)²) for the pixels v₀ = `lo`..=`hi`, by a recurrence from the
 /// pixel `mid` (the one nearest c, clamped into the range), where it is exact: the ratio of
 /// neighbours g(v + 1)/g(v) = exp(−a(2(v − c) + 1)) changes by the constant factor
@@ -160,8 +166,7 @@ struct WindowScratch {
 /// exp(−a·t), t ≥ 0, times powers of q < 1: never above 1, so nothing overflows.
 fn gaussian_weights(lo: i64, hi: i64, mid: i64, c: f64, a: f64, q: f64, out: &mut Vec<f64>) {
     let n = (hi - lo + 1) as usize;
-    out.clear();
-    out.resize(n, 0.0);
+    zeroed(out, n);
     let m = mid.clamp(lo, hi);
     let u = m as f64 - c;
     let k = (m - lo) as usize;
@@ -232,10 +237,8 @@ impl<T: Pixel> WindowInput<'_, T> {
         gaussian_weights(y0, y1, iy, cy, self.inv_two_sw2, self.q, gy);
         // Columns first: col[i] = Σ_y g_y·s, col_dy[i] = Σ_y g_y·dy·s (independent sums, one a
         // column, so the rows' additions do not wait on each other), then the columns with gₓ.
-        col.clear();
-        col.resize(nx, 0.0);
-        col_dy.clear();
-        col_dy.resize(nx, 0.0);
+        zeroed(col, nx);
+        zeroed(col_dy, nx);
         for (j, line) in heights.chunks_exact(nx).enumerate() {
             let g = gy[j];
             let gd = g * ((y0 + j as i64) as f64 - cy);
@@ -254,8 +257,7 @@ impl<T: Pixel> WindowInput<'_, T> {
         if FULL {
             // The same by columns: Σ_y g_y²·v, Σ_y g_y²·dy²·v and Σ_y g_y·dy²·s.
             for c in [&mut *col_v, &mut *col_v_dy2, &mut *col_dy2] {
-                c.clear();
-                c.resize(nx, 0.0);
+                zeroed(c, nx);
             }
             for (j, (line, vline)) in heights
                 .chunks_exact(nx)
@@ -353,6 +355,20 @@ pub fn iwc<T: Pixel>(
     gain: Option<f64>,
     exclude: &[u32],
 ) -> MomentEstimate {
+    SCRATCH.with_borrow_mut(|scratch| iwc_with(img, bg, start, p, gain, exclude, scratch))
+}
+
+/// [`iwc`] with the thread's buffers (whose box it drops first: it may hold another call's).
+fn iwc_with<T: Pixel>(
+    img: &Image<T>,
+    bg: &BackgroundMap,
+    start: (f64, f64),
+    p: &IwcParams,
+    gain: Option<f64>,
+    exclude: &[u32],
+    scratch: &mut WindowScratch,
+) -> MomentEstimate {
+    scratch.bounds = None;
     let sw2 = p.window_sigma_px * p.window_sigma_px;
     let sp2 = p.psf_sigma_px * p.psf_sigma_px + 1.0 / 12.0;
     let k = (sw2 + sp2) / sw2;
@@ -370,84 +386,81 @@ pub fn iwc<T: Pixel>(
         q: (-1.0 / sw2).exp(),
     };
     let mut flags = FLAG_NOT_CONVERGED;
-    SCRATCH.with_borrow_mut(|scratch| {
-        scratch.bounds = None;
-        let mut est = MomentEstimate {
-            x_px: cx,
-            y_px: cy,
-            sum_adu: 0.0,
-            pixels: 0,
-            sigma_x_px: f64::NAN,
-            sigma_y_px: f64::NAN,
-            width_px: f64::NAN,
+    let mut est = MomentEstimate {
+        x_px: cx,
+        y_px: cy,
+        sum_adu: 0.0,
+        pixels: 0,
+        sigma_x_px: f64::NAN,
+        sigma_y_px: f64::NAN,
+        width_px: f64::NAN,
+        flags: 0,
+    };
+    // The estimate of the window around c, from its complete sums.
+    let complete = |c: (f64, f64), scratch: &mut WindowScratch| -> MomentEstimate {
+        let (t, _) = input
+            .sums::<true>(c, scratch)
+            .expect("a window that held a step holds its sums");
+        let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
+        // The step's derivative with respect to each pixel value is k·g·(x − c)/Σgs.
+        MomentEstimate {
+            x_px: c.0 + k * mx,
+            y_px: c.1 + k * my,
+            // The flux from the windowed sum: Σg·s = F·σ_w²/(σ_w² + σ_p²) for a Gaussian, so
+            // F = k·Σg·s. Weighted by the window (Σg = 2πσ_w², 14 px at σ_w = 1.5 px) it feels
+            // an error of the background 9× less than the box's plain sum (121 px), which
+            // read an SNR-10 star's flux 8 % low on the benchmark's crowded frames.
+            sum_adu: k * t.s0,
+            pixels: t.n,
+            sigma_x_px: k * t.vx.sqrt() / t.s0,
+            sigma_y_px: k * t.vy.sqrt() / t.s0,
+            // Windowed second moment: σ_m² = σ_w²σ_p²/(σ_w² + σ_p²) → σ_p² = σ_w²σ_m²/(σ_w² − σ_m²).
+            width_px: {
+                let sm2 = t.m2 / (2.0 * t.s0);
+                if sm2 < sw2 {
+                    (sw2 * sm2 / (sw2 - sm2) - 1.0 / 12.0).max(0.0).sqrt()
+                } else {
+                    f64::NAN
+                }
+            },
             flags: 0,
-        };
-        // The estimate of the window around c, from its complete sums.
-        let complete = |c: (f64, f64), scratch: &mut WindowScratch| -> MomentEstimate {
-            let (t, _) = input
-                .sums::<true>(c, scratch)
-                .expect("a window that held a step holds its sums");
-            let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
-            // The step's derivative with respect to each pixel value is k·g·(x − c)/Σgs.
-            MomentEstimate {
-                x_px: c.0 + k * mx,
-                y_px: c.1 + k * my,
-                // The flux from the windowed sum: Σg·s = F·σ_w²/(σ_w² + σ_p²) for a Gaussian, so
-                // F = k·Σg·s. Weighted by the window (Σg = 2πσ_w², 14 px at σ_w = 1.5 px) it feels
-                // an error of the background 9× less than the box's plain sum (121 px), which
-                // read an SNR-10 star's flux 8 % low on the benchmark's crowded frames.
-                sum_adu: k * t.s0,
-                pixels: t.n,
-                sigma_x_px: k * t.vx.sqrt() / t.s0,
-                sigma_y_px: k * t.vy.sqrt() / t.s0,
-                // Windowed second moment: σ_m² = σ_w²σ_p²/(σ_w² + σ_p²) → σ_p² = σ_w²σ_m²/(σ_w² − σ_m²).
-                width_px: {
-                    let sm2 = t.m2 / (2.0 * t.s0);
-                    if sm2 < sw2 {
-                        (sw2 * sm2 / (sw2 - sm2) - 1.0 / 12.0).max(0.0).sqrt()
-                    } else {
-                        f64::NAN
-                    }
-                },
-                flags: 0,
-            }
-        };
-        // Each step needs only the window's first three sums; the uncertainties, the count and
-        // the width are summed (to the same bits) only for the iterate returned: the one whose
-        // step converges, the last, or the one before a window that holds no flux.
-        let mut previous: Option<(f64, f64)> = None;
-        for it in 0..p.max_iterations {
-            let Some((t, edge)) = input.sums::<false>((cx, cy), scratch) else {
-                if let Some(c) = previous {
-                    est = complete(c, scratch);
-                }
-                break;
-            };
-            if edge {
-                flags |= FLAG_EDGE;
-            }
-            if t.s0.is_nan() || t.s0 <= 0.0 {
-                if let Some(c) = previous {
-                    est = complete(c, scratch);
-                }
-                break;
-            }
-            let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
-            let step = (k * mx).hypot(k * my);
-            if step < p.tolerance_px || it + 1 == p.max_iterations {
-                est = complete((cx, cy), scratch);
-                if step < p.tolerance_px {
-                    flags &= !FLAG_NOT_CONVERGED;
-                }
-                break;
-            }
-            previous = Some((cx, cy));
-            cx += k * mx;
-            cy += k * my;
         }
-        est.flags = flags;
-        est
-    })
+    };
+    // Each step needs only the window's first three sums; the uncertainties, the count and
+    // the width are summed (to the same bits) only for the iterate returned: the one whose
+    // step converges, the last, or the one before a window that holds no flux.
+    let mut previous: Option<(f64, f64)> = None;
+    for it in 0..p.max_iterations {
+        let Some((t, edge)) = input.sums::<false>((cx, cy), scratch) else {
+            if let Some(c) = previous {
+                est = complete(c, scratch);
+            }
+            break;
+        };
+        if edge {
+            flags |= FLAG_EDGE;
+        }
+        if t.s0.is_nan() || t.s0 <= 0.0 {
+            if let Some(c) = previous {
+                est = complete(c, scratch);
+            }
+            break;
+        }
+        let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
+        let step = (k * mx).hypot(k * my);
+        if step < p.tolerance_px || it + 1 == p.max_iterations {
+            est = complete((cx, cy), scratch);
+            if step < p.tolerance_px {
+                flags &= !FLAG_NOT_CONVERGED;
+            }
+            break;
+        }
+        previous = Some((cx, cy));
+        cx += k * mx;
+        cy += k * my;
+    }
+    est.flags = flags;
+    est
 }
 
 #[cfg(test)]
