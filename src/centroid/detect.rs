@@ -134,6 +134,10 @@ struct Run {
     y: u32,
     x0: u32,
     x1: u32,
+    /// The run's highest significance over its pixels that are not missing, and its first
+    /// column (matched-filter runs; raw runs keep −∞ at `x0`).
+    peak_s: f32,
+    peak_x: u32,
 }
 
 /// Finds the sources of `img` over the background `bg`.
@@ -164,7 +168,7 @@ pub fn detect<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, p: &DetectParams) ->
         .filter(|(_, c)| {
             c.iter().map(|&r| runs[r].x1 - runs[r].x0 + 1).sum::<u32>() as usize >= min_area
         })
-        .flat_map_iter(|(ci, c)| split(img, bg, p, filter.as_ref(), &runs, c, ci))
+        .flat_map_iter(|(ci, c)| split(img, bg, p, filter.is_some(), &runs, c, ci))
         .collect();
     let (mut masked, mut rejected_point_like) = (Vec::new(), 0);
     if let Some(z) = p.point_like_sigma {
@@ -302,7 +306,7 @@ fn filtered_runs<T: Pixel>(
         .map(|b| {
             let mut runs = Vec::new();
             f.for_each_row(img, bg, norms, b * BAND, ((b + 1) * BAND).min(h), |y, s| {
-                above_runs(y, s, k, &mut runs);
+                above_runs(y, s, img.row(y), k, &mut runs);
             });
             runs
         })
@@ -314,7 +318,7 @@ fn filtered_runs<T: Pixel>(
 /// mostly below `k`: each block of [`RUN_BLOCK`] columns is tested at once (an or of
 /// comparisons, which vectorises) and only a block with a column above is walked column by
 /// column; a block all below closes an open run at its first column, as walking it would.
-fn above_runs(y: usize, s: &[f32], k: f32, runs: &mut Vec<Run>) {
+fn above_runs<T: Pixel>(y: usize, s: &[f32], raw: &[T], k: f32, runs: &mut Vec<Run>) {
     let mut row = RowRuns::new(y, runs);
     for (b, block) in s.chunks(RUN_BLOCK).enumerate() {
         let x0 = b * RUN_BLOCK;
@@ -325,7 +329,11 @@ fn above_runs(y: usize, s: &[f32], k: f32, runs: &mut Vec<Run>) {
             continue;
         }
         for (i, &v) in block.iter().enumerate() {
-            row.step(x0 + i, v > k);
+            let x = x0 + i;
+            row.step(x, v > k);
+            if v > k && raw[x].value().is_finite() {
+                row.peak(x, v);
+            }
         }
     }
     row.finish(s.len());
@@ -338,6 +346,8 @@ const RUN_BLOCK: usize = 32;
 struct RowRuns<'a> {
     y: u32,
     start: Option<usize>,
+    /// The open run's highest significance and its column.
+    peak: (f32, u32),
     runs: &'a mut Vec<Run>,
 }
 
@@ -346,7 +356,15 @@ impl<'a> RowRuns<'a> {
         Self {
             y: y as u32,
             start: None,
+            peak: (f32::NEG_INFINITY, 0),
             runs,
+        }
+    }
+
+    /// The open run's column `x` has significance `s` (the first of equal highs is kept).
+    fn peak(&mut self, x: usize, s: f32) {
+        if s > self.peak.0 {
+            self.peak = (s, x as u32);
         }
     }
 
@@ -358,12 +376,17 @@ impl<'a> RowRuns<'a> {
     /// Column `x` is `above` or not.
     fn step(&mut self, x: usize, above: bool) {
         match (above, self.start) {
-            (true, None) => self.start = Some(x),
+            (true, None) => {
+                self.start = Some(x);
+                self.peak = (f32::NEG_INFINITY, x as u32);
+            }
             (false, Some(s)) => {
                 self.runs.push(Run {
                     y: self.y,
                     x0: s as u32,
                     x1: x as u32 - 1,
+                    peak_s: self.peak.0,
+                    peak_x: self.peak.1,
                 });
                 self.start = None;
             }
@@ -378,6 +401,8 @@ impl<'a> RowRuns<'a> {
                 y: self.y,
                 x0: s as u32,
                 x1: w as u32 - 1,
+                peak_s: self.peak.0,
+                peak_x: self.peak.1,
             });
         }
     }
@@ -470,12 +495,14 @@ fn connect(runs: &[Run]) -> Vec<Vec<usize>> {
     comps
 }
 
-/// Splits one component into sources (one per significant peak).
+/// Splits one component into sources (one per significant peak); `matched`: the runs are the
+/// matched filter's (their significance peaks place a lone source, and [`raw_core`] describes
+/// each).
 fn split<T: Pixel>(
     img: &Image<T>,
     bg: &BackgroundMap,
     p: &DetectParams,
-    filter: Option<&(MatchedFilter, EdgeNorms)>,
+    matched: bool,
     runs: &[Run],
     comp: &[usize],
     ci: usize,
@@ -490,37 +517,162 @@ fn split<T: Pixel>(
         by1 = by1.max(r.y as usize);
     }
     let (bw, bh) = (bx1 - bx0 + 1, by1 - by0 + 1);
-    // Local grid: the height above the background, NaN outside the component. Peaks are split
+    // Local grid: the height above the background, NaN outside the component, framed by a row
+    // and a column of NaN each side so that every pixel has its eight neighbours without a
+    // bounds test (the frame's NaN are skipped like the component's own). Peaks are split
     // on the raw image, not the filtered one: the filter widens a star to √(σ² + σ_f²) and
     // would merge pairs the raw image resolves.
-    let mut v = vec![f64::NAN; bw * bh];
+    let pw = bw + 2;
     let mut flags = 0;
     // One background level for the component (the maps vary over tens of px).
     let level = bg.at(0.5 * (bx0 + bx1) as f64, 0.5 * (by0 + by1) as f64).0;
-    for &r in comp {
-        let r = runs[r];
-        let y = r.y as usize;
-        for x in r.x0 as usize..=r.x1 as usize {
-            let raw = f64::from(img.get(x, y));
-            if p.saturation_adu.is_some_and(|s| raw >= s) {
-                flags |= FLAG_SATURATED;
+    let mut sources = GRID.with_borrow_mut(|vp| {
+        vp.clear();
+        vp.resize(pw * (bh + 2), f64::NAN);
+        for &r in comp {
+            let r = runs[r];
+            let y = r.y as usize;
+            let (x0, x1) = (r.x0 as usize, r.x1 as usize);
+            let line = &mut vp[(y - by0 + 1) * pw + 1 + x0 - bx0..][..=x1 - x0];
+            for (x, cell) in (x0..=x1).zip(line) {
+                let raw = f64::from(img.get(x, y));
+                if p.saturation_adu.is_some_and(|s| raw >= s) {
+                    flags |= FLAG_SATURATED;
+                }
+                // A missing pixel (NaN, ±∞; only the filter's footprint can hold one) stays NaN.
+                if raw.is_finite() {
+                    *cell = raw - level;
+                }
             }
-            // A missing pixel (NaN, ±∞; only the filter's footprint can hold one) stays NaN.
-            if raw.is_finite() {
-                v[(y - by0) * bw + x - bx0] = raw - level;
+        }
+        match peaks_of(vp, pw, bw, bh) {
+            Peaks::None => Vec::new(),
+            Peaks::One(ip) => {
+                // One basin (most components): its pixels are the component's, in row-major
+                // order as the runs are.
+                let mut pixels = Vec::new();
+                for &r in comp {
+                    let r = runs[r];
+                    let y = r.y as usize;
+                    let line = &vp[(y - by0 + 1) * pw + 1 + r.x0 as usize - bx0..];
+                    pixels.extend(
+                        (r.x0..=r.x1)
+                            .zip(line)
+                            .filter(|(_, v)| !v.is_nan())
+                            .map(|(x, _)| y as u32 * w as u32 + x),
+                    );
+                }
+                vec![Source {
+                    pixels,
+                    peak_x: bx0 + ip % pw - 1,
+                    peak_y: by0 + ip / pw - 1,
+                    peak_adu: vp[ip],
+                    component: ci,
+                    flags,
+                }]
+            }
+            Peaks::Many => basins(vp, bg, p, (bx0, by0, bw, bh), w, ci, flags),
+        }
+    });
+    if matched {
+        if sources.len() == 1 {
+            // A lone faint star's highest raw pixel may be noise beside it (its own peak is a few
+            // σ); the significance's peak is the filter's estimate of where it is: the highest
+            // of the runs' (the first of equal highs in row-major order), over the pixels
+            // that are not missing.
+            let mut best = (f32::NEG_INFINITY, 0, 0);
+            for &r in comp {
+                let r = runs[r];
+                if r.peak_s > best.0 {
+                    best = (r.peak_s, r.peak_x as usize, r.y as usize);
+                }
+            }
+            if best.0 > f32::NEG_INFINITY {
+                (sources[0].peak_x, sources[0].peak_y) = (best.1, best.2);
+            }
+        }
+        sources
+            .iter_mut()
+            .for_each(|s| raw_core(img, bg, p.threshold_sigma, s));
+        // A basin with no pixel above the background in the raw image (a split-off flank of
+        // noise; the fuzzer found one) has nothing to measure.
+        sources.retain(|s| s.peak_adu > 0.0);
+    }
+    for s in &mut sources {
+        let border = s.pixels.iter().any(|&i| {
+            let (x, y) = (i as usize % w, i as usize / w);
+            x == 0 || y == 0 || x == w - 1 || y == h - 1
+        });
+        if border {
+            s.flags |= FLAG_EDGE;
+        }
+    }
+    if sources.len() > 1 {
+        sources.iter_mut().for_each(|s| s.flags |= FLAG_BLENDED);
+    }
+    sources
+}
+
+/// How many peaks (pixels above their eight neighbours, ties broken by index) the framed grid
+/// `vp` of a `bw` × `bh` box holds (its rows `pw` = bw + 2 long).
+enum Peaks {
+    None,
+    /// One, at this index of `vp`.
+    One(usize),
+    Many,
+}
+
+fn peaks_of(vp: &[f64], pw: usize, bw: usize, bh: usize) -> Peaks {
+    let offsets = NEIGHBOURS.map(|(dx, dy)| dy as isize * pw as isize + dx as isize);
+    let mut found = None;
+    for y in 1..=bh {
+        for ip in y * pw + 1..y * pw + 1 + bw {
+            let vi = vp[ip];
+            if vi.is_nan() {
+                continue;
+            }
+            // As the steepest ascent of `basins` decides: (vj, j) above (vi, i); NaN compares
+            // false both ways.
+            let higher = offsets.iter().any(|&o| {
+                let j = ip.wrapping_add_signed(o);
+                let vj = vp[j];
+                vj > vi || (vj == vi && j > ip)
+            });
+            if !higher {
+                if found.is_some() {
+                    return Peaks::Many;
+                }
+                found = Some(ip);
             }
         }
     }
-    // Steepest ascent: each pixel's parent is its highest neighbour, ties broken by index. On
-    // a copy of the grid framed by a row and a column of NaN each side, so that every pixel
-    // has its eight neighbours without a bounds test (the frame's NaN are skipped like the
-    // component's own); its indices keep the grid's order, so the ties break alike.
+    found.map_or(Peaks::None, Peaks::One)
+}
+
+thread_local! {
+    /// The framed grid of [`split`], kept between components of one thread.
+    static GRID: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+/// Splits a component of several peaks by steepest ascent: every pixel climbs to its highest
+/// neighbour, the peaks name basins, and insignificant basins merge ([`merge_basins`]). `vp`
+/// is the framed grid of [`split`] over the box (`bx0`, `by0`, `bw`, `bh`).
+fn basins(
+    vp: &[f64],
+    bg: &BackgroundMap,
+    p: &DetectParams,
+    (bx0, by0, bw, bh): (usize, usize, usize, usize),
+    w: usize,
+    ci: usize,
+    flags: u32,
+) -> Vec<Source> {
     let n = bw * bh;
     let pw = bw + 2;
-    let mut vp = vec![f64::NAN; pw * (bh + 2)];
-    for (y, line) in v.chunks(bw).enumerate() {
-        vp[(y + 1) * pw + 1..][..bw].copy_from_slice(line);
-    }
+    let v: Vec<f64> = (0..bh)
+        .flat_map(|y| vp[(y + 1) * pw + 1..][..bw].iter().copied())
+        .collect();
+    // Each pixel's parent is its highest neighbour, ties broken by index (the framed grid's
+    // indices keep the grid's order, so the ties break alike).
     let offsets = NEIGHBOURS.map(|(dx, dy)| dy as isize * pw as isize + dx as isize);
     let mut up = vec![usize::MAX; n];
     let mut peaks = Vec::new();
@@ -592,37 +744,6 @@ fn split<T: Pixel>(
             let (x, y) = (bx0 + i % bw, by0 + i / bw);
             sources[s].pixels.push((y * w + x) as u32);
         }
-    }
-    if let Some(f) = filter {
-        if sources.len() == 1 {
-            // A lone faint star's highest raw pixel may be noise beside it (its own peak is a few
-            // σ); the significance's peak is the filter's estimate of where it is.
-            let sig = f.0.window(img, bg, &f.1, bx0, by0, bw, bh);
-            let best = (0..n)
-                .filter(|&i| !v[i].is_nan())
-                .max_by(|&a, &b| sig[a].total_cmp(&sig[b]).then(b.cmp(&a)))
-                .expect("a component has pixels");
-            sources[0].peak_x = bx0 + best % bw;
-            sources[0].peak_y = by0 + best / bw;
-        }
-        sources
-            .iter_mut()
-            .for_each(|s| raw_core(img, bg, p.threshold_sigma, s));
-        // A basin with no pixel above the background in the raw image (a split-off flank of
-        // noise; the fuzzer found one) has nothing to measure.
-        sources.retain(|s| s.peak_adu > 0.0);
-    }
-    for s in &mut sources {
-        let border = s.pixels.iter().any(|&i| {
-            let (x, y) = (i as usize % w, i as usize / w);
-            x == 0 || y == 0 || x == w - 1 || y == h - 1
-        });
-        if border {
-            s.flags |= FLAG_EDGE;
-        }
-    }
-    if sources.len() > 1 {
-        sources.iter_mut().for_each(|s| s.flags |= FLAG_BLENDED);
     }
     sources
 }
@@ -890,6 +1011,84 @@ mod tests {
         assert_eq!(s.len(), 1);
         assert_eq!(s[0].flags, 0);
         assert_eq!(s[0].pixels.len(), 5);
+    }
+
+    /// Each matched-filter run carries the highest significance of its columns whose pixel is
+    /// not missing, at the first such column of equal highs: against the whole significance
+    /// map, on a noisy frame with stars, a missing pixel at a star's significance peak and a
+    /// flat block wider than the filter (its inner columns' significances are equal).
+    #[test]
+    fn the_runs_carry_their_significance_peaks() {
+        use crate::centroid::filter::significance_map;
+        use crate::model::rng::{draw, normals, Counter, Purpose};
+        let (w, h) = (120, 90);
+        let mut d: Vec<f32> = (0..w * h)
+            .map(|i| {
+                let r = draw(3, Counter::new(Purpose::Scene, i as u32).with_draw(2));
+                100.0 + 2.0 * normals(r[0], r[1]).0 as f32
+            })
+            .collect();
+        for &(cx, cy, a) in &[(30.0, 20.0, 60.0f32), (80.4, 50.7, 25.0)] {
+            for y in 0..h {
+                for x in 0..w {
+                    let r2 = (x as f32 - cx).powi(2) + (y as f32 - cy).powi(2);
+                    d[y * w + x] += a * (-r2 / 2.0).exp();
+                }
+            }
+        }
+        for y in 60..75 {
+            d[y * w + 40..y * w + 70].fill(300.0);
+        }
+        let img = Image::new(w, h, &d).unwrap();
+        let bg = BackgroundMap::uniform(w, h, 100.0, 2.0);
+        let f = MatchedFilter::gaussian(1.0);
+        let norms = f.edge_norms(w, h);
+        let k = 5.0;
+        let s = significance_map(&img, &bg, &f);
+        // The first star's significance peak is made missing: the run must skip it.
+        let top = (0..w * h)
+            .filter(|&i| (i % w).abs_diff(30) < 4 && (i / w).abs_diff(20) < 4)
+            .max_by(|&a, &b| s[a].total_cmp(&s[b]))
+            .unwrap();
+        let mut d2 = d.clone();
+        d2[top] = f32::NAN;
+        let img2 = Image::new(w, h, &d2).unwrap();
+        let s2 = significance_map(&img2, &bg, &f);
+        for (img, s) in [(&img, &s), (&img2, &s2)] {
+            let runs = filtered_runs(img, &bg, &f, &norms, k);
+            assert!(runs.len() >= 10, "{}", runs.len());
+            let peaks = |runs: &[Run]| -> Vec<(f32, u32)> {
+                runs.iter().map(|r| (r.peak_s, r.peak_x)).collect()
+            };
+            let want: Vec<(f32, u32)> = runs
+                .iter()
+                .map(|r| {
+                    let mut best = (f32::NEG_INFINITY, r.x0);
+                    for x in r.x0..=r.x1 {
+                        let i = r.y as usize * w + x as usize;
+                        if img.get(x as usize, r.y as usize).is_finite() && s[i] > best.0 {
+                            best = (s[i], x);
+                        }
+                    }
+                    best
+                })
+                .collect();
+            assert_eq!(peaks(&runs), want);
+            // Self-test: the comparator sees a peak one column off.
+            let mut off = runs.clone();
+            off[0].peak_x += 1;
+            assert_ne!(peaks(&off), want);
+        }
+        // The missing pixel lies in a run, and the block's row holds equal highs.
+        let runs = filtered_runs(&img2, &bg, &f, &norms, k);
+        assert!(runs
+            .iter()
+            .any(|r| r.y as usize == top / w && (r.x0..=r.x1).contains(&((top % w) as u32))));
+        let r = runs.iter().find(|r| r.y == 67).unwrap();
+        let ties = (r.x0..=r.x1)
+            .filter(|&x| s2[67 * w + x as usize] == r.peak_s)
+            .count();
+        assert!(ties >= 10, "{ties}");
     }
 
     #[test]
