@@ -314,10 +314,12 @@ fn filtered_runs<T: Pixel>(
     bands.concat()
 }
 
-/// Appends the runs of the columns of row `y` where `s` exceeds `k`. A star field's rows are
-/// mostly below `k`: each block of [`RUN_BLOCK`] columns is tested at once (an or of
-/// comparisons, which vectorises) and only a block with a column above is walked column by
-/// column; a block all below closes an open run at its first column, as walking it would.
+/// Appends the runs of the columns of row `y` where `s` exceeds `k`, each with its highest
+/// significance over the pixels of `raw` that are not missing. A star field's rows are mostly
+/// below `k`: each block of [`RUN_BLOCK`] columns is tested at once (an or of comparisons,
+/// which vectorises) and a block with a column above is read as a mask of its columns, whose
+/// runs of ones and zeros are found by counting trailing bits; a block all below closes an open
+/// run at its first column.
 fn above_runs<T: Pixel>(y: usize, s: &[f32], raw: &[T], k: f32, runs: &mut Vec<Run>) {
     let mut row = RowRuns::new(y, runs);
     for (b, block) in s.chunks(RUN_BLOCK).enumerate() {
@@ -328,11 +330,33 @@ fn above_runs<T: Pixel>(y: usize, s: &[f32], raw: &[T], k: f32, runs: &mut Vec<R
             }
             continue;
         }
-        for (i, &v) in block.iter().enumerate() {
-            let x = x0 + i;
-            row.step(x, v > k);
-            if v > k && raw[x].value().is_finite() {
-                row.peak(x, v);
+        let mask = block
+            .iter()
+            .enumerate()
+            .fold(0u32, |m, (i, &v)| m | (u32::from(v > k) << i));
+        let n = block.len();
+        let mut i = 0;
+        while i < n {
+            // The bits from column i on (i < n ≤ 32); above n they are zero.
+            let rest = mask >> i;
+            if row.open() {
+                // The run goes on over the ones.
+                let ones = ((!rest).trailing_zeros() as usize).min(n - i);
+                for (j, &v) in block.iter().enumerate().skip(i).take(ones) {
+                    if raw[x0 + j].value().is_finite() {
+                        row.peak(x0 + j, v);
+                    }
+                }
+                i += ones;
+                if i < n {
+                    row.step(x0 + i, false);
+                }
+            } else {
+                if rest == 0 {
+                    break;
+                }
+                i += rest.trailing_zeros() as usize;
+                row.step(x0 + i, true);
             }
         }
     }
