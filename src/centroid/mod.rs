@@ -287,6 +287,15 @@ pub fn iwc_window_px(sigma_px: f64) -> f64 {
     (1.5 * sigma_px).max(1.5)
 }
 
+/// The step below which the first IWC pass of a source of unknown width stops, px. That pass
+/// only measures the width for the second's window (and starts it): the windowed second
+/// moment is stationary at the centroid, so a centre δ off changes it by ~δ²/σ² (1e-6 at
+/// 1e-3 px), and the second pass converges to its own fixed point from there. Against 1e-6
+/// for both passes: 28 % fewer iterations on the throughput frame; the returned positions
+/// moved by a median 7e-9 px, 99 % within 1.5e-4 px (the second pass's own convergence error
+/// where its fixed-point iteration is slow, its steps' stopping rule being 1e-6 px).
+pub const WIDTH_PASS_TOLERANCE_PX: f64 = 1e-3;
+
 fn iwc_of<T: Pixel>(
     img: &Image<T>,
     bg: &BackgroundMap,
@@ -297,14 +306,24 @@ fn iwc_of<T: Pixel>(
 ) -> MomentEstimate {
     let gain = p.detect.gain_e_per_adu;
     let s0 = window_sigma(src, c, p);
-    let params = |s: f64| IwcParams {
+    let params = |s: f64, tolerance_px: f64| IwcParams {
         window_sigma_px: iwc_window_px(s),
         psf_sigma_px: s,
-        tolerance_px: 1e-6,
+        tolerance_px,
         max_iterations: 60,
     };
-    let first = iwc(img, bg, (c.x_px, c.y_px), &params(s0), gain, exclude);
-    if p.psf_sigma_px.is_some() || !first.width_px.is_finite() {
+    if p.psf_sigma_px.is_some() {
+        return iwc(img, bg, (c.x_px, c.y_px), &params(s0, 1e-6), gain, exclude);
+    }
+    let first = iwc(
+        img,
+        bg,
+        (c.x_px, c.y_px),
+        &params(s0, WIDTH_PASS_TOLERANCE_PX),
+        gain,
+        exclude,
+    );
+    if !first.width_px.is_finite() {
         return first;
     }
     let s1 = first.width_px.clamp(0.4, 16.0);
@@ -312,7 +331,7 @@ fn iwc_of<T: Pixel>(
         img,
         bg,
         (first.x_px, first.y_px),
-        &params(s1),
+        &params(s1, 1e-6),
         gain,
         exclude,
     )
