@@ -43,7 +43,7 @@ use background::{BackgroundMap, BackgroundParams};
 use detect::{DetectParams, Source, FLAG_FIT_FAILED, FLAG_NOT_CONVERGED};
 use fit::{FitModel, GaussianPsf, PsfModel};
 use image::{Image, Pixel};
-use moments::{cog, iwc, IwcParams, MomentEstimate};
+use moments::{cog, iwc, iwc_width, IwcParams, MomentEstimate};
 
 /// FWHM per σ of a Gaussian: 2√(2 ln 2).
 pub const FWHM_PER_SIGMA: f64 = 2.354_820_045_030_949;
@@ -315,16 +315,12 @@ fn iwc_of<T: Pixel>(
     if p.psf_sigma_px.is_some() {
         return iwc(img, bg, (c.x_px, c.y_px), &params(s0, 1e-6), gain, exclude);
     }
-    let first = iwc(
-        img,
-        bg,
-        (c.x_px, c.y_px),
-        &params(s0, WIDTH_PASS_TOLERANCE_PX),
-        gain,
-        exclude,
-    );
+    let start = (c.x_px, c.y_px);
+    let width_pass = params(s0, WIDTH_PASS_TOLERANCE_PX);
+    let first = iwc_width(img, bg, start, &width_pass, gain, exclude);
     if !first.width_px.is_finite() {
-        return first;
+        // No width to size a second window: the pass's full estimate is the source's.
+        return iwc(img, bg, start, &width_pass, gain, exclude);
     }
     let s1 = first.width_px.clamp(0.4, 16.0);
     iwc(

@@ -96,6 +96,13 @@ pub struct IwcParams {
     pub max_iterations: u32,
 }
 
+/// What [`WindowInput::sums`] sums: a step's first three sums,
+const STEP: u8 = 0;
+/// those and the second moment,
+const WIDTH: u8 = 1;
+/// or everything (the uncertainties and the count too).
+const FULL: u8 = 2;
+
 /// The sums of one IWC window.
 #[derive(Clone, Copy, Default)]
 struct WindowSums {
@@ -193,7 +200,7 @@ impl<T: Pixel> WindowInput<'_, T> {
     ///
     /// The window is separable, g = gₓ(x)·g_y(y): the box's columns are summed with g_y
     /// first, then the columns with gₓ, so a pixel costs two multiply–adds.
-    fn sums<const FULL: bool>(
+    fn sums<const MODE: u8>(
         &self,
         (cx, cy): (f64, f64),
         scratch: &mut WindowScratch,
@@ -217,7 +224,7 @@ impl<T: Pixel> WindowInput<'_, T> {
         if scratch.bounds != Some(bounds) {
             self.fill_box(bounds, scratch);
         }
-        if FULL {
+        if MODE == FULL {
             self.variances(scratch);
         }
         let WindowScratch {
@@ -254,7 +261,23 @@ impl<T: Pixel> WindowInput<'_, T> {
             t.sx += g * dx * c;
             t.sy += g * cd;
         }
-        if FULL {
+        if MODE == WIDTH {
+            // The second moment alone, summed as `FULL` sums it (the same bits).
+            zeroed(col_dy2, nx);
+            for (j, line) in heights.chunks_exact(nx).enumerate() {
+                let g = gy[j];
+                let dy = (y0 + j as i64) as f64 - cy;
+                let gdy2 = g * dy * dy;
+                for (c, &s) in col_dy2.iter_mut().zip(line) {
+                    *c += gdy2 * s;
+                }
+            }
+            for i in 0..nx {
+                let (g, dx) = (gx[i], (x0 + i as i64) as f64 - cx);
+                t.m2 += g * (dx * dx) * col[i] + g * col_dy2[i];
+            }
+        }
+        if MODE == FULL {
             // The same by columns: Σ_y g_y²·v, Σ_y g_y²·dy²·v and Σ_y g_y·dy²·s.
             for c in [&mut *col_v, &mut *col_v_dy2, &mut *col_dy2] {
                 zeroed(c, nx);
@@ -355,10 +378,26 @@ pub fn iwc<T: Pixel>(
     gain: Option<f64>,
     exclude: &[u32],
 ) -> MomentEstimate {
-    SCRATCH.with_borrow_mut(|scratch| iwc_with(img, bg, start, p, gain, exclude, scratch))
+    SCRATCH.with_borrow_mut(|scratch| iwc_with(img, bg, start, p, gain, exclude, false, scratch))
 }
 
-/// [`iwc`] with the thread's buffers (whose box it drops first: it may hold another call's).
+/// [`iwc`] for its position and width alone (a pass that only sizes another's window): the
+/// same `x_px`, `y_px` and `width_px`, bit for bit, without the sums of the uncertainties
+/// (the flux is kept; the count is 0 and the uncertainties are NaN).
+pub fn iwc_width<T: Pixel>(
+    img: &Image<T>,
+    bg: &BackgroundMap,
+    start: (f64, f64),
+    p: &IwcParams,
+    gain: Option<f64>,
+    exclude: &[u32],
+) -> MomentEstimate {
+    SCRATCH.with_borrow_mut(|scratch| iwc_with(img, bg, start, p, gain, exclude, true, scratch))
+}
+
+/// [`iwc`] with the thread's buffers (whose box it drops first: it may hold another call's);
+/// `width_only`: [`iwc_width`]'s sums for the estimate returned.
+#[expect(clippy::too_many_arguments, reason = "the pass, its frame and the thread's buffers")]
 fn iwc_with<T: Pixel>(
     img: &Image<T>,
     bg: &BackgroundMap,
@@ -366,6 +405,7 @@ fn iwc_with<T: Pixel>(
     p: &IwcParams,
     gain: Option<f64>,
     exclude: &[u32],
+    width_only: bool,
     scratch: &mut WindowScratch,
 ) -> MomentEstimate {
     scratch.bounds = None;
@@ -398,9 +438,12 @@ fn iwc_with<T: Pixel>(
     };
     // The estimate of the window around c, from its complete sums.
     let complete = |c: (f64, f64), scratch: &mut WindowScratch| -> MomentEstimate {
-        let (t, _) = input
-            .sums::<true>(c, scratch)
-            .expect("a window that held a step holds its sums");
+        let sums = if width_only {
+            input.sums::<WIDTH>(c, scratch)
+        } else {
+            input.sums::<FULL>(c, scratch)
+        };
+        let (t, _) = sums.expect("a window that held a step holds its sums");
         let (mx, my) = (t.sx / t.s0, t.sy / t.s0);
         // The step's derivative with respect to each pixel value is k·g·(x − c)/Σgs.
         MomentEstimate {
@@ -412,8 +455,16 @@ fn iwc_with<T: Pixel>(
             // read an SNR-10 star's flux 8 % low on the benchmark's crowded frames.
             sum_adu: k * t.s0,
             pixels: t.n,
-            sigma_x_px: k * t.vx.sqrt() / t.s0,
-            sigma_y_px: k * t.vy.sqrt() / t.s0,
+            sigma_x_px: if width_only {
+                f64::NAN
+            } else {
+                k * t.vx.sqrt() / t.s0
+            },
+            sigma_y_px: if width_only {
+                f64::NAN
+            } else {
+                k * t.vy.sqrt() / t.s0
+            },
             // Windowed second moment: σ_m² = σ_w²σ_p²/(σ_w² + σ_p²) → σ_p² = σ_w²σ_m²/(σ_w² − σ_m²).
             width_px: {
                 let sm2 = t.m2 / (2.0 * t.s0);
@@ -431,7 +482,7 @@ fn iwc_with<T: Pixel>(
     // step converges, the last, or the one before a window that holds no flux.
     let mut previous: Option<(f64, f64)> = None;
     for it in 0..p.max_iterations {
-        let Some((t, edge)) = input.sums::<false>((cx, cy), scratch) else {
+        let Some((t, edge)) = input.sums::<STEP>((cx, cy), scratch) else {
             if let Some(c) = previous {
                 est = complete(c, scratch);
             }
@@ -591,6 +642,68 @@ mod tests {
         assert!((ea.sum_adu - eb.sum_adu).abs() > 100.0);
     }
 
+    /// The width pass gives the full pass's position and width bit for bit, on stars of
+    /// several widths and phases, near the frame's edge, with an excluded pixel and a missing
+    /// one, and a window too small for its star (width NaN in both).
+    #[test]
+    fn the_width_pass_gives_the_full_passs_position_and_width() {
+        let (w, h) = (40usize, 36usize);
+        let mut cases = 0;
+        for (k, &(cx, cy, s, amp)) in [
+            (20.3, 14.6, 1.0, 500.0),
+            (11.7, 20.2, 2.2, 900.0),
+            (1.2, 30.9, 1.4, 300.0),
+            (30.5, 8.5, 0.6, 2000.0),
+            (25.0, 25.0, 6.0, 4000.0),
+        ]
+        .iter()
+        .enumerate()
+        {
+            let mut px: Vec<f32> = (0..w * h)
+                .map(|i| {
+                    let (dx, dy) = ((i % w) as f64 - cx, (i / w) as f64 - cy);
+                    let r2 = dx * dx + dy * dy;
+                    // The last source is a ring of radius 3 px: wider than its window.
+                    let shape = if s > 5.0 {
+                        (-(r2.sqrt() - 3.0).powi(2) / 0.5).exp()
+                    } else {
+                        (-r2 / (2.0 * s * s)).exp()
+                    };
+                    (100.0 + amp * shape + 2.0 * ((i * 7 + k) % 5) as f64) as f32
+                })
+                .collect();
+            px[(cy as usize + 1) * w + cx as usize] = f32::NAN;
+            let img = Image::new(w, h, &px).unwrap();
+            let bg = BackgroundMap::uniform(w, h, 100.0, 2.0);
+            let exclude = [(cy as usize * w + cx as usize + 1) as u32];
+            // The ring is far wider than a 1.5-px window: its width is NaN.
+            let p = IwcParams {
+                window_sigma_px: if s > 5.0 { 1.5 } else { 1.5 * s.max(1.0) },
+                psf_sigma_px: s,
+                tolerance_px: 1e-3,
+                max_iterations: 60,
+            };
+            let start = (cx.round() + 0.4, cy.round() - 0.3);
+            let full = iwc(&img, &bg, start, &p, Some(4.0), &exclude);
+            let part = iwc_width(&img, &bg, start, &p, Some(4.0), &exclude);
+            let bits = |e: &MomentEstimate| [e.x_px, e.y_px, e.width_px].map(f64::to_bits);
+            assert_eq!(bits(&full), bits(&part), "star {k}: {full:?} / {part:?}");
+            assert_eq!(full.flags, part.flags, "star {k}");
+            assert!(full.sigma_x_px.is_finite() && part.sigma_x_px.is_nan());
+            cases += usize::from(full.width_px.is_finite());
+            // Must fail: the full pass's σ_x differs from the width pass's NaN, and a
+            // position one ulp off shows in the bits.
+            assert_ne!(
+                bits(&full),
+                bits(&MomentEstimate {
+                    x_px: f64::from_bits(full.x_px.to_bits() + 1),
+                    ..full
+                })
+            );
+        }
+        assert_eq!(cases, 4, "one star's width is NaN, four are finite");
+    }
+
     #[test]
     fn the_column_sums_match_the_per_pixel_sums() {
         // A 40 × 30 frame: a star, a NaN, an infinity, a background of 100.
@@ -635,8 +748,8 @@ mod tests {
                     (38.6, 28.9),
                 ] {
                     scratch.bounds = None;
-                    let (t, edge) = input.sums::<true>(c, &mut scratch).unwrap();
-                    let (s, _) = input.sums::<false>(c, &mut scratch).unwrap();
+                    let (t, edge) = input.sums::<FULL>(c, &mut scratch).unwrap();
+                    let (s, _) = input.sums::<STEP>(c, &mut scratch).unwrap();
                     let d = direct(&input, c);
                     assert_eq!(edge, c.0 < 10.0 || c.0 > 30.0);
                     assert_eq!(t.n, d.n, "count at {c:?}");
@@ -674,7 +787,7 @@ mod tests {
             q: (-1.0 / 2.25f64).exp(),
         };
         scratch.bounds = None;
-        let (t, _) = input.sums::<true>((20.3, 14.6), &mut scratch).unwrap();
+        let (t, _) = input.sums::<FULL>((20.3, 14.6), &mut scratch).unwrap();
         let d = direct(
             &WindowInput {
                 exclude: &[],
