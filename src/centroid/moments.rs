@@ -397,7 +397,10 @@ pub fn iwc_width<T: Pixel>(
 
 /// [`iwc`] with the thread's buffers (whose box it drops first: it may hold another call's);
 /// `width_only`: [`iwc_width`]'s sums for the estimate returned.
-#[expect(clippy::too_many_arguments, reason = "the pass, its frame and the thread's buffers")]
+#[expect(
+    clippy::too_many_arguments,
+    reason = "the pass, its frame and the thread's buffers"
+)]
 fn iwc_with<T: Pixel>(
     img: &Image<T>,
     bg: &BackgroundMap,
