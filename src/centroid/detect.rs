@@ -622,7 +622,11 @@ fn split<T: Pixel>(
         // noise; the fuzzer found one) has nothing to measure.
         sources.retain(|s| s.peak_adu > 0.0);
     }
-    for s in &mut sources {
+    // A source's pixels lie within 2 px of the component's box (`raw_core` moves its peak by
+    // one pixel and may keep the 3×3 around it): a box that far inside the frame has none on
+    // its border, and its pixels need no test.
+    let inside = bx0 >= 3 && by0 >= 3 && bx1 + 4 <= w && by1 + 4 <= h;
+    for s in sources.iter_mut().filter(|_| !inside) {
         let border = s.pixels.iter().any(|&i| {
             let (x, y) = (i as usize % w, i as usize / w);
             x == 0 || y == 0 || x == w - 1 || y == h - 1
@@ -801,12 +805,11 @@ fn raw_core<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64, s: &mut Source
         s.peak_adu = 0.0;
     }
     let above = |i: u32| {
-        let (x, y) = (i as usize % w, i as usize / w);
-        let v = height(x, y);
+        let v = f64::from(img.at_index(i as usize)) - level;
         v.is_finite() && v > k * noise
     };
-    let core: Vec<u32> = s.pixels.iter().copied().filter(|&i| above(i)).collect();
-    s.pixels = if core.is_empty() {
+    s.pixels.retain(|&i| above(i));
+    if s.pixels.is_empty() {
         let (px, py) = (s.peak_x, s.peak_y);
         let mut v = Vec::new();
         for y in py.saturating_sub(1)..=(py + 1).min(h - 1) {
@@ -817,10 +820,8 @@ fn raw_core<T: Pixel>(img: &Image<T>, bg: &BackgroundMap, k: f64, s: &mut Source
                 }
             }
         }
-        v
-    } else {
-        core
-    };
+        s.pixels = v;
+    }
 }
 
 const NEIGHBOURS: [(i64, i64); 8] = [

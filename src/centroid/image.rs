@@ -198,6 +198,13 @@ impl<'a, T: Pixel> Image<'a, T> {
     pub fn get(&self, x: usize, y: usize) -> f32 {
         self.data[y * self.width + x].value()
     }
+
+    /// The pixel at flat index `i` = y·width + x (a source's pixel list's), as f32: the same
+    /// as `get(i % width, i / width)` without the division.
+    #[inline]
+    pub fn at_index(&self, i: usize) -> f32 {
+        self.data[i].value()
+    }
 }
 
 #[cfg(test)]

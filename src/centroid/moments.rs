@@ -54,7 +54,7 @@ pub fn cog<T: Pixel>(
     let (mut s0, mut sx, mut sy) = (0.0, 0.0, 0.0);
     for &i in &src.pixels {
         let (x, y) = ((i as usize % w) as f64, (i as usize / w) as f64);
-        let s = f64::from(img.get(i as usize % w, i as usize / w)) - level;
+        let s = f64::from(img.at_index(i as usize)) - level;
         s0 += s;
         sx += s * x;
         sy += s * y;
@@ -63,7 +63,7 @@ pub fn cog<T: Pixel>(
     let (mut vx, mut vy, mut mxx, mut myy) = (0.0, 0.0, 0.0, 0.0);
     for &i in &src.pixels {
         let (x, y) = ((i as usize % w) as f64, (i as usize / w) as f64);
-        let s = f64::from(img.get(i as usize % w, i as usize / w)) - level;
+        let s = f64::from(img.at_index(i as usize)) - level;
         let v = pixel_variance(s, noise, gain);
         vx += (x - cx).powi(2) * v;
         vy += (y - cy).powi(2) * v;
