@@ -623,8 +623,8 @@ fn split<T: Pixel>(
         sources.retain(|s| s.peak_adu > 0.0);
     }
     // A source's pixels lie within 2 px of the component's box (`raw_core` moves its peak by
-    // one pixel and may keep the 3×3 around it): a box that far inside the frame has none on
-    // its border, and its pixels need no test.
+    // one pixel and may keep the 3×3 around it): a box at least 3 px inside the frame (its
+    // pixels at least 1 px inside) has none on the border, and its pixels need no test.
     let inside = bx0 >= 3 && by0 >= 3 && bx1 + 4 <= w && by1 + 4 <= h;
     for s in sources.iter_mut().filter(|_| !inside) {
         let border = s.pixels.iter().any(|&i| {
@@ -1038,10 +1038,11 @@ mod tests {
         assert_eq!(s[0].pixels.len(), 5);
     }
 
-    /// Each matched-filter run carries the highest significance of its columns whose pixel is
-    /// not missing, at the first such column of equal highs: against the whole significance
-    /// map, on a noisy frame with stars, a missing pixel at a star's significance peak and a
-    /// flat block wider than the filter (its inner columns' significances are equal).
+    /// The matched-filter runs are the map's (their extents against a column-by-column walk of
+    /// the whole significance map) and each carries the highest significance of its columns
+    /// whose pixel is not missing, at the first such column of equal highs: on a noisy frame
+    /// with stars, a missing pixel at a star's significance peak and a flat block wider than
+    /// the filter (its inner columns' significances are equal, across a scan block's edge).
     #[test]
     fn the_runs_carry_their_significance_peaks() {
         use crate::centroid::filter::significance_map;
@@ -1099,10 +1100,41 @@ mod tests {
                 })
                 .collect();
             assert_eq!(peaks(&runs), want);
-            // Self-test: the comparator sees a peak one column off.
-            let mut off = runs.clone();
-            off[0].peak_x += 1;
-            assert_ne!(peaks(&off), want);
+            // The runs themselves against a column-by-column walk of the map (the bit-mask
+            // scan must find the same extents, across its blocks' boundaries too).
+            let mut walked = Vec::new();
+            for y in 0..h {
+                let mut start = None;
+                for x in 0..=w {
+                    let above = x < w && s[y * w + x] > k as f32;
+                    match (above, start) {
+                        (true, None) => start = Some(x),
+                        (false, Some(x0)) => {
+                            walked.push((y as u32, x0 as u32, x as u32 - 1));
+                            start = None;
+                        }
+                        _ => {}
+                    }
+                }
+            }
+            let extents: Vec<(u32, u32, u32)> = runs.iter().map(|r| (r.y, r.x0, r.x1)).collect();
+            assert_eq!(extents, walked);
+            // Self-test: the comparator tells the first of equal highs from the last (the
+            // block's ties make them differ).
+            let last: Vec<(f32, u32)> = runs
+                .iter()
+                .map(|r| {
+                    let mut best = (f32::NEG_INFINITY, r.x0);
+                    for x in r.x0..=r.x1 {
+                        let i = r.y as usize * w + x as usize;
+                        if img.get(x as usize, r.y as usize).is_finite() && s[i] >= best.0 {
+                            best = (s[i], x);
+                        }
+                    }
+                    best
+                })
+                .collect();
+            assert_ne!(last, want);
         }
         // The missing pixel lies in a run, and the block's row holds equal highs.
         let runs = filtered_runs(&img2, &bg, &f, &norms, k);

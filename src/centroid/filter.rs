@@ -258,7 +258,7 @@ pub struct EdgeNorms {
 impl MatchedFilter {
     /// The significance over the `bw` × `bh` box at (`bx0`, `by0`), row-major, in f64: the
     /// sums of [`Self::for_each_row`] with the background's level and noise at the box's centre
-    /// (the maps vary over tens of px; this only chooses a component's peak).
+    /// (over the whole frame of a uniform background: the row passes' f64 twin, in the tests).
     #[expect(clippy::too_many_arguments, reason = "a box and the frame's norms")]
     pub fn window<T: Pixel>(
         &self,

@@ -293,7 +293,9 @@ pub fn iwc_window_px(sigma_px: f64) -> f64 {
 /// 1e-3 px), and the second pass converges to its own fixed point from there. Against 1e-6
 /// for both passes: 28 % fewer iterations on the throughput frame; the returned positions
 /// moved by a median 7e-9 px, 99 % within 1.5e-4 px (the second pass's own convergence error
-/// where its fixed-point iteration is slow, its steps' stopping rule being 1e-6 px).
+/// where its fixed-point iteration is slow, its steps' stopping rule being 1e-6 px). A source
+/// whose width pass finds no width (NaN: no second window to size) is returned by the full
+/// pass at 1e-6, as before.
 pub const WIDTH_PASS_TOLERANCE_PX: f64 = 1e-3;
 
 fn iwc_of<T: Pixel>(
@@ -319,8 +321,9 @@ fn iwc_of<T: Pixel>(
     let width_pass = params(s0, WIDTH_PASS_TOLERANCE_PX);
     let first = iwc_width(img, bg, start, &width_pass, gain, exclude);
     if !first.width_px.is_finite() {
-        // No width to size a second window: the pass's full estimate is the source's.
-        return iwc(img, bg, start, &width_pass, gain, exclude);
+        // No width to size a second window: the first pass's full estimate, converged as
+        // every returned estimate is, is the source's.
+        return iwc(img, bg, start, &params(s0, 1e-6), gain, exclude);
     }
     let s1 = first.width_px.clamp(0.4, 16.0);
     iwc(

@@ -194,9 +194,10 @@ fn gaussian_weights(lo: i64, hi: i64, mid: i64, c: f64, a: f64, q: f64, out: &mu
 
 impl<T: Pixel> WindowInput<'_, T> {
     /// The window's sums around c (`None`: the window misses the frame) and whether it is cut
-    /// by the frame's edge. `FULL` false sums only Σgs, Σgs·dx, Σgs·dy (what a step needs);
-    /// true also the pixel count, the propagated variances and the second moment, with the
-    /// first three summed by the same operations in the same order (the same bits).
+    /// by the frame's edge. `MODE` [`STEP`] sums only Σgs, Σgs·dx, Σgs·dy (what a step needs);
+    /// [`WIDTH`] also the second moment; [`FULL`] also the pixel count and the propagated
+    /// variances; each sum by the same operations in the same order in every mode (the same
+    /// bits).
     ///
     /// The window is separable, g = gₓ(x)·g_y(y): the box's columns are summed with g_y
     /// first, then the columns with gₓ, so a pixel costs two multiply–adds.
@@ -694,15 +695,16 @@ mod tests {
             assert_eq!(full.flags, part.flags, "star {k}");
             assert!(full.sigma_x_px.is_finite() && part.sigma_x_px.is_nan());
             cases += usize::from(full.width_px.is_finite());
-            // Must fail: the full pass's σ_x differs from the width pass's NaN, and a
-            // position one ulp off shows in the bits.
-            assert_ne!(
-                bits(&full),
-                bits(&MomentEstimate {
-                    x_px: f64::from_bits(full.x_px.to_bits() + 1),
-                    ..full
-                })
-            );
+            // Self-test: the comparator sees a change at rounding level (a window 1e-12 px
+            // wider), where the width is finite.
+            let wider = IwcParams {
+                window_sigma_px: p.window_sigma_px + 1e-12,
+                ..p
+            };
+            let other = iwc(&img, &bg, start, &wider, Some(4.0), &exclude);
+            if full.width_px.is_finite() {
+                assert_ne!(bits(&full), bits(&other), "star {k}");
+            }
         }
         assert_eq!(cases, 4, "one star's width is NaN, four are finite");
     }
