@@ -650,6 +650,14 @@ enum Peaks {
     Many,
 }
 
+/// The steepest ascent's order, shared by [`peaks_of`] and [`basins`]: (value, index) `a`
+/// above `b`, ties broken by the higher index (the framed grid's indices keep the grid's
+/// order); NaN compares false both ways.
+#[inline]
+fn climbs(a: (f64, usize), b: (f64, usize)) -> bool {
+    a.0 > b.0 || (a.0 == b.0 && a.1 > b.1)
+}
+
 fn peaks_of(vp: &[f64], pw: usize, bw: usize, bh: usize) -> Peaks {
     let offsets = NEIGHBOURS.map(|(dx, dy)| dy as isize * pw as isize + dx as isize);
     let mut found = None;
@@ -659,12 +667,9 @@ fn peaks_of(vp: &[f64], pw: usize, bw: usize, bh: usize) -> Peaks {
             if vi.is_nan() {
                 continue;
             }
-            // As the steepest ascent of `basins` decides: (vj, j) above (vi, i); NaN compares
-            // false both ways.
             let higher = offsets.iter().any(|&o| {
                 let j = ip.wrapping_add_signed(o);
-                let vj = vp[j];
-                vj > vi || (vj == vi && j > ip)
+                climbs((vp[j], j), (vi, ip))
             });
             if !higher {
                 if found.is_some() {
@@ -714,8 +719,7 @@ fn basins(
         for o in offsets {
             let j = ip.wrapping_add_signed(o);
             let vj = vp[j];
-            // (vj, j) above (best_v, best); NaN compares false both ways.
-            if vj > best_v || (vj == best_v && j > best) {
+            if climbs((vj, j), (best_v, best)) {
                 (best, best_v) = (j, vj);
             }
         }
@@ -1086,19 +1090,24 @@ mod tests {
             let peaks = |runs: &[Run]| -> Vec<(f32, u32)> {
                 runs.iter().map(|r| (r.peak_s, r.peak_x)).collect()
             };
-            let want: Vec<(f32, u32)> = runs
-                .iter()
-                .map(|r| {
-                    let mut best = (f32::NEG_INFINITY, r.x0);
-                    for x in r.x0..=r.x1 {
-                        let i = r.y as usize * w + x as usize;
-                        if img.get(x as usize, r.y as usize).is_finite() && s[i] > best.0 {
-                            best = (s[i], x);
+            // Each run's highest significance over its columns not missing, the first of
+            // equal highs (or, with `last`, the last).
+            let highs = |last: bool| -> Vec<(f32, u32)> {
+                runs.iter()
+                    .map(|r| {
+                        let mut best = (f32::NEG_INFINITY, r.x0);
+                        for x in r.x0..=r.x1 {
+                            let v = s[r.y as usize * w + x as usize];
+                            let finite = img.get(x as usize, r.y as usize).is_finite();
+                            if finite && (v > best.0 || (last && v == best.0)) {
+                                best = (v, x);
+                            }
                         }
-                    }
-                    best
-                })
-                .collect();
+                        best
+                    })
+                    .collect()
+            };
+            let want = highs(false);
             assert_eq!(peaks(&runs), want);
             // The runs themselves against a column-by-column walk of the map (the bit-mask
             // scan must find the same extents, across its blocks' boundaries too).
@@ -1121,19 +1130,7 @@ mod tests {
             assert_eq!(extents, walked);
             // Self-test: the comparator tells the first of equal highs from the last (the
             // block's ties make them differ).
-            let last: Vec<(f32, u32)> = runs
-                .iter()
-                .map(|r| {
-                    let mut best = (f32::NEG_INFINITY, r.x0);
-                    for x in r.x0..=r.x1 {
-                        let i = r.y as usize * w + x as usize;
-                        if img.get(x as usize, r.y as usize).is_finite() && s[i] >= best.0 {
-                            best = (s[i], x);
-                        }
-                    }
-                    best
-                })
-                .collect();
+            let last = highs(true);
             assert_ne!(last, want);
         }
         // The missing pixel lies in a run, and the block's row holds equal highs.
